@@ -227,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--constant-loads",
         action="store_true",
         required=True,
-        help="the constant-load model (the ConOps simulator comes later)",
+        help="the constant-load model (the time-varying model is `lusee conops`)",
     )
     p.add_argument(
         "--min-soc",
@@ -245,6 +245,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="SOC", default="soc.parquet", help=".parquet or .csv")
     p.add_argument("--summary", metavar="JSON", help="also write the summary as JSON")
     p.set_defaults(func=_cmd_soc)  # fmt: skip
+
+    p = sub.add_parser(
+        "conops",
+        help="ConOps simulator over lunar cycles: modes, relay passes, SOC, data, temperature",
+        description="Simulate the instrument's operations over N lunar cycles (sunrise to "
+        "sunrise, from the first sunrise at or after the scenario's start): the ConOps "
+        "table (a file, or the planner's, whose night duty cycle keeps the dawn SOC above "
+        "the floor plus margin), relay passes, safe modes, the battery, the SSD and the "
+        "enclosure temperature. Writes the time series to --out, the switch log to "
+        "OUT.switches.csv, one row per lunar day and night to OUT.phases.csv and the table "
+        "used to OUT.conops.csv beside it.",
+    )
+    _add_scenario(p, geometry=True, time=True)
+    p.add_argument("--cycles", type=int, metavar="N", help="lunar cycles (default conops.cycles)")
+    p.add_argument("--table", metavar="CONOPS.csv", help="ConOps table (default: the planner's)")
+    p.add_argument("--pass-file", metavar="CSV", help="relay passes start_utc,end_utc")
+    p.add_argument("--out", metavar="TIMESERIES", default="conops.parquet",
+                   help=".parquet or .csv (default conops.parquet)")  # fmt: skip
+    p.add_argument("--summary", metavar="JSON", help="also write the summary as JSON")
+    p.set_defaults(func=_cmd_conops)
 
     p = sub.add_parser(
         "lut",
@@ -469,6 +489,33 @@ def _cmd_soc(args: argparse.Namespace) -> int:
     if args.summary:
         write_text_atomic(args.summary, json.dumps(s, indent=2) + "\n")
     print(f"wrote {args.out}" + (f" and {args.summary}" if args.summary else ""))
+    return 0
+
+
+def _cmd_conops(args: argparse.Namespace) -> int:
+    from lusee_geom.fileio import write_table, write_text_atomic
+    from sim.conops import format_conops, run_conops
+
+    _check_table_suffix(args.out, (".parquet", ".csv"))
+    scenario = _scenario_from_args(args)
+    if args.pass_file:
+        scenario = scenario.with_overrides(
+            {"relay.pass_file": str(Path(args.pass_file).resolve())}
+        )
+    if args.cycles is not None and args.cycles < 1:
+        raise InputError(f"expected at least 1 cycle, got {args.cycles}", source="--cycles")
+    table = Path(args.table).resolve() if args.table else None
+    result = run_conops(scenario, cycles=args.cycles, table=table, progress=True)
+    out = Path(args.out)
+    write_table(result.series, out)
+    write_table(result.switches, out.with_name(f"{out.stem}.switches.csv"))
+    write_table(result.phases, out.with_name(f"{out.stem}.phases.csv"))
+    result.table.write(out.with_name(f"{out.stem}.conops.csv"))
+    if args.summary:
+        write_text_atomic(args.summary, json.dumps(result.summary, indent=2) + "\n")
+    print(format_conops(result))
+    print(f"wrote {out} (+ .switches.csv, .phases.csv, .conops.csv)"
+          + (f" and {args.summary}" if args.summary else ""))  # fmt: skip
     return 0
 
 

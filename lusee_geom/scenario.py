@@ -14,6 +14,7 @@ the defaults. Relative paths in a scenario file are relative to that file.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import tomllib
 from collections.abc import Callable, Mapping
@@ -23,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from lusee_geom import constants
+from lusee_geom import constants, instrument
 from lusee_geom.errors import InputError
 
 __all__ = [
@@ -54,6 +55,28 @@ def _fraction_or_table(x: Any) -> str | None:
         isinstance(v, int | float) and not isinstance(v, bool) and 0.0 <= v <= 1.0 for v in values
     )
     return None if ok else "a fraction in [0, 1], or a table of panel = fraction"
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _power_table(x: Any) -> str | None:
+    ok = all(isinstance(k, str) and _number(v) and v >= 0.0 for k, v in x.items())
+    return None if ok else "a table of component = power in W (>= 0)"
+
+
+def _fraction_table(x: Any) -> str | None:
+    ok = all(isinstance(k, str) and _number(v) and 0.0 <= v <= 1.0 for k, v in x.items())
+    return None if ok else "a table of component = fraction in [0, 1]"
+
+
+def _number_list(x: Any) -> str | None:
+    return None if x and all(_number(v) for v in x) else "a non-empty list of numbers"
+
+
+def _hours_list(x: Any) -> str | None:
+    return None if all(_number(v) and v >= 0.0 for v in x) else "a list of hours >= 0"
 
 
 def _iso_time(x: Any) -> str | None:
@@ -428,6 +451,368 @@ SCHEMA: tuple[Key, ...] = (
         'Keyword parameters of the generator, e.g. {top = "stripes", side_fraction = '
         "0.5, side_tilt_deg = 0.0}.",
     ),
+    Key(
+        "battery.capacity_Wh",
+        (int, float),
+        7160.0,
+        "Wh",
+        "Nameplate battery energy (8 Li-ion cells in series, about 241 Ah x 29.7 V).",
+        _range(1e-3, 1e7),
+    ),
+    Key(
+        "battery.charge_efficiency",
+        (int, float),
+        0.95,
+        "",
+        "Fraction of bus energy stored on charge.",
+        _range(1e-6, 1.0),
+    ),
+    Key(
+        "battery.discharge_efficiency",
+        (int, float),
+        0.95,
+        "",
+        "Fraction of drawn energy delivered to the bus on discharge.",
+        _range(1e-6, 1.0),
+    ),
+    Key(
+        "battery.soc_min",
+        (int, float),
+        0.0,
+        "",
+        "Hard floor of the state of charge: load beyond it is unserved.",
+        _range(0.0, 1.0),
+    ),
+    Key(
+        "battery.soc_max",
+        (int, float),
+        1.0,
+        "",
+        "Ceiling of the state of charge: surplus PV is spilled.",
+        _range(0.0, 1.0),
+    ),
+    Key(
+        "battery.self_discharge_per_day",
+        (int, float),
+        0.01 / 28.0,
+        "1/day",
+        "Fraction of the stored energy lost per day (about 1% per 28 days).",
+        _range(0.0, 0.999),
+    ),
+    Key(
+        "battery.temperature_min_C",
+        (int, float),
+        -5.0,
+        "C",
+        "Battery operating range, low end (the battery sits in the enclosure).",
+        _finite,
+    ),
+    Key(
+        "battery.temperature_max_C",
+        (int, float),
+        30.0,
+        "C",
+        "Battery operating range, high end (informational: the enclosure runs warmer by "
+        "day; the safe-mode limit is conops.temperature_max_C).",
+        _finite,
+    ),
+    Key(
+        "loads.component_power_W",
+        dict,
+        {**instrument.COMPONENT_POWER_W, "heater": instrument.BATTERY_HEATER_W},
+        "W",
+        "Nominal power of each component, merged over the defaults (add a component by "
+        "naming it here and in the modes that use it).",
+        _power_table,
+    ),
+    Key(
+        "loads.margin",
+        (int, float),
+        0.10,
+        "",
+        "Uncertainty margin on the total load (bus load = (1 + margin) x sum).",
+        _range(0.0, 10.0),
+    ),
+    *(
+        Key(
+            f"modes.{name}",
+            dict,
+            dict(parts),
+            "",
+            f"{name} mode: component = fraction of its nominal power drawn (1 on, 0 off).",
+            _fraction_table,
+        )
+        for name, parts in instrument.MODE_COMPONENTS.items()
+    ),
+    Key(
+        "conops.cycles",
+        int,
+        1,
+        "",
+        "Lunar cycles (sunrise to next sunrise) to simulate, from the first sunrise at or "
+        "after time.start.",
+        _range(1, 1000),
+    ),
+    Key(
+        "conops.table",
+        str,
+        "",
+        "",
+        "ConOps table CSV (columns cycles,from,start_h,end_h,mode); empty to use the "
+        "planner's table.",
+    ),
+    Key(
+        "conops.initial_soc",
+        (int, float),
+        0.5,
+        "",
+        "State of charge at the first sunrise (a modelling choice: landing with a part "
+        "charged battery).",
+        _range(0.0, 1.0),
+    ),
+    Key(
+        "conops.soc_floor",
+        (int, float),
+        0.30,
+        "",
+        "ConOps SOC floor (about 28 V): below it the instrument enters a safe mode.",
+        _range(0.0, 1.0),
+    ),
+    Key(
+        "conops.dawn_margin",
+        (int, float),
+        0.05,
+        "",
+        "Planner: the night duty cycle keeps the SOC at dawn at least this far above the floor.",
+        _range(0.0, 1.0),
+    ),
+    Key(
+        "conops.tx_min_soc",
+        (int, float),
+        0.50,
+        "",
+        "TX waits at dawn until the SOC first reaches this value.",
+        _range(0.0, 1.0),
+    ),
+    Key(
+        "conops.safe_recover_soc",
+        (int, float),
+        0.40,
+        "",
+        "A low-SOC safe mode ends by day once the SOC is back above this value.",
+        _range(0.0, 1.0),
+    ),
+    Key(
+        "conops.temperature_min_C",
+        (int, float),
+        -5.0,
+        "C",
+        "Enclosure (and battery) temperature below which the instrument enters a safe mode.",
+        _finite,
+    ),
+    Key(
+        "conops.temperature_max_C",
+        (int, float),
+        55.0,
+        "C",
+        "Enclosure temperature above which the instrument enters a safe mode "
+        "(a modelling choice for the electronics).",
+        _finite,
+    ),
+    Key(
+        "conops.temperature_hysteresis_C",
+        (int, float),
+        2.0,
+        "C",
+        "A temperature safe mode ends once back inside the range by this much.",
+        _range(0.0, 100.0),
+    ),
+    Key(
+        "conops.storage_full_fraction",
+        (int, float),
+        0.98,
+        "",
+        "SSD fill fraction at which the spectrometer is stopped (a safe mode).",
+        _range(0.0, 1.0),
+    ),
+    Key(
+        "conops.storage_resume_fraction",
+        (int, float),
+        0.90,
+        "",
+        "SSD fill fraction below which a storage-full safe mode ends.",
+        _range(0.0, 1.0),
+    ),
+    Key(
+        "conops.night_period_h",
+        (int, float),
+        24.0,
+        "h",
+        "Planner: the night duty cycle repeats with this period (science first, then "
+        "powersave), so observations spread uniformly through the night.",
+        _range(0.25, 1000.0),
+    ),
+    Key(
+        "conops.first_night_duty_factor",
+        (int, float),
+        0.5,
+        "",
+        "Planner: the first night's duty cycle is this fraction of the planned one.",
+        _range(0.0, 1.0),
+    ),
+    Key(
+        "conops.checkin_h",
+        list,
+        [6.0, 24.0],
+        "h",
+        "Planner: first-night check-in contacts, hours after sunset (the first relay pass "
+        "at or after each); the mid-night check-in is added by conops.checkin_midnight.",
+        _hours_list,
+    ),
+    Key(
+        "conops.checkin_midnight",
+        bool,
+        True,
+        "",
+        "Planner: add a check-in contact half way through the first night.",
+    ),
+    Key(
+        "conops.checkin_duration_h",
+        (int, float),
+        1.0,
+        "h",
+        "Planner: length of each check-in contact window.",
+        _range(0.0, 100.0),
+    ),
+    Key(
+        "conops.day_science_h",
+        (int, float),
+        2.0,
+        "h",
+        "Planner: daytime science (MPPT off, charging paused) per period.",
+        _range(0.0, 1000.0),
+    ),
+    Key(
+        "conops.day_science_period_h",
+        (int, float),
+        12.0,
+        "h",
+        "Planner: period of the daytime science windows (Maintenance first, then Science).",
+        _range(0.25, 1000.0),
+    ),
+    Key(
+        "relay.mask_deg",
+        (int, float),
+        10.0,
+        "deg",
+        "Elevation mask for Lunar Pathfinder passes.",
+        _range(-90.0, 90.0),
+    ),
+    Key(
+        "relay.pass_file",
+        str,
+        "",
+        "",
+        "Relay pass schedule CSV (columns start_utc,end_utc) used instead of the orbit.",
+    ),
+    Key(
+        "relay.rotation",
+        str,
+        "spice",
+        "",
+        "Moon orientation under the relay orbit: spice (the sun's model) or sidereal "
+        "(the team's z-rotation).",
+        None,
+        ("spice", "sidereal"),
+    ),
+    Key(
+        "relay.scan_step",
+        str,
+        "5min",
+        "",
+        "Sampling step of the pass search (pass edges are refined to 1 s).",
+        _step,
+    ),
+    Key(
+        "thermal.time_constant_s",
+        (int, float),
+        5000.0,
+        "s",
+        "Enclosure thermal time constant.",
+        _range(1.0, 1e9),
+    ),
+    Key(
+        "thermal.day_power_W",
+        list,
+        [0.0, 10.0, 20.0, 40.0],
+        "W",
+        "Day equilibria (radiator switch closed): internal power points.",
+        _number_list,
+    ),
+    Key(
+        "thermal.day_temperature_C",
+        list,
+        [10.0, 20.0, 30.0, 50.0],
+        "C",
+        "Day equilibria: enclosure temperature at each power point.",
+        _number_list,
+    ),
+    Key(
+        "thermal.night_power_W",
+        list,
+        [0.0, 10.0, 20.0, 30.0],
+        "W",
+        "Night equilibria (radiator switch open): internal power points.",
+        _number_list,
+    ),
+    Key(
+        "thermal.night_temperature_C",
+        list,
+        [-10.0, 5.0, 10.0, 15.0],
+        "C",
+        "Night equilibria: enclosure temperature at each power point.",
+        _number_list,
+    ),
+    Key(
+        "data.spectrometer_kB_s",
+        (int, float),
+        5.0,
+        "kB/s",
+        "Data rate while the spectrometer runs.",
+        _range(0.0, 1e6),
+    ),
+    Key(
+        "data.housekeeping_kB_s",
+        (int, float),
+        0.1,
+        "kB/s",
+        "Housekeeping data rate (always).",
+        _range(0.0, 1e6),
+    ),
+    Key(
+        "data.downlink_kB_s",
+        (int, float),
+        20.0,
+        "kB/s",
+        "Downlink rate while transmitting in a relay pass.",
+        _range(0.0, 1e6),
+    ),
+    Key(
+        "data.capacity_GB",
+        (int, float),
+        32.0,
+        "GB",
+        "SSD capacity (1 GB = 1e9 bytes).",
+        _range(1e-6, 1e6),
+    ),
+    Key(
+        "data.initial_GB",
+        (int, float),
+        0.0,
+        "GB",
+        "Data on the SSD at the first sunrise.",
+        _range(0.0, 1e6),
+    ),
 )
 
 _BY_PATH: dict[str, Key] = {k.path: k for k in SCHEMA}
@@ -437,7 +822,8 @@ for _k in SCHEMA:
 
 
 def _validate_value(key: Key, value: Any, source: str | None) -> Any:
-    if isinstance(value, bool) or not isinstance(value, key.type):
+    wrong_bool = isinstance(value, bool) != (key.type is bool)
+    if wrong_bool or not isinstance(value, key.type):
         expected = key.type.__name__ if isinstance(key.type, type) else "a number"
         if key.type == (int, float):
             expected = "a number"
@@ -448,8 +834,11 @@ def _validate_value(key: Key, value: Any, source: str | None) -> Any:
             source=source,
             field=key.path,
         )
-    if key.type == (int, float) or (isinstance(value, int | float) and float in key.type):
+    floats = key.type if isinstance(key.type, tuple) else (key.type,)
+    if key.type == (int, float) or (isinstance(value, int | float) and float in floats):
         value = float(value)
+    if key.type is list:
+        value = [float(v) if _number(v) else v for v in value]
     if key.choices is not None and value not in key.choices:
         raise InputError(
             f"expected one of {', '.join(key.choices)}, got {value!r}",
@@ -578,6 +967,51 @@ def _check_cross_fields(values: Mapping[str, Any], source: str | None) -> None:
             field="time.stop",
         )
 
+    def need(ok: bool, field: str, message: str) -> None:
+        if not ok:
+            raise InputError(message, source=source, field=field)
+
+    lo, hi = values["battery.soc_min"], values["battery.soc_max"]
+    need(lo < hi, "battery.soc_min", f"expected soc_min below battery.soc_max ({hi}), got {lo}")
+    for key in ("conops.soc_floor", "conops.initial_soc", "conops.tx_min_soc"):
+        v = values[key]
+        need(
+            lo <= v <= hi,
+            key,
+            f"expected a value between battery.soc_min ({lo}) and battery.soc_max ({hi}), got {v}",
+        )
+    need(
+        values["conops.safe_recover_soc"] > values["conops.soc_floor"],
+        "conops.safe_recover_soc",
+        f"expected a value above conops.soc_floor ({values['conops.soc_floor']}), got "
+        f"{values['conops.safe_recover_soc']}",
+    )
+    need(
+        values["conops.storage_resume_fraction"] < values["conops.storage_full_fraction"],
+        "conops.storage_resume_fraction",
+        "expected a value below conops.storage_full_fraction "
+        f"({values['conops.storage_full_fraction']}), got "
+        f"{values['conops.storage_resume_fraction']}",
+    )
+    need(
+        values["conops.temperature_min_C"] < values["conops.temperature_max_C"],
+        "conops.temperature_min_C",
+        "expected a value below conops.temperature_max_C",
+    )
+    for phase in ("day", "night"):
+        p, t = values[f"thermal.{phase}_power_W"], values[f"thermal.{phase}_temperature_C"]
+        need(
+            len(p) == len(t) and len(p) >= 2,
+            f"thermal.{phase}_temperature_C",
+            f"expected as many temperatures as thermal.{phase}_power_W points (>= 2), "
+            f"got {len(t)} and {len(p)}",
+        )
+        need(
+            all(b > a for a, b in itertools.pairwise(p)),
+            f"thermal.{phase}_power_W",
+            f"expected increasing powers, got {p}",
+        )
+
 
 def default_scenario() -> Scenario:
     """The built-in default scenario (every key at its default)."""
@@ -637,8 +1071,19 @@ def load_scenario(path: str | Path | None) -> Scenario:
 
 
 def _toml_value(value: Any) -> str:
+    """One TOML value on one line (lists and tables inline)."""
+    import re
+
     import tomli_w
 
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        items = (
+            f"{k if re.fullmatch(r'[A-Za-z0-9_-]+', k) else _toml_value(k)} = {_toml_value(v)}"
+            for k, v in value.items()
+        )
+        return "{" + ", ".join(items) + "}"
     return tomli_w.dumps({"x": value}).split("=", 1)[1].strip()
 
 
@@ -660,7 +1105,7 @@ def schema_markdown() -> str:
             k.type, getattr(k.type, "__name__", "?")
         )
         doc = k.doc + (f" One of: {', '.join(k.choices)}." if k.choices else "")
-        default = _toml_value(k.default) if not isinstance(k.default, dict) else "{}"
+        default = _toml_value(k.default)
         lines.append(f"| `{k.path}` | {tname} | {k.unit} | `{default}` | {doc} |")
     return "\n".join(lines) + "\n"
 
@@ -678,8 +1123,5 @@ def scenario_template() -> str:
         for k in keys:
             unit = f" [{k.unit}]" if k.unit else ""
             out.append(f"# {k.doc}{unit}")
-            if isinstance(k.default, dict):
-                out.append(f"{k.name} = {{}}")
-            else:
-                out.append(f"{k.name} = {_toml_value(k.default)}")
+            out.append(f"{k.name} = {_toml_value(k.default)}")
     return "\n".join(out) + "\n"

@@ -33,12 +33,15 @@ __all__ = [
     "RESISTANCE_TABLE",
     "BatteryParameters",
     "BatteryResult",
+    "battery_step",
     "bus_voltage_V",
     "constant_load_analysis",
     "discharge_current_A",
     "integrate_soc",
     "internal_resistance_ohm",
+    "loaded_bus_voltage_V",
     "ocv_V",
+    "self_discharge_fraction",
     "soc_at_voltage",
 ]
 
@@ -243,6 +246,22 @@ class BatteryParameters:
     self_discharge_per_day: float = 0.01 / 28.0
     operating_range_C: tuple[float, float] = field(default=(-5.0, 30.0))
 
+    @classmethod
+    def from_scenario(cls, scenario) -> BatteryParameters:
+        """The battery of a scenario's ``[battery]`` table."""
+        return cls(
+            capacity_Wh=scenario["battery.capacity_Wh"],
+            charge_efficiency=scenario["battery.charge_efficiency"],
+            discharge_efficiency=scenario["battery.discharge_efficiency"],
+            soc_min=scenario["battery.soc_min"],
+            soc_max=scenario["battery.soc_max"],
+            self_discharge_per_day=scenario["battery.self_discharge_per_day"],
+            operating_range_C=(
+                scenario["battery.temperature_min_C"],
+                scenario["battery.temperature_max_C"],
+            ),
+        )
+
     def __post_init__(self) -> None:
         def num(name: str) -> float:
             x = getattr(self, name)
@@ -343,6 +362,81 @@ class BatteryResult:
         return out
 
 
+def battery_step(
+    e_Wh: float,
+    net_Wh: float,
+    e_min_Wh: float,
+    e_max_Wh: float,
+    eta_c: float,
+    eta_d: float,
+    sd_frac: float,
+) -> tuple[float, float, float, float, float, float, float, float]:
+    """One energy-counting step of the battery (scalar; the rule of :func:`integrate_soc`).
+
+    Parameters
+    ----------
+    e_Wh : float [Wh]
+        Stored energy at the start of the step.
+    net_Wh : float [Wh]
+        Net bus energy over the step (surplus > 0, deficit < 0).
+    e_min_Wh, e_max_Wh : float [Wh]
+        Floor and ceiling of the stored energy.
+    eta_c, eta_d : float [-]
+        Charge and discharge efficiencies.
+    sd_frac : float [-]
+        Fraction of the stored energy self-discharged over the step.
+
+    Returns
+    -------
+    tuple of float [Wh]
+        ``(e_end, self_discharge, energy_in, energy_out, losses, spilled,
+        unserved, moved)``; ``moved`` is the store's change from the flow
+        (stored > 0, drawn < 0).
+    """
+    sd = min(e_Wh * sd_frac, max(e_Wh - e_min_Wh, 0.0))
+    e = e_Wh - sd
+    if net_Wh > 0.0:
+        put = min(eta_c * net_Wh, max(e_max_Wh - e, 0.0))
+        taken = put / eta_c
+        return e + put, sd, taken, 0.0, taken - put, max(net_Wh - taken, 0.0), 0.0, put
+    if net_Wh < 0.0:
+        demand = -net_Wh
+        draw = min(demand / eta_d, max(e - e_min_Wh, 0.0))
+        delivered = draw * eta_d
+        unserved = max(demand - delivered, 0.0)
+        return e - draw, sd, 0.0, delivered, draw - delivered, 0.0, unserved, -draw
+    return e, sd, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+
+
+def self_discharge_fraction(params: BatteryParameters, step_h: float) -> float:
+    """Fraction of the stored energy lost to self-discharge over one step [-]."""
+    return 1.0 - (1.0 - float(params.self_discharge_per_day)) ** (step_h / 24.0)
+
+
+def loaded_bus_voltage_V(
+    soc_start: ArrayLike, moved_Wh: ArrayLike, step_h: float
+) -> NDArray[np.float64]:
+    """Loaded bus voltage per step from the start SOC and the energy moved.
+
+    Parameters
+    ----------
+    soc_start : (n_t,) float [-]
+        SOC at the start of each step.
+    moved_Wh : (n_t,) float [Wh]
+        Energy into (> 0) or out of (< 0) the store over each step.
+    step_h : float [h]
+
+    Returns
+    -------
+    (n_t,) float [V]
+    """
+    soc = np.clip(np.asarray(soc_start, dtype=float), 0.0, 1.0)
+    if soc.size == 0:
+        return np.zeros(0)
+    current = discharge_current_A(soc, -np.asarray(moved_Wh, dtype=float) / step_h)
+    return np.asarray(bus_voltage_V(soc, current), dtype=float)
+
+
 def integrate_soc(
     net_power_W: ArrayLike,
     step_h: float,
@@ -399,7 +493,7 @@ def integrate_soc(
     cap = float(p.capacity_Wh)
     e_min, e_max = p.soc_min * cap, p.soc_max * cap
     eta_c, eta_d = float(p.charge_efficiency), float(p.discharge_efficiency)
-    sd_frac = 1.0 - (1.0 - float(p.self_discharge_per_day)) ** (dt / 24.0)
+    sd_frac = self_discharge_fraction(p, dt)
     n = power.size
     pdt = (power * dt).tolist()
 
@@ -415,37 +509,13 @@ def integrate_soc(
     e = s0 * cap
     stored[0] = e
     for k, x in enumerate(pdt):
-        sd = min(e * sd_frac, max(e - e_min, 0.0))
-        e -= sd
-        sdis[k] = sd
-        if x > 0.0:
-            put = min(eta_c * x, max(e_max - e, 0.0))
-            taken = put / eta_c
-            e_in[k] = taken
-            loss[k] = taken - put
-            spill[k] = x - taken
-            moved[k] = put
-            e += put
-        elif x < 0.0:
-            demand = -x
-            draw = min(demand / eta_d, max(e - e_min, 0.0))
-            delivered = draw * eta_d
-            e_out[k] = delivered
-            loss[k] = draw - delivered
-            unserved[k] = demand - delivered
-            moved[k] = -draw
-            e -= draw
+        e, sdis[k], e_in[k], e_out[k], loss[k], spill[k], unserved[k], moved[k] = battery_step(
+            e, x, e_min, e_max, eta_c, eta_d, sd_frac
+        )
         stored[k + 1] = e
 
     soc = stored / cap
-    if n:
-        current = discharge_current_A(np.clip(soc[:-1], 0.0, 1.0), -moved / dt)
-        vbus = np.asarray(bus_voltage_V(np.clip(soc[:-1], 0.0, 1.0), current), dtype=float)
-    else:
-        vbus = np.zeros(0)
-    # clean tiny negatives from float round-off in the bookkeeping
-    spill = np.maximum(spill, 0.0)
-    unserved = np.maximum(unserved, 0.0)
+    vbus = loaded_bus_voltage_V(soc[:-1], moved, dt)
     return BatteryResult(
         step_h=dt,
         soc=soc,

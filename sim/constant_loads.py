@@ -70,7 +70,7 @@ def run_constant_loads(
     """
     from lusee_geom import pipeline
     from lusee_geom.sun import lunar_days, lunar_nights
-    from sim.battery import constant_load_analysis, integrate_soc
+    from sim.battery import BatteryParameters, constant_load_analysis, integrate_soc
     from sim.loads import constant_loads
     from sim.power import PVConfig, run_power
 
@@ -91,11 +91,12 @@ def run_constant_loads(
     if table is None:
         table, _ = pipeline.shading_table(scenario, progress=False)
     power = run_power(table, scenario.layout(), PVConfig.from_scenario(scenario), site=site)
-    loads = constant_loads()
+    loads = constant_loads(scenario["loads.margin"], scenario["loads.component_power_W"])
+    params = BatteryParameters.from_scenario(scenario)
     day = table.disk_fraction > 0
     load = np.where(day, loads["day_load_W"], loads["night_load_W"])
     pv = power.total_power_W
-    battery = integrate_soc(pv - load, power.step_h)
+    battery = integrate_soc(pv - load, power.step_h, params)
     # PV over the first complete lunar day of the window, for the recharge time
     days = lunar_days(start, stop, site)
     pv_day = None
@@ -104,7 +105,12 @@ def run_constant_loads(
         sunset = np.datetime64(days["sunset_utc"].iloc[0], "ns")
         pv_day = pv[(table.index >= rise) & (table.index <= sunset)]
     analysis = constant_load_analysis(
-        night_hours, min_soc=min_soc, loads=loads, pv_power_W=pv_day, step_h=power.step_h
+        night_hours,
+        min_soc=min_soc,
+        params=params,
+        loads=loads,
+        pv_power_W=pv_day,
+        step_h=power.step_h,
     )
     curve = analysis.pop("runtime_curve")(np.round(np.arange(0.0, 0.951, 0.05), 2))
     summary = {

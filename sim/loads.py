@@ -10,9 +10,10 @@ ConOps model with TX only during relay passes is a separate, later model).
 from __future__ import annotations
 
 import math
-from types import MappingProxyType
+from collections.abc import Mapping
 
 from lusee_geom.errors import InputError
+from lusee_geom.instrument import COMPONENT_POWER_W
 
 __all__ = [
     "COMPONENT_POWER_W",
@@ -21,20 +22,6 @@ __all__ = [
     "NIGHT_COMPONENTS",
     "constant_loads",
 ]
-
-#: Component powers [W] (paper list, in its order).
-COMPONENT_POWER_W: MappingProxyType[str, float] = MappingProxyType(
-    {
-        "PPT": 1.8,  # peak power tracker
-        "PDU": 0.1,  # power distribution unit
-        "PFPS": 6.0,  # picket fence power supply
-        "DCB": 2.0,  # digital control board
-        "spectrometer": 9.25,  # spectrometer module (SPT)
-        "preamps": 0.86,  # preamplifier modules
-        "RF_RX": 5.3,  # radio receiver
-        "RF_TX": 13.7,  # radio transmitter
-    }
-)
 
 #: Components on during the lunar night (the core instrument).
 NIGHT_COMPONENTS: tuple[str, ...] = ("PDU", "PFPS", "DCB", "spectrometer", "preamps")
@@ -47,13 +34,17 @@ DAY_COMPONENTS: tuple[str, ...] = (*NIGHT_COMPONENTS, "PPT", "RF_RX", "RF_TX")
 LOAD_MARGIN = 0.10
 
 
-def constant_loads(margin: float = LOAD_MARGIN) -> dict[str, float]:
+def constant_loads(
+    margin: float = LOAD_MARGIN, powers: Mapping[str, float] | None = None
+) -> dict[str, float]:
     """Night and day constant loads at the bus, margin included.
 
     Parameters
     ----------
     margin : float, optional
         Fractional uncertainty margin on the total load [-], default 0.10.
+    powers : mapping, optional
+        Component powers [W] replacing the paper's (missing ones keep it).
 
     Returns
     -------
@@ -75,8 +66,9 @@ def constant_loads(margin: float = LOAD_MARGIN) -> dict[str, float]:
     margin = float(margin)
     if not math.isfinite(margin) or margin < 0.0:
         raise InputError(f"must be a finite number >= 0, got {margin!r}", field="margin")
-    night_raw_W = math.fsum(COMPONENT_POWER_W[c] for c in NIGHT_COMPONENTS)
-    day_raw_W = math.fsum(COMPONENT_POWER_W[c] for c in DAY_COMPONENTS)
+    power = {**COMPONENT_POWER_W, **(powers or {})}
+    night_raw_W = math.fsum(power[c] for c in NIGHT_COMPONENTS)
+    day_raw_W = math.fsum(power[c] for c in DAY_COMPONENTS)
     return {
         "night_load_W": (1.0 + margin) * night_raw_W,
         "day_load_W": (1.0 + margin) * day_raw_W,

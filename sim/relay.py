@@ -75,6 +75,7 @@ __all__ = [
     "SIDEREAL_MONTH_D",
     "RelayOrbit",
     "in_pass",
+    "pass_fraction",
     "read_pass_file",
     "relay_elevation_deg",
     "relay_passes",
@@ -642,3 +643,43 @@ def in_pass(times: ArrayLike, passes: pd.DataFrame) -> NDArray[np.bool_]:
     result = np.zeros(t.shape, dtype=bool)
     result[ok] = t[ok] < ends[k[ok]]
     return result
+
+
+def pass_fraction(step_start: ArrayLike, step: Any, passes: pd.DataFrame) -> NDArray[np.float64]:
+    """Fraction of each step ``[t, t + step)`` spent inside a relay pass.
+
+    Exact at nanosecond resolution: the covered time is a difference of the
+    cumulative pass time, so a pass file's edges are honoured to the
+    nanosecond whatever the step.
+
+    Parameters
+    ----------
+    step_start : (n_t,) datetime64 or ISO strings
+        UTC start of each step.
+    step : str or timedelta
+        Step length (see :func:`lusee_geom.sun.parse_step`).
+    passes : pandas.DataFrame
+        Columns ``start_utc``, ``end_utc``, sorted and not overlapping.
+
+    Returns
+    -------
+    (n_t,) float [-]
+        In [0, 1].
+    """
+    from lusee_geom.sun import parse_step
+
+    t = _as_utc_vector(step_start).astype("datetime64[ns]").astype(np.int64)
+    dt = int(parse_step(step))
+    starts, ends = _pass_arrays(passes)
+    if starts.size == 0:
+        return np.zeros(t.shape)
+    s = starts.astype("datetime64[ns]").astype(np.int64)
+    d = ends.astype("datetime64[ns]").astype(np.int64) - s
+    before = np.concatenate([[0], np.cumsum(d)])  # pass time before pass k
+
+    def covered(x: NDArray[np.int64]) -> NDArray[np.int64]:
+        k = np.searchsorted(s, x, side="right") - 1
+        inside = np.where(k >= 0, np.minimum(x - s[np.maximum(k, 0)], d[np.maximum(k, 0)]), 0)
+        return np.where(k >= 0, before[np.maximum(k, 0)] + inside, 0)
+
+    return (covered(t + dt) - covered(t)) / dt

@@ -29,6 +29,7 @@ __all__ = [
     "EnclosureThermal",
     "data_volume",
     "enclosure_temperature_C",
+    "storage_step",
 ]
 
 
@@ -71,6 +72,17 @@ class EnclosureThermal:
                 raise InputError("powers must be finite and increasing", field=f"{name}_power_W")
         if not (np.isfinite(self.time_constant_s) and self.time_constant_s > 0):
             raise InputError("expected a positive time constant", field="time_constant_s")
+
+    @classmethod
+    def from_scenario(cls, scenario) -> EnclosureThermal:
+        """The enclosure model of a scenario's ``[thermal]`` table."""
+        return cls(
+            day_power_W=tuple(scenario["thermal.day_power_W"]),
+            day_temperature_C=tuple(scenario["thermal.day_temperature_C"]),
+            night_power_W=tuple(scenario["thermal.night_power_W"]),
+            night_temperature_C=tuple(scenario["thermal.night_temperature_C"]),
+            time_constant_s=scenario["thermal.time_constant_s"],
+        )
 
     def equilibrium_C(self, power_W: ArrayLike, day: ArrayLike) -> NDArray[np.float64]:
         """Equilibrium temperature [C] for internal power [W], day (True) or night."""
@@ -179,9 +191,24 @@ def data_volume(
     down = np.zeros(on.size)
     lost = np.zeros(on.size)
     for i in range(on.size):
-        s = stored[i] + produced[i]
-        lost[i] = max(0.0, s - capacity_GB)
-        s -= lost[i]
-        down[i] = min(s, send[i])
-        stored[i + 1] = s - down[i]
+        stored[i + 1], down[i], lost[i] = storage_step(
+            stored[i], produced[i], send[i], capacity_GB
+        )
     return DataVolumeResult(stored_GB=stored, downlinked_GB=down, lost_GB=lost)
+
+
+def storage_step(
+    stored_GB: float, produced_GB: float, send_GB: float, capacity_GB: float
+) -> tuple[float, float, float]:
+    """One step of the SSD: data in first (excess lost at capacity), then the downlink.
+
+    Returns
+    -------
+    tuple of float [GB]
+        ``(stored_end, downlinked, lost)``.
+    """
+    s = stored_GB + produced_GB
+    lost = max(0.0, s - capacity_GB)
+    s -= lost
+    down = min(s, send_GB)
+    return s - down, down, lost

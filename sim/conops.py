@@ -1,0 +1,1355 @@
+"""Concept of operations: modes, the ConOps table, its planner, safe modes, multi-cycle runs.
+
+The instrument's flight computer (DCB) switches between modes by a table
+keyed only on the time in the lunar cycle (hours from sunrise by day, hours
+from sunset by night), and overrides it by rule:
+
+* **relay passes**: by day, Maintenance becomes Transmission while the relay
+  is in view, once the SOC has reached ``conops.tx_min_soc`` since sunrise
+  (TX waits at dawn); RF_TX draws its power only for the part of a step
+  inside a pass;
+* **charging**: the PV array feeds the bus only in modes with the peak power
+  tracker (PPT) on; Science by day (daytime observations) pauses charging,
+  since the MPPT is not clocked to the PFPS;
+* **safe modes**: SOC below ``conops.soc_floor``, enclosure temperature out
+  of ``[temperature_min_C, temperature_max_C]`` or the SSD at
+  ``storage_full_fraction`` put the instrument in SafeSurvival (night) or
+  SafeContact (day); each condition clears by its own rule (SOC back above
+  ``safe_recover_soc`` by day; temperature back inside the range by the
+  hysteresis; the SSD below ``storage_resume_fraction``). Every switch is
+  logged with its reason.
+
+Each step (length ``dt``) is decided from the state at its start, then the
+battery (:func:`sim.battery.battery_step`), the enclosure temperature (exact
+exponential relaxation, :mod:`sim.thermal`) and the SSD
+(:func:`sim.thermal.storage_step`) advance. Energy is conserved exactly at
+the bus and in the store; the run is deterministic for the same input.
+
+The bus load is ``(1 + loads.margin)`` times the sum of the component powers
+(the paper's 10 % margin, kept in the energy budget); the enclosure is heated
+by the component powers without the margin (the margin is a budget reserve,
+not dissipation), all of it dissipated inside (RF radiated power is not
+subtracted: a conservative choice for the hot case).
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from lusee_geom.errors import InputError
+from lusee_geom.instrument import MODE_NAMES
+
+__all__ = [
+    "TABLE_COLUMNS",
+    "ConOpsLimits",
+    "ConOpsResult",
+    "ConOpsTable",
+    "DataRates",
+    "LunarCycles",
+    "ModeSet",
+    "format_conops",
+    "lunar_cycles",
+    "plan_conops",
+    "read_conops_table",
+    "run_conops",
+    "simulate_conops",
+]
+
+#: Columns of a ConOps table file.
+TABLE_COLUMNS: tuple[str, ...] = ("cycles", "from", "start_h", "end_h", "mode")
+
+_CYCLE_SELECTORS = ("all", "first")
+_REFERENCES = ("sunrise", "sunset")
+_DAY_REF = "sunrise"
+
+
+# ---------------------------------------------------------------------------
+# Modes
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ModeSet:
+    """Component powers and the modes as fractions of them.
+
+    Attributes
+    ----------
+    components : tuple of str
+    nominal_W : (n_comp,) float [W]
+    fractions : (n_modes, n_comp) float [-]
+        Row ``i`` is mode :data:`lusee_geom.instrument.MODE_NAMES` ``[i]``.
+    margin : float [-]
+        Load margin: bus load = ``(1 + margin)`` x component sum.
+    """
+
+    components: tuple[str, ...]
+    nominal_W: NDArray[np.float64]
+    fractions: NDArray[np.float64]
+    margin: float = 0.10
+
+    @classmethod
+    def from_scenario(cls, scenario) -> ModeSet:
+        """The modes of a scenario's ``[loads]`` and ``[modes]`` tables.
+
+        Raises
+        ------
+        InputError
+            A mode naming a component that ``loads.component_power_W`` lacks
+            (names the scenario file and the ``modes.NAME`` key).
+        """
+        from lusee_geom.instrument import BATTERY_HEATER_W, COMPONENT_POWER_W
+
+        powers = {**COMPONENT_POWER_W, "heater": BATTERY_HEATER_W}
+        powers.update(scenario["loads.component_power_W"])
+        components = tuple(powers)
+        fractions = np.zeros((len(MODE_NAMES), len(components)))
+        for i, name in enumerate(MODE_NAMES):
+            for comp, frac in scenario[f"modes.{name}"].items():
+                if comp not in powers:
+                    raise InputError(
+                        f"unknown component {comp!r}; known: {', '.join(components)} "
+                        "(add it to loads.component_power_W)",
+                        source=scenario.source_label,
+                        field=f"modes.{name}",
+                    )
+                fractions[i, components.index(comp)] = float(frac)
+        return cls(
+            components=components,
+            nominal_W=np.array([powers[c] for c in components], dtype=float),
+            fractions=fractions,
+            margin=float(scenario["loads.margin"]),
+        )
+
+    def index(self, mode: str) -> int:
+        """Integer code of a mode."""
+        return MODE_NAMES.index(mode)
+
+    def _column(self, comp: str) -> NDArray[np.float64]:
+        if comp not in self.components:
+            return np.zeros(len(MODE_NAMES))
+        return self.fractions[:, self.components.index(comp)]
+
+    @property
+    def charging(self) -> NDArray[np.bool_]:
+        """(n_modes,) bool: the PPT is on, so PV reaches the bus."""
+        return self._column("PPT") > 0.0
+
+    @property
+    def spectrometer_on(self) -> NDArray[np.bool_]:
+        """(n_modes,) bool: the spectrometer runs (science data)."""
+        return self._column("spectrometer") > 0.0
+
+    @property
+    def tx_W(self) -> NDArray[np.float64]:
+        """(n_modes,) float [W]: RF_TX power while keyed in a pass."""
+        if "RF_TX" not in self.components:
+            return np.zeros(len(MODE_NAMES))
+        return self._column("RF_TX") * self.nominal_W[self.components.index("RF_TX")]
+
+    @property
+    def base_W(self) -> NDArray[np.float64]:
+        """(n_modes,) float [W]: component sum without RF_TX (no margin)."""
+        return self.fractions @ self.nominal_W - self.tx_W
+
+    def bus_load_W(self, mode: str, tx_fraction: float = 0.0) -> float:
+        """Bus load of a mode [W], margin included, TX keyed for ``tx_fraction``."""
+        i = self.index(mode)
+        return (1.0 + self.margin) * float(self.base_W[i] + self.tx_W[i] * tx_fraction)
+
+    def component_power_W(
+        self, mode_code: NDArray[np.int_], tx_fraction: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """(n_t, n_comp) float [W]: each component's power per step (no margin)."""
+        p = self.fractions[mode_code] * self.nominal_W
+        if "RF_TX" in self.components:
+            p[:, self.components.index("RF_TX")] *= tx_fraction
+        return p
+
+
+# ---------------------------------------------------------------------------
+# The ConOps table
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ConOpsTable:
+    """Mode by time in the lunar cycle.
+
+    Attributes
+    ----------
+    rows : pandas.DataFrame
+        Columns :data:`TABLE_COLUMNS`; ``end_h`` is ``inf`` for ``end``
+        (until the next sunset or sunrise). Rows of a group (``cycles``,
+        ``from``) are sorted, contiguous from hour 0. ``cycles`` is ``all``
+        or ``first`` (the first lunar cycle only, replacing ``all`` for that
+        phase).
+    source : str
+        Where the table came from (a file, or ``planner``).
+    row_numbers : (n_rows,) int
+        1-based data-row numbers in the source, for messages.
+    """
+
+    rows: pd.DataFrame
+    source: str = "planner"
+    row_numbers: NDArray[np.int_] | None = None
+
+    @classmethod
+    def from_frame(cls, frame: pd.DataFrame, source: str = "planner") -> ConOpsTable:
+        """Validate a table (see :func:`read_conops_table` for the rules)."""
+        missing = [c for c in TABLE_COLUMNS if c not in frame.columns]
+        if missing:
+            header = ", ".join(map(str, frame.columns)) or "nothing"
+            raise InputError(
+                f"missing column; the header has {header}, expected {','.join(TABLE_COLUMNS)}",
+                source=source,
+                field=missing[0],
+            )
+        n = len(frame)
+        out = {c: [] for c in TABLE_COLUMNS}
+        for i in range(n):
+            row = i + 1
+            cyc = str(frame["cycles"].iloc[i]).strip()
+            ref = str(frame["from"].iloc[i]).strip()
+            mode = str(frame["mode"].iloc[i]).strip()
+            if cyc not in _CYCLE_SELECTORS:
+                raise InputError(
+                    f"row {row}: expected one of {', '.join(_CYCLE_SELECTORS)}, got {cyc!r}",
+                    source=source,
+                    field="cycles",
+                )
+            if ref not in _REFERENCES:
+                raise InputError(
+                    f"row {row}: expected one of {', '.join(_REFERENCES)}, got {ref!r}",
+                    source=source,
+                    field="from",
+                )
+            if mode not in MODE_NAMES:
+                raise InputError(
+                    f"row {row}: unknown mode {mode!r}; expected one of {', '.join(MODE_NAMES)}",
+                    source=source,
+                    field="mode",
+                )
+            start = _hours(frame["start_h"].iloc[i], row, "start_h", source, allow_end=False)
+            end = _hours(frame["end_h"].iloc[i], row, "end_h", source, allow_end=True)
+            if not end > start:
+                raise InputError(
+                    f"row {row}: ends (hour {end:g}) before it starts (hour {start:g})",
+                    source=source,
+                    field="end_h",
+                )
+            for c, v in zip(TABLE_COLUMNS, (cyc, ref, start, end, mode), strict=True):
+                out[c].append(v)
+        rows = pd.DataFrame(out)
+        numbers = np.arange(1, n + 1)
+        for cyc in _CYCLE_SELECTORS:
+            for ref in _REFERENCES:
+                sel = np.flatnonzero((rows["cycles"] == cyc).to_numpy() & (rows["from"] == ref))
+                if sel.size == 0:
+                    if cyc == "all":
+                        raise InputError(
+                            f"no rows for cycles=all from={ref}: every "
+                            f"{'day' if ref == 'sunrise' else 'night'} needs a schedule",
+                            source=source,
+                            field="from",
+                        )
+                    continue
+                _check_group(rows.iloc[sel], numbers[sel], source)
+        return cls(rows=rows, source=source, row_numbers=numbers)
+
+    def group(self, first_cycle: bool, ref: str) -> pd.DataFrame:
+        """The rows that apply to a phase (``ref`` sunrise: day, sunset: night)."""
+        r = self.rows
+        if first_cycle:
+            sel = (r["cycles"] == "first") & (r["from"] == ref)
+            if sel.any():
+                return r[sel]
+        return r[(r["cycles"] == "all") & (r["from"] == ref)]
+
+    def schedule(self, cycles: LunarCycles) -> NDArray[np.int_]:
+        """(n_t,) int: the scheduled mode code of every step of ``cycles``.
+
+        Raises
+        ------
+        InputError
+            A phase longer than the table covers (a gap at its end), naming
+            the table's last row of that group.
+        """
+        code = np.full(cycles.times.size, -1, dtype=np.int64)
+        for first in (True, False):
+            for ref in _REFERENCES:
+                rows = self.group(first, ref)
+                sel = (cycles.cycle == 1) == first
+                sel &= cycles.is_day == (ref == _DAY_REF)
+                if not sel.any():
+                    continue
+                h = cycles.hours[sel]
+                starts = rows["start_h"].to_numpy(float)
+                ends = rows["end_h"].to_numpy(float)
+                k = np.searchsorted(starts, h, side="right") - 1
+                gap = (k < 0) | (h >= ends[np.maximum(k, 0)])
+                if gap.any():
+                    last = int(self._numbers()[rows.index[-1]])
+                    raise InputError(
+                        f"row {last}: the table stops at hour {ends[-1]:g} from {ref} but a "
+                        f"{'day' if ref == _DAY_REF else 'night'} lasts "
+                        f"{float(h.max()):.2f} h; end the last row with 'end'",
+                        source=self.source,
+                        field="end_h",
+                    )
+                modes = rows["mode"].to_numpy()
+                code[sel] = [MODE_NAMES.index(m) for m in modes[k]]
+        return code
+
+    def _numbers(self) -> NDArray[np.int_]:
+        n = self.row_numbers
+        return np.arange(1, len(self.rows) + 1) if n is None else n
+
+    def to_frame(self) -> pd.DataFrame:
+        """The table as written to a file (``end_h`` ``end`` for open rows)."""
+        f = self.rows.copy()
+        f["end_h"] = [("end" if math.isinf(v) else f"{v:.6g}") for v in f["end_h"]]
+        f["start_h"] = [f"{v:.6g}" for v in f["start_h"]]
+        return f
+
+    def write(self, path: str | Path) -> Path:
+        """Write the table as CSV, atomically."""
+        from lusee_geom.fileio import checked_suffix, write_text_atomic
+
+        checked_suffix(path, (".csv",), source=str(path))
+        text = (
+            "# LuSEE-Night ConOps table: mode by hours from sunrise (day) or sunset (night).\n"
+            "# cycles: all, or first (the first lunar cycle only); end_h: a number or 'end'.\n"
+            + self.to_frame().to_csv(index=False)
+        )
+        write_text_atomic(path, text)
+        return Path(path)
+
+
+def _hours(value: Any, row: int, col: str, source: str, *, allow_end: bool) -> float:
+    text = str(value).strip()
+    if allow_end and text.lower() in ("end", "inf"):
+        return math.inf
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and x >= 0.0):
+        expected = "a number of hours >= 0" + (" or 'end'" if allow_end else "")
+        raise InputError(f"row {row}: expected {expected}, got {text!r}", source=source, field=col)
+    return x
+
+
+def _check_group(rows: pd.DataFrame, numbers: NDArray[np.int_], source: str) -> None:
+    starts = rows["start_h"].to_numpy(float)
+    ends = rows["end_h"].to_numpy(float)
+    ref = rows["from"].iloc[0]
+    cyc = rows["cycles"].iloc[0]
+    where = f"(cycles={cyc}, from={ref})"
+    if starts[0] != 0.0:
+        raise InputError(
+            f"row {numbers[0]}: gap: hours 0 to {starts[0]:g} from {ref} are not covered {where}",
+            source=source,
+            field="start_h",
+        )
+    for j in range(1, starts.size):
+        row = numbers[j]
+        if starts[j] < starts[j - 1]:
+            raise InputError(
+                f"row {row}: rows are not sorted: starts at hour {starts[j]:g}, before the "
+                f"previous row's {starts[j - 1]:g} {where}",
+                source=source,
+                field="start_h",
+            )
+        if starts[j] < ends[j - 1]:
+            raise InputError(
+                f"row {row}: overlaps the previous row (starts at hour {starts[j]:g}, the "
+                f"previous ends at {ends[j - 1]:g}) {where}",
+                source=source,
+                field="start_h",
+            )
+        if starts[j] > ends[j - 1]:
+            raise InputError(
+                f"row {row}: gap: hours {ends[j - 1]:g} to {starts[j]:g} are not covered {where}",
+                source=source,
+                field="start_h",
+            )
+
+
+def read_conops_table(path: str | Path) -> ConOpsTable:
+    """Read and validate a ConOps table CSV.
+
+    Columns ``cycles`` (``all`` or ``first``), ``from`` (``sunrise`` or
+    ``sunset``), ``start_h``, ``end_h`` (hours from that event; ``end_h`` may
+    be ``end``: until the next sunset or sunrise) and ``mode`` (one of
+    :data:`lusee_geom.instrument.MODE_NAMES`). Lines starting with ``#`` are
+    comments. Within each (cycles, from) group the rows must be sorted,
+    start at hour 0, and neither overlap nor leave gaps; ``all`` rows are
+    needed for both sunrise and sunset.
+
+    Raises
+    ------
+    InputError
+        Naming the file, the column and the 1-based data row.
+    """
+    src = str(path)
+    try:
+        frame = pd.read_csv(
+            path, comment="#", skip_blank_lines=True, dtype=str, keep_default_na=False
+        )
+    except FileNotFoundError:
+        raise InputError("cannot read the ConOps table: not found", source=src) from None
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read ConOps table CSV: {exc}", source=src) from None
+    frame.columns = [str(c).strip() for c in frame.columns]
+    return ConOpsTable.from_frame(frame, source=src)
+
+
+# ---------------------------------------------------------------------------
+# Lunar cycles
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LunarCycles:
+    """The run's time grid split into lunar cycles (sunrise to next sunrise).
+
+    Attributes
+    ----------
+    times : (n_t,) datetime64[ns]
+        Step starts (steps are ``[t, t + step)``).
+    step_h : float [h]
+    sunrise : (n_cycles + 1,) datetime64[ns]
+    sunset : (n_cycles,) datetime64[ns]
+    cycle : (n_t,) int
+        1-based cycle of each step.
+    is_day : (n_t,) bool
+        The step starts between a sunrise and the next sunset.
+    hours : (n_t,) float [h]
+        Since the phase's start event (sunrise by day, sunset by night).
+    """
+
+    times: NDArray[np.datetime64]
+    step_h: float
+    sunrise: NDArray[np.datetime64]
+    sunset: NDArray[np.datetime64]
+    cycle: NDArray[np.int_]
+    is_day: NDArray[np.bool_]
+    hours: NDArray[np.float64]
+
+    @property
+    def n_cycles(self) -> int:
+        return int(self.sunset.size)
+
+    def night_hours(self) -> NDArray[np.float64]:
+        """(n_cycles,) float [h]: length of each night."""
+        return (self.sunrise[1:] - self.sunset).astype(np.int64) / 3.6e12
+
+    def day_hours(self) -> NDArray[np.float64]:
+        """(n_cycles,) float [h]: length of each day."""
+        return (self.sunset - self.sunrise[:-1]).astype(np.int64) / 3.6e12
+
+
+def lunar_cycles(start: Any, n_cycles: int, step: str, site) -> LunarCycles:
+    """``n_cycles`` lunar cycles from the first sunrise at or after ``start``.
+
+    The grid starts at the first multiple of ``step`` (counted from midnight
+    UTC of the sunrise's day) at or after the sunrise and ends at the last
+    one before the sunrise that closes the last cycle.
+    """
+    from lusee_geom.sun import parse_step, sun_events
+
+    t0 = np.datetime64(start, "ns")
+    span = np.timedelta64(int((n_cycles + 1.2) * 29.6 * 86400), "s")
+    events = sun_events(t0, t0 + span, site)
+    rises = events.loc[events["event"] == "sunrise", "time_utc"].to_numpy("datetime64[ns]")
+    sets = events.loc[events["event"] == "sunset", "time_utc"].to_numpy("datetime64[ns]")
+    if rises.size < n_cycles + 1:
+        raise InputError(
+            f"found {rises.size} sunrises after {start}; {n_cycles} cycles need {n_cycles + 1}",
+            field="conops.cycles",
+        )
+    rises = rises[: n_cycles + 1]
+    sets = sets[(sets > rises[0]) & (sets < rises[-1])]
+    if sets.size != n_cycles:
+        raise InputError(
+            f"expected one sunset per cycle, found {sets.size} for {n_cycles}",
+            field="site.horizon_csv",
+        )
+    dt = int(parse_step(step))
+    day0 = rises[0].astype("datetime64[D]").astype("datetime64[ns]")
+    first = day0 + np.timedelta64(-(-int((rises[0] - day0).astype(np.int64)) // dt) * dt, "ns")
+    n = int((rises[-1] - first).astype(np.int64) - 1) // dt + 1
+    times = first + np.arange(n, dtype=np.int64) * np.timedelta64(dt, "ns")
+    k_rise = np.searchsorted(rises, times, side="right") - 1
+    k_set = np.searchsorted(sets, times, side="right") - 1
+    is_day = (k_set < k_rise) | (k_set < 0)
+    ref = np.where(is_day, rises[k_rise], sets[np.maximum(k_set, 0)])
+    hours = (times - ref).astype(np.int64) / 3.6e12
+    return LunarCycles(
+        times=times,
+        step_h=dt / 3.6e12,
+        sunrise=rises,
+        sunset=sets,
+        cycle=k_rise + 1,
+        is_day=is_day,
+        hours=hours,
+    )
+
+
+# ---------------------------------------------------------------------------
+# Limits and the simulator
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ConOpsLimits:
+    """Thresholds of the DCB's rules (defaults: the scenario defaults)."""
+
+    soc_floor: float = 0.30
+    safe_recover_soc: float = 0.40
+    tx_min_soc: float = 0.50
+    temperature_min_C: float = -5.0
+    temperature_max_C: float = 55.0
+    temperature_hysteresis_C: float = 2.0
+    storage_full_fraction: float = 0.98
+    storage_resume_fraction: float = 0.90
+
+    @classmethod
+    def from_scenario(cls, scenario) -> ConOpsLimits:
+        return cls(**{f.name: scenario[f"conops.{f.name}"] for f in _fields(cls)})
+
+
+@dataclass(frozen=True)
+class DataRates:
+    """SSD rates and capacity (defaults: DESIGN.md)."""
+
+    spectrometer_kB_s: float = 5.0
+    housekeeping_kB_s: float = 0.1
+    downlink_kB_s: float = 20.0
+    capacity_GB: float = 32.0
+    initial_GB: float = 0.0
+
+    @classmethod
+    def from_scenario(cls, scenario) -> DataRates:
+        return cls(**{f.name: scenario[f"data.{f.name}"] for f in _fields(cls)})
+
+
+def _fields(cls):
+    import dataclasses
+
+    return dataclasses.fields(cls)
+
+
+_REASONS = ("soc below floor", "temperature below min", "temperature above max", "storage full")
+
+
+@dataclass(frozen=True)
+class _Run:
+    """Raw per-step arrays of :func:`simulate_conops`."""
+
+    mode: NDArray[np.int_]
+    tx_fraction: NDArray[np.float64]
+    safe: NDArray[np.int_]  # bit mask of _REASONS
+    load_W: NDArray[np.float64]
+    load_raw_W: NDArray[np.float64]
+    pv_to_bus_W: NDArray[np.float64]
+    stored_Wh: NDArray[np.float64]  # (n + 1,)
+    flows: dict[str, NDArray[np.float64]]
+    temperature_C: NDArray[np.float64]  # (n + 1,)
+    stored_GB: NDArray[np.float64]  # (n + 1,)
+    downlinked_GB: NDArray[np.float64]
+    lost_GB: NDArray[np.float64]
+    produced_GB: NDArray[np.float64]
+    switches: list[tuple[int, str, str, str]]
+
+
+def simulate_conops(
+    cycles: LunarCycles,
+    scheduled: NDArray[np.int_],
+    pv_power_W: NDArray[np.float64],
+    pass_fraction: NDArray[np.float64],
+    modes: ModeSet,
+    *,
+    battery=None,
+    thermal=None,
+    limits: ConOpsLimits | None = None,
+    data: DataRates | None = None,
+    soc0: float = 0.5,
+    temperature0_C: float | None = None,
+) -> _Run:
+    """Step the DCB's rules, the battery, the enclosure and the SSD through the cycles.
+
+    Parameters
+    ----------
+    cycles : LunarCycles
+    scheduled : (n_t,) int
+        Mode code per step from the ConOps table.
+    pv_power_W : (n_t,) float [W]
+        PV power available at the bus with the tracker running.
+    pass_fraction : (n_t,) float [-]
+        Fraction of each step inside a relay pass.
+    modes : ModeSet
+    battery : sim.battery.BatteryParameters, optional
+    thermal : sim.thermal.EnclosureThermal, optional
+    limits : ConOpsLimits, optional
+    data : DataRates, optional
+    soc0 : float [-]
+    temperature0_C : float, optional [C]
+        Default: the equilibrium of the first step's mode.
+    """
+    from sim.battery import BatteryParameters, battery_step, self_discharge_fraction
+    from sim.thermal import EnclosureThermal, storage_step
+
+    bat = battery or BatteryParameters()
+    th = thermal or EnclosureThermal()
+    lim = limits or ConOpsLimits()
+    rates = data or DataRates()
+    n = cycles.times.size
+    dt_h = cycles.step_h
+    dt_s = dt_h * 3600.0
+    cap = float(bat.capacity_Wh)
+    e_min, e_max = bat.soc_min * cap, bat.soc_max * cap
+    eta_c, eta_d = float(bat.charge_efficiency), float(bat.discharge_efficiency)
+    sd_frac = self_discharge_fraction(bat, dt_h)
+    decay = math.exp(-dt_s / th.time_constant_s)
+    margin = 1.0 + modes.margin
+    base_W = modes.base_W.tolist()
+    tx_W = modes.tx_W.tolist()
+    charging = modes.charging.tolist()
+    spectro = modes.spectrometer_on.tolist()
+    i_maint, i_tx = modes.index("Maintenance"), modes.index("Transmission")
+    i_surv, i_contact = modes.index("SafeSurvival"), modes.index("SafeContact")
+    day_p = np.array(th.day_power_W, float)
+    day_t = np.array(th.day_temperature_C, float)
+    night_p = np.array(th.night_power_W, float)
+    night_t = np.array(th.night_temperature_C, float)
+    day_slope = (day_t[-1] - day_t[-2]) / (day_p[-1] - day_p[-2])
+    night_slope = (night_t[-1] - night_t[-2]) / (night_p[-1] - night_p[-2])
+    cap_GB = rates.capacity_GB
+    full_GB = lim.storage_full_fraction * cap_GB
+    resume_GB = lim.storage_resume_fraction * cap_GB
+    spec_GB = rates.spectrometer_kB_s * dt_s / 1e6
+    hk_GB = rates.housekeeping_kB_s * dt_s / 1e6
+    down_GB = rates.downlink_kB_s * dt_s / 1e6
+
+    def equilibrium(p: float, day: bool) -> float:
+        xp, fp, slope = (day_p, day_t, day_slope) if day else (night_p, night_t, night_slope)
+        if p > xp[-1]:
+            return float(fp[-1] + slope * (p - xp[-1]))
+        return float(np.interp(p, xp, fp))
+
+    sched = scheduled.tolist()
+    is_day = cycles.is_day.tolist()
+    pv = np.asarray(pv_power_W, float).tolist()
+    frac = np.asarray(pass_fraction, float).tolist()
+
+    mode = np.empty(n, dtype=np.int64)
+    txf = np.zeros(n)
+    safe = np.zeros(n, dtype=np.int64)
+    load = np.zeros(n)
+    load_raw = np.zeros(n)
+    pv_bus = np.zeros(n)
+    stored = np.empty(n + 1)
+    names = ("self_discharge", "energy_in", "energy_out", "losses", "spilled", "unserved", "moved")
+    flows = {k: np.zeros(n) for k in names}
+    temp = np.empty(n + 1)
+    gb = np.empty(n + 1)
+    down = np.zeros(n)
+    lost = np.zeros(n)
+    produced = np.zeros(n)
+    switches: list[tuple[int, str, str, str]] = []
+
+    e = float(soc0) * cap
+    stored[0] = e
+    gb[0] = rates.initial_GB
+    first_mode = sched[0] if sched else i_maint
+    t = (
+        equilibrium(base_W[first_mode], is_day[0] if n else True)
+        if temperature0_C is None
+        else float(temperature0_C)
+    )
+    temp[0] = t
+    flags = 0
+    tx_ready = False
+    prev_mode = -1
+    prev_day = None
+    sd, e_in, e_out, loss, spill, unserved, moved = (flows[k] for k in names)
+    for k in range(n):
+        day = is_day[k]
+        soc = e / cap
+        s = gb[k]
+        if day != prev_day:  # the latch resets at each sunrise and sunset
+            tx_ready = False
+            prev_day = day
+        # -- safe-mode conditions (state at the start of the step) -------------------
+        new = flags
+        if soc < lim.soc_floor:
+            new |= 1
+        elif new & 1 and day and soc >= lim.safe_recover_soc:
+            new &= ~1
+        if t < lim.temperature_min_C:
+            new |= 2
+        elif new & 2 and t >= lim.temperature_min_C + lim.temperature_hysteresis_C:
+            new &= ~2
+        if t > lim.temperature_max_C:
+            new |= 4
+        elif new & 4 and t <= lim.temperature_max_C - lim.temperature_hysteresis_C:
+            new &= ~4
+        if s >= full_GB:
+            new |= 8
+        elif new & 8 and s <= resume_GB:
+            new &= ~8
+        if day and soc >= lim.tx_min_soc:
+            tx_ready = True
+        # -- the mode of this step ----------------------------------------------------
+        m = sched[k]
+        if new:
+            m = i_contact if day else i_surv
+        tx_allowed = m == i_tx or m == i_contact or (m == i_maint and day and tx_ready)
+        f = frac[k] if tx_allowed else 0.0
+        if m == i_maint and f > 0.0:
+            m = i_tx
+        raw = base_W[m] + tx_W[m] * f
+        bus = margin * raw
+        p_pv = pv[k] if charging[m] else 0.0
+        # -- log ----------------------------------------------------------------------
+        if m != prev_mode or new != flags:
+            if new != flags:
+                entered = [
+                    r for b, r in enumerate(_REASONS) if new & (1 << b) and not flags & (1 << b)
+                ]
+                left = [
+                    r for b, r in enumerate(_REASONS) if flags & (1 << b) and not new & (1 << b)
+                ]
+                reason = "; ".join(
+                    [f"safe: {r}" for r in entered] + [f"cleared: {r}" for r in left]
+                )
+            elif m == i_tx or prev_mode == i_tx:
+                reason = "relay pass" if f > 0.0 or prev_mode != i_tx else "relay pass ended"
+            else:
+                reason = "conops table"
+            from_name = MODE_NAMES[prev_mode] if prev_mode >= 0 else ""
+            switches.append((k, from_name, MODE_NAMES[m], reason))
+        flags = new
+        prev_mode = m
+        # -- advance the state ----------------------------------------------------------
+        e, sd[k], e_in[k], e_out[k], loss[k], spill[k], unserved[k], moved[k] = battery_step(
+            e, (p_pv - bus) * dt_h, e_min, e_max, eta_c, eta_d, sd_frac
+        )
+        target = equilibrium(raw, day)
+        t = target + (t - target) * decay
+        made = (spec_GB if spectro[m] else 0.0) + hk_GB
+        gb[k + 1], down[k], lost[k] = storage_step(s, made, down_GB * f, cap_GB)
+        stored[k + 1] = e
+        temp[k + 1] = t
+        mode[k], txf[k], safe[k] = m, f, new
+        load[k], load_raw[k], pv_bus[k], produced[k] = bus, raw, p_pv, made
+    return _Run(
+        mode=mode,
+        tx_fraction=txf,
+        safe=safe,
+        load_W=load,
+        load_raw_W=load_raw,
+        pv_to_bus_W=pv_bus,
+        stored_Wh=stored,
+        flows=flows,
+        temperature_C=temp,
+        stored_GB=gb,
+        downlinked_GB=down,
+        lost_GB=lost,
+        produced_GB=produced,
+        switches=switches,
+    )
+
+
+# ---------------------------------------------------------------------------
+# Planner
+# ---------------------------------------------------------------------------
+
+
+def _alternate(period_h: float, first_h: float, first: str, second: str) -> list[tuple]:
+    """Rows ``first`` for ``first_h`` then ``second`` for the rest, every ``period_h``."""
+    if first_h <= 0.0:
+        return [(0.0, math.inf, second)]
+    if first_h >= period_h:
+        return [(0.0, math.inf, first)]
+    rows: list[tuple] = []
+    t0 = 0.0
+    for _ in range(math.ceil(400.0 / period_h)):  # longer than any lunar day or night
+        rows.append((t0, t0 + first_h, first))
+        rows.append((t0 + first_h, t0 + period_h, second))
+        t0 += period_h
+    rows[-1] = (rows[-1][0], math.inf, rows[-1][2])
+    return rows
+
+
+def _paint(rows: list[tuple], start: float, end: float, mode: str) -> list[tuple]:
+    """Overwrite ``[start, end)`` of a contiguous row list with ``mode``."""
+    out: list[tuple] = []
+    for a, b, m in rows:
+        if b <= start or a >= end:
+            out.append((a, b, m))
+            continue
+        if a < start:
+            out.append((a, start, m))
+        if b > end:
+            out.append((end, b, m))
+    out.append((start, end, mode))
+    out.sort(key=lambda r: r[0])
+    merged: list[tuple] = []
+    for r in out:
+        if merged and merged[-1][2] == r[2] and merged[-1][1] == r[0]:
+            merged[-1] = (merged[-1][0], r[1], r[2])
+        else:
+            merged.append(r)
+    return merged
+
+
+def _table(groups: dict[tuple[str, str], list[tuple]]) -> ConOpsTable:
+    recs = [
+        {"cycles": c, "from": ref, "start_h": a, "end_h": b, "mode": m}
+        for (c, ref), rows in groups.items()
+        for a, b, m in rows
+    ]
+    frame = pd.DataFrame(recs, columns=list(TABLE_COLUMNS))
+    return ConOpsTable.from_frame(frame, source="planner")
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What the planner chose (all JSON-ready)."""
+
+    night_duty: float
+    first_night_duty: float
+    checkins_h: list[float]
+    iterations: int
+    target_dawn_soc: float
+    notes: list[str] = field(default_factory=list)
+
+
+def _night_duty(
+    modes: ModeSet, battery, night_h: float, e_dusk_Wh: float, target_soc: float
+) -> float:
+    """Duty cycle of Science against Powersave that lands the night at ``target_soc``."""
+    p_s = modes.bus_load_W("Science")
+    p_p = modes.bus_load_W("Powersave")
+    sd = e_dusk_Wh * (1.0 - (1.0 - battery.self_discharge_per_day) ** (night_h / 24.0))
+    usable = e_dusk_Wh - sd - target_soc * battery.capacity_Wh
+    mean_W = usable * battery.discharge_efficiency / night_h
+    if p_s <= p_p:
+        return 1.0
+    return float(np.clip((mean_W - p_p) / (p_s - p_p), 0.0, 1.0))
+
+
+def plan_conops(
+    scenario,
+    cycles: LunarCycles,
+    passes: pd.DataFrame,
+    modes: ModeSet,
+    *,
+    night_duty: float | None = None,
+) -> tuple[ConOpsTable, Plan]:
+    """The planner's ConOps table for a scenario (before verification).
+
+    Day: Maintenance with Science windows of ``conops.day_science_h`` every
+    ``conops.day_science_period_h``. Night: Science for ``duty x period``
+    then Powersave, every ``conops.night_period_h``, the duty chosen so a
+    battery full at dusk reaches dawn at ``soc_floor + dawn_margin`` over the
+    longest night of the run (or ``night_duty`` if given). First night: the
+    duty times ``first_night_duty_factor`` and Transmission windows for the
+    check-ins at the first relay pass at or after each check-in hour.
+    """
+    from sim.battery import BatteryParameters
+
+    bat = BatteryParameters.from_scenario(scenario)
+    target = scenario["conops.soc_floor"] + scenario["conops.dawn_margin"]
+    night_h = float(cycles.night_hours().max())
+    if night_duty is None:
+        night_duty = _night_duty(modes, bat, night_h, bat.soc_max * bat.capacity_Wh, target)
+    factor = scenario["conops.first_night_duty_factor"]
+    period = scenario["conops.night_period_h"]
+    day_rows = _alternate(
+        scenario["conops.day_science_period_h"],
+        scenario["conops.day_science_period_h"] - scenario["conops.day_science_h"],
+        "Maintenance",
+        "Science",
+    )
+    night_rows = _alternate(period, night_duty * period, "Science", "Powersave")
+    first_rows = _alternate(period, factor * night_duty * period, "Science", "Powersave")
+    notes: list[str] = []
+    checkins: list[float] = []
+    first_night = float(cycles.night_hours()[0])
+    targets = list(scenario["conops.checkin_h"])
+    if scenario["conops.checkin_midnight"]:
+        targets.append(first_night / 2.0)
+    dur = scenario["conops.checkin_duration_h"]
+    sunset = cycles.sunset[0]
+    starts = passes["start_utc"].to_numpy("datetime64[ns]")
+    ends = passes["end_utc"].to_numpy("datetime64[ns]")
+    for h in sorted(targets):
+        at = sunset + np.timedelta64(round(h * 3.6e12), "ns")
+        k = np.flatnonzero(ends > at)
+        if k.size == 0 or starts[k[0]] >= cycles.sunrise[1]:
+            notes.append(f"no relay pass after hour {h:g} of the first night: check-in dropped")
+            continue
+        begin = max(float((starts[k[0]] - sunset).astype(np.int64) / 3.6e12), h)
+        if dur > 0 and begin < first_night:
+            first_rows = _paint(first_rows, begin, begin + dur, "Transmission")
+            checkins.append(round(begin, 6))
+    table = _table(
+        {
+            ("all", "sunrise"): day_rows,
+            ("all", "sunset"): night_rows,
+            ("first", "sunset"): first_rows,
+        }
+    )
+    plan = Plan(
+        night_duty=float(night_duty),
+        first_night_duty=float(factor * night_duty),
+        checkins_h=checkins,
+        iterations=0,
+        target_dawn_soc=float(target),
+        notes=notes,
+    )
+    return table, plan
+
+
+# ---------------------------------------------------------------------------
+# The whole run
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ConOpsResult:
+    """Output of :func:`run_conops`.
+
+    Attributes
+    ----------
+    series : pandas.DataFrame
+        One row per step (see :func:`run_conops`).
+    phases : pandas.DataFrame
+        One row per lunar day and night.
+    switches : pandas.DataFrame
+        ``time_utc``, ``from_mode``, ``to_mode``, ``reason``.
+    passes : pandas.DataFrame
+        The relay passes used.
+    table : ConOpsTable
+    summary : dict
+        JSON-ready totals, the plan and per-phase rows.
+    """
+
+    series: pd.DataFrame
+    phases: pd.DataFrame
+    switches: pd.DataFrame
+    passes: pd.DataFrame
+    table: ConOpsTable
+    summary: dict[str, Any]
+
+
+def relay_passes_for(scenario, start, stop) -> pd.DataFrame:
+    """The scenario's relay passes over a window: its pass file, or the orbit (cached)."""
+    from lusee_geom.cache import ResultCache, content_key
+    from sim.relay import RelayOrbit, read_pass_file, relay_passes
+
+    if scenario["relay.pass_file"]:
+        return read_pass_file(scenario.resolve_path(scenario["relay.pass_file"]))
+    site = scenario.site()
+    orbit = RelayOrbit()
+    key = content_key(
+        kind="relay",
+        start=str(np.datetime64(start, "ns")),
+        stop=str(np.datetime64(stop, "ns")),
+        site=[site.lat_deg, site.lon_deg, site.height_m],
+        orbit=repr(orbit),
+        mask_deg=scenario["relay.mask_deg"],
+        step=scenario["relay.scan_step"],
+        rotation=scenario["relay.rotation"],
+    )
+    cache = ResultCache()
+    hit = cache.get(key, "relay")
+    if hit is not None:
+        s = hit["start_ns"].astype("datetime64[ns]")
+        e = hit["end_ns"].astype("datetime64[ns]")
+        return pd.DataFrame(
+            {
+                "start_utc": s,
+                "end_utc": e,
+                "duration_h": (e - s).astype(np.int64) / 3.6e12,
+                "max_elevation_deg": hit["max_elevation_deg"],
+            }
+        )
+    passes = relay_passes(
+        start,
+        stop,
+        site,
+        orbit,
+        mask_deg=scenario["relay.mask_deg"],
+        step=scenario["relay.scan_step"],
+        rotation=scenario["relay.rotation"],
+    )
+    cache.put(
+        key,
+        "relay",
+        {
+            "start_ns": passes["start_utc"].to_numpy("datetime64[ns]").astype(np.int64),
+            "end_ns": passes["end_utc"].to_numpy("datetime64[ns]").astype(np.int64),
+            "max_elevation_deg": passes["max_elevation_deg"].to_numpy(float),
+        },
+    )
+    return passes
+
+
+def _pv_power(scenario, cycles: LunarCycles, progress: bool):
+    """PV power at the bus over the run's grid (shading cached), and the sun-up mask."""
+    from lusee_geom import pipeline
+    from sim.power import PVConfig, run_power
+
+    sc = scenario.with_overrides(
+        {
+            "time.start": np.datetime_as_string(cycles.times[0], unit="ns"),
+            "time.stop": np.datetime_as_string(cycles.times[-1], unit="ns"),
+        },
+        source="conops window",
+    )
+    table, _ = pipeline.shading_table(sc, progress=progress)
+    if table.index.size != cycles.times.size or np.any(table.index != cycles.times):
+        raise InputError("the shading table's grid does not match the run's", field="time.step")
+    power = run_power(table, sc.layout(), PVConfig.from_scenario(sc), site=sc.site())
+    return power.total_power_W, table.disk_fraction > 0.0, power
+
+
+def run_conops(
+    scenario,
+    *,
+    cycles: int | None = None,
+    table: ConOpsTable | str | Path | None = None,
+    progress: bool = False,
+    max_iterations: int = 4,
+) -> ConOpsResult:
+    """Run the ConOps simulator over ``cycles`` lunar cycles of a scenario.
+
+    Without a table the planner writes one and verifies it: the run is
+    repeated with the night duty corrected by the measured dawn-SOC shortfall
+    (or surplus) until every dawn after the first night is at or up to 1 %
+    of capacity above the target, or ``max_iterations`` runs are spent.
+
+    Returns
+    -------
+    ConOpsResult
+        ``series`` columns: ``time_utc``, ``cycle``, ``phase`` (day/night),
+        ``hours_from_event`` [h], ``day`` (sun up), ``mode``, ``safe_reason``,
+        ``power_<component>_W`` (no margin), ``load_W`` (bus, margin
+        included), ``pv_power_W`` (available), ``pv_to_bus_W``,
+        ``battery_W`` (> 0 charging), ``soc`` (end of step), ``bus_voltage_V``,
+        ``stored_GB`` (end of step), ``downlinked_GB``, ``data_lost_GB``,
+        ``enclosure_temperature_C`` (end of step), ``pass_fraction``,
+        ``in_pass``, ``tx_fraction``, ``spectrometer_on``, ``unserved_Wh``,
+        ``spilled_Wh``.
+    """
+    from sim.battery import BatteryParameters
+    from sim.relay import pass_fraction
+    from sim.thermal import EnclosureThermal
+
+    t_start = _time.perf_counter()
+    n_cycles = int(cycles if cycles is not None else scenario["conops.cycles"])
+    if n_cycles < 1:
+        raise InputError(f"expected at least 1 cycle, got {n_cycles}", field="--cycles")
+    site = scenario.site()
+    lc = lunar_cycles(scenario["time.start"], n_cycles, scenario["time.step"], site)
+    modes = ModeSet.from_scenario(scenario)
+    bat = BatteryParameters.from_scenario(scenario)
+    thermal = EnclosureThermal.from_scenario(scenario)
+    limits = ConOpsLimits.from_scenario(scenario)
+    rates = DataRates.from_scenario(scenario)
+    if rates.initial_GB > rates.capacity_GB:
+        raise InputError(
+            f"expected at most data.capacity_GB ({rates.capacity_GB}), got {rates.initial_GB}",
+            source=scenario.source_label,
+            field="data.initial_GB",
+        )
+    step_end = lc.times[-1] + np.timedelta64(round(lc.step_h * 3.6e12), "ns")
+    passes = relay_passes_for(scenario, lc.times[0], step_end)
+    frac = pass_fraction(lc.times, scenario["time.step"], passes)
+    pv, sun_up, _power = _pv_power(scenario, lc, progress)
+
+    if table is None and scenario["conops.table"]:
+        table = scenario.resolve_path(scenario["conops.table"])
+    planned = table is None
+    if isinstance(table, str | Path):
+        table = read_conops_table(table)
+
+    def once(tab: ConOpsTable) -> _Run:
+        return simulate_conops(
+            lc,
+            tab.schedule(lc),
+            pv,
+            frac,
+            modes,
+            battery=bat,
+            thermal=thermal,
+            limits=limits,
+            data=rates,
+            soc0=scenario["conops.initial_soc"],
+        )
+
+    plan = None
+    if planned:
+        table, plan = plan_conops(scenario, lc, passes, modes)
+        run = once(table)
+        iterations = 1
+        target = plan.target_dawn_soc
+        p_s, p_p = modes.bus_load_W("Science"), modes.bus_load_W("Powersave")
+        for _ in range(max_iterations - 1):
+            dawn = _dawn_soc(run, lc, bat.capacity_Wh)
+            steady = dawn[1:] if dawn.size > 1 else dawn
+            gap = float(steady.min()) - target
+            if 0.0 <= gap < 0.01 or (gap > 0 and plan.night_duty >= 1.0):
+                break
+            hours = float(lc.night_hours().max())
+            step = (
+                (gap - 0.0025) * bat.capacity_Wh * bat.discharge_efficiency / (hours * (p_s - p_p))
+            )
+            duty = float(np.clip(plan.night_duty + step, 0.0, 1.0))
+            if duty == plan.night_duty:
+                break
+            table, new_plan = plan_conops(scenario, lc, passes, modes, night_duty=duty)
+            plan = new_plan
+            run = once(table)
+            iterations += 1
+        plan = Plan(**{**plan.__dict__, "iterations": iterations})
+    else:
+        run = once(table)
+
+    series = _series(lc, run, modes, pv, sun_up, frac, bat)
+    phases = _phases(lc, run, series, bat)
+    switches = pd.DataFrame(
+        {
+            "time_utc": lc.times[[s[0] for s in run.switches]],
+            "from_mode": [s[1] for s in run.switches],
+            "to_mode": [s[2] for s in run.switches],
+            "reason": [s[3] for s in run.switches],
+        }
+    )
+    summary = _summary(scenario, lc, run, phases, switches, passes, table, plan, bat)
+    summary["elapsed_s"] = _time.perf_counter() - t_start
+    return ConOpsResult(
+        series=series,
+        phases=phases,
+        switches=switches,
+        passes=passes,
+        table=table,
+        summary=summary,
+    )
+
+
+def _dawn_soc(run: _Run, lc: LunarCycles, capacity_Wh: float) -> NDArray[np.float64]:
+    """(n_cycles,) SOC at the end of each night (the last step before sunrise)."""
+    out = []
+    for c in range(1, lc.n_cycles + 1):
+        k = np.flatnonzero((lc.cycle == c) & ~lc.is_day)
+        out.append(run.stored_Wh[k[-1] + 1] / capacity_Wh if k.size else np.nan)
+    return np.array(out)
+
+
+def _series(lc, run: _Run, modes: ModeSet, pv, sun_up, frac, bat) -> pd.DataFrame:
+    from sim.battery import loaded_bus_voltage_V
+
+    soc = run.stored_Wh / bat.capacity_Wh
+    comp = modes.component_power_W(run.mode, run.tx_fraction)
+    reason = np.array(
+        ["; ".join(r for b, r in enumerate(_REASONS) if m & (1 << b)) for m in range(16)],
+        dtype=object,
+    )[run.safe]
+    cols: dict[str, Any] = {
+        "time_utc": lc.times,
+        "cycle": lc.cycle,
+        "phase": np.where(lc.is_day, "day", "night"),
+        "hours_from_event": lc.hours,
+        "day": sun_up,
+        "mode": np.array(MODE_NAMES, dtype=object)[run.mode],
+        "safe_reason": reason,
+    }
+    for j, c in enumerate(modes.components):
+        cols[f"power_{c}_W"] = comp[:, j]
+    dt = lc.step_h
+    cols.update(
+        {
+            "load_W": run.load_W,
+            "pv_power_W": np.asarray(pv, float),
+            "pv_to_bus_W": run.pv_to_bus_W,
+            "battery_W": run.flows["moved"] / dt,
+            "soc": soc[1:],
+            "bus_voltage_V": loaded_bus_voltage_V(soc[:-1], run.flows["moved"], dt),
+            "stored_GB": run.stored_GB[1:],
+            "downlinked_GB": run.downlinked_GB,
+            "data_lost_GB": run.lost_GB,
+            "enclosure_temperature_C": run.temperature_C[1:],
+            "pass_fraction": frac,
+            "in_pass": frac > 0.0,
+            "tx_fraction": run.tx_fraction,
+            "spectrometer_on": modes.spectrometer_on[run.mode],
+            "unserved_Wh": run.flows["unserved"],
+            "spilled_Wh": run.flows["spilled"],
+        }
+    )
+    return pd.DataFrame(cols)
+
+
+def _phases(lc: LunarCycles, run: _Run, series: pd.DataFrame, bat) -> pd.DataFrame:
+    dt = lc.step_h
+    soc_end = series["soc"].to_numpy()
+    full = soc_end >= bat.soc_max - 1e-9
+    safe_on = run.safe > 0
+    entries = np.concatenate([[safe_on[0]], safe_on[1:] & ~safe_on[:-1]])
+    spectro = series["spectrometer_on"].to_numpy()
+    science = MODE_NAMES.index("Science")
+    rows = []
+    for c in range(1, lc.n_cycles + 1):
+        for day in (True, False):
+            k = np.flatnonzero((lc.cycle == c) & (lc.is_day == day))
+            if k.size == 0:
+                continue
+            tx = run.tx_fraction[k]
+            first_tx = np.flatnonzero(tx > 0)
+            soc_start = run.stored_Wh[k[0]] / bat.capacity_Wh
+            rows.append(
+                {
+                    "cycle": c,
+                    "phase": "day" if day else "night",
+                    "start_utc": lc.times[k[0]],
+                    "length_h": k.size * dt,
+                    "science_h": float((run.mode[k] == science).sum() * dt),
+                    "spectrometer_h": float(spectro[k].sum() * dt),
+                    "spectrometer_duty": float(spectro[k].mean()),
+                    "tx_h": float(tx.sum() * dt),
+                    "first_tx_h": float(lc.hours[k[first_tx[0]]]) if first_tx.size else None,
+                    "data_produced_GB": float(run.produced_GB[k].sum()),
+                    "data_returned_GB": float(run.downlinked_GB[k].sum()),
+                    "data_lost_GB": float(run.lost_GB[k].sum()),
+                    "stored_end_GB": float(run.stored_GB[k[-1] + 1]),
+                    "soc_start": float(soc_start),
+                    "soc_end": float(soc_end[k[-1]]),
+                    "min_soc": float(min(soc_start, soc_end[k].min())),
+                    "max_soc": float(max(soc_start, soc_end[k].max())),
+                    "full_charge_h": float(full[k].sum() * dt),
+                    "safe_mode_entries": int(entries[k].sum()),
+                    "safe_mode_h": float(safe_on[k].sum() * dt),
+                    "pv_energy_Wh": float(series["pv_to_bus_W"].to_numpy()[k].sum() * dt),
+                    "load_energy_Wh": float(run.load_W[k].sum() * dt),
+                    "unserved_Wh": float(run.flows["unserved"][k].sum()),
+                    "min_temperature_C": float(run.temperature_C[k + 1].min()),
+                    "max_temperature_C": float(run.temperature_C[k + 1].max()),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def _summary(scenario, lc, run, phases, switches, passes, table, plan, bat) -> dict[str, Any]:
+    f = run.flows
+    dt = lc.step_h
+    fs = math.fsum
+    pv_in = fs(run.pv_to_bus_W * dt)
+    load = fs(run.load_W * dt)
+    balance = {
+        "pv_to_bus_Wh": pv_in,
+        "load_Wh": load,
+        "charged_Wh": fs(f["energy_in"]),
+        "discharged_Wh": fs(f["energy_out"]),
+        "spilled_Wh": fs(f["spilled"]),
+        "unserved_Wh": fs(f["unserved"]),
+        "conversion_losses_Wh": fs(f["losses"]),
+        "self_discharge_Wh": fs(f["self_discharge"]),
+        "delta_stored_Wh": float(run.stored_Wh[-1] - run.stored_Wh[0]),
+    }
+    nights = phases[phases["phase"] == "night"]
+    days = phases[phases["phase"] == "day"]
+    safe_entries = switches[switches["reason"].str.startswith("safe")]
+    return {
+        "scenario": scenario.name,
+        "cycles": lc.n_cycles,
+        "start_utc": str(lc.times[0])[:19],
+        "stop_utc": str(lc.times[-1])[:19],
+        "step_h": dt,
+        "table_source": table.source,
+        "plan": None if plan is None else dict(plan.__dict__),
+        "relay_passes": len(passes),
+        "night_length_h": [float(x) for x in lc.night_hours()],
+        "science_h_per_night": [float(x) for x in nights["science_h"]],
+        "dawn_soc": [float(x) for x in nights["soc_end"]],
+        "min_soc": float(phases["min_soc"].min()),
+        "data_returned_GB": float(phases["data_returned_GB"].sum()),
+        "data_produced_GB": float(phases["data_produced_GB"].sum()),
+        "data_lost_GB": float(phases["data_lost_GB"].sum()),
+        "full_charge_h_per_day": [float(x) for x in days["full_charge_h"]],
+        "first_tx_h_per_day": [
+            None if x is None or pd.isna(x) else float(x) for x in days["first_tx_h"]
+        ],
+        "safe_mode_entries": len(safe_entries),
+        "mode_switches": len(switches),
+        "min_temperature_C": float(phases["min_temperature_C"].min()),
+        "max_temperature_C": float(phases["max_temperature_C"].max()),
+        "energy_balance": balance,
+        "phases": _json_rows(phases),
+    }
+
+
+def _json_rows(frame: pd.DataFrame) -> list[dict[str, Any]]:
+    out = []
+    for rec in frame.to_dict("records"):
+        row = {}
+        for k, v in rec.items():
+            if isinstance(v, np.datetime64 | pd.Timestamp):
+                v = str(pd.Timestamp(v))[:19]
+            elif isinstance(v, np.integer):
+                v = int(v)
+            elif isinstance(v, np.floating | float):
+                v = None if not math.isfinite(float(v)) else float(v)
+            row[k] = v
+        out.append(row)
+    return out
+
+
+def format_conops(result: ConOpsResult) -> str:
+    """A short text report of a ConOps run: the plan, then one line per day and night."""
+    s = result.summary
+    lines = [
+        f"ConOps: {s['cycles']} lunar cycle(s) from {s['start_utc']} UTC, step "
+        f"{s['step_h'] * 60:g} min, table: {s['table_source']}, {s['relay_passes']} relay passes"
+    ]
+    plan = s.get("plan")
+    if plan:
+        lines.append(
+            f"plan: night duty {plan['night_duty']:.1%} (first night "
+            f"{plan['first_night_duty']:.1%}), dawn SOC target "
+            f"{plan['target_dawn_soc']:.0%}, check-ins at "
+            + (", ".join(f"{h:.1f} h" for h in plan["checkins_h"]) or "none")
+            + f", {plan['iterations']} run(s)"
+        )
+        lines.extend(f"note: {n}" for n in plan["notes"])
+    lines.append(
+        "cycle phase   length_h science_h  tx_h  returned_GB  min_soc  end_soc  full_h  "
+        "safe  T_min..T_max C"
+    )
+    for r in s["phases"]:
+        lines.append(
+            f"{r['cycle']:>5} {r['phase']:<6} {r['length_h']:>9.2f} {r['science_h']:>9.2f} "
+            f"{r['tx_h']:>5.1f} {r['data_returned_GB']:>12.3f} {r['min_soc']:>8.1%} "
+            f"{r['soc_end']:>8.1%} {r['full_charge_h']:>7.1f} {r['safe_mode_entries']:>5d}  "
+            f"{r['min_temperature_C']:.1f}..{r['max_temperature_C']:.1f}"
+        )
+    b = s["energy_balance"]
+    lines.append(
+        f"energy: PV to bus {b['pv_to_bus_Wh'] / 1e3:.2f} kWh, load {b['load_Wh'] / 1e3:.2f} kWh"
+        f", spilled {b['spilled_Wh'] / 1e3:.2f} kWh, unserved {b['unserved_Wh']:.1f} Wh; data "
+        f"returned {s['data_returned_GB']:.2f} of {s['data_produced_GB']:.2f} GB, lost "
+        f"{s['data_lost_GB']:.2f} GB; safe-mode entries {s['safe_mode_entries']}"
+    )
+    return "\n".join(lines)
