@@ -267,6 +267,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_conops)
 
     p = sub.add_parser(
+        "playback",
+        help="3D playback in rerun: shadows moving over the lunar day, power, SOC, modes",
+        description="Write a rerun recording (.rrd) of one lunar day (or the window given "
+        "with --start/--stop): the part meshes, the cells coloured by lit fraction, the sun, "
+        "the exact shadow outlines, the ray-traced masks (with --method rays), and beside "
+        "them PV power per panel and in total; with --conops, the ConOps run's SOC, mode, "
+        "data volume and enclosure temperature. --spawn opens the viewer when a display "
+        "is available; otherwise the file is saved.",
+    )
+    _add_scenario(p, geometry=True, time=True)
+    _add_shading(p)
+    p.add_argument("--conops", action="store_true",
+                   help="add the ConOps series (one lunar cycle from sunrise)")  # fmt: skip
+    p.add_argument("--no-outlines", action="store_true", help="skip the shadow outlines")
+    p.add_argument("--spawn", action="store_true", help="open the rerun viewer if possible")
+    p.add_argument("--out", metavar="RUN.rrd", default="playback.rrd", help="recording file")
+    p.set_defaults(func=_cmd_playback)
+
+    p = sub.add_parser(
         "lut",
         help="body-frame lookup table of lit fractions over sun azimuth and elevation",
         description="Tabulate every cell's lit fraction over a grid of body-frame sun "
@@ -516,6 +535,29 @@ def _cmd_conops(args: argparse.Namespace) -> int:
     print(format_conops(result))
     print(f"wrote {out} (+ .switches.csv, .phases.csv, .conops.csv)"
           + (f" and {args.summary}" if args.summary else ""))  # fmt: skip
+    return 0
+
+
+def _cmd_playback(args: argparse.Namespace) -> int:
+    from viz.playback import run_playback
+
+    scenario = _scenario_from_args(args)
+    series = None
+    if args.conops:
+        from sim.conops import run_conops
+
+        series = run_conops(scenario, cycles=1).series
+    window_given = args.start is not None or args.stop is not None
+    result = run_playback(
+        scenario,
+        args.out,
+        lunar_day=not window_given,
+        series=series,
+        outlines=not args.no_outlines,
+        spawn=args.spawn,
+        progress=True,
+    )
+    print(result["text"])
     return 0
 
 

@@ -74,6 +74,7 @@ __all__ = [
     "disk_directions",
     "sample_grid",
     "sample_uv",
+    "shadow_polygons",
     "unit_sun_vectors",
 ]
 
@@ -509,6 +510,29 @@ def _exact_lit(scene: ShadowScene, s: NDArray[np.float64]) -> tuple[NDArray[np.f
         lit[:, plane.cells] = frac
         shadows.append(sh)
     return lit, shadows
+
+
+def shadow_polygons(scene: ShadowScene, sun_body: NDArray[np.float64]) -> list[tuple]:
+    """The exact method's point-sun shadow polygons on every cell plane.
+
+    Parameters
+    ----------
+    scene : ShadowScene
+    sun_body : (n_t, 3) float
+        Unit sun directions in the body frame.
+
+    Returns
+    -------
+    list of (plane, polygons, step)
+        One entry per plane of ``scene.planes``: the plane, its shadow
+        polygons (shapely, in the plane's (e1, e2) coordinates [m], possibly
+        overlapping) and the (k,) int step of each polygon.
+    """
+    _, shadows = _exact_lit(scene, np.asarray(sun_body, dtype=float).reshape(-1, 3))
+    return [
+        (plane, np.asarray(sh.hulls, dtype=object), np.asarray(sh.hull_step, dtype=np.int64))
+        for plane, sh in zip(scene.planes, shadows, strict=True)
+    ]
 
 
 # --------------------------------------------------------------------------------------

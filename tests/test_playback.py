@@ -1,0 +1,354 @@
+"""``viz.playback``: rerun recordings of the instrument, read back headless."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from collections import defaultdict
+
+import numpy as np
+import pandas as pd
+import pytest
+
+rr = pytest.importorskip("rerun")
+from rerun.chunk import RrdReader  # noqa: E402
+
+from lusee_geom.errors import InputError  # noqa: E402
+from lusee_geom.pipeline import shading_table, sun_events_table  # noqa: E402
+from lusee_geom.scenario import load_scenario  # noqa: E402
+from viz import playback  # noqa: E402
+from viz.playback import (  # noqa: E402
+    default_sunrise,
+    lit_colors,
+    record_playback,
+    run_playback,
+    shadow_outlines,
+)
+
+# the first sunrise of 2026 at the site is at 2026-01-10T20:51:51 UTC
+WINDOW = {"time.start": "2026-01-10T19:00", "time.stop": "2026-01-11T03:00", "time.step": "1h"}
+RERUN = shutil.which("rerun")
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(None).with_overrides(WINDOW)
+
+
+@pytest.fixture(scope="module")
+def exact(scenario):
+    table, _ = shading_table(scenario, progress=False)
+    return scenario.assembly(), scenario.layout(), table
+
+
+@pytest.fixture(scope="module")
+def rays(scenario):
+    sc = scenario.with_overrides({"shading.method": "rays", "shading.resolution_mm": 8.0})
+    table, _ = shading_table(sc, progress=False)
+    return table
+
+
+def conops_frame(table) -> pd.DataFrame:
+    n = table.n_steps
+    return pd.DataFrame(
+        {
+            "time_utc": table.index,
+            "mode": ["science"] * 2 + ["maintenance"] * (n - 4) + ["transmission"] * 2,
+            "load_W": np.full(n, 40.0),
+            "pv_power_W": np.linspace(0.0, 120.0, n),
+            "soc": np.linspace(0.6, 0.7, n),
+            "bus_voltage_V": np.full(n, 30.0),
+            "stored_GB": np.linspace(1.0, 1.1, n),
+            "enclosure_temperature_C": np.linspace(5.0, 20.0, n),
+            "in_pass": np.arange(n) % 3 == 0,
+        }
+    )
+
+
+def chunks(path):
+    """entity path -> list of (is_static, timeline names, record batch)."""
+    out = defaultdict(list)
+    for c in RrdReader(path).stream():
+        out[c.entity_path].append((c.is_static, set(c.timeline_names), c.to_record_batch()))
+    return out
+
+
+def temporal(found, entity):
+    rows = [b for static, _, b in found[entity] if not static]
+    assert rows, f"no temporal data on {entity}"
+    return rows
+
+
+def column(batches, name):
+    values = []
+    for b in batches:
+        if name in b.schema.names:
+            values += b.column(b.schema.get_field_index(name)).to_pylist()
+    return values
+
+
+def verify(path):
+    assert RERUN is not None, "the rerun CLI should be on PATH (rerun-sdk)"
+    done = subprocess.run(
+        [RERUN, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+
+
+def test_recording_verifies_with_geometry_series_and_timelines(tmp_path, exact):
+    assembly, layout, table = exact
+    out = tmp_path / "run.rrd"
+    got = record_playback(
+        out, assembly=assembly, layout=layout, table=table, series=conops_frame(table)
+    )
+    assert got == out and out.is_file()
+    assert not [p for p in tmp_path.iterdir() if p != out], "temporary files left behind"
+    verify(out)
+    reader = RrdReader(out)
+    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
+    views = set()
+    for c in reader.stream(store=reader.blueprints()[0]):
+        b = c.to_record_batch()
+        if "ViewBlueprint:class_identifier" in b.schema.names:
+            views.update(v[0] for v in b.column("ViewBlueprint:class_identifier").to_pylist())
+    assert views == {"3D", "TimeSeries", "StateTimeline"}
+    found = chunks(out)
+
+    # static geometry, logged once, never on a timeline
+    for part in assembly.parts:
+        base = "world/lander/turntable/parts" if part.on_turntable else "world/lander/parts"
+        entity = f"/{base}/{part.name}"
+        assert [s for s, _, _ in found[entity]] == [True], entity
+    assert [s for s, _, _ in found["/world/lander/turntable"]] == [True]
+    cells = found["/world/lander/cells"]
+    static = [b for s, _, b in cells if s]
+    assert len(static) == 1
+    assert "Mesh3D:vertex_positions" in static[0].schema.names
+    assert "Mesh3D:vertex_colors" not in static[0].schema.names
+
+    # per step: cell colours on both timelines, changing over the window
+    rows = temporal(found, "/world/lander/cells")
+    assert all(tl == {"time", "hours_from_sunrise"} for s, tl, _ in cells if not s)
+    colors = column(rows, "Mesh3D:vertex_colors")
+    assert len(colors) == table.n_steps
+    assert all(len(c) == 4 * layout.n_cells for c in colors)
+    assert len({tuple(c) for c in colors}) > 2
+    night = int(np.flatnonzero(table.disk_fraction == 0)[0])
+    assert set(colors[night]) == {playback._NIGHT_RGBA}
+
+    for entity in ("/world/lander/sun", "/world/lander/light", "/world/lander/shadows"):
+        assert len(column(temporal(found, entity), "rerun.controls.RowId")) == table.n_steps
+    strips = column(temporal(found, "/world/lander/shadows"), "LineStrips3D:strips")
+    assert not strips[night] and any(strips)
+
+    # series: every numeric column, the mode as state changes
+    for entity in (
+        "/series/power/load_W",
+        "/series/power/pv_power_W",
+        "/series/soc/soc",
+        "/series/voltage/bus_voltage_V",
+        "/series/data/stored_GB",
+        "/series/temperature/enclosure_temperature_C",
+        "/series/flags/in_pass",
+        "/shading/lit_fraction/top",
+        "/shading/disk_fraction",
+    ):
+        assert len(column(temporal(found, entity), "Scalars:scalars")) == table.n_steps, entity
+    states = column(temporal(found, "/series/state/mode"), "StateChange:state")
+    assert states == [["science"], ["maintenance"], ["transmission"]]
+
+
+def test_hours_from_sunrise_starts_at_first_light_step_or_given_sunrise(tmp_path, exact):
+    assembly, layout, table = exact
+    rise = default_sunrise(table)
+    assert rise == np.datetime64("2026-01-10T21:00")
+    given = ("2026-01-10T20:51:51Z", np.datetime64("2026-01-10T20:51:51"))
+    for sunrise, zero in ((None, rise), given):
+        out = tmp_path / "h.rrd"
+        record_playback(out, assembly=assembly, layout=layout, table=table, sunrise_utc=sunrise)
+        rows = temporal(chunks(out), "/shading/disk_fraction")
+        hours = pd.to_timedelta(column(rows, "hours_from_sunrise")).to_numpy()
+        times = pd.to_datetime(column(rows, "time")).to_numpy()
+        np.testing.assert_array_equal(times, table.index)
+        np.testing.assert_array_equal(hours, table.index - zero)
+
+
+def test_masks_as_subsampled_points(tmp_path, exact, rays):
+    assembly, layout, _ = exact
+    out = tmp_path / "rays.rrd"
+    record_playback(
+        out, assembly=assembly, layout=layout, table=rays, outlines=False, max_mask_points=500
+    )
+    verify(out)
+    found = chunks(out)
+    static = [b for s, _, b in found["/world/lander/masks"] if s]
+    (positions,) = column(static, "Points3D:positions")
+    assert 104 <= len(positions) <= 500 + 104
+    classes = column(temporal(found, "/world/lander/masks"), "Points3D:class_ids")
+    assert len(classes) == rays.n_steps
+    assert all(len(c) == len(positions) for c in classes)
+    seen = {k for c in classes for k in c}
+    assert seen == {0, 1, 2}  # no sun, lit and shaded samples
+    assert "/world/lander/shadows" not in found
+
+
+def test_shadow_outlines_lie_on_the_cell_planes(exact):
+    assembly, layout, table = exact
+    from lusee_geom.frames import vector_from_az_el
+
+    sun = vector_from_az_el(table.sun_az_deg, table.sun_el_deg)
+    up = table.disk_fraction > 0
+    strips, counts = shadow_outlines(assembly, layout, sun, active=up)
+    assert len(strips) == counts.sum() and np.all(counts[~up] == 0)
+    top = layout.panel == "top"
+    partly = (table.lit_fraction[:, top] < 1) & (table.cos_incidence[:, top] > 0)
+    assert np.all(counts[partly.any(axis=1) & up] > 0)
+    z_top = layout.center_m[top, 2].max()
+    for ring in strips:
+        assert np.allclose(ring[0], ring[-1])  # closed
+        on_top = np.allclose(ring[:, 2], z_top + playback.OUTLINE_LIFT_M, atol=1e-6)
+        on_side = np.allclose(np.abs(ring[:, 0]), np.abs(ring[0, 0]), atol=1e-6)
+        assert on_top or on_side
+
+
+def test_step_indexed_table_uses_a_step_timeline(tmp_path):
+    sun = tmp_path / "sun.csv"
+    sun.write_text("az_deg,el_deg\n90,5\n180,30\n270,10\n")
+    sc = load_scenario(None).with_overrides({"shading.sun_csv": str(sun)})
+    table, _ = shading_table(sc, progress=False)
+    out = tmp_path / "s.rrd"
+    series = pd.DataFrame({"mode": ["a", None, "b"], "x_W": [1.0, 2.0, 3.0]})
+    record_playback(out, assembly=sc.assembly(), layout=sc.layout(), table=table, series=series)
+    verify(out)
+    found = chunks(out)
+    assert all(tl == {"step"} for s, tl, _ in found["/world/lander/cells"] if not s)
+    assert column(temporal(found, "/series/state/mode"), "StateChange:state") == [["a"], [], ["b"]]
+
+
+def test_run_playback_on_a_short_window_adds_pv_power(tmp_path, scenario, exact, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out = tmp_path / "job.rrd"
+    conops = conops_frame(exact[2])
+    result = run_playback(
+        scenario, out, lunar_day=False, series=conops, spawn=True, progress=False
+    )
+    assert result["path"] == out and result["n_steps"] == 9 and not result["spawned"]
+    verify(out)
+    found = chunks(out)
+    assert "/series/power/power_total_W" in found
+    for panel in ("top", "east", "west"):
+        assert f"/series/power_parts/power_{panel}_W" in found
+    assert "/series/soc/soc" in found and "/series/state/mode" in found
+
+
+def test_lunar_day_window_brackets_the_first_day():
+    sc = load_scenario(None)
+    events = sun_events_table(sc)
+    rise = events[events.event == "sunrise"].time_utc.iloc[0]
+    sunset = events[events.event == "sunset"].time_utc.iloc[0]
+    w = playback.lunar_day_window(sc, margin_h=1.0)
+    start, stop = pd.Timestamp(w["time.start"]), pd.Timestamp(w["time.stop"])
+    assert abs(start - (rise - pd.Timedelta("1h"))) < pd.Timedelta("1s")
+    assert abs(stop - (sunset + pd.Timedelta("1h"))) < pd.Timedelta("1s")
+    day = sc.with_overrides(w)
+    assert day["time.start"] == w["time.start"]
+
+
+def test_spawn_starts_a_viewer_only_with_a_display(tmp_path, exact, monkeypatch):
+    assembly, layout, table = exact
+    calls = []
+    monkeypatch.setattr(playback.subprocess, "Popen", lambda *a, **k: calls.append(a))
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out = tmp_path / "v.rrd"
+    kw = dict(assembly=assembly, layout=layout, table=table, outlines=False)
+    record_playback(out, spawn=True, **kw)
+    assert out.is_file() and calls == []
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setattr(playback.shutil, "which", lambda name: "/opt/fake/rerun")
+    record_playback(out, spawn=True, **kw)
+    assert calls == [(["/opt/fake/rerun", str(out)],)]
+
+
+def test_bad_out_path_and_inputs(tmp_path, exact):
+    assembly, layout, table = exact
+    kw = dict(assembly=assembly, layout=layout, table=table)
+    with pytest.raises(InputError, match=r"\.rrd") as err:
+        record_playback(tmp_path / "run.txt", **kw)
+    assert err.value.source == "--out"
+    folder = tmp_path / "d.rrd"
+    folder.mkdir()
+    with pytest.raises(InputError, match="directory"):
+        record_playback(folder, **kw)
+    with pytest.raises(InputError, match="rows") as err:
+        record_playback(tmp_path / "a.rrd", series=pd.DataFrame({"soc": [0.5, 0.6]}), **kw)
+    assert err.value.source == "series"
+    with pytest.raises(InputError) as err:
+        record_playback(tmp_path / "a.rrd", turntable_deg=30.0, **kw)
+    assert err.value.field == "turntable_deg"
+    with pytest.raises(InputError) as err:
+        record_playback(tmp_path / "a.rrd", sunrise_utc="not a time", **kw)
+    assert err.value.field == "sunrise_utc"
+    assert list(tmp_path.iterdir()) == [folder]
+
+
+def test_a_failed_recording_keeps_the_previous_file(tmp_path, exact, monkeypatch):
+    assembly, layout, table = exact
+    out = tmp_path / "keep.rrd"
+    record_playback(out, assembly=assembly, layout=layout, table=table, outlines=False)
+    before = out.read_bytes()
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(playback, "_log_table_series", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        record_playback(out, assembly=assembly, layout=layout, table=table, outlines=False)
+    assert out.read_bytes() == before
+    assert list(tmp_path.iterdir()) == [out]
+
+
+def test_lit_colors_map_shade_light_and_night():
+    lit = np.array([[0.0, 1.0, 0.5, 1.0]])
+    cos = np.array([[0.5, 0.5, 0.5, 0.0]])
+    c = lit_colors(lit, cos, np.array([1.0]))
+    assert c.dtype == np.uint32 and len(set(c[0, :3].tolist())) == 3
+    assert c[0, 3] == playback._NIGHT_RGBA
+    assert np.all(lit_colors(lit, cos, np.array([0.0])) == playback._NIGHT_RGBA)
+
+
+def test_series_groups_by_name_and_dtype():
+    groups = {
+        "mode": "state",
+        "load_W": "power",
+        "pv_power_W": "power",
+        "power_total_W": "power",
+        "power_top_W": "power_parts",
+        "soc": "soc",
+        "bus_voltage_V": "voltage",
+        "stored_GB": "data",
+        "enclosure_temperature_C": "temperature",
+        "unserved_Wh": "energy",
+        "tx_fraction": "other",
+    }
+    assert {c: playback.series_group(c) for c in groups} == groups
+    assert playback.series_group("in_pass", np.dtype(bool)) == "flags"
+    assert playback.series_group("phase", pd.StringDtype()) == "state"
+
+
+def test_cli_playback_with_conops_series(tmp_path, capsys):
+    from lusee_geom.cli import main
+
+    out = tmp_path / "run.rrd"
+    args = ["playback", "--start", "2026-01-10T19:00", "--stop", "2026-01-12T00:00"]
+    rc = main([*args, "--step", "1h", "--conops", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    verify(out)
+    found = chunks(out)
+    assert any(e.startswith("/world/lander/parts") for e in found)
+    soc = [e for e in found if e.startswith("/series/") and e.endswith("/soc")]
+    assert soc, sorted(found)
+    assert temporal(found, soc[0])
+    rc = main([*args, "--step", "1h", "--out", str(tmp_path / "run.mp4")])
+    assert rc == 2 and "--out" in capsys.readouterr().err

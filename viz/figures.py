@@ -1,0 +1,1333 @@
+"""Static PNG figures that reproduce the LuSEE-Night power paper's figures.
+
+Every figure is a plain function taking the results objects the toolkit
+already produces and an output path, and returning the :class:`pathlib.Path`
+written. Figures use matplotlib's object API on the Agg canvas
+(:class:`matplotlib.figure.Figure` + ``FigureCanvasAgg``; no pyplot global
+state) and are written atomically by :func:`write_png`.
+
+=============================  ============================================  ==================
+function                       input                                         paper figure
+=============================  ============================================  ==================
+:func:`sun_track_figure`       ``pipeline.sun_track_table`` and              solar track
+                               ``pipeline.sun_events_table``
+:func:`surface_temperature_    UTC times and a :class:`~lusee_geom.sun.Site`  lunar temperature,
+figure`                                                                      PV efficiency
+:func:`panel_power_figure`     :class:`sim.power.PowerResult` (aligned, and  panel power,
+                               optionally misaligned)                        misaligned lander
+:func:`power_consumption_      :func:`sim.loads.constant_loads`              power consumption
+figure`
+:func:`constant_load_soc_      :class:`sim.constant_loads.ConstantLoadRun`   SOC
+figure`
+:func:`runtime_figure`         :class:`sim.constant_loads.ConstantLoadRun`   runtime vs min SOC
+:func:`trade_figure`           :class:`sim.trades.TradeResult`               side fraction, tilt
+:func:`conops_figure`          ConOps time series (:data:`CONOPS_COLUMNS`)   ConOps four panels
+:func:`layout_shading_map`     :class:`~lusee_geom.tables.ShadingTable` and  (new) per-cell
+                               :class:`~lusee_geom.layout.Layout`            shading map
+=============================  ============================================  ==================
+
+The numbers a figure draws come from pure functions that tests and notebooks
+can call on their own: :func:`hours_from_sunrise`,
+:func:`surface_temperature_frame`, :func:`panel_energy_table`,
+:func:`power_consumption_table`, :func:`check_conops_series`,
+:func:`shading_hours_per_cell` and :func:`energy_lost_per_cell`.
+
+Time axes: time series are drawn against UTC (concise date ticks), or, where
+the paper does, against hours from the first sunrise of the window (disk
+centre on the horizon, from the ephemeris events).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from numpy.typing import ArrayLike, NDArray
+
+from lusee_geom.errors import InputError
+from lusee_geom.fileio import atomic_path
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from lusee_geom.layout import Layout
+    from lusee_geom.sun import Site
+    from lusee_geom.tables import ShadingTable
+    from sim.constant_loads import ConstantLoadRun
+    from sim.efficiency import EfficiencyTable
+    from sim.power import PowerResult
+    from sim.temperature import TemperatureTable
+    from sim.trades import TradeResult
+
+__all__ = [
+    "BUS_FLOOR_SOC",
+    "BUS_FLOOR_V",
+    "CONOPS_COLUMNS",
+    "CONOPS_FLOOR_SOC",
+    "CONOPS_MODES",
+    "DPI",
+    "MODE_COLOURS",
+    "check_conops_series",
+    "conops_figure",
+    "constant_load_soc_figure",
+    "energy_lost_per_cell",
+    "hours_from_sunrise",
+    "layout_shading_map",
+    "new_figure",
+    "panel_energy_table",
+    "panel_power_figure",
+    "power_consumption_figure",
+    "power_consumption_table",
+    "runtime_figure",
+    "shading_hours_per_cell",
+    "sun_track_figure",
+    "surface_temperature_figure",
+    "surface_temperature_frame",
+    "trade_figure",
+    "write_png",
+]
+
+#: Resolution of the PNG files [dots per inch] (the trades' figures use the same).
+DPI = 110
+
+#: The paper's minimum safe battery state (24 V bus) [-].
+BUS_FLOOR_SOC = 0.08
+
+#: The paper's minimum safe bus voltage [V].
+BUS_FLOOR_V = 24.0
+
+#: The ConOps SOC floor (about 28 V) [-].
+CONOPS_FLOOR_SOC = 0.30
+
+#: Columns of a ConOps time series, the contract of :func:`conops_figure`.
+CONOPS_COLUMNS: tuple[str, ...] = (
+    "time_utc",
+    "mode",
+    "load_W",
+    "pv_power_W",
+    "soc",
+    "bus_voltage_V",
+    "stored_GB",
+    "enclosure_temperature_C",
+    "in_pass",
+    "day",
+)
+
+#: The ConOps modes, in legend order.
+CONOPS_MODES: tuple[str, ...] = (
+    "Maintenance",
+    "Transmission",
+    "Science",
+    "Powersave",
+    "SafeSurvival",
+    "SafeContact",
+)
+
+#: Colour of each ConOps mode band (safe modes in reds).
+MODE_COLOURS: Mapping[str, str] = {
+    "Maintenance": "#1f77b4",
+    "Transmission": "#2ca02c",
+    "Science": "#9467bd",
+    "Powersave": "#ff7f0e",
+    "SafeSurvival": "#d62728",
+    "SafeContact": "#ff9896",
+}
+
+_SAFE_MODES = ("SafeSurvival", "SafeContact")
+_EXTRA_COLOURS = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+_PANEL_COLOURS = {"east": "tab:orange", "west": "tab:blue", "top": "tab:green"}
+_NIGHT_COLOUR = "0.85"
+
+
+# --------------------------------------------------------------------------------------
+# Figure plumbing
+# --------------------------------------------------------------------------------------
+
+
+def new_figure(figsize: tuple[float, float] = (8.0, 5.0)) -> Figure:
+    """A matplotlib figure on its own Agg canvas (no pyplot state), constrained layout.
+
+    Parameters
+    ----------
+    figsize : (float, float) [in]
+        Width and height.
+    """
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def write_png(fig: Figure, path: str | os.PathLike[str], *, dpi: float = DPI) -> Path:
+    """Write a figure to a PNG file atomically (temporary file, then rename).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : path-like
+        Target file; parent directories are created. An existing file is
+        replaced only once the new one is complete.
+    dpi : float [dots per inch]
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+    return path
+
+
+def _require_columns(frame: Any, columns: Sequence[str], source: str) -> pd.DataFrame:
+    if not isinstance(frame, pd.DataFrame):
+        raise InputError(f"expected a pandas DataFrame, got {type(frame).__name__}", source=source)
+    for col in columns:
+        if col not in frame.columns:
+            have = ", ".join(map(str, frame.columns)) or "nothing"
+            raise InputError(
+                f"missing column {col!r}; the frame has {have}; expected columns "
+                f"{', '.join(columns)}",
+                source=source,
+                field=col,
+            )
+    return frame
+
+
+def _utc(values: Any, source: str, field: str) -> NDArray[np.datetime64]:
+    """UTC times as naive datetime64[ns] (tz-aware input converted to UTC)."""
+    ser = pd.Series(values) if not isinstance(values, pd.Series) else values
+    if isinstance(ser.dtype, pd.DatetimeTZDtype):
+        ser = ser.dt.tz_convert("UTC").dt.tz_localize(None)
+    if not pd.api.types.is_datetime64_any_dtype(ser.dtype):
+        raise InputError(f"expected datetime64 UTC times, got dtype {ser.dtype}", source=source,
+                         field=field)  # fmt: skip
+    out = ser.to_numpy(dtype="datetime64[ns]")
+    if np.any(np.isnat(out)):
+        raise InputError("NaT among the times", source=source, field=field)
+    return out
+
+
+def _runs(mask: ArrayLike) -> list[tuple[int, int]]:
+    """``(start, stop)`` index pairs (stop exclusive) of the True runs of ``mask``."""
+    m = np.asarray(mask, dtype=bool)
+    if m.size == 0:
+        return []
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], m.astype(np.int8), [0]])))
+    return list(zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def _span_edges(x: NDArray[Any], start: int, stop: int) -> tuple[Any, Any]:
+    """The x range of samples ``start..stop-1``, held until the next sample."""
+    return x[start], x[min(stop, len(x) - 1)]
+
+
+def _shade(ax: Axes, x: NDArray[Any], mask: ArrayLike, label: str | None = None,
+           **kwargs: Any) -> None:  # fmt: skip
+    """Shade the x ranges where ``mask`` is True (full axes height)."""
+    kw = {"color": _NIGHT_COLOUR, "alpha": 0.6, "lw": 0, "zorder": 0, **kwargs}
+    for k, (i0, i1) in enumerate(_runs(mask)):
+        x0, x1 = _span_edges(x, i0, i1)
+        ax.axvspan(x0, x1, label=label if k == 0 else None, **kw)
+
+
+def _date_axis(ax: Axes) -> None:
+    import matplotlib.dates as mdates
+
+    locator = mdates.AutoDateLocator(minticks=4, maxticks=9)
+    ax.xaxis.set_major_locator(locator)
+    ax.xaxis.set_major_formatter(mdates.ConciseDateFormatter(locator))
+    ax.set_xlabel("time [UTC]")
+
+
+def _step_h_of(index: NDArray[Any], index_name: str, step_h: float | None) -> float:
+    if step_h is not None:
+        s = float(step_h)
+        if not (np.isfinite(s) and s > 0):
+            raise InputError(f"expected a positive step, got {step_h!r}", field="step_h")
+        return s
+    if index_name != "time_utc" or len(index) < 2:
+        return 1.0
+    dt = np.diff(np.asarray(index).astype("datetime64[ns]").astype(np.int64))
+    return float(np.median(dt)) / 3.6e12
+
+
+# --------------------------------------------------------------------------------------
+# Sun
+# --------------------------------------------------------------------------------------
+
+
+def hours_from_sunrise(
+    times: ArrayLike, events: pd.DataFrame | None = None
+) -> tuple[NDArray[np.float64], np.datetime64, str]:
+    """Hours from the first sunrise of ``events`` (or from the first time).
+
+    Parameters
+    ----------
+    times : (n_t,) datetime64 (UTC)
+    events : pandas.DataFrame, optional
+        :func:`lusee_geom.pipeline.sun_events_table` (columns ``event``,
+        ``time_utc``). Without a ``sunrise`` row the reference is ``times[0]``.
+
+    Returns
+    -------
+    hours : (n_t,) float [h]
+    reference : numpy.datetime64[ns]
+        The time of hour 0.
+    label : str
+        Axis label naming the reference.
+    """
+    t = _utc(np.asarray(times), "times", "time_utc")
+    if events is not None and len(events):
+        _require_columns(events, ("event", "time_utc"), "sun events")
+        rises = events.loc[events["event"] == "sunrise", "time_utc"]
+        if len(rises):
+            ref = _utc(rises, "sun events", "time_utc")[0]
+            label = f"hours from sunrise {np.datetime_as_string(ref, unit='m')} UTC [h]"
+            return (t - ref) / np.timedelta64(1, "h"), ref, label
+    ref = t[0]
+    label = f"hours from {np.datetime_as_string(ref, unit='m')} UTC (no sunrise) [h]"
+    return (t - ref) / np.timedelta64(1, "h"), ref, label
+
+
+def _event_lines(ax: Axes, events: pd.DataFrame | None, ref: np.datetime64) -> None:
+    if events is None or not len(events):
+        return
+    styles = {"sunrise": "-", "sunset": "-", "noon": ":", "first_light": "--",
+              "last_light": "--"}  # fmt: skip
+    t = _utc(events["time_utc"], "sun events", "time_utc")
+    for name, ti in zip(events["event"].tolist(), t, strict=True):
+        h = (ti - ref) / np.timedelta64(1, "h")
+        ax.axvline(h, color="0.4", lw=0.8, ls=styles.get(name, "-."), zorder=1)
+        if name in ("sunrise", "noon", "sunset"):
+            ax.annotate(name, (h, 1.0), xycoords=("data", "axes fraction"), rotation=90,
+                        va="top", ha="right", fontsize=7, color="0.3")  # fmt: skip
+
+
+def sun_track_figure(
+    track: pd.DataFrame, events: pd.DataFrame, path: str | os.PathLike[str]
+) -> Path:
+    """The sun's track in the sky and its altitude against hours from sunrise.
+
+    Left: polar sky map seen from above (North up, East right; radius the
+    zenith distance, horizon at the rim), the sun above the horizon coloured
+    by hours from sunrise. Right: altitude [deg] against hours from sunrise,
+    with the events as vertical lines.
+
+    Parameters
+    ----------
+    track : pandas.DataFrame
+        :func:`lusee_geom.pipeline.sun_track_table` (columns ``time_utc``,
+        ``sun_alt_deg`` [deg], ``sun_az_deg`` [deg]).
+    events : pandas.DataFrame
+        :func:`lusee_geom.pipeline.sun_events_table` (``event``, ``time_utc``,
+        ``sun_az_deg``); may be empty.
+    path : path-like
+        PNG file.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    InputError
+        A missing column (named as the field).
+    """
+    _require_columns(track, ("time_utc", "sun_alt_deg", "sun_az_deg"), "sun track")
+    hours, ref, xlabel = hours_from_sunrise(track["time_utc"].to_numpy(), events)
+    alt = track["sun_alt_deg"].to_numpy(dtype=float)
+    az = track["sun_az_deg"].to_numpy(dtype=float)
+    up = alt > -0.3  # centre within about a solar radius of the horizon: part of the disk up
+
+    fig = new_figure((12.0, 5.0))
+    ax_sky = fig.add_subplot(1, 2, 1, projection="polar")
+    ax_alt = fig.add_subplot(1, 2, 2)
+    ax_sky.set_theta_zero_location("N")
+    ax_sky.set_theta_direction(-1)  # clockwise: East at the right, as seen from above
+    if up.any():
+        sc = ax_sky.scatter(np.deg2rad(az[up]), 90.0 - np.clip(alt[up], 0.0, 90.0),
+                            c=hours[up], s=6, cmap="plasma")  # fmt: skip
+        fig.colorbar(sc, ax=ax_sky, label="hours from sunrise [h]", shrink=0.8, pad=0.1)
+    ax_sky.set_rlim(0.0, 90.0)
+    ax_sky.set_rticks([0.0, 30.0, 60.0, 90.0])
+    ax_sky.set_yticklabels(["90°", "60°", "30°", "0°"], fontsize=7)
+    ax_sky.set_rlabel_position(135)
+    ax_sky.set_xticks(np.deg2rad([0, 90, 180, 270]), ["N", "E", "S", "W"])
+    ax_sky.set_title("Sun track (altitude rings, azimuth from N)", fontsize=10)
+
+    ax_alt.plot(hours, alt, color="tab:orange", lw=1.5, label="sun altitude")
+    ax_alt.axhline(0.0, color="k", lw=0.7)
+    _event_lines(ax_alt, events, ref)
+    ax_alt.set_xlabel(xlabel)
+    ax_alt.set_ylabel("solar altitude [deg]")
+    ax_alt.set_title("Solar altitude", fontsize=10)
+    ax_alt.grid(alpha=0.3)
+    ax_alt.legend(loc="lower center", fontsize=8)
+    fig.suptitle("LuSEE-Night site: sun over the window")
+    return write_png(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# Surface temperature and PV efficiency
+# --------------------------------------------------------------------------------------
+
+
+def surface_temperature_frame(
+    times: ArrayLike,
+    site: Site | None = None,
+    *,
+    efficiency: EfficiencyTable | None = None,
+    life: str = "bol",
+    temperature_table: TemperatureTable | None = None,
+) -> pd.DataFrame:
+    """Lunar surface (= PV) temperature and the PV thermal efficiency factor over time.
+
+    Parameters
+    ----------
+    times : (n_t,) datetime64 (UTC)
+    site : lusee_geom.sun.Site, optional
+        Default: the LuSEE-Night site.
+    efficiency : sim.efficiency.EfficiencyTable, optional
+        Default :func:`sim.efficiency.default_efficiency_table`.
+    life : {"bol", "eol"}
+    temperature_table : sim.temperature.TemperatureTable, optional
+        A user curve instead of the analytic model.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``time_utc``, ``hours_from_sunrise_h`` [h], ``sun_up`` (disk fraction
+        > 0), ``surface_temperature_K`` [K], ``pv_temperature_C`` [C],
+        ``thermal_factor`` [-] (efficiency relative to 28 C,
+        :meth:`~sim.efficiency.EfficiencyTable.thermal_factor`). The
+        frame's ``attrs["sunrise_utc"]`` is the hour-0 time.
+    """
+    from lusee_geom.sun import DEFAULT_SITE, sun_events, sun_position
+    from sim.efficiency import default_efficiency_table
+    from sim.temperature import pv_temperature_K
+
+    site = site or DEFAULT_SITE
+    t = _utc(np.asarray(times), "times", "time_utc")
+    pos = sun_position(t, site)
+    temp_K = pv_temperature_K(pos, site, table=temperature_table)
+    table = efficiency or default_efficiency_table()
+    factor = table.thermal_factor(temp_K - 273.15, life=life)  # type: ignore[arg-type]
+    events = sun_events(t[0], t[-1], site) if len(t) > 1 else None
+    hours, ref, _ = hours_from_sunrise(t, events)
+    frame = pd.DataFrame(
+        {
+            "time_utc": t,
+            "hours_from_sunrise_h": hours,
+            "sun_up": pos.disk_fraction > 0,
+            "surface_temperature_K": temp_K,
+            "pv_temperature_C": temp_K - 273.15,
+            "thermal_factor": factor,
+        }
+    )
+    frame.attrs["sunrise_utc"] = np.datetime_as_string(ref, unit="m")
+    return frame
+
+
+def surface_temperature_figure(
+    times: ArrayLike,
+    site: Site | None,
+    path: str | os.PathLike[str],
+    *,
+    efficiency: EfficiencyTable | None = None,
+    life: str = "bol",
+    temperature_table: TemperatureTable | None = None,
+) -> Path:
+    """Lunar surface temperature [K] and PV thermal efficiency factor vs hours from sunrise.
+
+    The paper's lunar-temperature figure: the surface temperature (solid
+    blue, left axis; analytic Hurley et al. / Diviner stand-in of
+    :mod:`sim.temperature`, or ``temperature_table``) and the resulting PV
+    thermal efficiency factor (dashed red, right axis; 1 at 28 C). Night is
+    shaded. Parameters as :func:`surface_temperature_frame`, plus ``path``
+    (PNG file).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    frame = surface_temperature_frame(
+        times, site, efficiency=efficiency, life=life, temperature_table=temperature_table
+    )
+    h = frame["hours_from_sunrise_h"].to_numpy()
+    fig = new_figure((9.0, 5.0))
+    ax = fig.subplots()
+    _shade(ax, h, ~frame["sun_up"].to_numpy(), label="night (sun below horizon)")
+    ax.plot(h, frame["surface_temperature_K"], color="tab:blue", lw=1.6,
+            label="lunar surface temperature")  # fmt: skip
+    ax.set_xlabel("hours from sunrise [h]")
+    ax.set_ylabel("surface temperature [K]", color="tab:blue")
+    ax.grid(alpha=0.3)
+    ax2 = ax.twinx()
+    ax2.plot(h, frame["thermal_factor"], color="tab:red", ls="--", lw=1.4,
+             label=f"PV thermal efficiency factor ({life.upper()}, 1 at 28 °C)")  # fmt: skip
+    ax2.axhline(1.0, color="tab:red", lw=0.5, alpha=0.5)
+    ax2.set_ylabel("PV thermal efficiency factor [-]", color="tab:red")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=8)
+    ax.set_title(f"Surface temperature and PV efficiency (hour 0 = {frame.attrs['sunrise_utc']}"
+                 " UTC)", fontsize=10)  # fmt: skip
+    return write_png(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# PV power per panel
+# --------------------------------------------------------------------------------------
+
+
+def panel_energy_table(power: PowerResult, misaligned: PowerResult | None = None) -> pd.DataFrame:
+    """Energy per panel and in total over the run [Wh], aligned and misaligned.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``panel`` (the panels, then ``total``); columns ``energy_Wh``
+        and, with ``misaligned``, ``misaligned_energy_Wh`` and ``change``
+        (``misaligned / aligned - 1`` [-], NaN where the aligned energy is 0).
+    """
+    e = power.energy_Wh()
+    frame = pd.DataFrame({"energy_Wh": pd.Series(e, dtype=float)})
+    frame.index.name = "panel"
+    if misaligned is not None:
+        m = pd.Series(misaligned.energy_Wh(), dtype=float)
+        frame["misaligned_energy_Wh"] = m.reindex(frame.index)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = frame["misaligned_energy_Wh"] / frame["energy_Wh"].where(
+                frame["energy_Wh"] > 0
+            )
+        frame["change"] = ratio - 1.0
+    return frame
+
+
+def _power_x(power: PowerResult, events: pd.DataFrame | None) -> tuple[NDArray[Any], str, bool]:
+    if power.index_name != "time_utc":
+        return np.asarray(power.index, dtype=float), "step [-]", False
+    if events is not None:
+        h, _, label = hours_from_sunrise(power.index, events)
+        return h, label, False
+    return np.asarray(power.index, dtype="datetime64[ns]"), "time [UTC]", True
+
+
+def panel_power_figure(
+    power: PowerResult,
+    path: str | os.PathLike[str],
+    *,
+    misaligned: PowerResult | None = None,
+    labels: tuple[str, str] = ("aligned", "misaligned"),
+    events: pd.DataFrame | None = None,
+) -> Path:
+    """East, West, Top and total PV power [W] against time, optionally misaligned (dashed).
+
+    Parameters
+    ----------
+    power : sim.power.PowerResult
+        The aligned run (:meth:`~sim.power.PowerResult.panels_frame`).
+    path : path-like
+        PNG file.
+    misaligned : sim.power.PowerResult, optional
+        E.g. the worst misalignment (10 deg in each axis), overlaid dashed in
+        the same colours.
+    labels : (str, str)
+        Legend names of the two runs.
+    events : pandas.DataFrame, optional
+        :func:`lusee_geom.pipeline.sun_events_table`: draws the time axis as
+        hours from the first sunrise (else UTC dates).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    energy = panel_energy_table(power, misaligned)
+    fig = new_figure((10.0, 5.5))
+    ax = fig.subplots()
+    runs = [(power, labels[0], "-")]
+    if misaligned is not None:
+        runs.append((misaligned, labels[1], "--"))
+    xlabel, dates = "", False
+    for run, name, ls in runs:
+        x, xlabel, dates = _power_x(run, events)
+        frame = run.panels_frame()
+        for p in run.panels:
+            colour = _PANEL_COLOURS.get(p)
+            ax.plot(x, frame[f"power_{p}_W"], ls=ls, lw=1.3, color=colour,
+                    label=f"{p} ({name})")  # fmt: skip
+        ax.plot(x, frame["power_total_W"], ls=ls, lw=1.8, color="k", label=f"total ({name})")
+    if dates:
+        _date_axis(ax)
+    else:
+        ax.set_xlabel(xlabel)
+    ax.set_ylabel("PV power at the bus [W]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2 if misaligned is not None else 1, loc="upper right")
+    total = energy.loc["total", "energy_Wh"]
+    title = f"PV power per panel ({power.model} model): {labels[0]} {total / 1e3:.2f} kWh"
+    if misaligned is not None:
+        title += (f", {labels[1]} {energy.loc['total', 'misaligned_energy_Wh'] / 1e3:.2f} kWh "
+                  f"({100 * energy.loc['total', 'change']:+.1f} %)")  # fmt: skip
+    ax.set_title(title, fontsize=10)
+    return write_png(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# Loads
+# --------------------------------------------------------------------------------------
+
+
+def power_consumption_table(loads: Mapping[str, float] | None = None) -> pd.DataFrame:
+    """Per-component night and day loads, the margin and the totals [W].
+
+    Parameters
+    ----------
+    loads : mapping, optional
+        :func:`sim.loads.constant_loads` (``night_load_W``, ``day_load_W``,
+        margin included); default ``constant_loads()`` (10 % margin).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index: the components of :data:`sim.loads.COMPONENT_POWER_W`, then
+        ``margin`` and ``total``; columns ``night_W`` and ``day_W`` (0 for a
+        component off in that period). ``margin`` is the total less the sum
+        of the components.
+    """
+    from sim.loads import COMPONENT_POWER_W, DAY_COMPONENTS, NIGHT_COMPONENTS, constant_loads
+
+    loads = dict(loads) if loads is not None else constant_loads()
+    for key in ("night_load_W", "day_load_W"):
+        if key not in loads:
+            raise InputError("missing key; expected constant_loads() output", field=key)
+    rows = {
+        c: (p if c in NIGHT_COMPONENTS else 0.0, p if c in DAY_COMPONENTS else 0.0)
+        for c, p in COMPONENT_POWER_W.items()
+    }
+    frame = pd.DataFrame.from_dict(rows, orient="index", columns=["night_W", "day_W"])
+    raw = frame.sum()
+    frame.loc["margin"] = [loads["night_load_W"] - raw["night_W"],
+                           loads["day_load_W"] - raw["day_W"]]  # fmt: skip
+    frame.loc["total"] = [loads["night_load_W"], loads["day_load_W"]]
+    frame.index.name = "component"
+    return frame
+
+
+def power_consumption_figure(
+    path: str | os.PathLike[str],
+    loads: Mapping[str, float] | None = None,
+    *,
+    series: pd.DataFrame | None = None,
+) -> Path:
+    """The instrument's power consumption: stacked component loads, night and day.
+
+    Left: stacked bars of the component powers [W] for night and day, the
+    uncertainty margin on top (hatched) and the totals written above. Right
+    (with ``series``): the load over the window [W] against UTC.
+
+    Parameters
+    ----------
+    path : path-like
+        PNG file.
+    loads : mapping, optional
+        :func:`sim.loads.constant_loads` output (default: 10 % margin).
+    series : pandas.DataFrame, optional
+        With columns ``time_utc`` and ``load_W``, e.g.
+        :attr:`sim.constant_loads.ConstantLoadRun.series`.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    table = power_consumption_table(loads)
+    fig = new_figure((12.0 if series is not None else 7.5, 5.0))
+    axes = fig.subplots(1, 2 if series is not None else 1, squeeze=False)[0]
+    ax = axes[0]
+    parts = table.drop(index="total")
+    pos = np.arange(2)
+    bottom = np.zeros(2)
+    cmap = _qualitative(len(parts) - 1)
+    for k, (name, row) in enumerate(parts.iterrows()):
+        vals = row[["night_W", "day_W"]].to_numpy(dtype=float)
+        if not vals.any():
+            continue
+        margin = name == "margin"
+        ax.bar(pos, vals, bottom=bottom, width=0.55, label=str(name).replace("_", " "),
+               color="white" if margin else cmap[k], edgecolor="k", lw=0.5,
+               hatch="//" if margin else None)  # fmt: skip
+        bottom += vals
+    for x, key in zip(pos, ("night_W", "day_W"), strict=True):
+        ax.annotate(f"{table.loc['total', key]:.2f} W", (x, table.loc["total", key]),
+                    ha="center", va="bottom", fontsize=9, xytext=(0, 2),
+                    textcoords="offset points")  # fmt: skip
+    ax.set_xticks(pos, ["night", "day"])
+    ax.set_ylabel("power at the bus [W]")
+    ax.set_ylim(0, 1.15 * table.loc["total"].max())
+    share = table.loc["margin", "night_W"] / (table.loc["total", "night_W"]
+                                              - table.loc["margin", "night_W"])  # fmt: skip
+    ax.set_title(f"Constant loads per component ({100 * share:.0f} % margin)", fontsize=10)
+    ax.legend(fontsize=8, loc="upper left")
+    ax.grid(axis="y", alpha=0.3)
+    if series is not None:
+        _require_columns(series, ("time_utc", "load_W"), "load series")
+        t = _utc(series["time_utc"], "load series", "time_utc")
+        ax2 = axes[1]
+        ax2.step(t, series["load_W"], where="post", color="k", lw=1.3, label="total load")
+        ax2.axhline(table.loc["total", "night_W"], color="tab:blue", ls=":", lw=1,
+                    label="night load")  # fmt: skip
+        ax2.axhline(table.loc["total", "day_W"], color="tab:orange", ls=":", lw=1,
+                    label="day load")  # fmt: skip
+        _date_axis(ax2)
+        ax2.set_ylabel("load at the bus [W]")
+        ax2.set_ylim(0, 1.15 * max(float(series["load_W"].max()), table.loc["total"].max()))
+        ax2.set_title("Load over the window", fontsize=10)
+        ax2.legend(fontsize=8)
+        ax2.grid(alpha=0.3)
+    fig.suptitle("LuSEE-Night power consumption")
+    return write_png(fig, path)
+
+
+def _qualitative(n: int) -> list[Any]:
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab10"]
+    return [cmap(i % 10) for i in range(max(n, 1))]
+
+
+# --------------------------------------------------------------------------------------
+# Constant-load SOC and runtime
+# --------------------------------------------------------------------------------------
+
+
+def _floor_lines(ax: Axes, bus_floor_soc: float, conops_floor_soc: float,
+                 bus_floor_V: float) -> None:  # fmt: skip
+    ax.axhline(
+        100 * bus_floor_soc,
+        color="tab:red",
+        ls="--",
+        lw=1,
+        label=f"{100 * bus_floor_soc:.0f} % SOC ({bus_floor_V:g} V bus minimum)",
+    )
+    ax.axhline(100 * conops_floor_soc, color="tab:purple", ls="--", lw=1,
+               label=f"{100 * conops_floor_soc:.0f} % SOC (ConOps floor)")  # fmt: skip
+
+
+def constant_load_soc_figure(
+    run: ConstantLoadRun,
+    path: str | os.PathLike[str],
+    *,
+    bus_floor_soc: float = BUS_FLOOR_SOC,
+    bus_floor_V: float = BUS_FLOOR_V,
+    conops_floor_soc: float = CONOPS_FLOOR_SOC,
+) -> Path:
+    """Battery SOC [%] and bus voltage [V] over the window with constant loads.
+
+    Top: SOC (left axis) and bus voltage (right axis) against UTC, the 8 %
+    (24 V) and 30 % floors marked, night (night loads) shaded. Bottom: PV
+    power and load [W].
+
+    Parameters
+    ----------
+    run : sim.constant_loads.ConstantLoadRun
+        Uses ``series`` (``time_utc``, ``soc``, ``bus_voltage_V``,
+        ``pv_power_W``, ``load_W``) and ``summary`` (``day_load_W``,
+        ``runtime_h_to_min_soc``, ``night_length_h``).
+    path : path-like
+        PNG file.
+    bus_floor_soc, bus_floor_V, conops_floor_soc : float
+        The floors drawn [-], [V], [-].
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    s = _require_columns(run.series, ("time_utc", "soc", "bus_voltage_V", "pv_power_W",
+                                      "load_W"), "constant-load series")  # fmt: skip
+    t = _utc(s["time_utc"], "constant-load series", "time_utc")
+    load = s["load_W"].to_numpy(dtype=float)
+    day_load = run.summary.get("day_load_W")
+    night = (~np.isclose(load, float(day_load)) if day_load is not None
+             else load <= load.min())  # fmt: skip
+    fig = new_figure((11.0, 7.0))
+    ax, axp = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
+    _shade(ax, t, night, label="night (night loads)")
+    ax.plot(t, 100 * s["soc"], color="tab:blue", lw=1.6, label="state of charge")
+    _floor_lines(ax, bus_floor_soc, conops_floor_soc, bus_floor_V)
+    ax.set_ylabel("state of charge [%]", color="tab:blue")
+    ax.set_ylim(0, 105)
+    ax.grid(alpha=0.3)
+    axv = ax.twinx()
+    axv.plot(t, s["bus_voltage_V"], color="tab:green", lw=1.0, alpha=0.8, label="bus voltage")
+    axv.axhline(bus_floor_V, color="tab:green", ls=":", lw=1, label=f"{bus_floor_V:g} V")
+    axv.set_ylabel("bus voltage [V]", color="tab:green")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = axv.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="lower left")
+    summ = run.summary
+    title = "Battery SOC with constant loads"
+    if summ.get("runtime_h_to_min_soc") is not None and summ.get("night_length_h") is not None:
+        title += (f": night {summ['night_length_h']:.0f} h, runtime to "
+                  f"{100 * summ.get('min_soc', conops_floor_soc):.0f} % SOC "
+                  f"{summ['runtime_h_to_min_soc']:.0f} h")  # fmt: skip
+    ax.set_title(title, fontsize=10)
+
+    _shade(axp, t, night)
+    axp.plot(t, s["pv_power_W"], color="tab:orange", lw=1.2, label="PV power")
+    axp.step(t, load, where="post", color="k", lw=1.2, label="load (10 % margin)")
+    axp.set_ylabel("power [W]")
+    axp.grid(alpha=0.3)
+    axp.legend(fontsize=8, loc="upper right")
+    _date_axis(axp)
+    return write_png(fig, path)
+
+
+def runtime_figure(
+    run: ConstantLoadRun,
+    path: str | os.PathLike[str],
+    *,
+    bus_floor_soc: float = BUS_FLOOR_SOC,
+    conops_floor_soc: float = CONOPS_FLOOR_SOC,
+) -> Path:
+    """Night runtime [h] against the minimum SOC, and bus voltage [V] against SOC.
+
+    Blue: runtime from a full battery to the floor at the night load; green:
+    loaded bus voltage (solid) and open-circuit voltage (dashed) at that SOC.
+    The night length (``run.summary["night_length_h"]``) is a horizontal
+    line; the 8 % and 30 % floors are vertical lines.
+
+    Parameters
+    ----------
+    run : sim.constant_loads.ConstantLoadRun
+        Uses ``runtime_curve`` (``min_soc`` [-], ``runtime_h`` [h],
+        ``bus_voltage_V``, ``ocv_V`` [V]) and ``summary["night_length_h"]``.
+    path : path-like
+        PNG file.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    c = _require_columns(run.runtime_curve, ("min_soc", "runtime_h", "bus_voltage_V", "ocv_V"),
+                         "runtime curve")  # fmt: skip
+    x = 100 * c["min_soc"].to_numpy(dtype=float)
+    fig = new_figure((9.0, 5.0))
+    ax = fig.subplots()
+    ax.plot(x, c["runtime_h"], "o-", color="tab:blue", lw=1.6, ms=4,
+            label="runtime to the minimum SOC")  # fmt: skip
+    night = run.summary.get("night_length_h")
+    if night is not None:
+        ax.axhline(float(night), color="k", ls="--", lw=1,
+                   label=f"night length {float(night):.0f} h")  # fmt: skip
+    for soc, colour, name in ((bus_floor_soc, "tab:red", "24 V bus minimum"),
+                              (conops_floor_soc, "tab:purple", "ConOps floor")):  # fmt: skip
+        ax.axvline(100 * soc, color=colour, ls=":", lw=1, label=f"{100 * soc:.0f} % ({name})")
+    ax.set_xlabel("minimum state of charge [%]")
+    ax.set_ylabel("runtime at night load [h]", color="tab:blue")
+    ax.set_ylim(0, 1.1 * max(float(c["runtime_h"].max()), float(night or 0)))
+    ax.grid(alpha=0.3)
+    ax2 = ax.twinx()
+    ax2.plot(x, c["bus_voltage_V"], "s-", color="tab:green", ms=3, lw=1.2,
+             label="bus voltage at that SOC (loaded)")  # fmt: skip
+    ax2.plot(x, c["ocv_V"], "--", color="tab:green", lw=1, label="open-circuit voltage")
+    ax2.set_ylabel("battery bus voltage [V]", color="tab:green")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="lower left")
+    ax.set_title("Night runtime against the minimum SOC", fontsize=10)
+    return write_png(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# Trades
+# --------------------------------------------------------------------------------------
+
+
+def trade_figure(result: TradeResult, path: str | os.PathLike[str]) -> Path:
+    """A trade study's figure: delegates to :meth:`sim.trades.TradeResult.plot`.
+
+    Parameters
+    ----------
+    result : sim.trades.TradeResult
+        Side fraction, tilt, misalignment, layouts or turntable.
+    path : path-like
+        PNG file.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    return Path(result.plot(path))
+
+
+# --------------------------------------------------------------------------------------
+# ConOps
+# --------------------------------------------------------------------------------------
+
+
+def check_conops_series(series: pd.DataFrame, source: str = "ConOps series") -> pd.DataFrame:
+    """Check a ConOps time series against :data:`CONOPS_COLUMNS`; a clean copy.
+
+    Parameters
+    ----------
+    series : pandas.DataFrame
+        ``time_utc`` (datetime64, UTC, increasing), ``mode`` (str),
+        ``load_W``, ``pv_power_W`` [W], ``soc`` [-], ``bus_voltage_V`` [V],
+        ``stored_GB`` [GB], ``enclosure_temperature_C`` [C], ``in_pass`` and
+        ``day`` (bool). Other columns are kept.
+    source : str
+        Named in errors.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``time_utc`` as naive UTC datetime64[ns], ``mode`` as str, numbers as
+        float, flags as bool.
+
+    Raises
+    ------
+    InputError
+        A missing column (the field is the column name), no rows, times not
+        datetime64 or not increasing, non-numeric values, flags that are not
+        boolean.
+    """
+    _require_columns(series, CONOPS_COLUMNS, source)
+    if not len(series):
+        raise InputError("no rows", source=source, field="time_utc")
+    out = series.copy()
+    out["time_utc"] = _utc(series["time_utc"], source, "time_utc")
+    t = out["time_utc"].to_numpy()
+    if len(t) > 1 and not np.all(t[1:] > t[:-1]):
+        raise InputError("times must be strictly increasing", source=source, field="time_utc")
+    out["mode"] = series["mode"].astype(str)
+    for col in ("load_W", "pv_power_W", "soc", "bus_voltage_V", "stored_GB",
+                "enclosure_temperature_C"):  # fmt: skip
+        try:
+            out[col] = pd.to_numeric(series[col], errors="raise").astype(float)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"expected numbers: {exc}", source=source, field=col) from None
+    for col in ("in_pass", "day"):
+        values = series[col]
+        if not (pd.api.types.is_bool_dtype(values.dtype)
+                or set(pd.unique(values)) <= {0, 1}):  # fmt: skip
+            raise InputError("expected booleans (True/False)", source=source, field=col)
+        out[col] = values.astype(bool)
+    return out
+
+
+def _mode_colours(modes: Sequence[str]) -> dict[str, str]:
+    colours = dict(MODE_COLOURS)
+    extra = iter(_EXTRA_COLOURS * (1 + len(modes) // len(_EXTRA_COLOURS)))
+    for m in modes:
+        if m not in colours:
+            colours[m] = next(extra)
+    return colours
+
+
+def _mode_ribbon(ax: Axes, t: NDArray[Any], modes: NDArray[np.str_],
+                 colours: Mapping[str, str]) -> None:  # fmt: skip
+    """A band at the top of the axes coloured by mode (safe modes also as red lines)."""
+    for mode in dict.fromkeys(modes.tolist()):
+        for i0, i1 in _runs(modes == mode):
+            x0, x1 = _span_edges(t, i0, i1)
+            ax.axvspan(x0, x1, ymin=0.94, ymax=1.0, color=colours[mode], lw=0, zorder=3)
+            if mode in _SAFE_MODES:
+                ax.axvline(t[i0], color=colours[mode], lw=0.8, ls="-", zorder=2)
+
+
+def conops_figure(
+    series: pd.DataFrame,
+    path: str | os.PathLike[str],
+    *,
+    soc_floor: float = CONOPS_FLOOR_SOC,
+    ssd_capacity_GB: float | None = 32.0,
+) -> Path:
+    """The paper's four ConOps panels: SOC, power draw, data volume, enclosure temperature.
+
+    a) battery SOC [%] (and bus voltage [V], right axis) with the ConOps
+    floor; b) instrument power draw and PV power [W]; c) data stored on the
+    SSD [GB] with relay passes marked along the bottom; d) enclosure
+    temperature [C]. Night (``day`` False) is shaded in all panels; a band
+    along the top of each panel is coloured by mode, and entries into the
+    safe modes are vertical red lines.
+
+    Parameters
+    ----------
+    series : pandas.DataFrame
+        The ConOps time series (:data:`CONOPS_COLUMNS`, see
+        :func:`check_conops_series`).
+    path : path-like
+        PNG file.
+    soc_floor : float [-]
+        The SOC floor drawn in panel a.
+    ssd_capacity_GB : float or None [GB]
+        SSD capacity line in panel c (None: none).
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    InputError
+        See :func:`check_conops_series` (names the missing column).
+    """
+    from matplotlib.patches import Patch
+
+    s = check_conops_series(series)
+    t = s["time_utc"].to_numpy()
+    night = ~s["day"].to_numpy()
+    modes = s["mode"].to_numpy(dtype=str)
+    present = list(dict.fromkeys([*(m for m in CONOPS_MODES if m in set(modes)),
+                                  *modes.tolist()]))  # fmt: skip
+    colours = _mode_colours(present)
+
+    fig = new_figure((13.0, 8.5))
+    (ax_soc, ax_pow), (ax_data, ax_temp) = fig.subplots(2, 2, sharex=True)
+    for ax in (ax_soc, ax_pow, ax_data, ax_temp):
+        _shade(ax, t, night, label="night")
+
+    ax_soc.plot(t, 100 * s["soc"], color="tab:blue", lw=1.4, label="state of charge")
+    ax_soc.axhline(100 * soc_floor, color="tab:purple", ls="--", lw=1,
+                   label=f"{100 * soc_floor:.0f} % floor")  # fmt: skip
+    ax_soc.set_ylim(0, 112)
+    ax_soc.set_ylabel("state of charge [%]", color="tab:blue")
+    axv = ax_soc.twinx()
+    axv.plot(t, s["bus_voltage_V"], color="tab:green", lw=0.9, alpha=0.8, label="bus voltage")
+    v = s["bus_voltage_V"].to_numpy(dtype=float)
+    if np.isfinite(v).any():
+        lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
+        axv.set_ylim(lo - 0.05 * max(hi - lo, 1.0), hi + 0.15 * max(hi - lo, 1.0))
+    axv.set_ylabel("bus voltage [V]", color="tab:green")
+    h1, l1 = ax_soc.get_legend_handles_labels()
+    h2, l2 = axv.get_legend_handles_labels()
+    ax_soc.legend(h1 + h2, l1 + l2, fontsize=7, loc="lower left")
+    ax_soc.set_title("a) battery state of charge", fontsize=10)
+
+    ax_pow.step(t, s["load_W"], where="post", color="k", lw=1.1, label="instrument load")
+    ax_pow.plot(t, s["pv_power_W"], color="tab:orange", lw=1.0, label="PV power")
+    top = max(float(s["load_W"].max()), float(s["pv_power_W"].max()), 1.0)
+    ax_pow.set_ylim(0, 1.15 * top)
+    ax_pow.set_ylabel("power [W]")
+    ax_pow.legend(fontsize=7, loc="center right")
+    ax_pow.set_title("b) power draw", fontsize=10)
+
+    ax_data.plot(t, s["stored_GB"], color="tab:brown", lw=1.3, label="stored data")
+    if ssd_capacity_GB is not None:
+        ax_data.axhline(ssd_capacity_GB, color="tab:brown", ls=":", lw=1,
+                        label=f"SSD {ssd_capacity_GB:g} GB")  # fmt: skip
+    passes = s["in_pass"].to_numpy()
+    for k, (i0, i1) in enumerate(_runs(passes)):
+        x0, x1 = _span_edges(t, i0, i1)
+        ax_data.axvspan(x0, x1, ymin=0.0, ymax=0.04, color="tab:cyan", lw=0, zorder=3,
+                        label="relay pass" if k == 0 else None)  # fmt: skip
+    top = max(float(s["stored_GB"].max()), ssd_capacity_GB or 0.0, 1e-3)
+    ax_data.set_ylim(-0.05 * top, 1.15 * top)
+    ax_data.set_ylabel("data stored [GB]")
+    ax_data.legend(fontsize=7, loc="center right")
+    ax_data.set_title("c) data storage volume", fontsize=10)
+
+    temp = s["enclosure_temperature_C"]
+    ax_temp.plot(t, temp, color="tab:red", lw=1.3, label="enclosure")
+    lo, hi = float(temp.min()), float(temp.max())
+    pad = max(hi - lo, 1.0)
+    ax_temp.set_ylim(lo - 0.1 * pad, hi + 0.2 * pad)
+    ax_temp.set_ylabel("enclosure temperature [°C]")
+    ax_temp.legend(fontsize=7, loc="center right")
+    ax_temp.set_title("d) enclosure internal temperature", fontsize=10)
+
+    for ax in (ax_soc, ax_pow, ax_data, ax_temp):
+        _mode_ribbon(ax, t, modes, colours)
+        ax.grid(alpha=0.3)
+    for ax in (ax_data, ax_temp):
+        _date_axis(ax)
+    handles = [Patch(color=colours[m], label=m) for m in present]
+    handles.append(Patch(color=_NIGHT_COLOUR, label="night"))
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8,
+               title="mode (band along the top of each panel)", title_fontsize=8)  # fmt: skip
+    hours = _step_h_of(t, "time_utc", None) * len(t)
+    safe = int(np.isin(modes, _SAFE_MODES).sum())
+    fig.suptitle(f"LuSEE-Night ConOps over {hours:.0f} h"
+                 + (f" ({safe} step(s) in safe modes)" if safe else ""))  # fmt: skip
+    return write_png(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# Per-cell shading map
+# --------------------------------------------------------------------------------------
+
+
+def _cell_frame(layout: Layout) -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "cell_id": np.asarray(layout.cell_id),
+            "panel": np.asarray(layout.panel),
+            "string_id": np.asarray(layout.string_id),
+        }
+    )
+
+
+def shading_hours_per_cell(
+    table: ShadingTable,
+    layout: Layout,
+    *,
+    step_h: float | None = None,
+    lit_tol: float = 0.0,
+) -> pd.DataFrame:
+    """Hours each cell faces the sun and hours it is (partly) shaded.
+
+    A step counts as *sun-facing* for a cell when part of the solar disk is
+    above the horizon (``disk_fraction > 0``) and the sun is in front of the
+    cell (``cos_incidence > 0``); as *shaded* when it is sun-facing and
+    ``lit_fraction < 1 - lit_tol``. Each step counts ``step_h`` hours.
+
+    Parameters
+    ----------
+    table : lusee_geom.tables.ShadingTable
+        Matched to the layout by cell id.
+    layout : lusee_geom.layout.Layout
+    step_h : float, optional [h]
+        Hours per step; default the median step of a time-indexed table (1 h
+        per step for a step-indexed one).
+    lit_tol : float [-]
+        Lit fractions within this of 1 count as fully lit (default 0: any
+        shadow counts).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per cell in layout order: ``cell_id``, ``panel``,
+        ``string_id``, ``sun_facing_h`` [h], ``shaded_h`` [h],
+        ``shaded_fraction`` (``shaded_h / sun_facing_h``, 0 when never
+        facing the sun) [-], ``mean_lit_facing`` (mean lit fraction over the
+        sun-facing steps, 1 when none) [-].
+
+    Raises
+    ------
+    InputError
+        Cells of the table and layout do not match; a bad ``step_h``.
+    """
+    t = table.reordered_to(layout)
+    dt = _step_h_of(t.index, t.index_name, step_h)
+    facing = (t.disk_fraction[:, None] > 0.0) & (t.cos_incidence > 0.0)
+    shaded = facing & (t.lit_fraction < 1.0 - float(lit_tol))
+    n_facing = facing.sum(axis=0)
+    out = _cell_frame(layout)
+    out["sun_facing_h"] = n_facing * dt
+    out["shaded_h"] = shaded.sum(axis=0) * dt
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["shaded_fraction"] = np.where(n_facing > 0, shaded.sum(axis=0) / n_facing, 0.0)
+        lit_sum = np.where(facing, t.lit_fraction, 0.0).sum(axis=0)
+        out["mean_lit_facing"] = np.where(n_facing > 0, lit_sum / n_facing, 1.0)
+    return out
+
+
+def _beam_from_power(t: ShadingTable, layout: Layout, power: PowerResult) -> NDArray[np.float64]:
+    """Per-step normal-incidence irradiance [W m-2] the power run used.
+
+    ``PowerResult.irradiance_W_m2`` is after shading (``beam x lit x cos+``),
+    so the beam is ``E / (lit cos)`` on any lit, sun-facing cell (the same for
+    all cells of a step); steps with no such cell fall back to the table's
+    ``S (1 au / r)^2 disk``.
+    """
+    from lusee_geom.constants import SOLAR_CONSTANT_W_M2
+
+    if power.index_name != t.index_name or not np.array_equal(power.index, t.index):
+        raise InputError("the power run's time steps differ from the shading table's",
+                         field="power")  # fmt: skip
+    pos = {c: i for i, c in enumerate(np.asarray(power.cell_id).tolist())}
+    missing = [c for c in layout.cell_id.tolist() if c not in pos]
+    if missing:
+        raise InputError(f"the power run has no cell {missing[0]!r} of the layout",
+                         field="power")  # fmt: skip
+    irr = np.asarray(power.irradiance_W_m2)[:, [pos[c] for c in layout.cell_id.tolist()]]
+    denom = t.lit_fraction * np.clip(t.cos_incidence, 0.0, 1.0)
+    ok = denom > 1e-6
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(ok, irr / np.where(ok, denom, 1.0), np.nan)
+    beam = SOLAR_CONSTANT_W_M2 / t.distance_au**2 * t.disk_fraction
+    has = ok.any(axis=1)
+    if has.any():
+        beam = beam.copy()
+        beam[has] = np.nanmedian(ratio[has], axis=1)
+    return beam
+
+
+def energy_lost_per_cell(
+    table: ShadingTable,
+    layout: Layout,
+    *,
+    power: PowerResult | None = None,
+    step_h: float | None = None,
+) -> pd.DataFrame:
+    """Sunlight lost to shadow on each cell over the table [Wh].
+
+    ``lost_Wh = sum_t (1 - lit) x E0 x A x dt``, with ``E0`` the unshaded
+    plane-of-array irradiance on the cell
+    (:func:`sim.irradiance.plane_of_array_irradiance` with ``lit = 1``:
+    ``S (1 au / r)^2 x disk_fraction x max(cos i, 0)``), ``A`` the cell area
+    and ``dt`` the step. This is incident optical energy, not electrical
+    energy (multiply by about 0.27 for the electrical loss of an unshaded
+    string; mismatch in series strings can lose more).
+
+    Parameters
+    ----------
+    table : lusee_geom.tables.ShadingTable
+    layout : lusee_geom.layout.Layout
+    power : sim.power.PowerResult, optional
+        A power run on this table and layout: its irradiance (after shading)
+        gives the per-step beam it used (e.g. a fixed ``irradiance_W_m2`` for
+        a sun-CSV run) and its step; by default the beam comes from the table.
+    step_h : float, optional [h]
+        Hours per step (default: the power run's, else the table's median
+        step, 1 h per step for a step-indexed table).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per cell in layout order: ``cell_id``, ``panel``,
+        ``string_id``, ``area_m2`` [m2], ``incident_Wh`` (unshaded, [Wh]),
+        ``lost_Wh`` [Wh], ``lost_fraction`` (``lost / incident``, 0 when
+        nothing is incident) [-].
+
+    Raises
+    ------
+    InputError
+        Cells or steps of the table, layout and power run do not match.
+    """
+    from sim.irradiance import plane_of_array_irradiance
+
+    t = table.reordered_to(layout)
+    if power is not None:
+        beam = _beam_from_power(t, layout, power)
+        e0 = beam[:, None] * np.clip(t.cos_incidence, 0.0, 1.0)
+        dt = float(power.step_h) if step_h is None else _step_h_of(t.index, t.index_name, step_h)
+    else:
+        e0 = plane_of_array_irradiance(1.0, t.cos_incidence, t.disk_fraction, t.distance_au)
+        dt = _step_h_of(t.index, t.index_name, step_h)
+    area = np.asarray(layout.area_m2, dtype=float)
+    incident = (e0 * area[None, :]).sum(axis=0) * dt
+    lost = ((1.0 - t.lit_fraction) * e0 * area[None, :]).sum(axis=0) * dt
+    out = _cell_frame(layout)
+    out["area_m2"] = area
+    out["incident_Wh"] = incident
+    out["lost_Wh"] = lost
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["lost_fraction"] = np.where(incident > 0, lost / np.where(incident > 0, incident,
+                                                                     1.0), 0.0)  # fmt: skip
+    return out
+
+
+_AXIS_NAMES = (("x", "East", "West"), ("y", "North", "South"), ("z", "up", "down"))
+
+
+def _axis_label(vec: NDArray[np.float64]) -> str:
+    i = int(np.argmax(np.abs(vec)))
+    name, pos, neg = _AXIS_NAMES[i]
+    if abs(vec[i]) < 0.99:
+        return f"in-plane coordinate (~{'' if vec[i] > 0 else '-'}{name}) [m]"
+    return f"{name} (toward {pos}) [m]" if vec[i] > 0 else f"-{name} (toward {neg}) [m]"
+
+
+def _panel_basis(normals: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """In-plane (right, up) unit vectors of a panel seen from its sun side.
+
+    A face seen from outside with +z up (side panels), or from above with
+    North up (a panel facing up).
+    """
+    n = normals.mean(axis=0)
+    n = n / np.linalg.norm(n)
+    ref = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    right = np.cross(-n, ref)
+    right /= np.linalg.norm(right)
+    return right, np.cross(n, right)
+
+
+def layout_shading_map(
+    table: ShadingTable,
+    layout: Layout,
+    path: str | os.PathLike[str],
+    *,
+    power: PowerResult | None = None,
+    step_h: float | None = None,
+    lit_tol: float = 0.0,
+) -> Path:
+    """Map of the layout in its panel planes: hours shaded and sunlight lost per cell.
+
+    One column of axes per panel (ordered West to East by the panel normal),
+    each panel drawn in its own plane as seen from its sun side (side faces
+    from outside with up at the top, the top face from above with North up);
+    every cell is drawn as its rectangle. Top row: hours shaded
+    (:func:`shading_hours_per_cell`); bottom row: sunlight lost to shadow
+    [Wh] (:func:`energy_lost_per_cell`). One colour scale per row, shared by
+    the panels.
+
+    Parameters
+    ----------
+    table : lusee_geom.tables.ShadingTable
+    layout : lusee_geom.layout.Layout
+    path : path-like
+        PNG file.
+    power : sim.power.PowerResult, optional
+        Passed to :func:`energy_lost_per_cell`.
+    step_h : float, optional [h]
+    lit_tol : float [-]
+        Passed to :func:`shading_hours_per_cell`.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.collections import PolyCollection
+    from matplotlib.colors import Normalize
+
+    hours = shading_hours_per_cell(table, layout, step_h=step_h, lit_tol=lit_tol)
+    energy = energy_lost_per_cell(table, layout, power=power, step_h=step_h)
+    # West to East: by the x component of the panel's mean normal
+    panels = sorted(layout.panels, key=lambda p: float(layout.normal[layout.panel == p, 0].mean()))
+    frames = []
+    for p in panels:
+        sel = np.flatnonzero(layout.panel == p)
+        right, up = _panel_basis(layout.normal[sel])
+        corners = layout.corners_m[sel]
+        verts = np.stack([corners @ right, corners @ up], axis=-1)  # (k, 4, 2)
+        frames.append((p, sel, verts, right, up))
+    widths = [max(float(np.ptp(v[..., 0])), 0.05) for _, _, v, _, _ in frames]
+    rows = (
+        (hours["shaded_h"].to_numpy(), "hours shaded while facing the sun [h]", "YlOrRd"),
+        (energy["lost_Wh"].to_numpy(), "sunlight lost to shadow [Wh]", "PuRd"),
+    )
+    fig = new_figure((4.0 + 3.6 * sum(widths) / max(widths), 7.5))
+    axes = fig.subplots(2, len(frames), squeeze=False, width_ratios=widths)
+    for r, (values, label, cmap_name) in enumerate(rows):
+        norm = Normalize(0.0, max(float(values.max()), 1e-9))
+        cmap = colormaps[cmap_name]
+        for c, (p, sel, verts, right, up) in enumerate(frames):
+            ax = axes[r, c]
+            coll = PolyCollection(verts, array=values[sel], cmap=cmap, norm=norm,
+                                  edgecolors="k", linewidths=0.4)  # fmt: skip
+            ax.add_collection(coll)
+            ax.autoscale_view()
+            ax.set_aspect("equal")
+            ax.margins(0.04)
+            ax.set_xlabel(_axis_label(right), fontsize=8)
+            ax.set_ylabel(_axis_label(up), fontsize=8)
+            ax.tick_params(labelsize=7)
+            total = values[sel].sum() if r == 1 else values[sel].max()
+            stat = f"{total:.1f} Wh lost" if r == 1 else f"max {total:.1f} h"
+            ax.set_title(f"{p} ({len(sel)} cells): {stat}", fontsize=9)
+        fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=list(axes[r]), label=label,
+                     shrink=0.9)  # fmt: skip
+    step = _step_h_of(table.index, table.index_name, step_h)
+    fig.suptitle(f"Shading per cell over {table.n_steps} steps of {step:g} h "
+                 f"({table.metadata.get('method', '?')} shadows)")  # fmt: skip
+    return write_png(fig, path)
