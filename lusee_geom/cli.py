@@ -111,9 +111,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "run",
-        help="the main job on a scenario: geometry, sun track and events, shading table",
-        description="Run the pipeline on a scenario (built-in default when none is given) "
-        "and write its results into a directory.",
+        help="the whole study: sun, shadows, power, SOC, ConOps, trades, figures, playback, "
+        "report",
+        description="Run every stage on a scenario (the built-in default when none is given) "
+        "into a directory: geometry, sun track and events, the shading table, PV power "
+        "(aligned and misaligned), the constant-load SOC analysis, the ConOps simulation, "
+        "the side-fraction and tilt trades, the figures, the rerun playback, report.md and "
+        "summary.json. Stages are cached in the directory: a rerun redoes only the stages "
+        "whose inputs changed, and an interrupted run resumes.",
     )
     _add_scenario(p, geometry=True, time=True)
     p.add_argument("--out", metavar="DIR", default="lusee-out", help="output directory")
@@ -612,10 +617,10 @@ def _check_table_suffix(path: str, allowed: tuple[str, ...]) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from lusee_geom import pipeline
+    from viz.study import run_study
 
     scenario = _scenario_from_args(args)
-    result = pipeline.run(scenario, Path(args.out))
+    result = run_study(scenario, Path(args.out), progress=True)
     print(result["text"])
     return 0
 

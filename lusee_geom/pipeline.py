@@ -7,24 +7,21 @@ thing the command line does.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from lusee_geom import __version__
-from lusee_geom.fileio import write_table, write_text_atomic
 
 __all__ = [
     "SunInput",
     "format_events",
     "format_geometry",
+    "format_shading",
     "geometry_summary",
-    "run",
     "shading_table",
     "shadow_loss_by_panel",
     "sun_events_table",
@@ -183,89 +180,6 @@ def format_geometry(summary: dict[str, Any]) -> str:
     if a["not_watertight"]:
         out.append(f"warning: parts not watertight: {', '.join(a['not_watertight'])}")
     return "\n".join(out)
-
-
-def run(scenario, out_dir: Path) -> dict[str, Any]:
-    """The main job: geometry summary, sun track and events, shading table, written
-    to ``out_dir``.
-
-    Files: ``geometry.json``, ``sun.csv``, ``events.csv``, ``shading.parquet``
-    (with ``shading.masks.npz`` for the rays method), ``summary.json``.
-    Every file is written atomically; a failed run leaves earlier files intact.
-
-    Returns
-    -------
-    dict
-        ``summary`` (what ``summary.json`` holds) and ``text`` (printable).
-    """
-    t0 = time.perf_counter()
-    out_dir = Path(out_dir)
-    geometry = geometry_summary(scenario)
-    track = sun_track_table(scenario)
-    events = sun_events_table(scenario)
-    table, shading_info = shading_table(scenario)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    from lusee_geom.tables import write_shading_table
-
-    write_shading_table(table, out_dir / "shading.parquet")
-    write_text_atomic(out_dir / "geometry.json", json.dumps(geometry, indent=2) + "\n")
-    write_table(track, out_dir / "sun.csv")
-    write_table(events, out_dir / "events.csv")
-    day = track["sun_alt_deg"].to_numpy() > 0
-    step_h = scenario_step_h(scenario)
-    summary = {
-        "lusee_version": __version__,
-        "scenario": geometry["scenario"],
-        "window": {
-            "start_utc": scenario["time.start"],
-            "stop_utc": scenario["time.stop"],
-            "step": scenario["time.step"],
-            "n_steps": len(track),
-        },
-        "site": {"lat_deg": scenario["site.lat_deg"], "lon_deg": scenario["site.lon_deg"]},
-        "sun": {
-            "max_alt_deg": float(track["sun_alt_deg"].max()),
-            "hours_above_horizon": float(day.sum() * step_h),
-            "events": [
-                {
-                    "event": e.event,
-                    "time_utc": iso_utc_seconds(e.time_utc),
-                    "sun_az_deg": float(e.sun_az_deg),
-                }
-                for e in events.itertuples(index=False)
-            ],
-        },
-        "pv_area_m2": {k: v["area_m2"] for k, v in geometry["layout"]["panels"].items()},
-        "shading": {
-            "method": table.metadata["method"],
-            "from_cache": shading_info["cache_hit"],
-            "shadow_loss_fraction": shadow_loss_by_panel(table, scenario.layout()),
-        },
-        "geometry_valid": geometry["layout"]["valid"],
-        "elapsed_s": round(time.perf_counter() - t0, 3),
-    }
-    write_text_atomic(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
-    text = "\n".join(
-        [
-            format_geometry(geometry),
-            "",
-            f"sun track: {len(track)} steps of {scenario['time.step']} from "
-            f"{scenario['time.start']} to {scenario['time.stop']} UTC; max altitude "
-            f"{summary['sun']['max_alt_deg']:.2f} deg, "
-            f"{summary['sun']['hours_above_horizon']:.1f} h above the horizon",
-            format_events(events),
-            "",
-            format_shading(table, shading_info),
-            "shadow loss (fraction of direct-sun energy on each panel lost to shadow): "
-            + ", ".join(
-                f"{k} {v:.2%}" for k, v in summary["shading"]["shadow_loss_fraction"].items()
-            ),
-            "",
-            f"wrote geometry.json, sun.csv, events.csv, shading.parquet, summary.json to "
-            f"{out_dir}",
-        ]
-    )
-    return {"summary": summary, "text": text}
 
 
 def scenario_step_h(scenario) -> float:

@@ -75,6 +75,11 @@ def _number_list(x: Any) -> str | None:
     return None if x and all(_number(v) for v in x) else "a non-empty list of numbers"
 
 
+def _attitude_list(x: Any) -> str | None:
+    ok = len(x) == 3 and all(_number(v) for v in x)
+    return None if ok else "a list of three angles [yaw, pitch, roll] in deg"
+
+
 def _hours_list(x: Any) -> str | None:
     return None if all(_number(v) and v >= 0.0 for v in x) else "a list of hours >= 0"
 
@@ -108,6 +113,8 @@ class Key:
     doc: str
     check: Callable[[Any], str | None] | None = None
     choices: tuple[str, ...] | None = None
+    #: A table merged over the default (entries the user does not name keep it).
+    merge: bool = False
 
     @property
     def section(self) -> str:
@@ -524,6 +531,7 @@ SCHEMA: tuple[Key, ...] = (
         "Nominal power of each component, merged over the defaults (add a component by "
         "naming it here and in the modes that use it).",
         _power_table,
+        merge=True,
     ),
     Key(
         "loads.margin",
@@ -547,7 +555,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.cycles",
         int,
-        1,
+        2,
         "",
         "Lunar cycles (sunrise to next sunrise) to simulate, from the first sunrise at or "
         "after time.start.",
@@ -813,6 +821,53 @@ SCHEMA: tuple[Key, ...] = (
         "Data on the SSD at the first sunrise.",
         _range(0.0, 1e6),
     ),
+    Key(
+        "report.misalignment_deg",
+        list,
+        [10.0, -10.0, 10.0],
+        "deg",
+        "lusee run: the misaligned attitude (yaw, pitch, roll) drawn beside the aligned "
+        "panel power (the paper's +-10 deg corner that costs the most energy).",
+        _attitude_list,
+    ),
+    Key(
+        "report.trades",
+        bool,
+        True,
+        "",
+        "lusee run: run the side-fraction and tilt trades for the report.",
+    ),
+    Key(
+        "report.side_fractions",
+        list,
+        [0.2, 0.35, 0.5, 0.75, 1.0],
+        "",
+        "lusee run: side-panel fractions of the side-fraction trade.",
+        _number_list,
+    ),
+    Key(
+        "report.tilts_deg",
+        list,
+        [0.0, 30.0, 60.0, 90.0],
+        "deg",
+        "lusee run: side-panel tilts of the tilt trade.",
+        _number_list,
+    ),
+    Key(
+        "report.trade_step",
+        str,
+        "1h",
+        "",
+        "lusee run: time step of the trades (coarser than the run's for speed).",
+        _step,
+    ),
+    Key(
+        "report.playback",
+        bool,
+        True,
+        "",
+        "lusee run: write the rerun recording of the first lunar day.",
+    ),
 )
 
 _BY_PATH: dict[str, Key] = {k.path: k for k in SCHEMA}
@@ -839,6 +894,8 @@ def _validate_value(key: Key, value: Any, source: str | None) -> Any:
         value = float(value)
     if key.type is list:
         value = [float(v) if _number(v) else v for v in value]
+    if key.merge:
+        value = {**key.default, **value}
     if key.choices is not None and value not in key.choices:
         raise InputError(
             f"expected one of {', '.join(key.choices)}, got {value!r}",

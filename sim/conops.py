@@ -1109,10 +1109,14 @@ def run_conops(
         p_s, p_p = modes.bus_load_W("Science"), modes.bus_load_W("Powersave")
         for _ in range(max_iterations - 1):
             dawn = _dawn_soc(run, lc, bat.capacity_Wh)
-            steady = dawn[1:] if dawn.size > 1 else dawn
-            gap = float(steady.min()) - target
-            if 0.0 <= gap < 0.01 or (gap > 0 and plan.night_duty >= 1.0):
-                break
+            if dawn.size > 1:  # tune the standard nights to the target
+                gap = float(dawn[1:].min()) - target
+                if 0.0 <= gap < 0.01 or (gap > 0 and plan.night_duty >= 1.0):
+                    break
+            else:  # only the conservative first night: it must not end below the target
+                gap = float(dawn[0]) - target
+                if gap >= 0.0:
+                    break
             hours = float(lc.night_hours().max())
             step = (
                 (gap - 0.0025) * bat.capacity_Wh * bat.discharge_efficiency / (hours * (p_s - p_p))

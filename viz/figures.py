@@ -52,6 +52,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import atomic_path
+from lusee_geom.instrument import MODE_NAMES, SAFE_MODES
+from lusee_geom.scenario import default_scenario
+
+_SCHEMA_DEFAULTS = default_scenario().values
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -102,8 +106,8 @@ BUS_FLOOR_SOC = 0.08
 #: The paper's minimum safe bus voltage [V].
 BUS_FLOOR_V = 24.0
 
-#: The ConOps SOC floor (about 28 V) [-].
-CONOPS_FLOOR_SOC = 0.30
+#: The ConOps SOC floor (about 28 V) [-] (the scenario's default ``conops.soc_floor``).
+CONOPS_FLOOR_SOC = _SCHEMA_DEFAULTS["conops.soc_floor"]
 
 #: Columns of a ConOps time series, the contract of :func:`conops_figure`.
 CONOPS_COLUMNS: tuple[str, ...] = (
@@ -120,14 +124,7 @@ CONOPS_COLUMNS: tuple[str, ...] = (
 )
 
 #: The ConOps modes, in legend order.
-CONOPS_MODES: tuple[str, ...] = (
-    "Maintenance",
-    "Transmission",
-    "Science",
-    "Powersave",
-    "SafeSurvival",
-    "SafeContact",
-)
+CONOPS_MODES: tuple[str, ...] = MODE_NAMES
 
 #: Colour of each ConOps mode band (safe modes in reds).
 MODE_COLOURS: Mapping[str, str] = {
@@ -139,7 +136,7 @@ MODE_COLOURS: Mapping[str, str] = {
     "SafeContact": "#ff9896",
 }
 
-_SAFE_MODES = ("SafeSurvival", "SafeContact")
+_SAFE_MODES = SAFE_MODES
 _EXTRA_COLOURS = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 _PANEL_COLOURS = {"east": "tab:orange", "west": "tab:blue", "top": "tab:green"}
 _NIGHT_COLOUR = "0.85"

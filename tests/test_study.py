@@ -1,0 +1,137 @@
+"""lusee run end to end: every stage, the report, stage caching, resume after a failure."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lusee_geom.cli import main
+from lusee_geom.scenario import load_scenario
+from viz import study
+
+SMALL = """
+[time]
+step = "2h"
+[conops]
+cycles = 1
+[report]
+trade_step = "2h"
+side_fractions = [0.3, 1.0]
+tilts_deg = [0.0, 90.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("study")
+    scenario_file = d / "small.toml"
+    scenario_file.write_text(SMALL)
+    out = d / "out"
+    rc = main(["run", "--scenario", str(scenario_file), "--out", str(out)])
+    assert rc == 0
+    return scenario_file, out
+
+
+def test_run_writes_report_summary_figures_and_playback(first_run) -> None:
+    _, out = first_run
+    for name in ("report.md", "summary.json", "geometry.json", "sun.csv", "events.csv",
+                 "shading.parquet", "power.panels.parquet", "soc.parquet", "conops.parquet",
+                 "conops.phases.csv", "conops.switches.csv", "conops.conops.csv",
+                 "playback.rrd", "trades/side_fraction.csv", "trades/tilt.csv"):  # fmt: skip
+        assert (out / name).is_file(), name
+    for name in study.FIGURES:
+        png = out / "figures" / name
+        assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    report = (out / "report.md").read_text()
+    links = re.findall(r"\]\((figures/[^)]+)\)", report)
+    assert len(links) == len(study.FIGURES)
+    assert all((out / link).is_file() for link in links)
+    assert not list(out.rglob("*.part*"))
+    rerun = shutil.which("rerun")
+    done = subprocess.run([rerun, "rrd", "verify", str(out / "playback.rrd")], timeout=120)
+    assert done.returncode == 0
+
+
+def test_summary_agrees_with_the_stage_outputs(first_run) -> None:
+    scenario_file, out = first_run
+    s = json.loads((out / "summary.json").read_text())
+    panels = pd.read_parquet(out / "power.panels.parquet")
+    total = panels["total_W"] if "total_W" in panels else panels.filter(like="total").iloc[:, 0]
+    assert s["power"]["energy_window_Wh"] == pytest.approx(total.sum() * 2.0, rel=1e-9)
+    # the paper's constant loads by hand: (0.1 + 6 + 2 + 9.25 + 0.86) x 1.1
+    assert s["constant_loads"]["night_load_W"] == pytest.approx(18.21 * 1.1, abs=1e-9)
+    phases = pd.read_csv(out / "conops.phases.csv")
+    assert s["conops"]["data_returned_GB"] == pytest.approx(phases["data_returned_GB"].sum())
+    assert s["window"]["n_steps"] == len(pd.read_csv(out / "sun.csv"))
+    assert -0.2 < s["power"]["misaligned_energy_change"] < 0.0
+    assert s["trades"]["tilt"]["max_energy_case"] == "tilt=90"
+    assert {e["stage"] for e in s["stages"]} == set(study.STAGES)
+    sc = load_scenario(scenario_file)
+    assert s["conops"]["dawn_soc"][0] >= sc["conops.soc_floor"] + sc["conops.dawn_margin"]
+
+
+def test_rerun_loads_every_stage_and_a_change_redoes_only_what_depends_on_it(first_run) -> None:
+    scenario_file, out = first_run
+    before = json.loads((out / "summary.json").read_text())
+    rc = main(["run", "--scenario", str(scenario_file), "--out", str(out)])
+    assert rc == 0
+    again = json.loads((out / "summary.json").read_text())
+    assert {e["status"] for e in again["stages"]} == {"cached"}
+    for k in ("power", "constant_loads", "conops", "trades", "shading"):
+        assert again[k] == before[k]
+    # a PV change keeps the geometry, sun and shading, and reruns the rest
+    changed = scenario_file.with_name("dusty.toml")
+    changed.write_text(SMALL + "[pv]\ndust_derate = 0.2\n")
+    rc = main(["run", "--scenario", str(changed), "--out", str(out)])
+    assert rc == 0
+    third = json.loads((out / "summary.json").read_text())
+    status = {e["stage"]: e["status"] for e in third["stages"]}
+    assert status["sun"] == status["geometry"] == status["shading"] == "cached"
+    assert status["power"] == status["conops"] == status["figures"] == "ran"
+    ratio = third["power"]["energy_window_Wh"] / before["power"]["energy_window_Wh"]
+    # dust 20 % instead of 5 %: the current falls by 0.8 / 0.95, the cell voltage a little too
+    assert 0.8 / 0.95 - 0.01 < ratio < 0.8 / 0.95
+
+
+def test_interrupted_run_resumes_after_its_last_finished_stage(tmp_path, monkeypatch) -> None:
+    scenario_file = tmp_path / "small.toml"
+    scenario_file.write_text(SMALL)
+    sc = load_scenario(scenario_file).with_overrides(
+        {"report.trades": False, "report.playback": False}
+    )
+    out = tmp_path / "out"
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(study, "_conops", boom)
+    with pytest.raises(KeyboardInterrupt):
+        study.run_study(sc, out, progress=False)
+    assert (out / "shading.parquet").is_file() and not (out / "report.md").exists()
+    monkeypatch.undo()
+    res = study.run_study(sc, out, progress=False)
+    status = {e["stage"]: e["status"] for e in res["stages"]}
+    assert status["shading"] == status["power"] == status["constant_loads"] == "cached"
+    assert status["conops"] == "ran"
+    assert (out / "report.md").is_file()
+    assert "skipped (report.trades = false)" in (out / "report.md").read_text()
+
+
+def test_stage_key_follows_file_contents(tmp_path) -> None:
+    layout_csv = tmp_path / "cells.csv"
+    load_scenario(None).layout().to_csv(layout_csv)
+    sc = load_scenario(None).with_overrides({"layout.file": str(layout_csv)})
+    k1 = study.stage_key(sc, ("layout",))
+    frame = pd.read_csv(layout_csv)
+    frame.loc[0, "cx_m"] += 1e-4
+    frame.to_csv(layout_csv, index=False)
+    k2 = study.stage_key(sc, ("layout",))
+    assert k1 != k2
+    assert study.stage_key(sc, ("pv",)) == study.stage_key(sc, ("pv",))
+    assert np.unique([study.stage_key(sc, (s,)) for s in ("pv", "site", "time")]).size == 3

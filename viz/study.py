@@ -1,0 +1,675 @@
+"""The whole study from one call: every stage, its figures, the playback and a report.
+
+:func:`run_study` is what ``lusee run`` does: geometry, sun track and events,
+the shading table, PV power (aligned and at the misaligned corner), the
+paper's constant-load SOC analysis, the ConOps simulation, the side-fraction
+and tilt trades, the figures, the rerun playback, and ``report.md`` with
+``summary.json``, all in one output directory.
+
+Stages are cached in the output directory: each stage has a key, the content
+hash of the scenario values it depends on (with the contents of the files
+they name), the keys of the stages it uses and the toolkit's version. A stage
+whose key and output files are unchanged is loaded from
+``DIR/.stages/NAME.pkl`` instead of run, so a rerun only redoes what changed
+(change ``pv.dust_derate`` and the shading stays, the power and everything
+after it reruns) and an interrupted run resumes after its last finished
+stage. Every output is written atomically.
+"""
+
+from __future__ import annotations
+
+import copyreg
+import hashlib
+import json
+import math
+import pickle
+import time
+import types
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lusee_geom import __version__
+from lusee_geom.errors import InputError
+from lusee_geom.fileio import atomic_path, write_table, write_text_atomic
+
+__all__ = ["STAGES", "StageCache", "run_study", "stage_key"]
+
+
+def _mapping_proxy(d: dict) -> types.MappingProxyType:
+    return types.MappingProxyType(d)
+
+
+# read-only mappings (table metadata) pickle as themselves
+copyreg.pickle(types.MappingProxyType, lambda m: (_mapping_proxy, (dict(m),)))
+
+#: Scenario sections each stage depends on (besides the stages it uses).
+STAGES: dict[str, tuple[str, ...]] = {
+    "geometry": ("assembly", "attitude", "layout"),
+    "sun": ("site", "time"),
+    "shading": ("site", "time", "assembly", "attitude", "layout", "shading"),
+    "power": ("pv",),
+    "misaligned": ("report.misalignment_deg",),
+    "constant_loads": ("battery", "loads", "conops.soc_floor"),
+    "conops": ("battery", "loads", "modes", "conops", "relay", "thermal", "data"),
+    "trades": ("report.trades", "report.side_fractions", "report.tilts_deg", "report.trade_step"),
+    "figures": (),
+    "playback": ("report.playback",),
+}
+
+#: Keys whose value is a path: their file contents enter the stage keys.
+_PATH_KEYS = (
+    "site.horizon_csv",
+    "shading.sun_csv",
+    "pv.temperature_csv",
+    "pv.efficiency_csv",
+    "conops.table",
+    "relay.pass_file",
+    "layout.file",
+)
+
+
+def _file_digest(path: Path) -> str:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return "missing"
+
+
+def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), **extra) -> str:
+    """Content key of a stage: its scenario values (and named files), upstream keys, version.
+
+    Parameters
+    ----------
+    scenario : lusee_geom.scenario.Scenario
+    sections : iterable of str
+        Scenario sections (``"pv"``) or single keys (``"report.trades"``).
+    upstream : iterable of str
+        Keys of the stages this one uses.
+    """
+    from lusee_geom.cache import content_key
+
+    sections = tuple(sections)
+    values = {}
+    for path, value in sorted(scenario.values.items()):
+        if any(path == s or path.startswith(f"{s}.") for s in sections):
+            values[path] = value
+            if path in _PATH_KEYS and value:
+                values[f"{path}#sha256"] = _file_digest(scenario.resolve_path(value))
+            if path == "assembly.manifest" and not str(value).startswith("builtin:"):
+                values[f"{path}#content"] = scenario.assembly().content_hash()
+    return content_key(
+        version=__version__,
+        values=json.dumps(values, sort_keys=True, default=str),
+        upstream=list(upstream),
+        **extra,
+    )
+
+
+@dataclass
+class StageCache:
+    """Stage results kept in ``DIR/.stages`` (a pickle per stage and a manifest).
+
+    The pickles are a local cache written and read by this toolkit only, never
+    an exchange format.
+    """
+
+    out_dir: Path
+    progress: Any = None
+    log: list[dict[str, Any]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.dir = self.out_dir / ".stages"
+        self.manifest_path = self.dir / "manifest.json"
+        try:
+            self.manifest = json.loads(self.manifest_path.read_text())
+        except (OSError, ValueError):
+            self.manifest = {}
+
+    def run(
+        self,
+        name: str,
+        key: str,
+        compute: Callable[[], Any],
+        outputs: Iterable[str] = (),
+    ) -> Any:
+        """The stage's result: loaded when its key and outputs are unchanged, else computed."""
+        if self.progress is not None:
+            self.progress.set_postfix_str(name)
+        outputs = list(outputs)
+        entry = self.manifest.get(name)
+        pkl = self.dir / f"{name}.pkl"
+        t0 = time.perf_counter()
+        if (
+            entry is not None
+            and entry.get("key") == key
+            and pkl.is_file()
+            and all((self.out_dir / o).exists() for o in outputs)
+        ):
+            try:
+                with pkl.open("rb") as fh:
+                    result = pickle.load(fh)
+                self._done(name, "cached", t0, entry.get("elapsed_s", 0.0))
+                return result
+            except Exception:  # a damaged cache entry is recomputed
+                pass
+        result = compute()
+        elapsed = time.perf_counter() - t0
+        self.dir.mkdir(parents=True, exist_ok=True)
+        with atomic_path(pkl) as tmp, tmp.open("wb") as fh:
+            pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        self.manifest[name] = {"key": key, "outputs": outputs, "elapsed_s": round(elapsed, 3)}
+        write_text_atomic(self.manifest_path, json.dumps(self.manifest, indent=1) + "\n")
+        self._done(name, "ran", t0, elapsed)
+        return result
+
+    def _done(self, name: str, status: str, t0: float, first_s: float) -> None:
+        self.log.append(
+            {
+                "stage": name,
+                "status": status,
+                "seconds": round(time.perf_counter() - t0, 3),
+                "compute_seconds": round(float(first_s), 3),
+            }
+        )
+        if self.progress is not None:
+            self.progress.update(1)
+
+
+# ---------------------------------------------------------------------------
+# The stages
+# ---------------------------------------------------------------------------
+
+
+def _geometry(scenario, out: Path) -> dict[str, Any]:
+    from lusee_geom.pipeline import geometry_summary
+
+    g = geometry_summary(scenario)
+    write_text_atomic(out / "geometry.json", json.dumps(g, indent=2) + "\n")
+    return g
+
+
+def _sun(scenario, out: Path):
+    from lusee_geom.pipeline import sun_events_table, sun_track_table
+
+    track = sun_track_table(scenario)
+    events = sun_events_table(scenario)
+    write_table(track, out / "sun.csv")
+    write_table(events, out / "events.csv")
+    return track, events
+
+
+def _shading(scenario, out: Path):
+    from lusee_geom.pipeline import shading_table
+    from lusee_geom.tables import write_shading_table
+
+    table, info = shading_table(scenario, progress=False)
+    write_shading_table(table, out / "shading.parquet")
+    return table, info
+
+
+def _power(scenario, table, out: Path, name: str):
+    from sim.power import PVConfig, lunar_day_energy, run_power
+
+    power = run_power(
+        table, scenario.layout(), PVConfig.from_scenario(scenario), site=scenario.site()
+    )
+    write_table(power.panels_frame(), out / f"{name}.panels.parquet")
+    days = lunar_day_energy(power, scenario.site())
+    write_table(days, out / f"{name}.lunar_days.csv")
+    return power, days
+
+
+def _misaligned(scenario, out: Path):
+    from lusee_geom.pipeline import shading_table
+
+    yaw, pitch, roll = scenario["report.misalignment_deg"]
+    sc = scenario.with_overrides(
+        {"attitude.yaw_deg": yaw, "attitude.pitch_deg": pitch, "attitude.roll_deg": roll},
+        source="report.misalignment_deg",
+    )
+    table, _ = shading_table(sc, progress=False)
+    return _power(sc, table, out, "power_misaligned")
+
+
+def _constant_loads(scenario, table, out: Path):
+    from sim.constant_loads import run_constant_loads
+
+    try:
+        run = run_constant_loads(scenario, min_soc=scenario["conops.soc_floor"], table=table)
+    except InputError as exc:
+        if exc.field != "night_hours":
+            raise
+        return {"skipped": str(exc)}
+    write_table(run.series, out / "soc.parquet")
+    write_table(run.runtime_curve, out / "soc.runtime.csv")
+    return run
+
+
+def _conops(scenario, out: Path):
+    from sim.conops import run_conops
+
+    res = run_conops(scenario)
+    write_table(res.series, out / "conops.parquet")
+    write_table(res.phases, out / "conops.phases.csv")
+    write_table(res.switches, out / "conops.switches.csv")
+    res.table.write(out / "conops.conops.csv")
+    return res
+
+
+def _trades(scenario, out: Path):
+    from sim.executors import SerialExecutor
+    from sim.trades import side_fraction_trade, tilt_trade
+
+    if not scenario["report.trades"]:
+        return {"skipped": "report.trades = false"}
+    step = scenario["report.trade_step"]
+    ex = SerialExecutor()
+    d = out / "trades"
+    try:
+        res = {
+            "side_fraction": side_fraction_trade(
+                scenario, scenario["report.side_fractions"], ex, step=step
+            ),
+            "tilt": tilt_trade(scenario, scenario["report.tilts_deg"], ex, step=step),
+        }
+    except InputError as exc:
+        if exc.field != "time.stop":
+            raise
+        return {"skipped": str(exc)}
+    d.mkdir(parents=True, exist_ok=True)
+    for r in res.values():
+        r.write_table(d / f"{r.name}.csv")
+        write_text_atomic(d / f"{r.name}_summary.json", json.dumps(r.summary(), indent=2) + "\n")
+    return res
+
+
+#: Figure file -> caption, in report order.
+FIGURES: dict[str, str] = {
+    "sun_track.png": "Sun track in the sky and altitude against hours from sunrise",
+    "surface_temperature.png": "Lunar surface temperature and the PV thermal efficiency factor",
+    "panel_power.png": "Power from the East, West and Top panels, aligned and misaligned",
+    "layout_shading.png": "Hours shaded and energy lost per cell",
+    "power_consumption.png": "Instrument power consumption (night and day loads)",
+    "constant_load_soc.png": "SOC over the window with constant loads",
+    "runtime.png": "Night runtime against minimum SOC",
+    "trade_side_fraction.png": "Side-panel fraction trade",
+    "trade_tilt.png": "Side-panel tilt trade",
+    "conops.png": "ConOps: SOC, power draw, data volume, enclosure temperature",
+}
+
+
+def _figures(scenario, out: Path, r: dict[str, Any]) -> dict[str, str]:
+    """Draw every figure whose inputs exist; returns file -> reason for those skipped."""
+    from viz import figures as f
+
+    d = out / "figures"
+    d.mkdir(parents=True, exist_ok=True)
+    skipped: dict[str, str] = {}
+    track, events = r["sun"]
+    table, _ = r["shading"]
+    power, _ = r["power"]
+    mis, _ = r["misaligned"]
+    yaw, pitch, roll = scenario["report.misalignment_deg"]
+    f.sun_track_figure(track, events, d / "sun_track.png")
+    f.surface_temperature_figure(
+        scenario.times(), scenario.site(), d / "surface_temperature.png", life=scenario["pv.life"]
+    )
+    f.panel_power_figure(
+        power,
+        d / "panel_power.png",
+        misaligned=mis,
+        labels=("aligned", f"yaw {yaw:+g}, pitch {pitch:+g}, roll {roll:+g} deg"),
+        events=events,
+    )
+    f.layout_shading_map(table, scenario.layout(), d / "layout_shading.png", power=power)
+    from sim.loads import constant_loads
+
+    loads = constant_loads(scenario["loads.margin"], scenario["loads.component_power_W"])
+    f.power_consumption_figure(d / "power_consumption.png", loads)
+    cl = r["constant_loads"]
+    if isinstance(cl, dict):
+        skipped["constant_load_soc.png"] = skipped["runtime.png"] = cl["skipped"]
+    else:
+        floor = scenario["conops.soc_floor"]
+        f.constant_load_soc_figure(cl, d / "constant_load_soc.png", conops_floor_soc=floor)
+        f.runtime_figure(cl, d / "runtime.png", conops_floor_soc=floor)
+    for name in ("side_fraction", "tilt"):
+        if name in r["trades"]:
+            f.trade_figure(r["trades"][name], d / f"trade_{name}.png")
+        else:
+            skipped[f"trade_{name}.png"] = r["trades"]["skipped"]
+    f.conops_figure(
+        r["conops"].series,
+        d / "conops.png",
+        soc_floor=scenario["conops.soc_floor"],
+        ssd_capacity_GB=scenario["data.capacity_GB"],
+    )
+    return skipped
+
+
+def _playback(scenario, out: Path, conops) -> dict[str, Any]:
+    if not scenario["report.playback"]:
+        return {"skipped": "report.playback = false"}
+    from viz.playback import run_playback
+
+    res = run_playback(scenario, out / "playback.rrd", series=conops.series, progress=False)
+    res.pop("path", None)
+    return res
+
+
+# ---------------------------------------------------------------------------
+# Report
+# ---------------------------------------------------------------------------
+
+
+def _num(x: Any, fmt: str) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return format(x, fmt)
+
+
+def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, Any]:
+    from lusee_geom.pipeline import iso_utc_seconds, shadow_loss_by_panel
+
+    geometry = r["geometry"]
+    track, events = r["sun"]
+    table, shading_info = r["shading"]
+    power, days = r["power"]
+    mis, _ = r["misaligned"]
+    day = track["sun_alt_deg"].to_numpy() > 0
+    from lusee_geom.pipeline import scenario_step_h
+
+    step_h = scenario_step_h(scenario)
+    e_aligned = float(power.total_power_W.sum() * power.step_h)
+    e_mis = float(mis.total_power_W.sum() * mis.step_h)
+    out: dict[str, Any] = {
+        "lusee_version": __version__,
+        "scenario": scenario.name,
+        "scenario_source": scenario.source_label,
+        "window": {
+            "start_utc": scenario["time.start"],
+            "stop_utc": scenario["time.stop"],
+            "step": scenario["time.step"],
+            "n_steps": len(track),
+        },
+        "site": {"lat_deg": scenario["site.lat_deg"], "lon_deg": scenario["site.lon_deg"]},
+        "sun": {
+            "max_alt_deg": float(track["sun_alt_deg"].max()),
+            "hours_above_horizon": float(day.sum() * step_h),
+            "events": [
+                {
+                    "event": e.event,
+                    "time_utc": iso_utc_seconds(e.time_utc),
+                    "sun_az_deg": float(e.sun_az_deg),
+                }
+                for e in events.itertuples(index=False)
+            ],
+        },
+        "geometry_valid": geometry["layout"]["valid"],
+        "pv_area_m2": {k: v["area_m2"] for k, v in geometry["layout"]["panels"].items()},
+        "shading": {
+            "method": table.metadata["method"],
+            "from_cache": bool(shading_info["cache_hit"]),
+            "shadow_loss_fraction": shadow_loss_by_panel(table, scenario.layout()),
+        },
+        "power": {
+            "model": power.model,
+            "energy_window_Wh": e_aligned,
+            "peak_W": float(power.total_power_W.max()),
+            "lunar_days": days.to_dict("records"),
+            "misaligned_attitude_deg": list(scenario["report.misalignment_deg"]),
+            "misaligned_energy_window_Wh": e_mis,
+            "misaligned_energy_change": (e_mis / e_aligned - 1.0) if e_aligned > 0 else None,
+        },
+    }
+    cl = r["constant_loads"]
+    out["constant_loads"] = cl if isinstance(cl, dict) else cl.summary
+    conops = r["conops"].summary
+    out["conops"] = {k: v for k, v in conops.items() if k != "phases"}
+    out["conops"]["phases"] = conops["phases"]
+    out["trades"] = {
+        k: (v.summary() if hasattr(v, "summary") else v) for k, v in r["trades"].items()
+    }
+    out["playback"] = {k: v for k, v in r["playback"].items() if k != "text"}
+    out["figures_skipped"] = skipped
+    out["stages"] = log
+    out["elapsed_s"] = round(time.perf_counter() - t0, 3)
+    return _jsonable(out)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, np.datetime64) or type(x).__name__ == "Timestamp":
+        return str(x)[:19]
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def _report(summary: dict[str, Any], out: Path) -> str:
+    s = summary
+    p = s["power"]
+    rows = [
+        ("PV area", ", ".join(f"{k} {v:.3f} m2" for k, v in s["pv_area_m2"].items())),
+        (
+            "Shadow loss (energy-weighted)",
+            ", ".join(f"{k} {v:.2%}" for k, v in s["shading"]["shadow_loss_fraction"].items()),
+        ),
+        ("PV energy over the window", f"{p['energy_window_Wh'] / 1e3:.2f} kWh"),
+        ("Peak PV power", f"{p['peak_W']:.1f} W"),
+    ]
+    for d in p["lunar_days"]:
+        total = d.get("total_Wh", d.get("energy_total_Wh"))
+        if total is not None:
+            rows.append(
+                (f"Lunar day from {str(d.get('sunrise_utc', ''))[:16]}", f"{total / 1e3:.2f} kWh")
+            )
+    change = p["misaligned_energy_change"]
+    att = ", ".join(f"{a:+g}" for a in p["misaligned_attitude_deg"])
+    rows.append((f"Misaligned ({att} deg) energy change", _num(change, "+.1%")))
+    cl = s["constant_loads"]
+    if "skipped" in cl:
+        rows.append(("Constant loads", f"skipped: {cl['skipped']}"))
+    else:
+        rows += [
+            ("Night load at the bus (margin incl.)", f"{cl['night_load_W']:.2f} W"),
+            ("Battery draw at night", f"{cl['battery_draw_W']:.2f} W"),
+            ("Night length", f"{cl['night_length_h']:.1f} h"),
+            (
+                f"Runtime to {cl['min_soc']:.0%} SOC",
+                f"{cl['runtime_h_to_min_soc']:.1f} h (continuous night science "
+                + ("possible)" if cl["continuous_night_feasible"] else "NOT possible)"),
+            ),
+            ("Daytime recharge to full", _num(cl.get("recharge_h"), ".1f") + " h"),
+        ]
+    c = s["conops"]
+    plan = c.get("plan") or {}
+    rows += [
+        ("ConOps cycles", f"{c['cycles']} from {c['start_utc']} UTC ({c['table_source']} table)"),
+        (
+            "Night spectrometer duty (planned)",
+            _num(plan.get("night_duty"), ".1%")
+            + f" (first night {_num(plan.get('first_night_duty'), '.1%')})",
+        ),
+        ("Science hours per night", ", ".join(f"{h:.1f}" for h in c["science_h_per_night"])),
+        ("SOC at dawn", ", ".join(f"{x:.1%}" for x in c["dawn_soc"])),
+        ("Minimum SOC", f"{c['min_soc']:.1%}"),
+        (
+            "Data returned / produced",
+            f"{c['data_returned_GB']:.2f} / {c['data_produced_GB']:.2f} GB",
+        ),
+        (
+            "Hours at full charge per day",
+            ", ".join(f"{h:.1f}" for h in c["full_charge_h_per_day"]),
+        ),
+        ("Safe-mode entries", str(c["safe_mode_entries"])),
+        (
+            "Enclosure temperature",
+            f"{c['min_temperature_C']:.1f} to {c['max_temperature_C']:.1f} C",
+        ),
+    ]
+    if "skipped" in s["trades"]:
+        rows.append(("Trades", f"skipped: {s['trades']['skipped']}"))
+    for name, t in s["trades"].items():
+        if isinstance(t, dict) and "max_energy_case" in t:
+            rows.append(
+                (
+                    f"Trade {name}: best case",
+                    f"{t['max_energy_case']} ({t['max_energy_day_Wh'] / 1e3:.2f} kWh/day)",
+                )
+            )
+    lines = [
+        f"# LuSEE-Night study: {s['scenario']}",
+        "",
+        f"lusee {s['lusee_version']}; scenario: {s['scenario_source']}; window "
+        f"{s['window']['start_utc']} to {s['window']['stop_utc']} UTC at {s['window']['step']} "
+        f"({s['window']['n_steps']} steps); site {s['site']['lat_deg']} deg, "
+        f"{s['site']['lon_deg']} deg E.",
+        "",
+        "## Summary",
+        "",
+        "| quantity | value |",
+        "| --- | --- |",
+        *(f"| {a} | {b} |" for a, b in rows),
+        "",
+        "## Figures",
+        "",
+    ]
+    for name, caption in FIGURES.items():
+        if name in s["figures_skipped"]:
+            lines += [f"*{caption}: skipped ({s['figures_skipped'][name]}).*", ""]
+        elif (out / "figures" / name).exists():
+            lines += [f"![{caption}](figures/{name})", "", f"*{caption}.*", ""]
+    pb = s["playback"]
+    lines += ["## Playback", ""]
+    if "skipped" in pb:
+        lines.append(f"Skipped ({pb['skipped']}).")
+    else:
+        lines.append(
+            "`playback.rrd`: open with `rerun playback.rrd` (3D view of the shadows over the "
+            "first lunar day beside power, SOC, mode, data and temperature)."
+        )
+    lines += [
+        "",
+        "## Stages",
+        "",
+        "| stage | status | seconds |",
+        "| --- | --- | --- |",
+        *(f"| {e['stage']} | {e['status']} | {e['seconds']:.2f} |" for e in s["stages"]),
+        "",
+        "Files: `summary.json`, `geometry.json`, `sun.csv`, `events.csv`, `shading.parquet`, "
+        "`power.panels.parquet`, `soc.parquet`, `conops.parquet` (+ `.phases.csv`, "
+        "`.switches.csv`, `.conops.csv`), `trades/`, `figures/`, `playback.rrd`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[str, Any]:
+    """Run every stage on a scenario into ``out_dir`` (see the module docstring).
+
+    Returns
+    -------
+    dict
+        ``summary`` (what ``summary.json`` holds), ``text`` (printable) and
+        ``stages`` (name, ran or cached, seconds).
+    """
+    from lusee_geom.pipeline import format_events, format_geometry, progress_bar
+
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError("expected a directory", source="--out")
+    bar = progress_bar(len(STAGES) + 1, "lusee run") if progress else None
+    if bar is not None:
+        bar.unit = "stage"
+    cache = StageCache(out, progress=bar)
+    keys: dict[str, str] = {}
+
+    def key(name: str, *upstream: str) -> str:
+        keys[name] = stage_key(scenario, STAGES[name], [keys[u] for u in upstream], stage=name)
+        return keys[name]
+
+    r: dict[str, Any] = {}
+    try:
+        # the sun first: a window outside the kernels fails before anything is written
+        r["sun"] = cache.run("sun", key("sun"), lambda: _sun(scenario, out), ["sun.csv"])
+        r["geometry"] = cache.run(
+            "geometry", key("geometry"), lambda: _geometry(scenario, out), ["geometry.json"]
+        )
+        r["shading"] = cache.run(
+            "shading", key("shading"), lambda: _shading(scenario, out), ["shading.parquet"]
+        )
+        table = r["shading"][0]
+        r["power"] = cache.run(
+            "power",
+            key("power", "shading"),
+            lambda: _power(scenario, table, out, "power"),
+            ["power.panels.parquet"],
+        )
+        r["misaligned"] = cache.run(
+            "misaligned", key("misaligned", "power"), lambda: _misaligned(scenario, out)
+        )
+        r["constant_loads"] = cache.run(
+            "constant_loads",
+            key("constant_loads", "power"),
+            lambda: _constant_loads(scenario, table, out),
+        )
+        r["conops"] = cache.run(
+            "conops", key("conops", "power"), lambda: _conops(scenario, out), ["conops.parquet"]
+        )
+        r["trades"] = cache.run("trades", key("trades", "power"), lambda: _trades(scenario, out))
+        upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops", "trades")
+        figure_files = [f"figures/{n}" for n in ("sun_track.png", "conops.png")]
+        skipped = cache.run(
+            "figures", key("figures", *upstream), lambda: _figures(scenario, out, r), figure_files
+        )
+        r["playback"] = cache.run(
+            "playback",
+            key("playback", "conops", "shading"),
+            lambda: _playback(scenario, out, r["conops"]),
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    summary = _summary(scenario, r, cache.log, skipped, t0)
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(out / "report.md", _report(summary, out))
+    ran = [e["stage"] for e in cache.log if e["status"] == "ran"]
+    cached = [e["stage"] for e in cache.log if e["status"] == "cached"]
+    text = "\n".join(
+        [
+            format_geometry(r["geometry"]),
+            "",
+            format_events(r["sun"][1]),
+            "",
+            _report_text(summary),
+            "",
+            f"stages run: {', '.join(ran) or 'none'}; "
+            f"from the cache: {', '.join(cached) or 'none'}",
+            f"wrote report.md, summary.json, figures/ and the stage outputs to {out} in "
+            f"{summary['elapsed_s']:.1f} s",
+        ]
+    )
+    return {"summary": summary, "text": text, "stages": cache.log}
+
+
+def _report_text(s: dict[str, Any]) -> str:
+    """The report's summary table as plain text."""
+    md = _report(s, Path("."))
+    start = md.index("| quantity | value |")
+    end = md.index("## Figures")
+    rows = [r.strip("| ").split(" | ") for r in md[start:end].strip().splitlines()[2:]]
+    width = max(len(a) for a, _ in rows)
+    return "\n".join(f"{a:<{width}}  {b}" for a, b in rows)
