@@ -271,6 +271,11 @@ class Layout:
     def __delattr__(self, name: str) -> None:
         raise AttributeError(f"Layout is immutable (cannot delete {name!r})")
 
+    def __reduce__(self):  # pickles by its constructor (the instance is immutable)
+        args = (self.cell_id, self.string_id, self.panel, self.center_m, self.u, self.v)
+        kwargs = {"string_order": self.string_order, "source": self.source}
+        return (_layout_from, ((*args, self.width_m, self.height_m), kwargs))
+
     def __len__(self) -> int:
         return self.n_cells
 
@@ -1569,3 +1574,8 @@ def layout_from_generator(
         return func(**kwargs)
     except InputError as exc:
         raise InputError(exc.message, source=source, field=fld(exc.field)) from None
+
+
+def _layout_from(args: tuple, kwargs: dict) -> Layout:
+    """Rebuild a pickled :class:`Layout`."""
+    return Layout(*args, **kwargs)

@@ -80,6 +80,11 @@ def _attitude_list(x: Any) -> str | None:
     return None if ok else "a list of three angles [yaw, pitch, roll] in deg"
 
 
+def _tops_list(x: Any) -> str | None:
+    ok = all(v in ("border", "stripes", "none") for v in x)
+    return None if ok else "a list of top patterns: border, stripes, none"
+
+
 def _hours_list(x: Any) -> str | None:
     return None if all(_number(v) and v >= 0.0 for v in x) else "a list of hours >= 0"
 
@@ -524,6 +529,15 @@ SCHEMA: tuple[Key, ...] = (
         _finite,
     ),
     Key(
+        "battery.charge_min_C",
+        (int, float),
+        -5.0,
+        "C",
+        "Charging is blocked below this battery (enclosure) temperature: Li-ion cells must "
+        "not be charged cold; default the low end of the operating range.",
+        _finite,
+    ),
+    Key(
         "loads.component_power_W",
         dict,
         {**instrument.COMPONENT_POWER_W, "heater": instrument.BATTERY_HEATER_W},
@@ -860,6 +874,15 @@ SCHEMA: tuple[Key, ...] = (
         "",
         "lusee run: time step of the trades (coarser than the run's for speed).",
         _step,
+    ),
+    Key(
+        "report.layout_tops",
+        list,
+        ["border", "stripes"],
+        "",
+        "lusee run: top-face patterns whose per-cell shading maps and energies are compared "
+        "(with the default generator; a layout file gets its own map only).",
+        _tops_list,
     ),
     Key(
         "report.playback",

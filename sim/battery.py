@@ -230,7 +230,12 @@ class BatteryParameters:
         Fraction of the stored energy lost per day at rest [-/day]
         (default 1 % per 28 days).
     operating_range_C : tuple of float
-        Operating temperature range (low, high) [C] (informational).
+        Operating temperature range (low, high) [C]: steps outside it are
+        flagged when a temperature is given.
+    charge_min_C : float or None
+        Charging is blocked below this temperature [C] (Li-ion cells must not
+        be charged cold); None for no limit. Default the low end of the
+        operating range.
 
     Raises
     ------
@@ -245,6 +250,7 @@ class BatteryParameters:
     soc_max: float = 1.0
     self_discharge_per_day: float = 0.01 / 28.0
     operating_range_C: tuple[float, float] = field(default=(-5.0, 30.0))
+    charge_min_C: float | None = -5.0
 
     @classmethod
     def from_scenario(cls, scenario) -> BatteryParameters:
@@ -260,6 +266,7 @@ class BatteryParameters:
                 scenario["battery.temperature_min_C"],
                 scenario["battery.temperature_max_C"],
             ),
+            charge_min_C=scenario["battery.charge_min_C"],
         )
 
     def __post_init__(self) -> None:
@@ -334,6 +341,9 @@ class BatteryResult:
         Loaded bus voltage during the step [V]: at the start-of-step SOC, with
         the current that moves the store at the step's rate (drawn energy on
         discharge, stored energy on charge; see :func:`discharge_current_A`).
+    out_of_range : ndarray of bool, shape (n_t,), or None
+        The battery temperature was outside ``operating_range_C`` (only when a
+        temperature was given).
     """
 
     step_h: float
@@ -346,6 +356,7 @@ class BatteryResult:
     spilled_Wh: NDArray[np.float64]
     unserved_Wh: NDArray[np.float64]
     bus_voltage_V: NDArray[np.float64]
+    out_of_range: NDArray[np.bool_] | None = None
 
     def totals(self) -> dict[str, float]:
         """Sums of the flow arrays [Wh] and the change in stored energy [Wh]."""
@@ -442,6 +453,7 @@ def integrate_soc(
     step_h: float,
     params: BatteryParameters | None = None,
     soc0: float = 1.0,
+    temperature_C: ArrayLike | None = None,
 ) -> BatteryResult:
     """Energy-counting state of charge for a net bus power series.
 
@@ -463,6 +475,10 @@ def integrate_soc(
         Defaults to ``BatteryParameters()``.
     soc0 : float, optional
         Initial state of charge [-], in ``[soc_min, soc_max]``.
+    temperature_C : array_like, shape (n_t,) or scalar, optional
+        Battery temperature [C] over each step: below ``charge_min_C`` the
+        surplus is spilled instead of stored; steps outside the operating
+        range are flagged in ``out_of_range``.
 
     Returns
     -------
@@ -496,6 +512,16 @@ def integrate_soc(
     sd_frac = self_discharge_fraction(p, dt)
     n = power.size
     pdt = (power * dt).tolist()
+    out_of_range = None
+    cold = [False] * n
+    if temperature_C is not None:
+        temp = np.broadcast_to(np.asarray(temperature_C, dtype=float), power.shape)
+        if not np.all(np.isfinite(temp)):
+            raise InputError("must be finite", field="temperature_C")
+        lo_C, hi_C = p.operating_range_C
+        out_of_range = (temp < lo_C) | (temp > hi_C)
+        if p.charge_min_C is not None:
+            cold = (temp < p.charge_min_C).tolist()
 
     stored = np.empty(n + 1)
     e_in = np.zeros(n)
@@ -509,8 +535,9 @@ def integrate_soc(
     e = s0 * cap
     stored[0] = e
     for k, x in enumerate(pdt):
+        top = min(e, e_max) if cold[k] else e_max  # no charging while too cold
         e, sdis[k], e_in[k], e_out[k], loss[k], spill[k], unserved[k], moved[k] = battery_step(
-            e, x, e_min, e_max, eta_c, eta_d, sd_frac
+            e, x, e_min, top, eta_c, eta_d, sd_frac
         )
         stored[k + 1] = e
 
@@ -527,6 +554,7 @@ def integrate_soc(
         spilled_Wh=spill,
         unserved_Wh=unserved,
         bus_voltage_V=vbus,
+        out_of_range=out_of_range,
     )
 
 

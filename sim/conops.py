@@ -10,7 +10,9 @@ from sunset by night), and overrides it by rule:
   inside a pass;
 * **charging**: the PV array feeds the bus only in modes with the peak power
   tracker (PPT) on; Science by day (daytime observations) pauses charging,
-  since the MPPT is not clocked to the PFPS;
+  since the MPPT is not clocked to the PFPS; below ``battery.charge_min_C``
+  (the enclosure temperature stands for the battery's) the battery takes no
+  charge;
 * **safe modes**: SOC below ``conops.soc_floor``, enclosure temperature out
   of ``[temperature_min_C, temperature_max_C]`` or the SSD at
   ``storage_full_fraction`` put the instrument in SafeSurvival (night) or
@@ -619,6 +621,7 @@ def simulate_conops(
     e_min, e_max = bat.soc_min * cap, bat.soc_max * cap
     eta_c, eta_d = float(bat.charge_efficiency), float(bat.discharge_efficiency)
     sd_frac = self_discharge_fraction(bat, dt_h)
+    charge_min_C = -math.inf if bat.charge_min_C is None else float(bat.charge_min_C)
     decay = math.exp(-dt_s / th.time_constant_s)
     margin = 1.0 + modes.margin
     base_W = modes.base_W.tolist()
@@ -741,8 +744,9 @@ def simulate_conops(
         flags = new
         prev_mode = m
         # -- advance the state ----------------------------------------------------------
+        top = min(e, e_max) if t < charge_min_C else e_max  # no charging while too cold
         e, sd[k], e_in[k], e_out[k], loss[k], spill[k], unserved[k], moved[k] = battery_step(
-            e, (p_pv - bus) * dt_h, e_min, e_max, eta_c, eta_d, sd_frac
+            e, (p_pv - bus) * dt_h, e_min, top, eta_c, eta_d, sd_frac
         )
         target = equilibrium(raw, day)
         t = target + (t - target) * decay

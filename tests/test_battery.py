@@ -250,3 +250,23 @@ def test_bad_integration_inputs():
         constant_load_analysis(328.0, min_soc=1.0)
     with pytest.raises(InputError, match="night_hours"):
         constant_load_analysis(-1.0)
+
+
+def test_temperature_input_blocks_cold_charging_and_flags_range() -> None:
+    from sim.battery import BatteryParameters, integrate_soc
+
+    p = BatteryParameters(self_discharge_per_day=0.0)
+    net = np.array([100.0, 100.0, -50.0, 100.0])
+    temp = np.array([-10.0, 10.0, 35.0, -5.0])
+    r = integrate_soc(net, 1.0, p, soc0=0.5, temperature_C=temp)
+    # step 0 too cold: nothing stored, all spilled; step 3 at the limit charges
+    assert r.energy_in_Wh[0] == 0.0 and r.spilled_Wh[0] == pytest.approx(100.0)
+    assert r.energy_in_Wh[1] == pytest.approx(100.0) and r.energy_in_Wh[3] == pytest.approx(100.0)
+    np.testing.assert_array_equal(r.out_of_range, [True, False, True, False])
+    t = r.totals()
+    lhs = 0.95 * t["energy_in_Wh"] - t["energy_out_Wh"] / 0.95 - t["self_discharge_Wh"]
+    assert lhs == pytest.approx(t["delta_stored_Wh"], abs=1e-9)
+    no_limit = BatteryParameters(self_discharge_per_day=0.0, charge_min_C=None)
+    free = integrate_soc(net, 1.0, no_limit, soc0=0.5, temperature_C=temp)
+    assert free.energy_in_Wh[0] == pytest.approx(100.0)
+    assert integrate_soc(net, 1.0, p, soc0=0.5).out_of_range is None

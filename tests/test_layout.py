@@ -429,3 +429,15 @@ def test_rigid_motion_keeps_layout_valid_and_areas(q, t):
     assert np.allclose(moved.normal, _BASE.normal @ r.T, atol=1e-12)
     assert np.allclose(moved.corners_m, _BASE.corners_m @ r.T + np.asarray(t), atol=1e-12)
     assert moved.area_by_panel() == _BASE.area_by_panel()
+
+
+def test_layout_pickles_round_trip() -> None:
+    import pickle
+
+    from lusee_geom.layout import default_layout
+
+    a = default_layout(top="stripes")
+    b = pickle.loads(pickle.dumps(a))
+    assert b.content_hash() == a.content_hash()
+    assert list(b.strings) == list(a.strings)
+    np.testing.assert_array_equal(b.normal, a.normal)

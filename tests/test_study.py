@@ -50,7 +50,7 @@ def test_run_writes_report_summary_figures_and_playback(first_run) -> None:
         assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     report = (out / "report.md").read_text()
     links = re.findall(r"\]\((figures/[^)]+)\)", report)
-    assert len(links) == len(study.FIGURES)
+    assert len(links) == len(study.FIGURES) + 2  # and a map per top pattern
     assert all((out / link).is_file() for link in links)
     assert not list(out.rglob("*.part*"))
     rerun = shutil.which("rerun")
@@ -72,6 +72,15 @@ def test_summary_agrees_with_the_stage_outputs(first_run) -> None:
     assert -0.2 < s["power"]["misaligned_energy_change"] < 0.0
     assert s["trades"]["tilt"]["max_energy_case"] == "tilt=90"
     assert {e["stage"] for e in s["stages"]} == set(study.STAGES)
+    # the paper's finding: the stripes top loses less to shadow than the border top
+    lay = s["layouts"]
+    assert (
+        lay["stripes"]["shadow_loss_fraction"]["top"]
+        < lay["border"]["shadow_loss_fraction"]["top"]
+    )
+    assert lay["border"]["energy_window_Wh"] == pytest.approx(s["power"]["energy_window_Wh"])
+    for top in ("border", "stripes"):
+        assert (out / "figures" / f"layout_shading_{top}.png").is_file()
     sc = load_scenario(scenario_file)
     assert s["conops"]["dawn_soc"][0] >= sc["conops.soc_floor"] + sc["conops.dawn_margin"]
 

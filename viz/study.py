@@ -56,6 +56,7 @@ STAGES: dict[str, tuple[str, ...]] = {
     "constant_loads": ("battery", "loads", "conops.soc_floor"),
     "conops": ("battery", "loads", "modes", "conops", "relay", "thermal", "data"),
     "trades": ("report.trades", "report.side_fractions", "report.tilts_deg", "report.trade_step"),
+    "layouts": ("report.layout_tops",),
     "figures": (),
     "playback": ("report.playback",),
 }
@@ -143,6 +144,7 @@ class StageCache:
         entry = self.manifest.get(name)
         pkl = self.dir / f"{name}.pkl"
         t0 = time.perf_counter()
+        status = "ran"
         if (
             entry is not None
             and entry.get("key") == key
@@ -155,7 +157,7 @@ class StageCache:
                 self._done(name, "cached", t0, entry.get("elapsed_s", 0.0))
                 return result
             except Exception:  # a damaged cache entry is recomputed
-                pass
+                status = "recomputed (unreadable cache entry)"
         result = compute()
         elapsed = time.perf_counter() - t0
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -163,7 +165,7 @@ class StageCache:
             pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
         self.manifest[name] = {"key": key, "outputs": outputs, "elapsed_s": round(elapsed, 3)}
         write_text_atomic(self.manifest_path, json.dumps(self.manifest, indent=1) + "\n")
-        self._done(name, "ran", t0, elapsed)
+        self._done(name, status, t0, elapsed)
         return result
 
     def _done(self, name: str, status: str, t0: float, first_s: float) -> None:
@@ -287,6 +289,30 @@ def _trades(scenario, out: Path):
     return res
 
 
+def _layouts(scenario, out: Path) -> dict[str, Any]:
+    """The scenario's layout with each of ``report.layout_tops``: tables, power, losses."""
+    from lusee_geom.pipeline import shading_table, shadow_loss_by_panel
+    from sim.power import PVConfig, run_power
+
+    if scenario["layout.file"] or scenario["layout.generator"] != "default":
+        return {"skipped": "the scenario names its own layout (layout.file or a generator)"}
+    res = {}
+    for top in scenario["report.layout_tops"]:
+        params = {**scenario["layout.params"], "top": top}
+        sc = scenario.with_overrides({"layout.params": params}, source="report.layout_tops")
+        table, _ = shading_table(sc, progress=False)
+        layout = sc.layout()
+        power = run_power(table, layout, PVConfig.from_scenario(sc), site=sc.site())
+        res[top] = {
+            "table": table,
+            "layout": layout,
+            "power": power,
+            "energy_window_Wh": float(power.total_power_W.sum() * power.step_h),
+            "shadow_loss_fraction": shadow_loss_by_panel(table, layout),
+        }
+    return res
+
+
 #: Figure file -> caption, in report order.
 FIGURES: dict[str, str] = {
     "sun_track.png": "Sun track in the sky and altitude against hours from sunrise",
@@ -342,6 +368,11 @@ def _figures(scenario, out: Path, r: dict[str, Any]) -> dict[str, str]:
             f.trade_figure(r["trades"][name], d / f"trade_{name}.png")
         else:
             skipped[f"trade_{name}.png"] = r["trades"]["skipped"]
+    for top, v in r["layouts"].items():
+        if top != "skipped":
+            f.layout_shading_map(
+                v["table"], v["layout"], d / f"layout_shading_{top}.png", power=v["power"]
+            )
     f.conops_figure(
         r["conops"].series,
         d / "conops.png",
@@ -433,6 +464,14 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
     out["conops"]["phases"] = conops["phases"]
     out["trades"] = {
         k: (v.summary() if hasattr(v, "summary") else v) for k, v in r["trades"].items()
+    }
+    out["layouts"] = {
+        top: (
+            v
+            if top == "skipped"
+            else {k: v[k] for k in ("energy_window_Wh", "shadow_loss_fraction")}
+        )
+        for top, v in r["layouts"].items()
     }
     out["playback"] = {k: v for k, v in r["playback"].items() if k != "text"}
     out["figures_skipped"] = skipped
@@ -551,6 +590,24 @@ def _report(summary: dict[str, Any], out: Path) -> str:
             lines += [f"*{caption}: skipped ({s['figures_skipped'][name]}).*", ""]
         elif (out / "figures" / name).exists():
             lines += [f"![{caption}](figures/{name})", "", f"*{caption}.*", ""]
+    lay = {k: v for k, v in s["layouts"].items() if k != "skipped"}
+    if lay:
+        lines += [
+            "## Layouts",
+            "",
+            "The scenario's layout with each top-face pattern (`report.layout_tops`):",
+            "",
+            "| top | PV energy over the window | shadow loss per panel |",
+            "| --- | --- | --- |",
+        ]
+        for top, v in lay.items():
+            loss = ", ".join(f"{k} {x:.2%}" for k, x in v["shadow_loss_fraction"].items())
+            lines.append(f"| {top} | {v['energy_window_Wh'] / 1e3:.2f} kWh | {loss} |")
+        lines.append("")
+        for top in lay:
+            if (out / "figures" / f"layout_shading_{top}.png").exists():
+                name = f"figures/layout_shading_{top}.png"
+                lines += [f"![{top} layout: hours shaded and energy lost per cell]({name})", ""]
     pb = s["playback"]
     lines += ["## Playback", ""]
     if "skipped" in pb:
@@ -630,7 +687,11 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
             "conops", key("conops", "power"), lambda: _conops(scenario, out), ["conops.parquet"]
         )
         r["trades"] = cache.run("trades", key("trades", "power"), lambda: _trades(scenario, out))
+        r["layouts"] = cache.run(
+            "layouts", key("layouts", "power"), lambda: _layouts(scenario, out)
+        )
         upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops", "trades")
+        upstream += ("layouts",)
         figure_files = [f"figures/{n}" for n in ("sun_track.png", "conops.png")]
         skipped = cache.run(
             "figures", key("figures", *upstream), lambda: _figures(scenario, out, r), figure_files
@@ -646,7 +707,7 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
     summary = _summary(scenario, r, cache.log, skipped, t0)
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     write_text_atomic(out / "report.md", _report(summary, out))
-    ran = [e["stage"] for e in cache.log if e["status"] == "ran"]
+    ran = [e["stage"] for e in cache.log if e["status"] != "cached"]
     cached = [e["stage"] for e in cache.log if e["status"] == "cached"]
     text = "\n".join(
         [
