@@ -11,6 +11,7 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 __all__ = ["atomic_path", "checked_suffix", "read_csv_columns", "write_table", "write_text_atomic"]
 
@@ -120,6 +121,58 @@ def write_table(
     return target
 
 
+def read_text_csv(path: str | os.PathLike[str], what: str = "table"):
+    """A user's CSV file as text columns (names stripped), with errors naming the file.
+
+    Blank lines and lines starting with ``#`` are skipped; every cell is read
+    as a string (no NaN conversion), for the caller to validate.
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, or not CSV.
+    """
+    import pandas as pd
+
+    from lusee_geom.errors import InputError
+
+    src = str(path)
+    try:
+        frame = pd.read_csv(
+            path, comment="#", skip_blank_lines=True, dtype=str, keep_default_na=False
+        )
+    except FileNotFoundError:
+        raise InputError(f"cannot read the {what} file: not found", source=src) from None
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read {what} CSV: {exc}", source=src) from None
+    frame.columns = [str(c).strip() for c in frame.columns]
+    return frame
+
+
+def jsonable(obj: Any) -> Any:
+    """``obj`` with numpy scalars, times and paths made plain JSON (non-finite -> None)."""
+    import math
+    from collections.abc import Mapping
+
+    import numpy as np
+
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.datetime64) or type(obj).__name__ == "Timestamp":
+        return str(obj)[:19]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    return obj
+
+
 def read_csv_columns(
     path: str | os.PathLike[str],
     columns: dict[str, tuple[float, float] | None],
@@ -157,15 +210,7 @@ def read_csv_columns(
 
     path = Path(path)
     src = str(path)
-    try:
-        frame = pd.read_csv(
-            path, comment="#", skip_blank_lines=True, dtype=str, keep_default_na=False
-        )
-    except FileNotFoundError:
-        raise InputError(f"cannot read the {what} file: not found", source=src) from None
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read {what} CSV: {exc}", source=src) from None
-    frame.columns = [str(c).strip() for c in frame.columns]
+    frame = read_text_csv(path, what)
     out = {}
     for name, limits in columns.items():
         if name not in frame.columns:

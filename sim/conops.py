@@ -47,6 +47,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from lusee_geom.errors import InputError
+from lusee_geom.fileio import jsonable
 from lusee_geom.instrument import MODE_NAMES
 
 __all__ = [
@@ -401,17 +402,9 @@ def read_conops_table(path: str | Path) -> ConOpsTable:
     InputError
         Naming the file, the column and the 1-based data row.
     """
-    src = str(path)
-    try:
-        frame = pd.read_csv(
-            path, comment="#", skip_blank_lines=True, dtype=str, keep_default_na=False
-        )
-    except FileNotFoundError:
-        raise InputError("cannot read the ConOps table: not found", source=src) from None
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read ConOps table CSV: {exc}", source=src) from None
-    frame.columns = [str(c).strip() for c in frame.columns]
-    return ConOpsTable.from_frame(frame, source=src)
+    from lusee_geom.fileio import read_text_csv
+
+    return ConOpsTable.from_frame(read_text_csv(path, "ConOps table"), source=str(path))
 
 
 # ---------------------------------------------------------------------------
@@ -1305,24 +1298,8 @@ def _summary(scenario, lc, run, phases, switches, passes, table, plan, bat) -> d
         "min_temperature_C": float(phases["min_temperature_C"].min()),
         "max_temperature_C": float(phases["max_temperature_C"].max()),
         "energy_balance": balance,
-        "phases": _json_rows(phases),
+        "phases": jsonable(phases.to_dict("records")),
     }
-
-
-def _json_rows(frame: pd.DataFrame) -> list[dict[str, Any]]:
-    out = []
-    for rec in frame.to_dict("records"):
-        row = {}
-        for k, v in rec.items():
-            if isinstance(v, np.datetime64 | pd.Timestamp):
-                v = str(pd.Timestamp(v))[:19]
-            elif isinstance(v, np.integer):
-                v = int(v)
-            elif isinstance(v, np.floating | float):
-                v = None if not math.isfinite(float(v)) else float(v)
-            row[k] = v
-        out.append(row)
-    return out
 
 
 def format_conops(result: ConOpsResult) -> str:

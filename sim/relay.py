@@ -592,16 +592,10 @@ def read_pass_file(path: str | PathLike[str]) -> pd.DataFrame:
         A pass may end exactly when the next starts (intervals are
         half-open).
     """
+    from lusee_geom.fileio import read_text_csv
+
     src = str(path)
-    try:
-        frame = pd.read_csv(
-            path, comment="#", skip_blank_lines=True, dtype=str, keep_default_na=False
-        )
-    except FileNotFoundError:
-        raise InputError("cannot read the relay pass file: not found", source=src) from None
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read relay pass CSV: {exc}", source=src) from None
-    frame.columns = [str(c).strip() for c in frame.columns]
+    frame = read_text_csv(path, "relay pass")
     for col in ("start_utc", "end_utc"):
         if col in frame.columns:
             frame[col] = frame[col].str.strip()

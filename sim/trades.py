@@ -87,6 +87,7 @@ import numpy as np
 import pandas as pd
 
 from lusee_geom.errors import InputError
+from lusee_geom.fileio import jsonable
 from sim.power import DAY_MARGIN_H  # a lunar day's energy window, defined once
 
 __all__ = [
@@ -172,7 +173,7 @@ class TradeResult:
         skipped = self.frame[self.frame["status"] != "ok"]
         if len(skipped):
             out["skipped"] = {str(r.label): str(r.reason) for r in skipped.itertuples()}
-        out.update(_jsonable(self.info))
+        out.update(jsonable(self.info))
         return out
 
     def write_table(self, path: str | Path) -> Path:
@@ -209,18 +210,6 @@ class TradeResult:
         summary = out_dir / f"{self.name}_summary.json"
         write_text_atomic(summary, json.dumps(self.summary(), indent=2) + "\n")
         return {"table": table, "plot": png, "summary": summary}
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 # --------------------------------------------------------------------------------------

@@ -30,11 +30,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from lusee_geom import __version__
 from lusee_geom.errors import InputError
-from lusee_geom.fileio import atomic_path, write_table, write_text_atomic
+from lusee_geom.fileio import atomic_path, jsonable, write_table, write_text_atomic
 
 __all__ = ["STAGES", "StageCache", "run_study", "stage_key"]
 
@@ -477,23 +475,7 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
     out["figures_skipped"] = skipped
     out["stages"] = log
     out["elapsed_s"] = round(time.perf_counter() - t0, 3)
-    return _jsonable(out)
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, np.datetime64) or type(x).__name__ == "Timestamp":
-        return str(x)[:19]
-    if isinstance(x, Path):
-        return str(x)
-    return x
+    return jsonable(out)
 
 
 def _report(summary: dict[str, Any], out: Path) -> str:
