@@ -125,7 +125,8 @@ def read_text_csv(path: str | os.PathLike[str], what: str = "table"):
     """A user's CSV file as text columns (names stripped), with errors naming the file.
 
     Blank lines and lines starting with ``#`` are skipped; every cell is read
-    as a string (no NaN conversion), for the caller to validate.
+    as a string (no NaN conversion), for the caller to validate. The file line
+    of each data row is kept in ``frame.attrs["line_numbers"]``.
 
     Raises
     ------
@@ -146,6 +147,15 @@ def read_text_csv(path: str | os.PathLike[str], what: str = "table"):
     except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read {what} CSV: {exc}", source=src) from None
     frame.columns = [str(c).strip() for c in frame.columns]
+    try:  # the file line of each data row, for messages (comments and blanks skipped)
+        text = Path(path).read_text(encoding="utf-8", errors="replace").splitlines()
+        lines = [
+            i for i, ln in enumerate(text, 1) if ln.strip() and not ln.lstrip().startswith("#")
+        ]
+        if len(lines) == len(frame) + 1:
+            frame.attrs["line_numbers"] = lines[1:]
+    except OSError:
+        pass
     return frame
 
 

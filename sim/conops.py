@@ -196,13 +196,14 @@ class ConOpsTable:
         phase).
     source : str
         Where the table came from (a file, or ``planner``).
-    row_numbers : (n_rows,) int
-        1-based data-row numbers in the source, for messages.
+    row_numbers : (n_rows,) object
+        Row labels for messages: the 1-based data row, and the file line when
+        read from a file (``"3 (line 7)"``).
     """
 
     rows: pd.DataFrame
     source: str = "planner"
-    row_numbers: NDArray[np.int_] | None = None
+    row_numbers: NDArray[Any] | None = None
 
     @classmethod
     def from_frame(cls, frame: pd.DataFrame, source: str = "planner") -> ConOpsTable:
@@ -216,9 +217,14 @@ class ConOpsTable:
                 field=missing[0],
             )
         n = len(frame)
+        lines = frame.attrs.get("line_numbers")
+        labels = np.array(
+            [f"{i + 1}" + (f" (line {lines[i]})" if lines else "") for i in range(n)],
+            dtype=object,
+        )
         out = {c: [] for c in TABLE_COLUMNS}
         for i in range(n):
-            row = i + 1
+            row = labels[i]
             cyc = str(frame["cycles"].iloc[i]).strip()
             ref = str(frame["from"].iloc[i]).strip()
             mode = str(frame["mode"].iloc[i]).strip()
@@ -251,7 +257,7 @@ class ConOpsTable:
             for c, v in zip(TABLE_COLUMNS, (cyc, ref, start, end, mode), strict=True):
                 out[c].append(v)
         rows = pd.DataFrame(out)
-        numbers = np.arange(1, n + 1)
+        numbers = labels
         for cyc in _CYCLE_SELECTORS:
             for ref in _REFERENCES:
                 sel = np.flatnonzero((rows["cycles"] == cyc).to_numpy() & (rows["from"] == ref))
@@ -299,11 +305,12 @@ class ConOpsTable:
                 k = np.searchsorted(starts, h, side="right") - 1
                 gap = (k < 0) | (h >= ends[np.maximum(k, 0)])
                 if gap.any():
-                    last = int(self._numbers()[rows.index[-1]])
+                    last = self._numbers()[rows.index[-1]]
+                    span = cycles.day_hours() if ref == _DAY_REF else cycles.night_hours()
                     raise InputError(
                         f"row {last}: the table stops at hour {ends[-1]:g} from {ref} but a "
-                        f"{'day' if ref == _DAY_REF else 'night'} lasts "
-                        f"{float(h.max()):.2f} h; end the last row with 'end'",
+                        f"{'day' if ref == _DAY_REF else 'night'} lasts up to "
+                        f"{float(span.max()):.2f} h; end the last row with 'end'",
                         source=self.source,
                         field="end_h",
                     )
@@ -311,7 +318,7 @@ class ConOpsTable:
                 code[sel] = [MODE_NAMES.index(m) for m in modes[k]]
         return code
 
-    def _numbers(self) -> NDArray[np.int_]:
+    def _numbers(self) -> NDArray[Any]:
         n = self.row_numbers
         return np.arange(1, len(self.rows) + 1) if n is None else n
 
@@ -336,7 +343,7 @@ class ConOpsTable:
         return Path(path)
 
 
-def _hours(value: Any, row: int, col: str, source: str, *, allow_end: bool) -> float:
+def _hours(value: Any, row: str, col: str, source: str, *, allow_end: bool) -> float:
     text = str(value).strip()
     if allow_end and text.lower() in ("end", "inf"):
         return math.inf
@@ -350,7 +357,7 @@ def _hours(value: Any, row: int, col: str, source: str, *, allow_end: bool) -> f
     return x
 
 
-def _check_group(rows: pd.DataFrame, numbers: NDArray[np.int_], source: str) -> None:
+def _check_group(rows: pd.DataFrame, numbers: NDArray[Any], source: str) -> None:
     starts = rows["start_h"].to_numpy(float)
     ends = rows["end_h"].to_numpy(float)
     ref = rows["from"].iloc[0]
@@ -475,8 +482,9 @@ def lunar_cycles(start: Any, n_cycles: int, step: str, site) -> LunarCycles:
     sets = sets[(sets > rises[0]) & (sets < rises[-1])]
     if sets.size != n_cycles:
         raise InputError(
-            f"expected one sunset per cycle, found {sets.size} for {n_cycles}",
-            field="site.horizon_csv",
+            f"expected one sunset per cycle, found {sets.size} for {n_cycles} (a horizon "
+            "profile that hides the sun more than once a day?)",
+            field="site.horizon_csv" if site.horizon is not None else "conops.cycles",
         )
     dt = int(parse_step(step))
     day0 = rises[0].astype("datetime64[D]").astype("datetime64[ns]")
@@ -677,14 +685,16 @@ def simulate_conops(
     tx_ready = False
     prev_mode = -1
     prev_day = None
+    prev_sched = -1
+    prev_f = 0.0
     sd, e_in, e_out, loss, spill, unserved, moved = (flows[k] for k in names)
     for k in range(n):
         day = is_day[k]
         soc = e / cap
         s = gb[k]
-        if day != prev_day:  # the latch resets at each sunrise and sunset
+        new_phase = day != prev_day
+        if new_phase:  # the latch resets at each sunrise and sunset
             tx_ready = False
-            prev_day = day
         # -- safe-mode conditions (state at the start of the step) -------------------
         new = flags
         if soc < lim.soc_floor:
@@ -703,39 +713,54 @@ def simulate_conops(
             new |= 8
         elif new & 8 and s <= resume_GB:
             new &= ~8
-        if day and soc >= lim.tx_min_soc:
+        if new & 1:  # a low-SOC safe mode re-arms the dawn rule: TX waits for a safe SOC
+            tx_ready = False
+        elif day and soc >= lim.tx_min_soc:
             tx_ready = True
         # -- the mode of this step ----------------------------------------------------
         m = sched[k]
         if new:
             m = i_contact if day else i_surv
-        tx_allowed = m == i_tx or m == i_contact or (m == i_maint and day and tx_ready)
+        # by day TX waits for the safe SOC (a safe contact and night check-ins do not)
+        tx_allowed = (
+            m == i_contact
+            or (m == i_tx and not day)
+            or (day and tx_ready and m in (i_maint, i_tx))
+        )
         f = frac[k] if tx_allowed else 0.0
         if m == i_maint and f > 0.0:
             m = i_tx
         raw = base_W[m] + tx_W[m] * f
         bus = margin * raw
         p_pv = pv[k] if charging[m] else 0.0
-        # -- log ----------------------------------------------------------------------
+        # -- log: every mode change and every change of the safe conditions, with its cause
         if m != prev_mode or new != flags:
-            if new != flags:
-                entered = [
-                    r for b, r in enumerate(_REASONS) if new & (1 << b) and not flags & (1 << b)
-                ]
-                left = [
-                    r for b, r in enumerate(_REASONS) if flags & (1 << b) and not new & (1 << b)
-                ]
-                reason = "; ".join(
-                    [f"safe: {r}" for r in entered] + [f"cleared: {r}" for r in left]
-                )
-            elif m == i_tx or prev_mode == i_tx:
-                reason = "relay pass" if f > 0.0 or prev_mode != i_tx else "relay pass ended"
-            else:
-                reason = "conops table"
+            causes = [
+                f"safe: {r}"
+                for b, r in enumerate(_REASONS)
+                if new & (1 << b) and not flags & (1 << b)
+            ]
+            causes += [
+                f"cleared: {r}"
+                for b, r in enumerate(_REASONS)
+                if flags & (1 << b) and not new & (1 << b)
+            ]
+            if not causes:
+                if k > 0 and new_phase:
+                    causes.append("sunrise" if day else "sunset")
+                elif sched[k] != prev_sched and k > 0:
+                    causes.append("conops table")
+                elif (f > 0.0) != (prev_f > 0.0):
+                    causes.append("relay pass" if f > 0.0 else "relay pass ended")
+                else:
+                    causes.append("start" if k == 0 else "conops table")
             from_name = MODE_NAMES[prev_mode] if prev_mode >= 0 else ""
-            switches.append((k, from_name, MODE_NAMES[m], reason))
+            switches.append((k, from_name, MODE_NAMES[m], "; ".join(causes)))
         flags = new
         prev_mode = m
+        prev_day = day
+        prev_sched = sched[k]
+        prev_f = f
         # -- advance the state ----------------------------------------------------------
         top = min(e, e_max) if t < charge_min_C else e_max  # no charging while too cold
         e, sd[k], e_in[k], e_out[k], loss[k], spill[k], unserved[k], moved[k] = battery_step(
@@ -953,7 +978,10 @@ class ConOpsResult:
 
 def relay_passes_for(scenario, start, stop) -> pd.DataFrame:
     """The scenario's relay passes over a window: its pass file, or the orbit (cached)."""
+    import hashlib
+
     from lusee_geom.cache import ResultCache, content_key
+    from sim import relay as relay_module
     from sim.relay import RelayOrbit, read_pass_file, relay_passes
 
     if scenario["relay.pass_file"]:
@@ -969,6 +997,7 @@ def relay_passes_for(scenario, start, stop) -> pd.DataFrame:
         mask_deg=scenario["relay.mask_deg"],
         step=scenario["relay.scan_step"],
         rotation=scenario["relay.rotation"],
+        code=hashlib.sha256(Path(relay_module.__file__).read_bytes()).hexdigest(),
     )
     cache = ResultCache()
     hit = cache.get(key, "relay")
@@ -1018,7 +1047,10 @@ def _pv_power(scenario, cycles: LunarCycles, progress: bool):
     )
     table, _ = pipeline.shading_table(sc, progress=progress)
     if table.index.size != cycles.times.size or np.any(table.index != cycles.times):
-        raise InputError("the shading table's grid does not match the run's", field="time.step")
+        raise InputError(
+            "the ConOps needs the ephemeris sun on its own time grid; a sun CSV cannot be used",
+            field="shading.sun_csv",
+        )
     power = run_power(table, sc.layout(), PVConfig.from_scenario(sc), site=sc.site())
     return power.total_power_W, table.disk_fraction > 0.0, power
 
@@ -1044,10 +1076,15 @@ def run_conops(
         ``series`` columns: ``time_utc``, ``cycle``, ``phase`` (day/night),
         ``hours_from_event`` [h], ``day`` (sun up), ``mode``, ``safe_reason``,
         ``power_<component>_W`` (no margin), ``load_W`` (bus, margin
-        included), ``pv_power_W`` (available), ``pv_to_bus_W``,
-        ``battery_W`` (> 0 charging), ``soc`` (end of step), ``bus_voltage_V``,
+        included), ``pv_power_W`` (the array at its MPP), ``pv_used_W``
+        (taken by the bus: loads and charging), ``pv_spilled_W`` (tracked but
+        not taken: battery full), ``battery_bus_W`` (at the bus, > 0
+        charging), ``battery_store_W`` (into the store, after the
+        efficiencies), ``soc`` (end of step), ``bus_voltage_V``,
         ``stored_GB`` (end of step), ``downlinked_GB``, ``data_lost_GB``,
-        ``enclosure_temperature_C`` (end of step), ``pass_fraction``,
+        ``enclosure_temperature_C`` (end of step), ``battery_out_of_range``
+        (the enclosure, standing for the battery, outside
+        ``battery.temperature_min_C..max_C`` at the step's start), ``pass_fraction``,
         ``in_pass``, ``tx_fraction``, ``spectrometer_on``, ``unserved_Wh``,
         ``spilled_Wh``.
     """
@@ -1104,7 +1141,7 @@ def run_conops(
         iterations = 1
         target = plan.target_dawn_soc
         p_s, p_p = modes.bus_load_W("Science"), modes.bus_load_W("Powersave")
-        for _ in range(max_iterations - 1):
+        for _ in range(max_iterations - 1 if p_s > p_p else 0):
             dawn = _dawn_soc(run, lc, bat.capacity_Wh)
             if dawn.size > 1:  # tune the standard nights to the target
                 gap = float(dawn[1:].min()) - target
@@ -1125,7 +1162,22 @@ def run_conops(
             plan = new_plan
             run = once(table)
             iterations += 1
-        plan = Plan(**{**plan.__dict__, "iterations": iterations})
+        notes = list(plan.notes)
+        if p_s <= p_p:
+            notes.append("Science draws no more than Powersave: the duty cycle saves nothing")
+        dawn = _dawn_soc(run, lc, bat.capacity_Wh)
+        if float(np.nanmin(dawn)) < target - 1e-9:
+            if plan.night_duty <= 0.0:
+                notes.append(
+                    f"target dawn SOC {target:.0%} unreachable even with the spectrometer off "
+                    f"all night: lowest dawn SOC {float(np.nanmin(dawn)):.1%}"
+                )
+            else:
+                notes.append(
+                    f"dawn SOC target {target:.0%} not met after {iterations} run(s): lowest "
+                    f"dawn SOC {float(np.nanmin(dawn)):.1%}"
+                )
+        plan = Plan(**{**plan.__dict__, "iterations": iterations, "notes": notes})
     else:
         run = once(table)
 
@@ -1185,14 +1237,18 @@ def _series(lc, run: _Run, modes: ModeSet, pv, sun_up, frac, bat) -> pd.DataFram
         {
             "load_W": run.load_W,
             "pv_power_W": np.asarray(pv, float),
-            "pv_to_bus_W": run.pv_to_bus_W,
-            "battery_W": run.flows["moved"] / dt,
+            "pv_used_W": run.pv_to_bus_W - run.flows["spilled"] / dt,
+            "pv_spilled_W": run.flows["spilled"] / dt,
+            "battery_bus_W": (run.flows["energy_in"] - run.flows["energy_out"]) / dt,
+            "battery_store_W": run.flows["moved"] / dt,
             "soc": soc[1:],
             "bus_voltage_V": loaded_bus_voltage_V(soc[:-1], run.flows["moved"], dt),
             "stored_GB": run.stored_GB[1:],
             "downlinked_GB": run.downlinked_GB,
             "data_lost_GB": run.lost_GB,
             "enclosure_temperature_C": run.temperature_C[1:],
+            "battery_out_of_range": (run.temperature_C[:-1] < bat.operating_range_C[0])
+            | (run.temperature_C[:-1] > bat.operating_range_C[1]),
             "pass_fraction": frac,
             "in_pass": frac > 0.0,
             "tx_fraction": run.tx_fraction,
@@ -1243,7 +1299,11 @@ def _phases(lc: LunarCycles, run: _Run, series: pd.DataFrame, bat) -> pd.DataFra
                     "full_charge_h": float(full[k].sum() * dt),
                     "safe_mode_entries": int(entries[k].sum()),
                     "safe_mode_h": float(safe_on[k].sum() * dt),
-                    "pv_energy_Wh": float(series["pv_to_bus_W"].to_numpy()[k].sum() * dt),
+                    "pv_available_Wh": float(series["pv_power_W"].to_numpy()[k].sum() * dt),
+                    "pv_used_Wh": float(series["pv_used_W"].to_numpy()[k].sum() * dt),
+                    "battery_out_of_range_h": float(
+                        series["battery_out_of_range"].to_numpy()[k].sum() * dt
+                    ),
                     "load_energy_Wh": float(run.load_W[k].sum() * dt),
                     "unserved_Wh": float(run.flows["unserved"][k].sum()),
                     "min_temperature_C": float(run.temperature_C[k + 1].min()),
@@ -1272,7 +1332,7 @@ def _summary(scenario, lc, run, phases, switches, passes, table, plan, bat) -> d
     }
     nights = phases[phases["phase"] == "night"]
     days = phases[phases["phase"] == "day"]
-    safe_entries = switches[switches["reason"].str.startswith("safe")]
+    changes = (switches["from_mode"] != switches["to_mode"]) & (switches["from_mode"] != "")
     return {
         "scenario": scenario.name,
         "cycles": lc.n_cycles,
@@ -1293,8 +1353,13 @@ def _summary(scenario, lc, run, phases, switches, passes, table, plan, bat) -> d
         "first_tx_h_per_day": [
             None if x is None or pd.isna(x) else float(x) for x in days["first_tx_h"]
         ],
-        "safe_mode_entries": len(safe_entries),
-        "mode_switches": len(switches),
+        "safe_mode_entries": int(phases["safe_mode_entries"].sum()),
+        "safe_mode_h": float(phases["safe_mode_h"].sum()),
+        "mode_switches": int(changes.sum()),
+        "pv_available_Wh": float(phases["pv_available_Wh"].sum()),
+        "pv_used_Wh": float(phases["pv_used_Wh"].sum()),
+        "battery_out_of_range_h": float(phases["battery_out_of_range_h"].sum()),
+        "battery_range_C": list(bat.operating_range_C),
         "min_temperature_C": float(phases["min_temperature_C"].min()),
         "max_temperature_C": float(phases["max_temperature_C"].max()),
         "energy_balance": balance,
@@ -1321,20 +1386,24 @@ def format_conops(result: ConOpsResult) -> str:
         lines.extend(f"note: {n}" for n in plan["notes"])
     lines.append(
         "cycle phase   length_h science_h  tx_h  returned_GB  min_soc  end_soc  full_h  "
-        "safe  T_min..T_max C"
+        "safe(h)  T_min..T_max C"
     )
     for r in s["phases"]:
         lines.append(
             f"{r['cycle']:>5} {r['phase']:<6} {r['length_h']:>9.2f} {r['science_h']:>9.2f} "
             f"{r['tx_h']:>5.1f} {r['data_returned_GB']:>12.3f} {r['min_soc']:>8.1%} "
-            f"{r['soc_end']:>8.1%} {r['full_charge_h']:>7.1f} {r['safe_mode_entries']:>5d}  "
+            f"{r['soc_end']:>8.1%} {r['full_charge_h']:>7.1f} {r['safe_mode_entries']:>2d}"
+            f"({r['safe_mode_h']:>4.0f})  "
             f"{r['min_temperature_C']:.1f}..{r['max_temperature_C']:.1f}"
         )
     b = s["energy_balance"]
     lines.append(
-        f"energy: PV to bus {b['pv_to_bus_Wh'] / 1e3:.2f} kWh, load {b['load_Wh'] / 1e3:.2f} kWh"
-        f", spilled {b['spilled_Wh'] / 1e3:.2f} kWh, unserved {b['unserved_Wh']:.1f} Wh; data "
+        f"energy: PV used {s['pv_used_Wh'] / 1e3:.2f} of {s['pv_available_Wh'] / 1e3:.2f} kWh "
+        f"available (spilled with the battery full {b['spilled_Wh'] / 1e3:.2f} kWh), load "
+        f"{b['load_Wh'] / 1e3:.2f} kWh, unserved {b['unserved_Wh']:.1f} Wh; data "
         f"returned {s['data_returned_GB']:.2f} of {s['data_produced_GB']:.2f} GB, lost "
-        f"{s['data_lost_GB']:.2f} GB; safe-mode entries {s['safe_mode_entries']}"
+        f"{s['data_lost_GB']:.2f} GB; safe-mode entries {s['safe_mode_entries']} "
+        f"({s['safe_mode_h']:.1f} h); battery outside {s['battery_range_C'][0]:g}.."
+        f"{s['battery_range_C'][1]:g} C for {s['battery_out_of_range_h']:.1f} h"
     )
     return "\n".join(lines)

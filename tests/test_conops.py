@@ -224,9 +224,9 @@ def test_daytime_science_pauses_charging(two_cycles) -> None:
     s = res.series
     sci_day = s[(s["mode"] == "Science") & (s["phase"] == "day")]
     assert len(sci_day) > 0
-    assert (sci_day["pv_to_bus_W"] == 0).all()
+    assert (sci_day["pv_used_W"] == 0).all() and (sci_day["pv_spilled_W"] == 0).all()
     assert (sci_day["pv_power_W"] > 0).any()
-    assert (sci_day["battery_W"] <= 0).all()
+    assert (sci_day["battery_bus_W"] <= 0).all()
 
 
 # ---------------------------------------------------------------------------
@@ -406,7 +406,8 @@ def test_bad_tables_name_file_row_and_field(tmp_path, night, row, field, words) 
     with pytest.raises(InputError) as err:
         read_conops_table(path)
     msg = str(err.value)
-    assert str(path) in msg and f"row {row}" in msg and field in msg and words in msg
+    assert str(path) in msg and f"row {row} (line {row + 1})" in msg
+    assert field in msg and words in msg
 
 
 def test_table_missing_phase_and_short_table(tmp_path) -> None:
@@ -498,3 +499,54 @@ def test_cli_conops_bad_pass_file(tmp_path, capsys) -> None:
     err = capsys.readouterr().err
     assert str(bad) in err and "row 1" in err and "end_utc" in err
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_tx_waits_again_after_a_low_soc_safe_mode() -> None:
+    lc = _cycles(2)
+    always = pd.DataFrame({"start_utc": [lc.times[0]], "end_utc": [lc.times[-1]]})
+    bat = BatteryParameters(capacity_Wh=600.0)
+    run, _, _ = _run(lc, _table(), battery=bat, passes=always, soc0=0.6, pv=_pv(lc, 60.0))
+    names = np.array(MODE_NAMES)[run.mode]
+    soc_start = run.stored_Wh[:-1] / bat.capacity_Wh
+    low = (run.safe & 1) > 0
+    exits = [j for j in np.flatnonzero(low[:-1] & ~low[1:]) + 1 if lc.is_day[j]]
+    assert exits, "the constructed case must leave a low-SOC safe mode by day"
+    for j in exits:
+        ready = j + int(np.argmax(soc_start[j:] >= 0.5))
+        assert soc_start[ready] >= 0.5
+        assert "Transmission" not in set(names[j:ready])  # TX waits for the safe SOC again
+        assert names[ready] == "Transmission"
+
+
+def test_planner_says_when_the_target_is_unreachable() -> None:
+    sc = load_scenario(None).with_overrides({**HOURLY, "battery.capacity_Wh": 2500.0})
+    res = run_conops(sc, cycles=2)
+    plan = res.summary["plan"]
+    assert plan["night_duty"] == 0.0
+    assert any("unreachable" in n for n in plan["notes"])
+    assert res.summary["safe_mode_entries"] == int(res.phases["safe_mode_entries"].sum()) > 0
+    assert res.summary["safe_mode_h"] > 0
+
+
+def test_science_equal_to_powersave_does_not_break_the_planner() -> None:
+    base = load_scenario(None)
+    sc = base.with_overrides({**HOURLY, "modes.Powersave": dict(base["modes.Science"])})
+    res = run_conops(sc, cycles=2)
+    assert any("saves nothing" in n for n in res.summary["plan"]["notes"])
+
+
+def test_switch_log_names_the_cause(two_cycles) -> None:
+    _, res = two_cycles
+    log = res.switches
+    t = log["time_utc"].to_numpy("datetime64[ns]")
+    s = res.series.set_index("time_utc")
+    for row, when in zip(log.itertuples(), t, strict=True):
+        if row.reason == "relay pass ended":  # the pass really ended at this step
+            assert s.loc[when, "tx_fraction"] == 0.0
+    assert {"sunset", "sunrise", "conops table", "relay pass"} <= set(log["reason"])
+    changes = (log["from_mode"] != log["to_mode"]) & (log["from_mode"] != "")
+    assert res.summary["mode_switches"] == int(changes.sum())
+    # PV: what the bus took plus what the full battery could not take is what was tracked
+    tracked = s["pv_used_W"] + s["pv_spilled_W"]
+    assert (tracked <= s["pv_power_W"] + 1e-9).all()
+    assert res.summary["pv_used_Wh"] < res.summary["pv_available_Wh"]

@@ -144,3 +144,28 @@ def test_stage_key_follows_file_contents(tmp_path) -> None:
     assert k1 != k2
     assert study.stage_key(sc, ("pv",)) == study.stage_key(sc, ("pv",))
     assert np.unique([study.stage_key(sc, (s,)) for s in ("pv", "site", "time")]).size == 3
+
+
+def test_a_deleted_output_is_rewritten(first_run) -> None:
+    scenario_file, out = first_run
+    assert main(["run", "--scenario", str(scenario_file), "--out", str(out)]) == 0
+    for name in ("playback.rrd", "figures/trade_tilt.png", "soc.parquet", "conops.switches.csv"):
+        (out / name).unlink()
+    rc = main(["run", "--scenario", str(scenario_file), "--out", str(out)])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    status = {e["stage"]: e["status"] for e in s["stages"]}
+    for stage in ("playback", "figures", "constant_loads", "conops"):
+        assert status[stage] == "ran", stage
+    assert status["shading"] == status["power"] == "cached"
+    for name in ("playback.rrd", "figures/trade_tilt.png", "soc.parquet", "conops.switches.csv"):
+        assert (out / name).is_file()
+    report = (out / "report.md").read_text()
+    assert "`conops.switches.csv`" in report and "`playback.rrd`" in report
+
+
+def test_stage_keys_follow_the_source_code(monkeypatch) -> None:
+    sc = load_scenario(None)
+    k1 = study.stage_key(sc, ("pv",))
+    monkeypatch.setattr(study, "source_digest", lambda: "edited")
+    assert study.stage_key(sc, ("pv",)) != k1

@@ -19,6 +19,7 @@ stage. Every output is written atomically.
 from __future__ import annotations
 
 import copyreg
+import functools
 import hashlib
 import json
 import math
@@ -78,6 +79,25 @@ def _file_digest(path: Path) -> str:
         return "missing"
 
 
+@functools.cache
+def source_digest() -> str:
+    """SHA-256 of the toolkit's Python sources (``lusee_geom``, ``sim``, ``viz``).
+
+    Part of every stage key, so an edited (editable-installed) toolkit never
+    reuses results that older code computed.
+    """
+    import lusee_geom
+    import sim
+
+    h = hashlib.sha256()
+    for pkg in (lusee_geom, sim, __import__("viz")):
+        root = Path(pkg.__file__).parent
+        for f in sorted(root.rglob("*.py")):
+            h.update(str(f.relative_to(root.parent)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
 def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), **extra) -> str:
     """Content key of a stage: its scenario values (and named files), upstream keys, version.
 
@@ -102,6 +122,7 @@ def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), *
                 values[f"{path}#content"] = scenario.assembly().content_hash()
     return content_key(
         version=__version__,
+        source=source_digest(),
         values=json.dumps(values, sort_keys=True, default=str),
         upstream=list(upstream),
         **extra,
@@ -128,18 +149,23 @@ class StageCache:
         except (OSError, ValueError):
             self.manifest = {}
 
-    def run(
-        self,
-        name: str,
-        key: str,
-        compute: Callable[[], Any],
-        outputs: Iterable[str] = (),
-    ) -> Any:
-        """The stage's result: loaded when its key and outputs are unchanged, else computed."""
+    def _files(self) -> dict[str, int]:
+        """Files under the output directory (not the cache) with their mtimes [ns]."""
+        if not self.out_dir.is_dir():
+            return {}
+        return {
+            str(p.relative_to(self.out_dir)): p.stat().st_mtime_ns
+            for p in self.out_dir.rglob("*")
+            if p.is_file() and ".stages" not in p.relative_to(self.out_dir).parts
+        }
+
+    def run(self, name: str, key: str, compute: Callable[[], Any]) -> Any:
+        """The stage's result: loaded when its key is unchanged and every file it wrote is
+        still there; otherwise computed (the files it writes are recorded)."""
         if self.progress is not None:
             self.progress.set_postfix_str(name)
-        outputs = list(outputs)
         entry = self.manifest.get(name)
+        outputs = [] if entry is None else list(entry.get("outputs", []))
         pkl = self.dir / f"{name}.pkl"
         t0 = time.perf_counter()
         status = "ran"
@@ -156,7 +182,10 @@ class StageCache:
                 return result
             except Exception:  # a damaged cache entry is recomputed
                 status = "recomputed (unreadable cache entry)"
+        before = self._files()
         result = compute()
+        after = self._files()
+        outputs = sorted(f for f, m in after.items() if before.get(f) != m)
         elapsed = time.perf_counter() - t0
         self.dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(pkl) as tmp, tmp.open("wb") as fh:
@@ -252,7 +281,12 @@ def _constant_loads(scenario, table, out: Path):
 def _conops(scenario, out: Path):
     from sim.conops import run_conops
 
-    res = run_conops(scenario)
+    try:
+        res = run_conops(scenario)
+    except InputError as exc:
+        if exc.field != "shading.sun_csv":
+            raise
+        return {"skipped": str(exc)}
     write_table(res.series, out / "conops.parquet")
     write_table(res.phases, out / "conops.phases.csv")
     write_table(res.switches, out / "conops.switches.csv")
@@ -371,12 +405,15 @@ def _figures(scenario, out: Path, r: dict[str, Any]) -> dict[str, str]:
             f.layout_shading_map(
                 v["table"], v["layout"], d / f"layout_shading_{top}.png", power=v["power"]
             )
-    f.conops_figure(
-        r["conops"].series,
-        d / "conops.png",
-        soc_floor=scenario["conops.soc_floor"],
-        ssd_capacity_GB=scenario["data.capacity_GB"],
-    )
+    if isinstance(r["conops"], dict):
+        skipped["conops.png"] = r["conops"]["skipped"]
+    else:
+        f.conops_figure(
+            r["conops"].series,
+            d / "conops.png",
+            soc_floor=scenario["conops.soc_floor"],
+            ssd_capacity_GB=scenario["data.capacity_GB"],
+        )
     return skipped
 
 
@@ -385,7 +422,8 @@ def _playback(scenario, out: Path, conops) -> dict[str, Any]:
         return {"skipped": "report.playback = false"}
     from viz.playback import run_playback
 
-    res = run_playback(scenario, out / "playback.rrd", series=conops.series, progress=False)
+    series = None if isinstance(conops, dict) else conops.series
+    res = run_playback(scenario, out / "playback.rrd", series=series, progress=False)
     res.pop("path", None)
     return res
 
@@ -457,9 +495,7 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
     }
     cl = r["constant_loads"]
     out["constant_loads"] = cl if isinstance(cl, dict) else cl.summary
-    conops = r["conops"].summary
-    out["conops"] = {k: v for k, v in conops.items() if k != "phases"}
-    out["conops"]["phases"] = conops["phases"]
+    out["conops"] = r["conops"] if isinstance(r["conops"], dict) else r["conops"].summary
     out["trades"] = {
         k: (v.summary() if hasattr(v, "summary") else v) for k, v in r["trades"].items()
     }
@@ -476,6 +512,48 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
     out["stages"] = log
     out["elapsed_s"] = round(time.perf_counter() - t0, 3)
     return jsonable(out)
+
+
+def _conops_rows(c: dict[str, Any], plan: dict[str, Any]) -> list[tuple[str, str]]:
+    """Report rows of a ConOps summary."""
+    rows = [
+        ("ConOps cycles", f"{c['cycles']} from {c['start_utc']} UTC ({c['table_source']} table)"),
+        (
+            "Night spectrometer duty (planned)",
+            _num(plan.get("night_duty"), ".1%")
+            + f" (first night {_num(plan.get('first_night_duty'), '.1%')})",
+        ),
+        ("Science hours per night", ", ".join(f"{h:.1f}" for h in c["science_h_per_night"])),
+        ("SOC at dawn", ", ".join(f"{x:.1%}" for x in c["dawn_soc"])),
+        ("Minimum SOC", f"{c['min_soc']:.1%}"),
+        (
+            "Data returned / produced",
+            f"{c['data_returned_GB']:.2f} / {c['data_produced_GB']:.2f} GB",
+        ),
+        (
+            "Hours at full charge per day",
+            ", ".join(f"{h:.1f}" for h in c["full_charge_h_per_day"]),
+        ),
+        (
+            "Enclosure temperature",
+            f"{c['min_temperature_C']:.1f} to {c['max_temperature_C']:.1f} C",
+        ),
+        (
+            "Safe-mode entries (hours)",
+            f"{c['safe_mode_entries']} ({c['safe_mode_h']:.1f} h)",
+        ),
+        (
+            "PV used / available",
+            f"{c['pv_used_Wh'] / 1e3:.2f} / {c['pv_available_Wh'] / 1e3:.2f} kWh",
+        ),
+        (
+            f"Battery (at the enclosure temperature) outside "
+            f"{c['battery_range_C'][0]:g}..{c['battery_range_C'][1]:g} C",
+            f"{c['battery_out_of_range_h']:.1f} h",
+        ),
+    ]
+    rows += [("Planner note", n) for n in plan.get("notes", [])]
+    return rows
 
 
 def _report(summary: dict[str, Any], out: Path) -> str:
@@ -516,40 +594,16 @@ def _report(summary: dict[str, Any], out: Path) -> str:
         ]
     c = s["conops"]
     plan = c.get("plan") or {}
-    rows += [
-        ("ConOps cycles", f"{c['cycles']} from {c['start_utc']} UTC ({c['table_source']} table)"),
-        (
-            "Night spectrometer duty (planned)",
-            _num(plan.get("night_duty"), ".1%")
-            + f" (first night {_num(plan.get('first_night_duty'), '.1%')})",
-        ),
-        ("Science hours per night", ", ".join(f"{h:.1f}" for h in c["science_h_per_night"])),
-        ("SOC at dawn", ", ".join(f"{x:.1%}" for x in c["dawn_soc"])),
-        ("Minimum SOC", f"{c['min_soc']:.1%}"),
-        (
-            "Data returned / produced",
-            f"{c['data_returned_GB']:.2f} / {c['data_produced_GB']:.2f} GB",
-        ),
-        (
-            "Hours at full charge per day",
-            ", ".join(f"{h:.1f}" for h in c["full_charge_h_per_day"]),
-        ),
-        ("Safe-mode entries", str(c["safe_mode_entries"])),
-        (
-            "Enclosure temperature",
-            f"{c['min_temperature_C']:.1f} to {c['max_temperature_C']:.1f} C",
-        ),
-    ]
+    if "skipped" in c:
+        rows.append(("ConOps", f"skipped: {c['skipped']}"))
+    else:
+        rows += _conops_rows(c, plan)
     if "skipped" in s["trades"]:
         rows.append(("Trades", f"skipped: {s['trades']['skipped']}"))
     for name, t in s["trades"].items():
         if isinstance(t, dict) and "max_energy_case" in t:
-            rows.append(
-                (
-                    f"Trade {name}: best case",
-                    f"{t['max_energy_case']} ({t['max_energy_day_Wh'] / 1e3:.2f} kWh/day)",
-                )
-            )
+            best = f"{t['max_energy_case']} ({t['max_energy_day_Wh'] / 1e3:.2f} kWh per lunar day)"
+            rows.append((f"Trade {name}: best case", best))
     lines = [
         f"# LuSEE-Night study: {s['scenario']}",
         "",
@@ -607,9 +661,9 @@ def _report(summary: dict[str, Any], out: Path) -> str:
         "| --- | --- | --- |",
         *(f"| {e['stage']} | {e['status']} | {e['seconds']:.2f} |" for e in s["stages"]),
         "",
-        "Files: `summary.json`, `geometry.json`, `sun.csv`, `events.csv`, `shading.parquet`, "
-        "`power.panels.parquet`, `soc.parquet`, `conops.parquet` (+ `.phases.csv`, "
-        "`.switches.csv`, `.conops.csv`), `trades/`, `figures/`, `playback.rrd`.",
+        "Files: `report.md`, `summary.json`, "
+        + ", ".join(f"`{f}`" for f in s.get("files", []) if not f.startswith("figures/"))
+        + ", and the figures in `figures/`.",
         "",
     ]
     return "\n".join(lines)
@@ -643,19 +697,14 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
     r: dict[str, Any] = {}
     try:
         # the sun first: a window outside the kernels fails before anything is written
-        r["sun"] = cache.run("sun", key("sun"), lambda: _sun(scenario, out), ["sun.csv"])
-        r["geometry"] = cache.run(
-            "geometry", key("geometry"), lambda: _geometry(scenario, out), ["geometry.json"]
-        )
-        r["shading"] = cache.run(
-            "shading", key("shading"), lambda: _shading(scenario, out), ["shading.parquet"]
-        )
+        r["sun"] = cache.run("sun", key("sun"), lambda: _sun(scenario, out))
+        r["geometry"] = cache.run("geometry", key("geometry"), lambda: _geometry(scenario, out))
+        r["shading"] = cache.run("shading", key("shading"), lambda: _shading(scenario, out))
         table = r["shading"][0]
         r["power"] = cache.run(
             "power",
             key("power", "shading"),
             lambda: _power(scenario, table, out, "power"),
-            ["power.panels.parquet"],
         )
         r["misaligned"] = cache.run(
             "misaligned", key("misaligned", "power"), lambda: _misaligned(scenario, out)
@@ -665,18 +714,15 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
             key("constant_loads", "power"),
             lambda: _constant_loads(scenario, table, out),
         )
-        r["conops"] = cache.run(
-            "conops", key("conops", "power"), lambda: _conops(scenario, out), ["conops.parquet"]
-        )
+        r["conops"] = cache.run("conops", key("conops", "power"), lambda: _conops(scenario, out))
         r["trades"] = cache.run("trades", key("trades", "power"), lambda: _trades(scenario, out))
         r["layouts"] = cache.run(
             "layouts", key("layouts", "power"), lambda: _layouts(scenario, out)
         )
         upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops", "trades")
         upstream += ("layouts",)
-        figure_files = [f"figures/{n}" for n in ("sun_track.png", "conops.png")]
         skipped = cache.run(
-            "figures", key("figures", *upstream), lambda: _figures(scenario, out, r), figure_files
+            "figures", key("figures", *upstream), lambda: _figures(scenario, out, r)
         )
         r["playback"] = cache.run(
             "playback",
@@ -687,6 +733,8 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
         if bar is not None:
             bar.close()
     summary = _summary(scenario, r, cache.log, skipped, t0)
+    written = {f for e in cache.manifest.values() for f in e.get("outputs", [])}
+    summary["files"] = sorted(f for f in written if (out / f).is_file())
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     write_text_atomic(out / "report.md", _report(summary, out))
     ran = [e["stage"] for e in cache.log if e["status"] != "cached"]
