@@ -49,7 +49,7 @@ def main() -> int:
         again = run_conops(scenario, cycles=args.cycles)
         times.append(time.perf_counter() - t0)
     same = again.series.equals(res.series)
-    net = (res.series["pv_to_bus_W"] - res.series["load_W"]).to_numpy()
+    net = (res.series["pv_used_W"] + res.series["pv_spilled_W"] - res.series["load_W"]).to_numpy()
     base = []
     for _ in range(max(args.repeats, 5)):
         t0 = time.perf_counter()
