@@ -418,11 +418,13 @@ def format_shading(table, info: dict[str, Any]) -> str:
 def shadow_loss_by_panel(table, layout) -> dict[str, float]:
     """Fraction of each panel's direct-sun energy lost to shadow over the table.
 
-    ``sum((1 - lit) cos_i A d) / sum(cos_i A d)`` per panel, with ``d`` the
-    disk fraction above the horizon and ``A`` the cell areas.
+    ``sum((1 - lit) cos_i A d / r^2) / sum(cos_i A d / r^2)`` per panel, with
+    ``d`` the disk fraction above the horizon, ``A`` the cell areas and ``r``
+    the sun distance [au] (the irradiance's inverse-square factor).
     """
     table = table.reordered_to(layout)
-    full = table.cos_incidence * layout.area_m2[None, :] * table.disk_fraction[:, None]
+    weight = table.disk_fraction / np.asarray(table.distance_au, dtype=float) ** 2
+    full = table.cos_incidence * layout.area_m2[None, :] * weight[:, None]
     lost = (1.0 - table.lit_fraction) * full
     out = {}
     for panel in layout.panels:

@@ -345,12 +345,11 @@ def test_energy_lost_per_cell_is_an_independent_sum(scenario, table, power):
         assert row.lost_Wh == pytest.approx(want, rel=1e-12, abs=1e-12)
         assert row.incident_Wh == pytest.approx(float(e0.sum() * area[cid] * STEP_H), rel=1e-12)
     assert lost.lost_Wh.sum() > 0 and (lost.lost_Wh <= lost.incident_Wh + 1e-9).all()
-    # the panel sums agree with the pipeline's shadow-loss fractions (which weight the steps
-    # by cos x area x disk without the (1 au / r)^2 factor: 0.1 % apart over a day)
+    # the panel sums agree with the pipeline's energy-weighted shadow-loss fractions
     by_panel = lost.groupby("panel")[["lost_Wh", "incident_Wh"]].sum()
     for p, frac in pipeline.shadow_loss_by_panel(table, layout).items():
         got = by_panel.loc[p, "lost_Wh"] / by_panel.loc[p, "incident_Wh"]
-        assert got == pytest.approx(frac, rel=5e-3)
+        assert got == pytest.approx(frac, rel=1e-9)
     # the power run's irradiance gives the same beam
     via_power = figures.energy_lost_per_cell(table, layout, power=power)
     np.testing.assert_allclose(via_power.lost_Wh, lost.lost_Wh, rtol=1e-9, atol=1e-9)
