@@ -19,6 +19,7 @@ The cache directory is ``$LUSEE_CACHE_DIR`` if set, else
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import math
@@ -33,7 +34,14 @@ import numpy as np
 
 from .fileio import atomic_path
 
-__all__ = ["KEY_VERSION", "CacheWarning", "ResultCache", "cache_dir", "content_key"]
+__all__ = [
+    "KEY_VERSION",
+    "CacheWarning",
+    "ResultCache",
+    "cache_dir",
+    "content_key",
+    "source_digest",
+]
 
 #: Version of the key derivation; bump it to invalidate every existing entry.
 KEY_VERSION: int = 1
@@ -112,6 +120,28 @@ def _canon(x: Any, where: str) -> Any:
         "list, dict or numpy array (hash file contents or objects yourself, e.g. with "
         "Layout.content_hash())"
     )
+
+
+@functools.cache
+def source_digest(*modules: Any) -> str:
+    """SHA-256 (hex) of the Python sources of modules or whole packages.
+
+    Part of a cache key, so results computed by older code are never reused
+    by an edited (for instance editable-installed) toolkit.
+
+    Parameters
+    ----------
+    *modules : module
+        Modules (their file) or packages (every ``.py`` below them).
+    """
+    h = hashlib.sha256()
+    for mod in modules:
+        root = Path(mod.__file__)
+        files = sorted(root.parent.rglob("*.py")) if hasattr(mod, "__path__") else [root]
+        for f in files:
+            h.update(f"{mod.__name__}:{f.name}".encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
 
 
 def content_key(**parts: Any) -> str:

@@ -288,7 +288,10 @@ def shading_table(scenario, *, use_cache: bool = True, progress: bool = True):
     info : dict
         ``cache_hit``, ``elapsed_s``, ``rays_traced``, ``rays_brute_force``.
     """
-    from lusee_geom.cache import ResultCache, content_key
+    from lusee_geom import frames as frames_module
+    from lusee_geom import raytrace as raytrace_module
+    from lusee_geom import shading as shading_module
+    from lusee_geom.cache import ResultCache, content_key, source_digest
     from lusee_geom.frames import az_el_from_vector
     from lusee_geom.shading import ShadowScene, compute_shading
     from lusee_geom.tables import CellMasks, ShadingTable
@@ -314,6 +317,7 @@ def shading_table(scenario, *, use_cache: bool = True, progress: bool = True):
         resolution_mm=resolution,
         sun_disk=sun_disk,
         backend=scenario["shading.backend"] if method == "rays" else None,
+        code=source_digest(frames_module, raytrace_module, shading_module),
     )
     cache = ResultCache()
     hit = cache.get(key, "shading") if use_cache else None

@@ -978,9 +978,7 @@ class ConOpsResult:
 
 def relay_passes_for(scenario, start, stop) -> pd.DataFrame:
     """The scenario's relay passes over a window: its pass file, or the orbit (cached)."""
-    import hashlib
-
-    from lusee_geom.cache import ResultCache, content_key
+    from lusee_geom.cache import ResultCache, content_key, source_digest
     from sim import relay as relay_module
     from sim.relay import RelayOrbit, read_pass_file, relay_passes
 
@@ -997,7 +995,7 @@ def relay_passes_for(scenario, start, stop) -> pd.DataFrame:
         mask_deg=scenario["relay.mask_deg"],
         step=scenario["relay.scan_step"],
         rotation=scenario["relay.rotation"],
-        code=hashlib.sha256(Path(relay_module.__file__).read_bytes()).hexdigest(),
+        code=source_digest(relay_module),
     )
     cache = ResultCache()
     hit = cache.get(key, "relay")

@@ -701,3 +701,18 @@ def test_cache_dir_environment(tmp_path, monkeypatch):
     monkeypatch.delenv("XDG_CACHE_HOME")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert cache_dir() == tmp_path / "home" / ".cache" / "lusee"
+
+
+def test_source_digest_changes_with_the_code(tmp_path, monkeypatch) -> None:
+    import importlib.util
+
+    from lusee_geom.cache import source_digest
+
+    f = tmp_path / "mod_a.py"
+    f.write_text("X = 1\n")
+    spec = importlib.util.spec_from_file_location("mod_a", f)
+    mod = importlib.util.module_from_spec(spec)
+    d1 = source_digest(mod)
+    f.write_text("X = 2\n")
+    source_digest.cache_clear()
+    assert source_digest(mod) != d1

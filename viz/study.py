@@ -19,7 +19,6 @@ stage. Every output is written atomically.
 from __future__ import annotations
 
 import copyreg
-import functools
 import hashlib
 import json
 import math
@@ -79,7 +78,6 @@ def _file_digest(path: Path) -> str:
         return "missing"
 
 
-@functools.cache
 def source_digest() -> str:
     """SHA-256 of the toolkit's Python sources (``lusee_geom``, ``sim``, ``viz``).
 
@@ -88,14 +86,10 @@ def source_digest() -> str:
     """
     import lusee_geom
     import sim
+    import viz
+    from lusee_geom.cache import source_digest as digest
 
-    h = hashlib.sha256()
-    for pkg in (lusee_geom, sim, __import__("viz")):
-        root = Path(pkg.__file__).parent
-        for f in sorted(root.rglob("*.py")):
-            h.update(str(f.relative_to(root.parent)).encode())
-            h.update(f.read_bytes())
-    return h.hexdigest()
+    return digest(lusee_geom, sim, viz)
 
 
 def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), **extra) -> str:
