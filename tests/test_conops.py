@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -550,3 +551,15 @@ def test_switch_log_names_the_cause(two_cycles) -> None:
     tracked = s["pv_used_W"] + s["pv_spilled_W"]
     assert (tracked <= s["pv_power_W"] + 1e-9).all()
     assert res.summary["pv_used_Wh"] < res.summary["pv_available_Wh"]
+
+
+def test_docs_mode_table_matches_the_defaults() -> None:
+    text = (Path(__file__).parent.parent / "docs" / "conops.md").read_text()
+    modes = ModeSet.from_scenario(load_scenario(None))
+    rows = re.findall(r"^\| (\w+) \| [^|]+ \| ([\d.]+) \| ([\d.]+) \|$", text, flags=re.M)
+    assert {r[0] for r in rows} == set(MODE_NAMES)
+    for name, raw, bus in rows:
+        i = modes.index(name)
+        keyed = 1.0 if name == "Transmission" else 0.0  # TX is counted in its own row only
+        assert float(raw) == pytest.approx(modes.base_W[i] + keyed * modes.tx_W[i], abs=0.005)
+        assert float(bus) == pytest.approx(modes.bus_load_W(name, keyed), abs=0.005)
