@@ -277,14 +277,15 @@ def build_parser() -> argparse.ArgumentParser:
         description="Write a rerun recording (.rrd) of one lunar day (or the window given "
         "with --start/--stop): the part meshes, the cells coloured by lit fraction, the sun, "
         "the exact shadow outlines, the ray-traced masks (with --method rays), and beside "
-        "them PV power per panel and in total; with --conops, the ConOps run's SOC, mode, "
-        "data volume and enclosure temperature. --spawn opens the viewer when a display "
+        "them PV power per panel and in total and the ConOps run's SOC, mode, data volume "
+        "and enclosure temperature (one cycle from the first sunrise; --no-conops leaves "
+        "them out). --spawn opens the viewer when a display "
         "is available; otherwise the file is saved.",
     )
     _add_scenario(p, geometry=True, time=True)
     _add_shading(p)
-    p.add_argument("--conops", action="store_true",
-                   help="add the ConOps series (one lunar cycle from sunrise)")  # fmt: skip
+    p.add_argument("--no-conops", action="store_true",
+                   help="leave out the ConOps series (SOC, mode, data, temperature)")  # fmt: skip
     p.add_argument("--no-outlines", action="store_true", help="skip the shadow outlines")
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer if possible")
     p.add_argument("--out", metavar="RUN.rrd", default="playback.rrd", help="recording file")
@@ -548,10 +549,15 @@ def _cmd_playback(args: argparse.Namespace) -> int:
 
     scenario = _scenario_from_args(args)
     series = None
-    if args.conops:
+    if not args.no_conops:
         from sim.conops import run_conops
 
-        series = run_conops(scenario, cycles=1).series
+        try:
+            series = run_conops(scenario, cycles=1).series
+        except InputError as exc:
+            if exc.field != "shading.sun_csv":
+                raise
+            print(f"lusee playback: no ConOps series: {exc}", file=sys.stderr)
     window_given = args.start is not None or args.stop is not None
     result = run_playback(
         scenario,

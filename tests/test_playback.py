@@ -342,7 +342,7 @@ def test_cli_playback_with_conops_series(tmp_path, capsys):
 
     out = tmp_path / "run.rrd"
     args = ["playback", "--start", "2026-01-10T19:00", "--stop", "2026-01-12T00:00"]
-    rc = main([*args, "--step", "1h", "--conops", "--out", str(out)])
+    rc = main([*args, "--step", "1h", "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     verify(out)
     found = chunks(out)
@@ -350,5 +350,5 @@ def test_cli_playback_with_conops_series(tmp_path, capsys):
     soc = [e for e in found if e.startswith("/series/") and e.endswith("/soc")]
     assert soc, sorted(found)
     assert temporal(found, soc[0])
-    rc = main([*args, "--step", "1h", "--out", str(tmp_path / "run.mp4")])
+    rc = main([*args, "--step", "1h", "--no-conops", "--out", str(tmp_path / "run.mp4")])
     assert rc == 2 and "--out" in capsys.readouterr().err
