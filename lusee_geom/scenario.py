@@ -34,6 +34,7 @@ __all__ = [
     "default_scenario",
     "load_scenario",
     "scenario_template",
+    "schema_default",
     "schema_markdown",
 ]
 
@@ -1091,6 +1092,15 @@ def _check_cross_fields(values: Mapping[str, Any], source: str | None) -> None:
             f"thermal.{phase}_power_W",
             f"expected increasing powers, got {p}",
         )
+
+
+def schema_default(path: str) -> Any:
+    """The default of one scenario key (the one place each default lives).
+
+    Lists come back as tuples, so a default can serve a frozen dataclass field.
+    """
+    value = _BY_PATH[path].default
+    return tuple(value) if isinstance(value, list) else value
 
 
 def default_scenario() -> Scenario:

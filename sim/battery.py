@@ -26,6 +26,7 @@ import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
+from lusee_geom.scenario import schema_default
 from sim.loads import constant_loads
 
 __all__ = [
@@ -243,14 +244,19 @@ class BatteryParameters:
         On construction, naming the bad field.
     """
 
-    capacity_Wh: float = 7160.0
-    charge_efficiency: float = 0.95
-    discharge_efficiency: float = 0.95
-    soc_min: float = 0.0
-    soc_max: float = 1.0
-    self_discharge_per_day: float = 0.01 / 28.0
-    operating_range_C: tuple[float, float] = field(default=(-5.0, 30.0))
-    charge_min_C: float | None = -5.0
+    capacity_Wh: float = schema_default("battery.capacity_Wh")
+    charge_efficiency: float = schema_default("battery.charge_efficiency")
+    discharge_efficiency: float = schema_default("battery.discharge_efficiency")
+    soc_min: float = schema_default("battery.soc_min")
+    soc_max: float = schema_default("battery.soc_max")
+    self_discharge_per_day: float = schema_default("battery.self_discharge_per_day")
+    operating_range_C: tuple[float, float] = field(
+        default=(
+            schema_default("battery.temperature_min_C"),
+            schema_default("battery.temperature_max_C"),
+        )
+    )
+    charge_min_C: float | None = schema_default("battery.charge_min_C")
 
     @classmethod
     def from_scenario(cls, scenario) -> BatteryParameters:

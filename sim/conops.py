@@ -36,6 +36,7 @@ subtracted: a conservative choice for the hot case).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time as _time
 from dataclasses import dataclass, field
@@ -49,6 +50,7 @@ from numpy.typing import NDArray
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import jsonable
 from lusee_geom.instrument import MODE_NAMES
+from lusee_geom.scenario import schema_default
 
 __all__ = [
     "TABLE_COLUMNS",
@@ -514,41 +516,35 @@ def lunar_cycles(start: Any, n_cycles: int, step: str, site) -> LunarCycles:
 
 @dataclass(frozen=True)
 class ConOpsLimits:
-    """Thresholds of the DCB's rules (defaults: the scenario defaults)."""
+    """Thresholds of the DCB's rules (defaults: the scenario schema's)."""
 
-    soc_floor: float = 0.30
-    safe_recover_soc: float = 0.40
-    tx_min_soc: float = 0.50
-    temperature_min_C: float = -5.0
-    temperature_max_C: float = 55.0
-    temperature_hysteresis_C: float = 2.0
-    storage_full_fraction: float = 0.98
-    storage_resume_fraction: float = 0.90
+    soc_floor: float = schema_default("conops.soc_floor")
+    safe_recover_soc: float = schema_default("conops.safe_recover_soc")
+    tx_min_soc: float = schema_default("conops.tx_min_soc")
+    temperature_min_C: float = schema_default("conops.temperature_min_C")
+    temperature_max_C: float = schema_default("conops.temperature_max_C")
+    temperature_hysteresis_C: float = schema_default("conops.temperature_hysteresis_C")
+    storage_full_fraction: float = schema_default("conops.storage_full_fraction")
+    storage_resume_fraction: float = schema_default("conops.storage_resume_fraction")
 
     @classmethod
     def from_scenario(cls, scenario) -> ConOpsLimits:
-        return cls(**{f.name: scenario[f"conops.{f.name}"] for f in _fields(cls)})
+        return cls(**{f.name: scenario[f"conops.{f.name}"] for f in dataclasses.fields(cls)})
 
 
 @dataclass(frozen=True)
 class DataRates:
-    """SSD rates and capacity (defaults: DESIGN.md)."""
+    """SSD rates and capacity (defaults: the scenario schema's, from DESIGN.md)."""
 
-    spectrometer_kB_s: float = 5.0
-    housekeeping_kB_s: float = 0.1
-    downlink_kB_s: float = 20.0
-    capacity_GB: float = 32.0
-    initial_GB: float = 0.0
+    spectrometer_kB_s: float = schema_default("data.spectrometer_kB_s")
+    housekeeping_kB_s: float = schema_default("data.housekeeping_kB_s")
+    downlink_kB_s: float = schema_default("data.downlink_kB_s")
+    capacity_GB: float = schema_default("data.capacity_GB")
+    initial_GB: float = schema_default("data.initial_GB")
 
     @classmethod
     def from_scenario(cls, scenario) -> DataRates:
-        return cls(**{f.name: scenario[f"data.{f.name}"] for f in _fields(cls)})
-
-
-def _fields(cls):
-    import dataclasses
-
-    return dataclasses.fields(cls)
+        return cls(**{f.name: scenario[f"data.{f.name}"] for f in dataclasses.fields(cls)})
 
 
 _REASONS = ("soc below floor", "temperature below min", "temperature above max", "storage full")
@@ -631,12 +627,6 @@ def simulate_conops(
     spectro = modes.spectrometer_on.tolist()
     i_maint, i_tx = modes.index("Maintenance"), modes.index("Transmission")
     i_surv, i_contact = modes.index("SafeSurvival"), modes.index("SafeContact")
-    day_p = np.array(th.day_power_W, float)
-    day_t = np.array(th.day_temperature_C, float)
-    night_p = np.array(th.night_power_W, float)
-    night_t = np.array(th.night_temperature_C, float)
-    day_slope = (day_t[-1] - day_t[-2]) / (day_p[-1] - day_p[-2])
-    night_slope = (night_t[-1] - night_t[-2]) / (night_p[-1] - night_p[-2])
     cap_GB = rates.capacity_GB
     full_GB = lim.storage_full_fraction * cap_GB
     resume_GB = lim.storage_resume_fraction * cap_GB
@@ -644,12 +634,7 @@ def simulate_conops(
     hk_GB = rates.housekeeping_kB_s * dt_s / 1e6
     down_GB = rates.downlink_kB_s * dt_s / 1e6
 
-    def equilibrium(p: float, day: bool) -> float:
-        xp, fp, slope = (day_p, day_t, day_slope) if day else (night_p, night_t, night_slope)
-        if p > xp[-1]:
-            return float(fp[-1] + slope * (p - xp[-1]))
-        return float(np.interp(p, xp, fp))
-
+    equilibrium = th.equilibrium_at_C
     sched = scheduled.tolist()
     is_day = cycles.is_day.tolist()
     pv = np.asarray(pv_power_W, float).tolist()

@@ -17,12 +17,14 @@ between 0 and its capacity; what does not fit is counted as lost.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
+from lusee_geom.scenario import schema_default
 
 __all__ = [
     "DataVolumeResult",
@@ -53,11 +55,11 @@ class EnclosureThermal:
     time_constant_s : float [s]
     """
 
-    day_power_W: tuple[float, ...] = (0.0, 10.0, 20.0, 40.0)
-    day_temperature_C: tuple[float, ...] = (10.0, 20.0, 30.0, 50.0)
-    night_power_W: tuple[float, ...] = (0.0, 10.0, 20.0, 30.0)
-    night_temperature_C: tuple[float, ...] = (-10.0, 5.0, 10.0, 15.0)
-    time_constant_s: float = 5000.0
+    day_power_W: tuple[float, ...] = schema_default("thermal.day_power_W")
+    day_temperature_C: tuple[float, ...] = schema_default("thermal.day_temperature_C")
+    night_power_W: tuple[float, ...] = schema_default("thermal.night_power_W")
+    night_temperature_C: tuple[float, ...] = schema_default("thermal.night_temperature_C")
+    time_constant_s: float = schema_default("thermal.time_constant_s")
 
     def __post_init__(self) -> None:
         for name in ("day", "night"):
@@ -83,6 +85,24 @@ class EnclosureThermal:
             night_temperature_C=tuple(scenario["thermal.night_temperature_C"]),
             time_constant_s=scenario["thermal.time_constant_s"],
         )
+
+    def equilibrium_at_C(self, power_W: float, day: bool) -> float:
+        """:meth:`equilibrium_C` for one power and phase, as a float (for step loops)."""
+        xp, fp = (
+            (self.day_power_W, self.day_temperature_C)
+            if day
+            else (self.night_power_W, self.night_temperature_C)
+        )
+        if power_W > xp[-1]:
+            slope = (fp[-1] - fp[-2]) / (xp[-1] - xp[-2])
+            return float(fp[-1] + slope * (power_W - xp[-1]))
+        if power_W <= xp[0]:
+            return float(fp[0])
+        k = bisect.bisect_right(xp, power_W) - 1  # plain floats: no array per call
+        if k >= len(xp) - 1:
+            return float(fp[-1])
+        w = (power_W - xp[k]) / (xp[k + 1] - xp[k])
+        return float(fp[k] + w * (fp[k + 1] - fp[k]))
 
     def equilibrium_C(self, power_W: ArrayLike, day: ArrayLike) -> NDArray[np.float64]:
         """Equilibrium temperature [C] for internal power [W], day (True) or night."""
@@ -154,11 +174,11 @@ def data_volume(
     in_pass: ArrayLike,
     step_s: float,
     *,
-    spectrometer_kB_s: float = 5.0,
-    housekeeping_kB_s: float = 0.1,
-    downlink_kB_s: float = 20.0,
-    capacity_GB: float = 32.0,
-    stored0_GB: float = 0.0,
+    spectrometer_kB_s: float = schema_default("data.spectrometer_kB_s"),
+    housekeeping_kB_s: float = schema_default("data.housekeeping_kB_s"),
+    downlink_kB_s: float = schema_default("data.downlink_kB_s"),
+    capacity_GB: float = schema_default("data.capacity_GB"),
+    stored0_GB: float = schema_default("data.initial_GB"),
 ) -> DataVolumeResult:
     """Data on the SSD: produced by the spectrometer and housekeeping, sent in passes.
 

@@ -49,3 +49,11 @@ def test_data_volume_bookkeeping_and_capacity():
                        stored0_GB=1e-3)  # fmt: skip
     np.testing.assert_allclose(full.lost_GB, 5.1 * step / 1e6)
     assert full.stored_GB.max() == pytest.approx(1e-3)
+
+
+def test_scalar_equilibrium_matches_the_vector_one() -> None:
+    m = EnclosureThermal()
+    p = np.array([0.0, 5.0, 19.9, 40.0, 55.0, 80.0])
+    for day in (True, False):
+        got = [m.equilibrium_at_C(float(x), day) for x in p]
+        np.testing.assert_allclose(got, m.equilibrium_C(p, day), rtol=0, atol=1e-12)

@@ -53,9 +53,7 @@ from numpy.typing import ArrayLike, NDArray
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import atomic_path
 from lusee_geom.instrument import MODE_NAMES, SAFE_MODES
-from lusee_geom.scenario import default_scenario
-
-_SCHEMA_DEFAULTS = default_scenario().values
+from lusee_geom.scenario import schema_default
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -107,7 +105,7 @@ BUS_FLOOR_SOC = 0.08
 BUS_FLOOR_V = 24.0
 
 #: The ConOps SOC floor (about 28 V) [-] (the scenario's default ``conops.soc_floor``).
-CONOPS_FLOOR_SOC = _SCHEMA_DEFAULTS["conops.soc_floor"]
+CONOPS_FLOOR_SOC = schema_default("conops.soc_floor")
 
 #: Columns of a ConOps time series, the contract of :func:`conops_figure`.
 CONOPS_COLUMNS: tuple[str, ...] = (
