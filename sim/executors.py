@@ -93,6 +93,17 @@ class SerialExecutor(Executor):
         return out
 
 
+def _results(items: list[Any], futures: list[Any]) -> list[Any]:
+    """The futures' results in item order; the first failure as a :class:`TaskError`."""
+    out = []
+    for i, (item, fut) in enumerate(zip(items, futures, strict=True)):
+        try:
+            out.append(fut.result())
+        except Exception as exc:
+            raise TaskError(i, item, exc) from exc
+    return out
+
+
 class LocalExecutor(Executor):
     """A spawn-based process pool on this machine (``workers`` default: CPU count)."""
 
@@ -112,18 +123,12 @@ class LocalExecutor(Executor):
             raise RuntimeError("executor is closed")
         items = list(items)
         futures = [self._pool.submit(fn, item) for item in items]
-        out = []
         try:
-            for i, (item, fut) in enumerate(zip(items, futures, strict=True)):
-                try:
-                    out.append(fut.result())
-                except Exception as exc:
-                    raise TaskError(i, item, exc) from exc
+            return _results(items, futures)
         except BaseException:
             for fut in futures:
                 fut.cancel()
             raise
-        return out
 
     def close(self) -> None:
         if self._pool is not None:
@@ -174,16 +179,10 @@ class DaskExecutor(Executor):
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Sending large graph")
             futures = self._client.map(fn, items, pure=False)
-        out = []
         try:
-            for i, (item, fut) in enumerate(zip(items, futures, strict=True)):
-                try:
-                    out.append(fut.result())
-                except Exception as exc:
-                    raise TaskError(i, item, exc) from exc
+            return _results(items, futures)
         finally:
             self._client.cancel(futures)
-        return out
 
     def close(self) -> None:
         if self._client is not None:
