@@ -296,6 +296,17 @@ def _elevation_et(
     return np.degrees(np.arcsin(np.clip(sin_el, -1.0, 1.0)))
 
 
+def _checked_inputs(
+    times: ArrayLike, orbit: RelayOrbit | None, rotation: Rotation
+) -> tuple[NDArray[np.float64], RelayOrbit]:
+    """Validated TDB seconds of ``times`` (inside the kernels for ``"spice"``) and the orbit."""
+    _check_rotation(rotation)
+    t = _as_utc_vector(times)
+    if rotation == "spice":
+        kernels.check_window(t)
+    return kernels.et_from_utc(t), RelayOrbit() if orbit is None else orbit
+
+
 def relay_position_me_m(
     times: ArrayLike,
     orbit: RelayOrbit | None = None,
@@ -322,12 +333,8 @@ def relay_position_me_m(
         For unreadable times, an unknown rotation, or (``"spice"``) times
         outside the orientation kernel's coverage.
     """
-    _check_rotation(rotation)
-    orbit = RelayOrbit() if orbit is None else orbit
-    t = _as_utc_vector(times)
-    if rotation == "spice":
-        kernels.check_window(t)
-    return _position_me_et(kernels.et_from_utc(t), orbit, rotation, check=False)
+    et, orbit = _checked_inputs(times, orbit, rotation)
+    return _position_me_et(et, orbit, rotation, check=False)
 
 
 def relay_elevation_deg(
@@ -359,12 +366,8 @@ def relay_elevation_deg(
     InputError
         As :func:`relay_position_me_m`.
     """
-    _check_rotation(rotation)
-    orbit = RelayOrbit() if orbit is None else orbit
-    t = _as_utc_vector(times)
-    if rotation == "spice":
-        kernels.check_window(t)
-    return _elevation_et(kernels.et_from_utc(t), site, orbit, rotation, check=False)
+    et, orbit = _checked_inputs(times, orbit, rotation)
+    return _elevation_et(et, site, orbit, rotation, check=False)
 
 
 def _empty_passes() -> pd.DataFrame:
