@@ -207,6 +207,17 @@ class StageCache:
 # ---------------------------------------------------------------------------
 
 
+def _unless_unsupported(field: str, compute: Callable[[], Any]) -> tuple[Any, dict | None]:
+    """``(compute(), None)``, or ``(None, {"skipped": reason})`` when the scenario's window
+    cannot support the stage (an :class:`InputError` on ``field``); other errors propagate."""
+    try:
+        return compute(), None
+    except InputError as exc:
+        if exc.field != field:
+            raise
+        return None, {"skipped": str(exc)}
+
+
 def _geometry(scenario, out: Path) -> dict[str, Any]:
     from lusee_geom.pipeline import geometry_summary
 
@@ -261,12 +272,12 @@ def _misaligned(scenario, out: Path):
 def _constant_loads(scenario, table, out: Path):
     from sim.constant_loads import run_constant_loads
 
-    try:
-        run = run_constant_loads(scenario, min_soc=scenario["conops.soc_floor"], table=table)
-    except InputError as exc:
-        if exc.field != "night_hours":
-            raise
-        return {"skipped": str(exc)}
+    run, skipped = _unless_unsupported(
+        "night_hours",
+        lambda: run_constant_loads(scenario, min_soc=scenario["conops.soc_floor"], table=table),
+    )
+    if skipped:
+        return skipped
     write_table(run.series, out / "soc.parquet")
     write_table(run.runtime_curve, out / "soc.runtime.csv")
     return run
@@ -275,12 +286,9 @@ def _constant_loads(scenario, table, out: Path):
 def _conops(scenario, out: Path):
     from sim.conops import run_conops
 
-    try:
-        res = run_conops(scenario)
-    except InputError as exc:
-        if exc.field != "shading.sun_csv":
-            raise
-        return {"skipped": str(exc)}
+    res, skipped = _unless_unsupported("shading.sun_csv", lambda: run_conops(scenario))
+    if skipped:
+        return skipped
     write_table(res.series, out / "conops.parquet")
     write_table(res.phases, out / "conops.phases.csv")
     write_table(res.switches, out / "conops.switches.csv")
@@ -297,17 +305,17 @@ def _trades(scenario, out: Path):
     step = scenario["report.trade_step"]
     ex = SerialExecutor()
     d = out / "trades"
-    try:
-        res = {
+    res, skipped = _unless_unsupported(
+        "time.stop",
+        lambda: {
             "side_fraction": side_fraction_trade(
                 scenario, scenario["report.side_fractions"], ex, step=step
             ),
             "tilt": tilt_trade(scenario, scenario["report.tilts_deg"], ex, step=step),
-        }
-    except InputError as exc:
-        if exc.field != "time.stop":
-            raise
-        return {"skipped": str(exc)}
+        },
+    )
+    if skipped:
+        return skipped
     d.mkdir(parents=True, exist_ok=True)
     for r in res.values():
         r.write_table(d / f"{r.name}.csv")
@@ -713,8 +721,8 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
         r["layouts"] = cache.run(
             "layouts", key("layouts", "power"), lambda: _layouts(scenario, out)
         )
-        upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops", "trades")
-        upstream += ("layouts",)
+        upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops")
+        upstream += ("trades", "layouts")
         skipped = cache.run(
             "figures", key("figures", *upstream), lambda: _figures(scenario, out, r)
         )
