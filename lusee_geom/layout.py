@@ -41,7 +41,7 @@ import types
 import typing
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -945,6 +945,34 @@ def _top_cell_height(
     return h, 4 * n * w * h, "cell_height_m"
 
 
+class _TopFace(NamedTuple):
+    """Validated parameters shared by the top-face generators."""
+
+    n: int  # cells per string
+    w: float  # cell width [m]
+    m: float  # margin inside the face edge [m]
+    k: float  # keep-out radius around the turntable axis [m]
+    hx: float  # half face size along x [m]
+    hy: float  # half face size along y [m]
+    h: float  # cell depth [m]
+    area: float  # total area [m2]
+    field: str  # the parameter that set the area
+
+
+def _top_face(
+    cells_per_string, cell_width_m, margin_m, keepout_m, face_x_m, face_y_m, area_m2, cell_height_m
+) -> _TopFace:
+    d = DIMENSIONS
+    n = _count(cells_per_string, CELLS_PER_STRING, "cells_per_string")
+    w = _num(cell_width_m, d.top_cell_width_m, "cell_width_m")
+    m = _num(margin_m, d.pv_margin_m, "margin_m", positive=False)
+    k = _num(keepout_m, d.turntable_keepout_m, "keepout_m", positive=False)
+    hx = 0.5 * _num(face_x_m, d.enclosure_x_m, "face_x_m")
+    hy = 0.5 * _num(face_y_m, d.enclosure_y_m, "face_y_m")
+    h, area, field = _top_cell_height(area_m2, cell_height_m, n, w)
+    return _TopFace(n, w, m, k, hx, hy, h, area, field)
+
+
 def border_top_layout(
     *,
     area_m2: float | None = None,
@@ -1012,15 +1040,17 @@ def border_top_layout(
         Bad parameter, or the pattern does not fit the face or enters the
         keep-out circle (the message gives the largest area that fits).
     """
-    d = DIMENSIONS
-    n = _count(cells_per_string, CELLS_PER_STRING, "cells_per_string")
-    w = _num(cell_width_m, d.top_cell_width_m, "cell_width_m")
-    ox, oy = _pair(offset_m, d.pv_pattern_offset_m, "offset_m")
-    m = _num(margin_m, d.pv_margin_m, "margin_m", positive=False)
-    k = _num(keepout_m, d.turntable_keepout_m, "keepout_m", positive=False)
-    hx = 0.5 * _num(face_x_m, d.enclosure_x_m, "face_x_m")
-    hy = 0.5 * _num(face_y_m, d.enclosure_y_m, "face_y_m")
-    h, area, field = _top_cell_height(area_m2, cell_height_m, n, w)
+    n, w, m, k, hx, hy, h, area, field = _top_face(
+        cells_per_string,
+        cell_width_m,
+        margin_m,
+        keepout_m,
+        face_x_m,
+        face_y_m,
+        area_m2,
+        cell_height_m,
+    )
+    ox, oy = _pair(offset_m, DIMENSIONS.pv_pattern_offset_m, "offset_m")
     if area == 0.0:
         return Layout.empty()
     limits = _border_depth_limits(n, w, ox, oy, hx, hy, m, k)
@@ -1102,15 +1132,17 @@ def stripes_top_layout(
         Bad parameter, rows longer than the face, or cells entering the
         keep-out circle (the message gives the largest area that fits).
     """
-    d = DIMENSIONS
-    n = _count(cells_per_string, CELLS_PER_STRING, "cells_per_string")
-    w = _num(cell_width_m, d.top_cell_width_m, "cell_width_m")
+    n, w, m, k, hx, hy, h, area, field = _top_face(
+        cells_per_string,
+        cell_width_m,
+        margin_m,
+        keepout_m,
+        face_x_m,
+        face_y_m,
+        area_m2,
+        cell_height_m,
+    )
     cx = _finite(center_x_m, "center_x_m")
-    m = _num(margin_m, d.pv_margin_m, "margin_m", positive=False)
-    k = _num(keepout_m, d.turntable_keepout_m, "keepout_m", positive=False)
-    hx = 0.5 * _num(face_x_m, d.enclosure_x_m, "face_x_m")
-    hy = 0.5 * _num(face_y_m, d.enclosure_y_m, "face_y_m")
-    h, area, field = _top_cell_height(area_m2, cell_height_m, n, w)
     if area == 0.0:
         return Layout.empty()
     if abs(cx) + 0.5 * n * w > (hx - m) * (1 + _FIT_RTOL):
