@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from lusee_geom import frames
@@ -159,18 +159,43 @@ def test_larger_occluder_never_lights_more(sun, grow):
 
 @settings(max_examples=20, deadline=None)
 @given(yaw=st.floats(-180, 180), pitch=st.floats(-60, 60), roll=st.floats(-60, 60), sun=SUN)
+@example(yaw=0.0, pitch=1.192092896e-07, roll=0.0, sun=(0.0, 3.0))  # issue 16's failure
+@example(yaw=1e-9, pitch=0.0, roll=-1e-9, sun=(90.0, 1.0))
 def test_rotating_everything_together_changes_nothing(yaw, pitch, roll, sun, lusee_scene):
     assembly, layout = lusee_scene
     meshes = assembly.posed()
     s = frames.vector_from_az_el(*sun)[None]
     ref = compute_shading(ShadowScene(meshes, layout), s).lit_fraction
     r = frames.enu_from_body(yaw, pitch, roll)
-    m4 = np.eye(4)
-    m4[:3, :3] = r
-    rot_meshes = [m.copy().apply_transform(m4) for m in meshes]
+    # Rotate the vertices themselves: trimesh's ``apply_transform`` returns the
+    # mesh unchanged for a matrix within 1e-8 of the identity, which moved the
+    # cells but not the parts for a 1e-7 deg pitch (issue 16).
+    rot_meshes = [
+        trimesh.Trimesh(np.asarray(m.vertices) @ r.T, m.faces, process=False) for m in meshes
+    ]
     rot_layout = layout.transformed(r)
     got = compute_shading(ShadowScene(rot_meshes, rot_layout), s @ r.T).lit_fraction
+    # float64 rotation error: eps * 3 m (the monopoles' reach) = 7e-16 m, stretched
+    # by at most 1/tan(1 deg) = 57 along the shadow, is 4e-14 m of edge shift; over
+    # a cell's perimeter / area (0.27 m / 0.006 m2) that is 2e-12 of lit fraction.
     np.testing.assert_allclose(got, ref, atol=1e-9)
+
+
+def test_exact_path_resolves_a_1e_9_rad_rotation():
+    # Moving only the cells by a 1e-7 deg pitch (2e-9 rad) shifts the shadow on them
+    # by about 2e-9 rad x 2 m = 4e-9 m, which the exact path must see (the failure
+    # of issue 16 was this, from the test rotating the cells but not the parts).
+    from lusee_geom.assembly import load_assembly
+    from lusee_geom.layout import default_layout
+
+    assembly, layout = load_assembly("builtin:lusee_night"), default_layout()
+    meshes = assembly.posed()
+    s = frames.vector_from_az_el(0.0, 3.0)[None]
+    r = frames.enu_from_body(0.0, 1.192092896e-07, 0.0)
+    ref = compute_shading(ShadowScene(meshes, layout), s @ r.T).lit_fraction
+    moved = compute_shading(ShadowScene(meshes, layout.transformed(r)), s @ r.T).lit_fraction
+    diff = np.abs(moved - ref).max()
+    assert 1e-9 < diff < 1e-6
 
 
 @pytest.fixture(scope="module")
