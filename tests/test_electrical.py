@@ -8,7 +8,6 @@ with the functions under test.
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 import pvlib
@@ -382,14 +381,10 @@ def test_lunar_cycle_timing(sdp):
     for step, string in zip(*hit, strict=True):
         cells = rng.choice(N_CELLS, rng.integers(1, 4), replace=False)
         g[step, string, cells] *= rng.uniform(0.0, 1.0, cells.size)
-    t0 = time.perf_counter()
-    op = string_mpp(sdp, g, t)
-    elapsed = time.perf_counter() - t0
-    print(f"string_mpp 2881 x 8 x 13 (partial shading): {elapsed:.2f} s")
+    op = string_mpp(sdp, g, t)  # timed in bench/power.py
     assert op.power_W.shape == (n_t, 8)
     assert np.all(np.isfinite(op.power_W))
     assert np.all(op.power_W[1440:] == 0.0)
-    assert elapsed < 10.0  # target 2 s; loose bound against a loaded CI machine
 
 
 # --------------------------------------------------------------------------- bad input

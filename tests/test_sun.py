@@ -450,13 +450,9 @@ def test_site_validation():
     assert 20 < abs(dt_s) < 180
 
 
-def test_sun_position_timing():
-    import time
-
+def test_sun_position_over_a_month_in_one_batch():
+    # (its speed is measured in bench/conops.py, "sun positions", not here)
     g = sun.time_grid("2026-01-01", "2026-01-31", "15min")
-    sun.sun_position(g[:2])  # imports, kernels
-    t0 = time.perf_counter()
     p = sun.sun_position(g)
-    elapsed = time.perf_counter() - t0
     assert len(p) == 2881
-    assert elapsed < 1.0, elapsed
+    np.testing.assert_allclose(np.linalg.norm(p.enu, axis=1), 1.0, atol=1e-12)
