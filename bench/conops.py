@@ -2,7 +2,7 @@
 
 Run: ``python bench/conops.py [--cycles N] [--repeats N]``. A first, untimed run
 fills the result cache (shading table and relay passes over the run's window);
-the timed repeats then run the whole ``run_conops`` (sun, PV power model,
+the timed repeats then run the whole ``ModelChain.conops`` (sun, PV power model,
 planner with its verification runs, the DCB rules, battery, SSD, thermal,
 summaries). Prints min and median of the repeats, the stage breakdown of one
 run, the ratio to the target (12 cycles in at most 20 s) and, as a baseline
@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from lusee_geom.scenario import default_scenario
+from lusee.scenario import default_scenario
 
 TARGET_S = 20.0
 
@@ -34,19 +34,19 @@ def main() -> int:
     parser.add_argument("--cycles", type=int, default=12)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    from lusee.chain import ModelChain
     from sim.battery import integrate_soc
-    from sim.conops import run_conops
 
     scenario = default_scenario()
     print(f"python {platform.python_version()}, {os.cpu_count()} cores, load {os.getloadavg()}")
     t0 = time.perf_counter()
-    res = run_conops(scenario, cycles=args.cycles)
+    res = ModelChain(scenario).conops(cycles=args.cycles)
     print(f"warm-up run (fills the cache): {time.perf_counter() - t0:.2f} s")
     n = len(res.series)
     times = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        again = run_conops(scenario, cycles=args.cycles)
+        again = ModelChain(scenario).conops(cycles=args.cycles)
         times.append(time.perf_counter() - t0)
     same = again.series.equals(res.series)
     net = (res.series["pv_used_W"] + res.series["pv_spilled_W"] - res.series["load_W"]).to_numpy()
@@ -57,14 +57,14 @@ def main() -> int:
         base.append(time.perf_counter() - t0)
     prof = cProfile.Profile()
     prof.enable()
-    run_conops(scenario, cycles=args.cycles)
+    ModelChain(scenario).conops(cycles=args.cycles)
     prof.disable()
     stats = pstats.Stats(prof)
     stage = {
         "PV power model (run_power)": "run_power",
         "sun positions": "sun_position",
-        "shading table (cache read)": "shading_table",
-        "relay passes (cache read)": "relay_passes_for",
+        "shading table (cache read)": "_shade",
+        "relay passes (cache read)": "relay_passes",
         "DCB rules + battery + SSD + thermal": "simulate_conops",
         "sun events (cycle bounds)": "sun_events",
     }
@@ -75,7 +75,7 @@ def main() -> int:
                 cum[label] = cum.get(label, 0.0) + row[3]
     print(f"{args.cycles} lunar cycles at 15 min: {n} steps, {res.summary['relay_passes']} passes")
     print(
-        f"run_conops: min {min(times):.2f} s, median {statistics.median(times):.2f} s "
+        f"ModelChain.conops: min {min(times):.2f} s, median {statistics.median(times):.2f} s "
         f"({', '.join(f'{t:.2f}' for t in times)}); target {TARGET_S:.0f} s: "
         + ("OK" if min(times) <= TARGET_S else "MISS")
         + f" (min / target = {min(times) / TARGET_S:.2f})"

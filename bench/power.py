@@ -16,8 +16,8 @@ import platform
 import statistics
 import time
 
-from lusee_geom import pipeline
-from lusee_geom.scenario import default_scenario
+from lusee.chain import ModelChain
+from lusee.scenario import default_scenario
 from sim.power import PVConfig, run_power
 
 TARGET_S = 2.0
@@ -37,9 +37,8 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     scenario = default_scenario()
-    table, _ = pipeline.shading_table(scenario, progress=False)
-    layout = scenario.layout()
-    site = scenario.site()
+    chain = ModelChain(scenario)
+    table, layout, site = chain.shading, chain.layout, scenario.site()
     print(
         f"python {platform.python_version()}, {os.cpu_count()} cores; "
         f"{table.n_steps} steps x {table.n_cells} cells, {len(layout.strings)} strings"

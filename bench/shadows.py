@@ -198,7 +198,7 @@ class Table:
 
 _PROBE = """
 import sys, numpy as np
-from lusee_geom.scenario import default_scenario
+from lusee.scenario import default_scenario
 from lusee_geom.shading import ShadowScene
 from lusee_geom.raytrace import make_occlusion_tracer
 sc = default_scenario()
@@ -264,9 +264,9 @@ def main(argv: list[str] | None = None) -> int:
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
-    from lusee_geom.pipeline import sun_input
+    from lusee.chain import ModelChain
+    from lusee.scenario import default_scenario
     from lusee_geom.raytrace import CHUNK_RAYS, make_occlusion_tracer
-    from lusee_geom.scenario import default_scenario
     from lusee_geom.shading import (
         COS_MIN,
         RAY_LIFT_M,
@@ -314,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
     # --- the default scenario -----------------------------------------------------------
     scenario = default_scenario()
     t_load, (assembly, layout, sun) = _timed(
-        lambda: (scenario.assembly(), scenario.layout(), sun_input(scenario))
+        lambda: (scenario.assembly(), scenario.layout(), ModelChain(scenario).sun)
     )
     scene = ShadowScene.from_assembly(assembly, layout, scenario["assembly.turntable_deg"])
     mesh = scene.ray_mesh

@@ -1,4 +1,4 @@
-"""Benchmark of ``lusee run`` (viz.study.run_study) on the built-in default scenario.
+"""Benchmark of ``lusee run`` (lusee.study.run_study) on the built-in default scenario.
 
 Run: ``python bench/study.py [--repeats N]``. Three timings, each the min and
 median of the repeats:
@@ -34,8 +34,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
-    from lusee_geom.scenario import default_scenario
-    from viz.study import run_study
+    from lusee.scenario import default_scenario
+    from lusee.study import run_study
 
     scenario = default_scenario()
     cold, warm, rerun = [], [], []

@@ -19,7 +19,6 @@ __all__ = [
     "frames",
     "layout",
     "parts",
-    "scenario",
     "sun",
 ]
 

@@ -11,6 +11,8 @@ References
 
 from __future__ import annotations
 
+import math
+
 #: Astronomical unit [m] (IAU 2012 B2, exact).
 AU_M: float = 149_597_870_700.0
 
@@ -31,3 +33,7 @@ SITE_LON_DEG: float = 182.25
 
 #: Site height above the mean lunar sphere [m].
 SITE_HEIGHT_M: float = 0.0
+
+#: Angular radius of the solar disk seen from 1 au [deg]: ``asin(R_sun / 1 au)``
+#: (0.26656 deg); at distance ``r`` it is ``asin(R_sun / r)``.
+SUN_ANGULAR_RADIUS_1AU_DEG: float = math.degrees(math.asin(SUN_RADIUS_M / AU_M))

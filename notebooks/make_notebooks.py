@@ -62,7 +62,7 @@ NB01 = [
         6. a **per-cell shading map** of each layout.
 
         It calls the same functions as the `lusee run` command line
-        (`lusee_geom.pipeline`). Shading tables are cached in `$LUSEE_CACHE_DIR`
+        (`lusee.pipeline`). Shading tables are cached in `$LUSEE_CACHE_DIR`
         (default `~/.cache/lusee`), so a rerun is instant. Figures are written to a
         temporary directory and shown inline. Power and operations are in
         `02_power_soc_conops.ipynb`.
@@ -98,8 +98,10 @@ NB01 = [
         import pandas as pd
         from IPython.display import Image, display
 
-        from lusee_geom import pipeline
-        from lusee_geom.scenario import load_scenario
+        from lusee import pipeline
+        from lusee.chain import ModelChain
+        from lusee.scenario import load_scenario
+        from sim.shadow_loss import shading_hours_per_cell, sunlight_lost_fraction
         from viz import figures
 
         scenario = load_scenario(None).with_overrides({"time.step": STEP}, source="settings")
@@ -139,8 +141,9 @@ NB01 = [
     (
         "code",
         """
-        track = pipeline.sun_track_table(scenario)
-        events = pipeline.sun_events_table(scenario)
+        chain = ModelChain(scenario)
+        track = chain.sun_track()
+        events = chain.sun_events()
         print(pipeline.format_events(events))
         display(Image(filename=str(figures.sun_track_figure(track, events, FIG_DIR / "sun.png"))))
         """,
@@ -162,11 +165,11 @@ NB01 = [
     (
         "code",
         """
-        scenarios = {
-            name: scenario.with_overrides({"layout.params": {"top": name}}, source="notebook")
+        chains = {
+            name: chain.with_overrides({"layout.params": {"top": name}}, source="notebook")
             for name in LAYOUTS
         }
-        layouts = {name: sc.layout() for name, sc in scenarios.items()}
+        layouts = {name: c.layout for name, c in chains.items()}
         pd.DataFrame.from_dict(
             {
                 name: {
@@ -185,8 +188,8 @@ NB01 = [
         """
         ## Shading tables
 
-        `pipeline.shading_table` shades the scenario's layout under its sun (method
-        `shading.method`, `exact` by default) and returns a `ShadingTable`: per step
+        `ModelChain.shading` shades the scenario's layout under its sun (method
+        `shading.method`, `exact` by default): a `ShadingTable`, per step
         and cell the lit fraction, the cosine of incidence and the fraction of the
         solar disk above the horizon. `table.to_frame()` gives the long form, and
         `lusee_geom.tables.write_shading_table` writes it to Parquet, CSV or NetCDF.
@@ -196,11 +199,10 @@ NB01 = [
         "code",
         """
         tables = {}
-        for name, sc in scenarios.items():
-            table, info = pipeline.shading_table(sc, progress=False)
-            tables[name] = table
+        for name, c in chains.items():
+            tables[name] = c.shading
             print(f"--- {name}")
-            print(pipeline.format_shading(table, info))
+            print(pipeline.format_shading(c.shading, c.results.shading_info))
         """,
     ),
     (
@@ -209,8 +211,9 @@ NB01 = [
         ## Shadow loss per panel
 
         The fraction of each panel's direct-sun energy that is lost to shadow over the
-        window: `sum((1 - lit) cos_i A d) / sum(cos_i A d)` with `A` the cell areas and
-        `d` the disk fraction above the horizon. This is sunlight, before the
+        window (`sim.shadow_loss.sunlight_lost_fraction`): `sum((1 - lit) cos_i A d / r^2)
+        / sum(cos_i A d / r^2)` with `A` the cell areas, `d` the disk fraction above the
+        horizon and `r` the sun distance. This is sunlight, before the
         electrical mismatch a shadow causes in a string (see the power notebook).
         """,
     ),
@@ -219,7 +222,7 @@ NB01 = [
         """
         loss = {}
         for name in LAYOUTS:
-            loss[name] = pipeline.shadow_loss_by_panel(tables[name], layouts[name])
+            loss[name] = sunlight_lost_fraction(tables[name], layouts[name])
             print(f"{name:<8} " + ", ".join(f"{p} {f:.2%}" for p, f in loss[name].items()))
         (100 * pd.DataFrame(loss)).round(2).rename_axis("shadow loss [%]")
         """,
@@ -252,7 +255,7 @@ NB01 = [
     (
         "code",
         """
-        hours = figures.shading_hours_per_cell(tables["border"], layouts["border"])
+        hours = shading_hours_per_cell(tables["border"], layouts["border"])
         hours.sort_values("shaded_h", ascending=False).head(8)
         """,
     ),
@@ -336,18 +339,17 @@ NB02 = [
         import pandas as pd
         from IPython.display import Image, display
 
-        from lusee_geom import pipeline
-        from lusee_geom.scenario import load_scenario
-        from sim.conops import ModeSet, format_conops, run_conops
-        from sim.constant_loads import run_constant_loads
-        from sim.power import PVConfig, lunar_day_energy, run_power
+        from lusee import pipeline
+        from lusee.chain import ModelChain
+        from lusee.params import mode_set
+        from lusee.scenario import load_scenario
+        from sim.conops import format_conops
         from viz import figures
 
         scenario = load_scenario(None).with_overrides({"time.step": STEP}, source="settings")
-        site = scenario.site()
-        layout = scenario.layout()
-        table, info = pipeline.shading_table(scenario, progress=False)
-        print(pipeline.format_shading(table, info))
+        chain = ModelChain(scenario)  # sun -> shading -> irradiance -> temperature -> power
+        table = chain.shading
+        print(pipeline.format_shading(table, chain.results.shading_info))
         """,
     ),
     (
@@ -355,16 +357,17 @@ NB02 = [
         """
         ## PV power
 
-        `PVConfig.from_scenario` reads the `pv.*` keys (model, derates, cell datasheet,
-        bypass diodes, MPP tracking). The result holds the operating point of every
+        `chain.pv_config` holds the `pv.*` keys (model, derates, cell datasheet,
+        bypass diodes, MPP tracking); `chain.power` runs the PV model on the chain's
+        shading table and PV temperature. The result holds the operating point of every
         string; `power.panels_frame()` is the per-panel and total power against time.
         """,
     ),
     (
         "code",
         """
-        config = PVConfig.from_scenario(scenario)
-        power = run_power(table, layout, config, site=site)
+        config = chain.pv_config
+        power = chain.power
         print(
             f"model {config.model}, bypass diodes {config.string['bypass_diodes']}, "
             f"MPP per {config.mpp}; peak {power.total_power_W.max():.1f} W"
@@ -373,7 +376,7 @@ NB02 = [
             "energy over the window: "
             + ", ".join(f"{k} {v / 1e3:.2f} kWh" for k, v in power.energy_Wh().items())
         )
-        events = pipeline.sun_events_table(scenario)
+        events = chain.sun_events()
         path = figures.panel_power_figure(power, FIG_DIR / "panel_power.png", events=events)
         display(Image(filename=str(path)))
         """,
@@ -393,9 +396,8 @@ NB02 = [
     (
         "code",
         """
-        days = lunar_day_energy(power, site)
-        simple_config = PVConfig.from_scenario(scenario.with_overrides({"pv.model": "simple"}))
-        simple_days = lunar_day_energy(run_power(table, layout, simple_config, site=site), site)
+        days = chain.lunar_day_energy()
+        simple_days = chain.with_pv({"pv.model": "simple"}).lunar_day_energy()
         for row, simple_row in zip(days.itertuples(), simple_days.itertuples(), strict=True):
             print(
                 f"lunar day from {row.sunrise_utc:%Y-%m-%d %H:%M} UTC, {row.daylight_h:.1f} h: "
@@ -420,7 +422,7 @@ NB02 = [
     (
         "code",
         """
-        constant = run_constant_loads(scenario, min_soc=0.30, table=table)
+        constant = chain.constant_loads(min_soc=0.30)
         s = constant.summary
         print(
             f"night {s['night_length_h']:.1f} h; night load {s['night_load_W']:.2f} W and day "
@@ -455,7 +457,7 @@ NB02 = [
         """
         ## ConOps
 
-        `run_conops` simulates operations from the first sunrise at or after
+        `chain.conops` simulates operations from the first sunrise at or after
         `time.start`. Without a ConOps table the planner writes one (daytime
         Maintenance with Science windows; at night Science for a duty cycle of every
         24 h period, then Powersave; a conservative first night with check-in
@@ -471,7 +473,7 @@ NB02 = [
     (
         "code",
         """
-        result = run_conops(scenario, cycles=CYCLES)
+        result = chain.conops(cycles=CYCLES)
         print(format_conops(result))
         path = figures.conops_figure(
             result.series,
@@ -511,7 +513,7 @@ NB02 = [
         """
         The planner's ConOps table (hours from sunrise or sunset). Write it with
         `result.table.write("conops.csv")`, edit it, and run it with
-        `run_conops(scenario, table="conops.csv")`.
+        `chain.conops(table="conops.csv")`.
         """,
     ),
     (
@@ -535,17 +537,17 @@ NB02 = [
     (
         "code",
         """
-        edited = scenario.with_overrides(
+        edited = chain.with_overrides(
             {"loads.component_power_W": {"spectrometer": SPECTROMETER_W}}, source="notebook"
         )
-        edited_result = run_conops(edited, cycles=CYCLES)
+        edited_result = edited.conops(cycles=CYCLES)
         runs = {
             "default": (scenario, result),
-            f"spectrometer {SPECTROMETER_W:g} W": (edited, edited_result),
+            f"spectrometer {SPECTROMETER_W:g} W": (edited.scenario, edited_result),
         }
         rows = {}
         for name, (sc, res) in runs.items():
-            modes = ModeSet.from_scenario(sc)
+            modes = mode_set(sc)
             plan = res.summary["plan"]
             rows[name] = {
                 "Science bus load [W]": modes.bus_load_W("Science"),

@@ -26,7 +26,6 @@ import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
-from lusee_geom.scenario import schema_default
 from sim.loads import constant_loads
 
 __all__ = [
@@ -244,36 +243,19 @@ class BatteryParameters:
         On construction, naming the bad field.
     """
 
-    capacity_Wh: float = schema_default("battery.capacity_Wh")
-    charge_efficiency: float = schema_default("battery.charge_efficiency")
-    discharge_efficiency: float = schema_default("battery.discharge_efficiency")
-    soc_min: float = schema_default("battery.soc_min")
-    soc_max: float = schema_default("battery.soc_max")
-    self_discharge_per_day: float = schema_default("battery.self_discharge_per_day")
+    capacity_Wh: float = 7160.0
+    charge_efficiency: float = 0.95
+    discharge_efficiency: float = 0.95
+    soc_min: float = 0.0
+    soc_max: float = 1.0
+    self_discharge_per_day: float = 0.01 / 28.0  # DESIGN: about 1 % per 28 days
     operating_range_C: tuple[float, float] = field(
         default=(
-            schema_default("battery.temperature_min_C"),
-            schema_default("battery.temperature_max_C"),
+            -5.0,
+            30.0,
         )
     )
-    charge_min_C: float | None = schema_default("battery.charge_min_C")
-
-    @classmethod
-    def from_scenario(cls, scenario) -> BatteryParameters:
-        """The battery of a scenario's ``[battery]`` table."""
-        return cls(
-            capacity_Wh=scenario["battery.capacity_Wh"],
-            charge_efficiency=scenario["battery.charge_efficiency"],
-            discharge_efficiency=scenario["battery.discharge_efficiency"],
-            soc_min=scenario["battery.soc_min"],
-            soc_max=scenario["battery.soc_max"],
-            self_discharge_per_day=scenario["battery.self_discharge_per_day"],
-            operating_range_C=(
-                scenario["battery.temperature_min_C"],
-                scenario["battery.temperature_max_C"],
-            ),
-            charge_min_C=scenario["battery.charge_min_C"],
-        )
+    charge_min_C: float | None = -5.0
 
     def __post_init__(self) -> None:
         def num(name: str) -> float:

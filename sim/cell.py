@@ -88,7 +88,6 @@ __all__ = [
     "DiodeState",
     "SingleDiodeParameters",
     "cell_iv",
-    "cell_mpp",
     "cell_voltage_from_current",
     "diode_parameters_at",
     "fit_single_diode",
@@ -986,35 +985,3 @@ def cell_iv(
         slope=False,
     )
     return i
-
-
-def cell_mpp(
-    sdp: SingleDiodeParameters,
-    irradiance_W_m2: Any = None,
-    temperature_C: Any = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Maximum power point of single cells (vectorised).
-
-    Parameters
-    ----------
-    sdp : SingleDiodeParameters
-        Fitted reference parameters.
-    irradiance_W_m2, temperature_C : array_like, optional
-        Operating conditions [W/m2], [C] (reference when omitted), broadcastable.
-
-    Returns
-    -------
-    current_A, voltage_V, power_W : ndarray
-        MPP current [A], voltage [V] and power [W] of each cell; zeros for dark
-        cells.
-    """
-    from sim.string import string_mpp  # the one global-MPP search
-
-    g = sdp.irradiance_ref_W_m2 if irradiance_W_m2 is None else irradiance_W_m2
-    t = sdp.t_ref_C if temperature_C is None else temperature_C
-    g, t = np.broadcast_arrays(
-        _as_float_array(g, "irradiance_W_m2"), _as_float_array(t, "temperature_C")
-    )
-    shape = g.shape
-    i, v, p = string_mpp(sdp, g.reshape(-1, 1), t.reshape(-1, 1), bypass_diodes="none")
-    return i.reshape(shape), v.reshape(shape), p.reshape(shape)

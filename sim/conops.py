@@ -36,9 +36,9 @@ subtracted: a conservative choice for the hot case).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time as _time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,8 +49,9 @@ from numpy.typing import NDArray
 
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import jsonable
-from lusee_geom.instrument import MODE_NAMES
-from lusee_geom.scenario import schema_default
+from sim.instrument import MODE_NAMES
+from sim.loads import LOAD_MARGIN
+from sim.thermal import DataRates
 
 __all__ = [
     "TABLE_COLUMNS",
@@ -60,11 +61,12 @@ __all__ = [
     "DataRates",
     "LunarCycles",
     "ModeSet",
+    "PlannerSettings",
     "format_conops",
     "lunar_cycles",
+    "operate_conops",
     "plan_conops",
     "read_conops_table",
-    "run_conops",
     "simulate_conops",
 ]
 
@@ -90,7 +92,7 @@ class ModeSet:
     components : tuple of str
     nominal_W : (n_comp,) float [W]
     fractions : (n_modes, n_comp) float [-]
-        Row ``i`` is mode :data:`lusee_geom.instrument.MODE_NAMES` ``[i]``.
+        Row ``i`` is mode :data:`sim.instrument.MODE_NAMES` ``[i]``.
     margin : float [-]
         Load margin: bus load = ``(1 + margin)`` x component sum.
     """
@@ -98,31 +100,51 @@ class ModeSet:
     components: tuple[str, ...]
     nominal_W: NDArray[np.float64]
     fractions: NDArray[np.float64]
-    margin: float = 0.10
+    margin: float = LOAD_MARGIN
 
     @classmethod
-    def from_scenario(cls, scenario) -> ModeSet:
-        """The modes of a scenario's ``[loads]`` and ``[modes]`` tables.
+    def from_tables(
+        cls,
+        component_power_W: Mapping[str, float],
+        mode_fractions: Mapping[str, Mapping[str, float]],
+        margin: float = LOAD_MARGIN,
+        *,
+        source: str | None = None,
+    ) -> ModeSet:
+        """Modes from component powers and per-mode component fractions.
+
+        Parameters
+        ----------
+        component_power_W : mapping of str to float [W]
+            Merged over the defaults (:data:`sim.instrument.COMPONENT_POWER_W`
+            and the battery heater).
+        mode_fractions : mapping of mode name to (component -> fraction [-])
+            One entry per mode of :data:`sim.instrument.MODE_NAMES`; a mode
+            left out keeps its default.
+        margin : float [-]
+        source : str, optional
+            Where the tables came from, for error messages.
 
         Raises
         ------
         InputError
-            A mode naming a component that ``loads.component_power_W`` lacks
-            (names the scenario file and the ``modes.NAME`` key).
+            A mode naming an unknown component (names ``modes.NAME``), or a
+            component power naming an unknown component (``loads.component_power_W``).
         """
-        from lusee_geom.instrument import BATTERY_HEATER_W, COMPONENT_POWER_W
+        from sim.instrument import BATTERY_HEATER_W, COMPONENT_POWER_W, MODE_COMPONENTS
 
-        powers = {**COMPONENT_POWER_W, "heater": BATTERY_HEATER_W}
-        powers.update(scenario["loads.component_power_W"])
+        defaults = {**COMPONENT_POWER_W, "heater": BATTERY_HEATER_W}
+        powers = {**defaults, **component_power_W}
         components = tuple(powers)
         fractions = np.zeros((len(MODE_NAMES), len(components)))
         for i, name in enumerate(MODE_NAMES):
-            for comp, frac in scenario[f"modes.{name}"].items():
+            table = mode_fractions.get(name, MODE_COMPONENTS[name])
+            for comp, frac in table.items():
                 if comp not in powers:
                     raise InputError(
                         f"unknown component {comp!r}; known: {', '.join(components)} "
                         "(add it to loads.component_power_W)",
-                        source=scenario.source_label,
+                        source=source,
                         field=f"modes.{name}",
                     )
                 fractions[i, components.index(comp)] = float(frac)
@@ -130,7 +152,7 @@ class ModeSet:
             components=components,
             nominal_W=np.array([powers[c] for c in components], dtype=float),
             fractions=fractions,
-            margin=float(scenario["loads.margin"]),
+            margin=float(margin),
         )
 
     def index(self, mode: str) -> int:
@@ -401,7 +423,7 @@ def read_conops_table(path: str | Path) -> ConOpsTable:
     Columns ``cycles`` (``all`` or ``first``), ``from`` (``sunrise`` or
     ``sunset``), ``start_h``, ``end_h`` (hours from that event; ``end_h`` may
     be ``end``: until the next sunset or sunrise) and ``mode`` (one of
-    :data:`lusee_geom.instrument.MODE_NAMES`). Lines starting with ``#`` are
+    :data:`sim.instrument.MODE_NAMES`). Lines starting with ``#`` are
     comments. Within each (cycles, from) group the rows must be sorted,
     start at hour 0, and neither overlap nor leave gaps; ``all`` rows are
     needed for both sunrise and sunset.
@@ -518,33 +540,14 @@ def lunar_cycles(start: Any, n_cycles: int, step: str, site) -> LunarCycles:
 class ConOpsLimits:
     """Thresholds of the DCB's rules (defaults: the scenario schema's)."""
 
-    soc_floor: float = schema_default("conops.soc_floor")
-    safe_recover_soc: float = schema_default("conops.safe_recover_soc")
-    tx_min_soc: float = schema_default("conops.tx_min_soc")
-    temperature_min_C: float = schema_default("conops.temperature_min_C")
-    temperature_max_C: float = schema_default("conops.temperature_max_C")
-    temperature_hysteresis_C: float = schema_default("conops.temperature_hysteresis_C")
-    storage_full_fraction: float = schema_default("conops.storage_full_fraction")
-    storage_resume_fraction: float = schema_default("conops.storage_resume_fraction")
-
-    @classmethod
-    def from_scenario(cls, scenario) -> ConOpsLimits:
-        return cls(**{f.name: scenario[f"conops.{f.name}"] for f in dataclasses.fields(cls)})
-
-
-@dataclass(frozen=True)
-class DataRates:
-    """SSD rates and capacity (defaults: the scenario schema's, from DESIGN.md)."""
-
-    spectrometer_kB_s: float = schema_default("data.spectrometer_kB_s")
-    housekeeping_kB_s: float = schema_default("data.housekeeping_kB_s")
-    downlink_kB_s: float = schema_default("data.downlink_kB_s")
-    capacity_GB: float = schema_default("data.capacity_GB")
-    initial_GB: float = schema_default("data.initial_GB")
-
-    @classmethod
-    def from_scenario(cls, scenario) -> DataRates:
-        return cls(**{f.name: scenario[f"data.{f.name}"] for f in dataclasses.fields(cls)})
+    soc_floor: float = 0.3
+    safe_recover_soc: float = 0.4
+    tx_min_soc: float = 0.5
+    temperature_min_C: float = -5.0
+    temperature_max_C: float = 55.0
+    temperature_hysteresis_C: float = 2.0
+    storage_full_fraction: float = 0.98
+    storage_resume_fraction: float = 0.9
 
 
 _REASONS = ("soc below floor", "temperature below min", "temperature above max", "storage full")
@@ -831,6 +834,37 @@ def _table(groups: dict[tuple[str, str], list[tuple]]) -> ConOpsTable:
 
 
 @dataclass(frozen=True)
+class PlannerSettings:
+    """How the planner lays out a ConOps table (the scenario's ``conops.*`` planner keys).
+
+    Attributes
+    ----------
+    dawn_margin : float [-]
+        SOC above ``ConOpsLimits.soc_floor`` to reach at every dawn.
+    night_period_h : float [h]
+        Science then Powersave repeat with this period at night.
+    first_night_duty_factor : float [-]
+        The first night's duty is this times the standard nights' (conservative).
+    checkin_h : tuple of float [h]
+        First-night check-in contacts, hours after sunset (in the next relay pass).
+    checkin_midnight : bool
+        Also check in at mid-night.
+    checkin_duration_h : float [h]
+    day_science_h, day_science_period_h : float [h]
+        Daytime Science windows of this length every period.
+    """
+
+    dawn_margin: float = 0.05
+    night_period_h: float = 24.0
+    first_night_duty_factor: float = 0.5
+    checkin_h: tuple[float, ...] = (6.0, 24.0)
+    checkin_midnight: bool = True
+    checkin_duration_h: float = 1.0
+    day_science_h: float = 2.0
+    day_science_period_h: float = 12.0
+
+
+@dataclass(frozen=True)
 class Plan:
     """What the planner chose (all JSON-ready)."""
 
@@ -857,35 +891,48 @@ def _night_duty(
 
 
 def plan_conops(
-    scenario,
     cycles: LunarCycles,
     passes: pd.DataFrame,
     modes: ModeSet,
+    battery,
+    limits: ConOpsLimits | None = None,
+    settings: PlannerSettings | None = None,
     *,
     night_duty: float | None = None,
 ) -> tuple[ConOpsTable, Plan]:
-    """The planner's ConOps table for a scenario (before verification).
+    """The planner's ConOps table (before verification).
 
-    Day: Maintenance with Science windows of ``conops.day_science_h`` every
-    ``conops.day_science_period_h``. Night: Science for ``duty x period``
-    then Powersave, every ``conops.night_period_h``, the duty chosen so a
-    battery full at dusk reaches dawn at ``soc_floor + dawn_margin`` over the
-    longest night of the run (or ``night_duty`` if given). First night: the
-    duty times ``first_night_duty_factor`` and Transmission windows for the
-    check-ins at the first relay pass at or after each check-in hour.
+    Day: Maintenance with Science windows of ``day_science_h`` every
+    ``day_science_period_h``. Night: Science for ``duty x period`` then
+    Powersave, every ``night_period_h``, the duty chosen so a battery full at
+    dusk reaches dawn at ``soc_floor + dawn_margin`` over the longest night of
+    the run (or ``night_duty`` if given). First night: the duty times
+    ``first_night_duty_factor`` and Transmission windows for the check-ins at
+    the first relay pass at or after each check-in hour.
+
+    Parameters
+    ----------
+    cycles : LunarCycles
+    passes : pandas.DataFrame
+        Relay passes (``start_utc``, ``end_utc``).
+    modes : ModeSet
+    battery : sim.battery.BatteryParameters
+    limits : ConOpsLimits, optional
+    settings : PlannerSettings, optional
+    night_duty : float, optional [-]
     """
-    from sim.battery import BatteryParameters
-
-    bat = BatteryParameters.from_scenario(scenario)
-    target = scenario["conops.soc_floor"] + scenario["conops.dawn_margin"]
+    limits = limits or ConOpsLimits()
+    cfg = settings or PlannerSettings()
+    bat = battery
+    target = limits.soc_floor + cfg.dawn_margin
     night_h = float(cycles.night_hours().max())
     if night_duty is None:
         night_duty = _night_duty(modes, bat, night_h, bat.soc_max * bat.capacity_Wh, target)
-    factor = scenario["conops.first_night_duty_factor"]
-    period = scenario["conops.night_period_h"]
+    factor = cfg.first_night_duty_factor
+    period = cfg.night_period_h
     day_rows = _alternate(
-        scenario["conops.day_science_period_h"],
-        scenario["conops.day_science_period_h"] - scenario["conops.day_science_h"],
+        cfg.day_science_period_h,
+        cfg.day_science_period_h - cfg.day_science_h,
         "Maintenance",
         "Science",
     )
@@ -894,10 +941,10 @@ def plan_conops(
     notes: list[str] = []
     checkins: list[float] = []
     first_night = float(cycles.night_hours()[0])
-    targets = list(scenario["conops.checkin_h"])
-    if scenario["conops.checkin_midnight"]:
+    targets = list(cfg.checkin_h)
+    if cfg.checkin_midnight:
         targets.append(first_night / 2.0)
-    dur = scenario["conops.checkin_duration_h"]
+    dur = cfg.checkin_duration_h
     sunset = cycles.sunset[0]
     starts = passes["start_utc"].to_numpy("datetime64[ns]")
     ends = passes["end_utc"].to_numpy("datetime64[ns]")
@@ -936,12 +983,12 @@ def plan_conops(
 
 @dataclass(frozen=True)
 class ConOpsResult:
-    """Output of :func:`run_conops`.
+    """Output of :func:`operate_conops`.
 
     Attributes
     ----------
     series : pandas.DataFrame
-        One row per step (see :func:`run_conops`).
+        One row per step (see :func:`operate_conops`).
     phases : pandas.DataFrame
         One row per lunar day and night.
     switches : pandas.DataFrame
@@ -960,98 +1007,73 @@ class ConOpsResult:
     table: ConOpsTable
     summary: dict[str, Any]
 
+    def save(self, directory: str | Path, stem: str = "conops", suffix: str = ".parquet"):
+        """Write ``STEM.SUFFIX`` (the series), ``STEM.switches.csv``, ``STEM.phases.csv``
+        and ``STEM.conops.csv`` (the table used, ready to edit).
 
-def relay_passes_for(scenario, start, stop) -> pd.DataFrame:
-    """The scenario's relay passes over a window: its pass file, or the orbit (cached)."""
-    from lusee_geom.cache import ResultCache, content_key, source_digest
-    from sim import relay as relay_module
-    from sim.relay import RelayOrbit, read_pass_file, relay_passes
+        Returns
+        -------
+        dict
+            ``series``, ``switches``, ``phases``, ``table`` -> Path.
+        """
+        from lusee_geom.fileio import write_table
 
-    if scenario["relay.pass_file"]:
-        return read_pass_file(scenario.resolve_path(scenario["relay.pass_file"]))
-    site = scenario.site()
-    orbit = RelayOrbit()
-    key = content_key(
-        kind="relay",
-        start=str(np.datetime64(start, "ns")),
-        stop=str(np.datetime64(stop, "ns")),
-        site=[site.lat_deg, site.lon_deg, site.height_m],
-        orbit=repr(orbit),
-        mask_deg=scenario["relay.mask_deg"],
-        step=scenario["relay.scan_step"],
-        rotation=scenario["relay.rotation"],
-        code=source_digest(relay_module),
-    )
-    cache = ResultCache()
-    hit = cache.get(key, "relay")
-    if hit is not None:
-        s = hit["start_ns"].astype("datetime64[ns]")
-        e = hit["end_ns"].astype("datetime64[ns]")
-        return pd.DataFrame(
-            {
-                "start_utc": s,
-                "end_utc": e,
-                "duration_h": (e - s).astype(np.int64) / 3.6e12,
-                "max_elevation_deg": hit["max_elevation_deg"],
-            }
-        )
-    passes = relay_passes(
-        start,
-        stop,
-        site,
-        orbit,
-        mask_deg=scenario["relay.mask_deg"],
-        step=scenario["relay.scan_step"],
-        rotation=scenario["relay.rotation"],
-    )
-    cache.put(
-        key,
-        "relay",
-        {
-            "start_ns": passes["start_utc"].to_numpy("datetime64[ns]").astype(np.int64),
-            "end_ns": passes["end_utc"].to_numpy("datetime64[ns]").astype(np.int64),
-            "max_elevation_deg": passes["max_elevation_deg"].to_numpy(float),
-        },
-    )
-    return passes
+        d = Path(directory)
+        return {
+            "series": write_table(self.series, d / f"{stem}{suffix}"),
+            "switches": write_table(self.switches, d / f"{stem}.switches.csv"),
+            "phases": write_table(self.phases, d / f"{stem}.phases.csv"),
+            "table": self.table.write(d / f"{stem}.conops.csv"),
+        }
 
 
-def _pv_power(scenario, cycles: LunarCycles, progress: bool):
-    """PV power at the bus over the run's grid (shading cached), and the sun-up mask."""
-    from lusee_geom import pipeline
-    from sim.power import PVConfig, run_power
-
-    sc = scenario.with_overrides(
-        {
-            "time.start": np.datetime_as_string(cycles.times[0], unit="ns"),
-            "time.stop": np.datetime_as_string(cycles.times[-1], unit="ns"),
-        },
-        source="conops window",
-    )
-    table, _ = pipeline.shading_table(sc, progress=progress)
-    if table.index.size != cycles.times.size or np.any(table.index != cycles.times):
-        raise InputError(
-            "the ConOps needs the ephemeris sun on its own time grid; a sun CSV cannot be used",
-            field="shading.sun_csv",
-        )
-    power = run_power(table, sc.layout(), PVConfig.from_scenario(sc), site=sc.site())
-    return power.total_power_W, table.disk_fraction > 0.0, power
-
-
-def run_conops(
-    scenario,
+def operate_conops(
+    cycles: LunarCycles,
+    pv_power_W: NDArray[np.float64],
+    sun_up: NDArray[np.bool_],
+    pass_fraction: NDArray[np.float64],
+    passes: pd.DataFrame,
+    modes: ModeSet,
+    battery,
+    thermal,
+    limits: ConOpsLimits | None = None,
+    data: DataRates | None = None,
+    planner: PlannerSettings | None = None,
     *,
-    cycles: int | None = None,
-    table: ConOpsTable | str | Path | None = None,
-    progress: bool = False,
+    soc0: float = 0.5,
+    table: ConOpsTable | None = None,
     max_iterations: int = 4,
+    name: str = "",
 ) -> ConOpsResult:
-    """Run the ConOps simulator over ``cycles`` lunar cycles of a scenario.
+    """Operate the instrument over ``cycles``: plan (unless ``table`` is given) and simulate.
 
     Without a table the planner writes one and verifies it: the run is
     repeated with the night duty corrected by the measured dawn-SOC shortfall
     (or surplus) until every dawn after the first night is at or up to 1 %
     of capacity above the target, or ``max_iterations`` runs are spent.
+
+    Parameters
+    ----------
+    cycles : LunarCycles
+        The run's grid (n_t steps).
+    pv_power_W : (n_t,) float [W]
+        PV power at the bus at the array's maximum power point.
+    sun_up : (n_t,) bool
+    pass_fraction : (n_t,) float [-]
+        Fraction of each step inside a relay pass.
+    passes : pandas.DataFrame
+        The relay passes (for the planner's check-ins and the summary).
+    modes, battery, thermal, limits, data, planner
+        The models' parameters (:class:`ModeSet`,
+        :class:`sim.battery.BatteryParameters`,
+        :class:`sim.thermal.EnclosureThermal`, :class:`ConOpsLimits`,
+        :class:`sim.thermal.DataRates`, :class:`PlannerSettings`).
+    soc0 : float [-]
+        SOC at the start.
+    table : ConOpsTable, optional
+        The ConOps table; default: the planner's.
+    name : str
+        The scenario's name, for the summary.
 
     Returns
     -------
@@ -1071,37 +1093,12 @@ def run_conops(
         ``in_pass``, ``tx_fraction``, ``spectrometer_on``, ``unserved_Wh``,
         ``spilled_Wh``.
     """
-    from sim.battery import BatteryParameters
-    from sim.relay import pass_fraction
-    from sim.thermal import EnclosureThermal
-
     t_start = _time.perf_counter()
-    n_cycles = int(cycles if cycles is not None else scenario["conops.cycles"])
-    if n_cycles < 1:
-        raise InputError(f"expected at least 1 cycle, got {n_cycles}", field="--cycles")
-    site = scenario.site()
-    lc = lunar_cycles(scenario["time.start"], n_cycles, scenario["time.step"], site)
-    modes = ModeSet.from_scenario(scenario)
-    bat = BatteryParameters.from_scenario(scenario)
-    thermal = EnclosureThermal.from_scenario(scenario)
-    limits = ConOpsLimits.from_scenario(scenario)
-    rates = DataRates.from_scenario(scenario)
-    if rates.initial_GB > rates.capacity_GB:
-        raise InputError(
-            f"expected at most data.capacity_GB ({rates.capacity_GB}), got {rates.initial_GB}",
-            source=scenario.source_label,
-            field="data.initial_GB",
-        )
-    step_end = lc.times[-1] + np.timedelta64(round(lc.step_h * 3.6e12), "ns")
-    passes = relay_passes_for(scenario, lc.times[0], step_end)
-    frac = pass_fraction(lc.times, scenario["time.step"], passes)
-    pv, sun_up, _power = _pv_power(scenario, lc, progress)
-
-    if table is None and scenario["conops.table"]:
-        table = scenario.resolve_path(scenario["conops.table"])
+    lc, bat = cycles, battery
+    limits = limits or ConOpsLimits()
+    rates = data or DataRates()
+    pv, frac = pv_power_W, pass_fraction
     planned = table is None
-    if isinstance(table, str | Path):
-        table = read_conops_table(table)
 
     def once(tab: ConOpsTable) -> _Run:
         return simulate_conops(
@@ -1114,12 +1111,12 @@ def run_conops(
             thermal=thermal,
             limits=limits,
             data=rates,
-            soc0=scenario["conops.initial_soc"],
+            soc0=soc0,
         )
 
     plan = None
     if planned:
-        table, plan = plan_conops(scenario, lc, passes, modes)
+        table, plan = plan_conops(lc, passes, modes, bat, limits, planner)
         run = once(table)
         iterations = 1
         target = plan.target_dawn_soc
@@ -1141,7 +1138,7 @@ def run_conops(
             duty = float(np.clip(plan.night_duty + step, 0.0, 1.0))
             if duty == plan.night_duty:
                 break
-            table, new_plan = plan_conops(scenario, lc, passes, modes, night_duty=duty)
+            table, new_plan = plan_conops(lc, passes, modes, bat, limits, planner, night_duty=duty)
             plan = new_plan
             run = once(table)
             iterations += 1
@@ -1174,7 +1171,7 @@ def run_conops(
             "reason": [s[3] for s in run.switches],
         }
     )
-    summary = _summary(scenario, lc, run, phases, switches, passes, table, plan, bat)
+    summary = _summary(name, lc, run, phases, switches, passes, table, plan, bat)
     summary["elapsed_s"] = _time.perf_counter() - t_start
     return ConOpsResult(
         series=series,
@@ -1296,7 +1293,7 @@ def _phases(lc: LunarCycles, run: _Run, series: pd.DataFrame, bat) -> pd.DataFra
     return pd.DataFrame(rows)
 
 
-def _summary(scenario, lc, run, phases, switches, passes, table, plan, bat) -> dict[str, Any]:
+def _summary(name, lc, run, phases, switches, passes, table, plan, bat) -> dict[str, Any]:
     f = run.flows
     dt = lc.step_h
     fs = math.fsum
@@ -1317,7 +1314,7 @@ def _summary(scenario, lc, run, phases, switches, passes, table, plan, bat) -> d
     days = phases[phases["phase"] == "day"]
     changes = (switches["from_mode"] != switches["to_mode"]) & (switches["from_mode"] != "")
     return {
-        "scenario": scenario.name,
+        "scenario": name,
         "cycles": lc.n_cycles,
         "start_utc": str(lc.times[0])[:19],
         "stop_utc": str(lc.times[-1])[:19],

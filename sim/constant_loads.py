@@ -1,4 +1,4 @@
-"""The paper's constant-load power balance as a whole run on a scenario.
+"""The paper's constant-load power balance on a PV power series.
 
 Night loads and day loads are constant (:func:`sim.loads.constant_loads`,
 10 % margin included); the night length comes from the ephemeris (the first
@@ -13,19 +13,19 @@ sun up (disk fraction above 0) means day loads, otherwise night loads.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
-from lusee_geom.errors import InputError
-
-__all__ = ["ConstantLoadRun", "run_constant_loads"]
+__all__ = ["ConstantLoadRun", "constant_load_run"]
 
 
 @dataclass(frozen=True)
 class ConstantLoadRun:
-    """Result of :func:`run_constant_loads`.
+    """Result of :func:`constant_load_run`.
 
     Attributes
     ----------
@@ -45,69 +45,73 @@ class ConstantLoadRun:
     summary: dict[str, Any]
     runtime_curve: pd.DataFrame
 
+    def save(self, directory: str | Path, stem: str = "soc", suffix: str = ".parquet") -> dict:
+        """Write ``STEM.SUFFIX`` (the series) and ``STEM.runtime.SUFFIX`` (the curve).
 
-def run_constant_loads(
-    scenario, *, min_soc: float = 0.30, night_hours: float | None = None, table=None
+        Returns
+        -------
+        dict
+            ``series``, ``runtime_curve`` -> Path.
+        """
+        from lusee_geom.fileio import write_table
+
+        d = Path(directory)
+        return {
+            "series": write_table(self.series, d / f"{stem}{suffix}"),
+            "runtime_curve": write_table(self.runtime_curve, d / f"{stem}.runtime{suffix}"),
+        }
+
+
+def constant_load_run(
+    power,
+    *,
+    sun_up: NDArray[np.bool_],
+    loads: dict[str, float],
+    battery,
+    night_hours: float,
+    night_length_source: str = "given",
+    min_soc: float = 0.30,
+    day_window: tuple[np.datetime64, np.datetime64] | None = None,
 ) -> ConstantLoadRun:
-    """Run the constant-load analysis on a scenario.
+    """The constant-load analysis on a PV power series.
 
     Parameters
     ----------
-    scenario : lusee_geom.scenario.Scenario
-    min_soc : float
-        SOC floor for the runtime [-] (0.3 is the ConOps floor, 0.08 the
-        paper's 24 V limit).
-    night_hours : float, optional [h]
-        Night length; default: the first complete night of the window from
-        the ephemeris.
-    table : lusee_geom.tables.ShadingTable, optional
-        A shading table (default: computed or cached for the scenario).
+    power : sim.power.PowerResult
+        PV power over the window (``total_power_W`` (n_t,) [W], ``step_h`` [h]).
+    sun_up : (n_t,) bool
+        Day loads where True, night loads elsewhere.
+    loads : dict
+        :func:`sim.loads.constant_loads` (``night_load_W``, ``day_load_W`` [W], margin
+        included).
+    battery : sim.battery.BatteryParameters
+    night_hours : float [h]
+        Night length for the runtime analysis.
+    night_length_source : str
+        Where ``night_hours`` came from (``"ephemeris"`` or ``"given"``), for the summary.
+    min_soc : float [-]
+        SOC floor for the runtime (0.3 is the ConOps floor, 0.08 the paper's 24 V limit).
+    day_window : (2,) datetime64, optional
+        Sunrise and sunset of the lunar day whose PV recharges the battery.
 
-    Raises
-    ------
-    InputError
-        No complete night in the window and no ``night_hours``; bad ``min_soc``.
+    Returns
+    -------
+    ConstantLoadRun
     """
-    from lusee_geom import pipeline
-    from lusee_geom.sun import lunar_days, lunar_nights
-    from sim.battery import BatteryParameters, constant_load_analysis, integrate_soc
-    from sim.loads import constant_loads
-    from sim.power import PVConfig, run_power
+    from sim.battery import constant_load_analysis, integrate_soc
 
-    site = scenario.site()
-    start, stop = scenario["time.start"], scenario["time.stop"]
-    source = "ephemeris"
-    if night_hours is None:
-        nights = lunar_nights(start, stop, site)
-        if nights.empty:
-            raise InputError(
-                f"no complete lunar night between {start} and {stop}: widen the window "
-                "or give the night length",
-                field="night_hours",
-            )
-        night_hours = float(nights["night_h"].iloc[0])
-    else:
-        source = "given"
-    if table is None:
-        table, _ = pipeline.shading_table(scenario, progress=False)
-    power = run_power(table, scenario.layout(), PVConfig.from_scenario(scenario), site=site)
-    loads = constant_loads(scenario["loads.margin"], scenario["loads.component_power_W"])
-    params = BatteryParameters.from_scenario(scenario)
-    day = table.disk_fraction > 0
+    day = np.asarray(sun_up, dtype=bool)
     load = np.where(day, loads["day_load_W"], loads["night_load_W"])
     pv = power.total_power_W
-    battery = integrate_soc(pv - load, power.step_h, params)
-    # PV over the first complete lunar day of the window, for the recharge time
-    days = lunar_days(start, stop, site)
+    soc = integrate_soc(pv - load, power.step_h, battery)
     pv_day = None
-    if not days.empty:
-        rise = np.datetime64(days["sunrise_utc"].iloc[0], "ns")
-        sunset = np.datetime64(days["sunset_utc"].iloc[0], "ns")
-        pv_day = pv[(table.index >= rise) & (table.index <= sunset)]
+    if day_window is not None:
+        t = power.index
+        pv_day = pv[(t >= day_window[0]) & (t <= day_window[1])]
     analysis = constant_load_analysis(
         night_hours,
         min_soc=min_soc,
-        params=params,
+        params=battery,
         loads=loads,
         pv_power_W=pv_day,
         step_h=power.step_h,
@@ -117,20 +121,20 @@ def run_constant_loads(
         k: (None if v is None else (float(v) if isinstance(v, float | np.floating) else v))
         for k, v in analysis.items()
     }
-    summary["night_length_source"] = source
+    summary["night_length_source"] = night_length_source
     summary["pv_energy_Wh"] = float(pv.sum() * power.step_h)
-    summary["min_soc_over_window"] = float(battery.soc.min())
-    summary["unserved_Wh"] = float(battery.unserved_Wh.sum())
+    summary["min_soc_over_window"] = float(soc.soc.min())
+    summary["unserved_Wh"] = float(soc.unserved_Wh.sum())
     series = pd.DataFrame(
         {
-            "time_utc": table.index,
+            "time_utc": power.index,
             "pv_power_W": pv,
             "load_W": load,
             "net_power_W": pv - load,
-            "soc": battery.soc[1:],
-            "bus_voltage_V": battery.bus_voltage_V,
-            "spilled_Wh": battery.spilled_Wh,
-            "unserved_Wh": battery.unserved_Wh,
+            "soc": soc.soc[1:],
+            "bus_voltage_V": soc.bus_voltage_V,
+            "spilled_Wh": soc.spilled_Wh,
+            "unserved_Wh": soc.unserved_Wh,
         }
     )
     return ConstantLoadRun(series=series, summary=summary, runtime_curve=curve)

@@ -13,7 +13,7 @@ import math
 from collections.abc import Mapping
 
 from lusee_geom.errors import InputError
-from lusee_geom.instrument import COMPONENT_POWER_W
+from sim.instrument import COMPONENT_POWER_W
 
 __all__ = [
     "COMPONENT_POWER_W",

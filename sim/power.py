@@ -21,11 +21,12 @@ scenario's ``[pv]``, ``[pv.cell]`` and ``[pv.string]`` tables), and one chain
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
 
@@ -68,28 +69,6 @@ class PVConfig:
     string: dict[str, Any] = field(default_factory=dict)
     temperature_csv: str = ""
     efficiency_csv: str = ""
-
-    @classmethod
-    def from_scenario(cls, scenario) -> PVConfig:
-        """Read the ``pv`` keys of a :class:`~lusee_geom.scenario.Scenario`."""
-        v = scenario.values
-
-        def path(key: str) -> str:
-            return str(scenario.resolve_path(v[key])) if v[key] else ""
-
-        return cls(
-            model=v["pv.model"],
-            life=v["pv.life"],
-            dust_derate=v["pv.dust_derate"],
-            radiation_derate=v["pv.radiation_derate"],
-            mpp=v["pv.mpp"],
-            tracker=v["pv.tracker"],
-            converter_efficiency=v["pv.converter_efficiency"],
-            cell={k.split(".", 2)[2]: val for k, val in v.items() if k.startswith("pv.cell.")},
-            string={k.split(".", 2)[2]: val for k, val in v.items() if k.startswith("pv.string.")},
-            temperature_csv=path("pv.temperature_csv"),
-            efficiency_csv=path("pv.efficiency_csv"),
-        )
 
 
 @dataclass(frozen=True)
@@ -175,6 +154,33 @@ class PowerResult:
             }
         )
 
+    def save(
+        self,
+        directory: str | Path,
+        stem: str = "power",
+        suffix: str = ".parquet",
+        metadata: dict[str, str] | None = None,
+    ) -> dict[str, Path]:
+        """Write ``STEM.SUFFIX`` (per string), ``STEM.panels.SUFFIX`` (per panel and total)
+        and ``STEM.cells.SUFFIX`` (per-cell irradiance and temperature).
+
+        Returns
+        -------
+        dict
+            ``strings``, ``panels``, ``cells`` -> Path.
+        """
+        from lusee_geom.fileio import write_table
+
+        d = Path(directory)
+        meta = {"model": self.model, **(metadata or {})}
+        return {
+            "strings": write_table(self.strings_frame(), d / f"{stem}{suffix}", metadata=meta),
+            "panels": write_table(
+                self.panels_frame(), d / f"{stem}.panels{suffix}", metadata=meta
+            ),
+            "cells": write_table(self.cells_frame(), d / f"{stem}.cells{suffix}", metadata=meta),
+        }
+
     def energy_Wh(self) -> dict[str, float]:
         """Energy per panel and in total over the whole table [Wh]."""
         out = {p: float(self.panel_power_W[:, j].sum() * self.step_h) for j, p in
@@ -183,10 +189,19 @@ class PowerResult:
         return out
 
 
-def _temperature_C(table, config: PVConfig, site, temperature_C: float | None):
+def _temperature_C(table, config: PVConfig, site, temperature_C):
     n_t = table.n_steps
     if temperature_C is not None:
-        return np.full(n_t, float(temperature_C))
+        temp = np.asarray(temperature_C, dtype=float)
+        if temp.ndim == 0:
+            return np.full(n_t, float(temp))
+        if temp.shape not in ((n_t,), (n_t, table.n_cells)) or not np.all(np.isfinite(temp)):
+            raise InputError(
+                f"expected one finite temperature or {n_t} (or {n_t} x {table.n_cells}), got "
+                f"shape {temp.shape}",
+                field="temperature_C",
+            )
+        return temp
     if table.index_name != "time_utc":
         raise InputError(
             "a step-indexed shading table (from --sun-csv) has no times: give a fixed "
@@ -206,7 +221,7 @@ def run_power(
     *,
     site=None,
     irradiance_W_m2: float | None = None,
-    temperature_C: float | None = None,
+    temperature_C: float | ArrayLike | None = None,
 ) -> PowerResult:
     """Run the PV model on a shading table.
 
@@ -223,8 +238,9 @@ def run_power(
     irradiance_W_m2 : float, optional [W m-2]
         Replace ``S (1 au / r)^2 x disk_fraction`` by this value (bare
         geometry runs on a sun CSV).
-    temperature_C : float, optional [C]
-        A fixed PV temperature instead of the model.
+    temperature_C : float or (n_t,) or (n_t, n_cells) float, optional [C]
+        The PV temperature (fixed, per step, or per step and cell) instead of
+        the surface model at ``site``.
 
     Returns
     -------

@@ -48,6 +48,7 @@ from sim.cell import (
     CellParameters,
     DiodeState,
     SingleDiodeParameters,
+    _as_float_array,
     cell_voltage_from_current,
     diode_parameters_at,
     fit_single_diode,
@@ -58,6 +59,7 @@ __all__ = [
     "IVCurve",
     "OperatingPoint",
     "StringOptions",
+    "cell_mpp",
     "perturb_and_observe",
     "string_iv_curve",
     "string_mpp",
@@ -786,3 +788,34 @@ def perturb_and_observe(
         first = False
     shape = (n_t, *mid)
     return OperatingPoint(i_out.reshape(shape), v_out.reshape(shape), p_out.reshape(shape))
+
+
+def cell_mpp(
+    sdp: SingleDiodeParameters,
+    irradiance_W_m2: Any = None,
+    temperature_C: Any = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Maximum power point of single cells (vectorised): a string of one cell, through
+    the one global-MPP search (:func:`string_mpp`).
+
+    Parameters
+    ----------
+    sdp : SingleDiodeParameters
+        Fitted reference parameters.
+    irradiance_W_m2, temperature_C : array_like, optional
+        Operating conditions [W/m2], [C] (reference when omitted), broadcastable.
+
+    Returns
+    -------
+    current_A, voltage_V, power_W : ndarray
+        MPP current [A], voltage [V] and power [W] of each cell; zeros for dark
+        cells.
+    """
+    g = sdp.irradiance_ref_W_m2 if irradiance_W_m2 is None else irradiance_W_m2
+    t = sdp.t_ref_C if temperature_C is None else temperature_C
+    g, t = np.broadcast_arrays(
+        _as_float_array(g, "irradiance_W_m2"), _as_float_array(t, "temperature_C")
+    )
+    shape = g.shape
+    i, v, p = string_mpp(sdp, g.reshape(-1, 1), t.reshape(-1, 1), bypass_diodes="none")
+    return i.reshape(shape), v.reshape(shape), p.reshape(shape)

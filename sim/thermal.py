@@ -24,9 +24,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
-from lusee_geom.scenario import schema_default
 
 __all__ = [
+    "DataRates",
     "DataVolumeResult",
     "EnclosureThermal",
     "data_volume",
@@ -55,11 +55,11 @@ class EnclosureThermal:
     time_constant_s : float [s]
     """
 
-    day_power_W: tuple[float, ...] = schema_default("thermal.day_power_W")
-    day_temperature_C: tuple[float, ...] = schema_default("thermal.day_temperature_C")
-    night_power_W: tuple[float, ...] = schema_default("thermal.night_power_W")
-    night_temperature_C: tuple[float, ...] = schema_default("thermal.night_temperature_C")
-    time_constant_s: float = schema_default("thermal.time_constant_s")
+    day_power_W: tuple[float, ...] = (0.0, 10.0, 20.0, 40.0)
+    day_temperature_C: tuple[float, ...] = (10.0, 20.0, 30.0, 50.0)
+    night_power_W: tuple[float, ...] = (0.0, 10.0, 20.0, 30.0)
+    night_temperature_C: tuple[float, ...] = (-10.0, 5.0, 10.0, 15.0)
+    time_constant_s: float = 5000.0
 
     def __post_init__(self) -> None:
         for name in ("day", "night"):
@@ -74,17 +74,6 @@ class EnclosureThermal:
                 raise InputError("powers must be finite and increasing", field=f"{name}_power_W")
         if not (np.isfinite(self.time_constant_s) and self.time_constant_s > 0):
             raise InputError("expected a positive time constant", field="time_constant_s")
-
-    @classmethod
-    def from_scenario(cls, scenario) -> EnclosureThermal:
-        """The enclosure model of a scenario's ``[thermal]`` table."""
-        return cls(
-            day_power_W=tuple(scenario["thermal.day_power_W"]),
-            day_temperature_C=tuple(scenario["thermal.day_temperature_C"]),
-            night_power_W=tuple(scenario["thermal.night_power_W"]),
-            night_temperature_C=tuple(scenario["thermal.night_temperature_C"]),
-            time_constant_s=scenario["thermal.time_constant_s"],
-        )
 
     def equilibrium_at_C(self, power_W: float, day: bool) -> float:
         """:meth:`equilibrium_C` for one power and phase, as a float (for step loops)."""
@@ -169,16 +158,37 @@ class DataVolumeResult:
     lost_GB: NDArray[np.float64]
 
 
+@dataclass(frozen=True)
+class DataRates:
+    """SSD rates and capacity (DESIGN.md: about 5 kB/s while the spectrometer runs,
+    0.1 kB/s housekeeping, about 20 kB/s downlink in a relay pass, a 32 GB SSD).
+
+    Attributes
+    ----------
+    spectrometer_kB_s, housekeeping_kB_s, downlink_kB_s : float [kB/s]
+    capacity_GB, initial_GB : float [GB]
+    """
+
+    spectrometer_kB_s: float = 5.0
+    housekeeping_kB_s: float = 0.1
+    downlink_kB_s: float = 20.0
+    capacity_GB: float = 32.0
+    initial_GB: float = 0.0
+
+
+_DATA = DataRates()
+
+
 def data_volume(
     spectrometer_on: ArrayLike,
     in_pass: ArrayLike,
     step_s: float,
     *,
-    spectrometer_kB_s: float = schema_default("data.spectrometer_kB_s"),
-    housekeeping_kB_s: float = schema_default("data.housekeeping_kB_s"),
-    downlink_kB_s: float = schema_default("data.downlink_kB_s"),
-    capacity_GB: float = schema_default("data.capacity_GB"),
-    stored0_GB: float = schema_default("data.initial_GB"),
+    spectrometer_kB_s: float = _DATA.spectrometer_kB_s,
+    housekeeping_kB_s: float = _DATA.housekeeping_kB_s,
+    downlink_kB_s: float = _DATA.downlink_kB_s,
+    capacity_GB: float = _DATA.capacity_GB,
+    stored0_GB: float = _DATA.initial_GB,
 ) -> DataVolumeResult:
     """Data on the SSD: produced by the spectrometer and housekeeping, sent in passes.
 

@@ -10,8 +10,8 @@ import sys
 import pandas as pd
 import pytest
 
+from lusee.cli import main
 from lusee_geom import __version__
-from lusee_geom.cli import main
 
 SUN_COLUMNS = [
     "time_utc",
@@ -37,7 +37,7 @@ def test_version_and_console_script(capsys):
     assert info.value.code == 0
     assert __version__ in capsys.readouterr().out
     scripts = {e.name: e.value for e in importlib.metadata.entry_points(group="console_scripts")}
-    assert scripts.get("lusee") == "lusee_geom.cli:main"
+    assert scripts.get("lusee") == "lusee.cli:main"
 
 
 def test_python_m_lusee_geom_reports_backends_and_kernel_span():
@@ -151,14 +151,14 @@ def test_bad_input_one_clear_line_exit_2(capsys, tmp_path, argv, expect):
 
 def test_unknown_option_and_no_traceback_in_subprocess(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "lusee_geom.cli", "sun", "--frobnicate"],
+        [sys.executable, "-m", "lusee.cli", "sun", "--frobnicate"],
         capture_output=True,
         text=True,
     )
     assert proc.returncode == 2
     assert "unrecognized arguments: --frobnicate" in proc.stderr
     proc = subprocess.run(
-        [sys.executable, "-m", "lusee_geom.cli", "geometry", "--layout", str(tmp_path / "x.csv")],
+        [sys.executable, "-m", "lusee.cli", "geometry", "--layout", str(tmp_path / "x.csv")],
         capture_output=True,
         text=True,
     )

@@ -11,22 +11,22 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lusee_geom.cli import main
+from lusee.chain import ModelChain
+from lusee.cli import main
+from lusee.params import battery_parameters, mode_set
+from lusee.scenario import load_scenario
 from lusee_geom.errors import InputError
-from lusee_geom.instrument import MODE_NAMES
-from lusee_geom.scenario import load_scenario
 from sim.battery import BatteryParameters
 from sim.conops import (
     ConOpsLimits,
     ConOpsTable,
     DataRates,
     LunarCycles,
-    ModeSet,
     plan_conops,
     read_conops_table,
-    run_conops,
     simulate_conops,
 )
+from sim.instrument import MODE_NAMES
 from sim.relay import pass_fraction
 from sim.thermal import EnclosureThermal
 
@@ -82,7 +82,7 @@ def _table(day_mode="Maintenance", night=(("Science", 0, 100), ("Powersave", 100
 
 def _run(lc, table, scenario=None, **kw):
     sc = scenario or load_scenario(None)
-    modes = ModeSet.from_scenario(sc)
+    modes = mode_set(sc)
     passes = kw.pop("passes", _passes(lc))
     frac = pass_fraction(lc.times, f"{int(lc.step_h * 60)}min", passes)
     pv = kw.pop("pv", _pv(lc))
@@ -97,7 +97,7 @@ def _run(lc, table, scenario=None, **kw):
 @pytest.fixture(scope="module")
 def two_cycles():
     sc = load_scenario(None).with_overrides(HOURLY)
-    return sc, run_conops(sc, cycles=2)
+    return sc, ModelChain(sc).conops(cycles=2)
 
 
 def test_energy_is_conserved_over_two_cycles(two_cycles) -> None:
@@ -131,7 +131,7 @@ def test_energy_is_conserved_over_two_cycles(two_cycles) -> None:
 
 def test_run_is_deterministic(two_cycles) -> None:
     sc, res = two_cycles
-    again = run_conops(sc, cycles=2)
+    again = ModelChain(sc).conops(cycles=2)
     pd.testing.assert_frame_equal(res.series, again.series)
     pd.testing.assert_frame_equal(res.switches, again.switches)
 
@@ -361,8 +361,8 @@ def test_pass_file_is_honoured_exactly(tmp_path: Path) -> None:
 def test_planner_duty_matches_hand_energy_budget() -> None:
     lc = _cycles(2)
     sc = load_scenario(None).with_overrides({"battery.self_discharge_per_day": 0.0})
-    modes = ModeSet.from_scenario(sc)
-    table, plan = plan_conops(sc, lc, _passes(lc), modes)
+    modes = mode_set(sc)
+    table, plan = plan_conops(lc, _passes(lc), modes, battery_parameters(sc))
     # by hand: full at dusk, 354 h, 95 % discharge efficiency, target 35 %
     cap = 7160.0
     p_s = 1.1 * (0.1 + 6.0 + 2.0 + 9.25 + 0.86)
@@ -435,7 +435,7 @@ def test_unknown_component_in_mode(tmp_path) -> None:
     path = tmp_path / "s.toml"
     path.write_text("[modes]\nScience = {spectrometer = 1, laser = 1}\n")
     with pytest.raises(InputError) as err:
-        ModeSet.from_scenario(load_scenario(path))
+        mode_set(load_scenario(path))
     msg = str(err.value)
     assert str(path) in msg and "modes.Science" in msg and "laser" in msg
 
@@ -521,7 +521,7 @@ def test_tx_waits_again_after_a_low_soc_safe_mode() -> None:
 
 def test_planner_says_when_the_target_is_unreachable() -> None:
     sc = load_scenario(None).with_overrides({**HOURLY, "battery.capacity_Wh": 2500.0})
-    res = run_conops(sc, cycles=2)
+    res = ModelChain(sc).conops(cycles=2)
     plan = res.summary["plan"]
     assert plan["night_duty"] == 0.0
     assert any("unreachable" in n for n in plan["notes"])
@@ -532,7 +532,7 @@ def test_planner_says_when_the_target_is_unreachable() -> None:
 def test_science_equal_to_powersave_does_not_break_the_planner() -> None:
     base = load_scenario(None)
     sc = base.with_overrides({**HOURLY, "modes.Powersave": dict(base["modes.Science"])})
-    res = run_conops(sc, cycles=2)
+    res = ModelChain(sc).conops(cycles=2)
     assert any("saves nothing" in n for n in res.summary["plan"]["notes"])
 
 
@@ -555,7 +555,7 @@ def test_switch_log_names_the_cause(two_cycles) -> None:
 
 def test_docs_mode_table_matches_the_defaults() -> None:
     text = (Path(__file__).parent.parent / "docs" / "conops.md").read_text()
-    modes = ModeSet.from_scenario(load_scenario(None))
+    modes = mode_set(load_scenario(None))
     rows = re.findall(r"^\| (\w+) \| [^|]+ \| ([\d.]+) \| ([\d.]+) \|$", text, flags=re.M)
     assert {r[0] for r in rows} == set(MODE_NAMES)
     for name, raw, bus in rows:

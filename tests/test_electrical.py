@@ -19,13 +19,13 @@ from lusee_geom.errors import InputError
 from sim.cell import (
     CellParameters,
     cell_iv,
-    cell_mpp,
     cell_voltage_from_current,
     diode_parameters_at,
     fit_single_diode,
 )
 from sim.string import (
     StringOptions,
+    cell_mpp,
     perturb_and_observe,
     string_iv_curve,
     string_mpp,

@@ -6,11 +6,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lusee_geom import pipeline
+from lusee.chain import ModelChain
+from lusee.scenario import load_scenario
 from lusee_geom.constants import SOLAR_CONSTANT_W_M2
 from lusee_geom.errors import InputError
-from lusee_geom.scenario import load_scenario
 from sim.power import PVConfig, run_power
+from sim.shadow_loss import shading_hours_per_cell, sunlight_lost_fraction, sunlight_lost_per_cell
 from viz import figures
 
 STEP = "2h"
@@ -40,13 +41,12 @@ def scenario():
 
 @pytest.fixture(scope="module")
 def table(scenario):
-    return pipeline.shading_table(scenario, progress=False)[0]
+    return ModelChain(scenario).shading
 
 
 @pytest.fixture(scope="module")
 def power(scenario, table):
-    return run_power(table, scenario.layout(), PVConfig.from_scenario(scenario),
-                     site=scenario.site())  # fmt: skip
+    return ModelChain.from_shading(scenario, table).power
 
 
 @pytest.fixture(scope="module")
@@ -54,15 +54,12 @@ def misaligned(scenario):
     s = scenario.with_overrides(
         {"attitude.yaw_deg": 10.0, "attitude.pitch_deg": 10.0, "attitude.roll_deg": 10.0}
     )
-    tab = pipeline.shading_table(s, progress=False)[0]
-    return run_power(tab, s.layout(), PVConfig.from_scenario(s), site=s.site())
+    return ModelChain(s).power
 
 
 @pytest.fixture(scope="module")
 def constant_run(scenario, table):
-    from sim.constant_loads import run_constant_loads
-
-    return run_constant_loads(scenario, table=table)
+    return ModelChain.from_shading(scenario, table).constant_loads(min_soc=0.30)
 
 
 # --------------------------------------------------------------------------------------
@@ -94,8 +91,8 @@ def test_write_png_is_atomic(tmp_path):
 
 
 def test_sun_track_figure_and_hours_from_sunrise(scenario, tmp_path):
-    track = pipeline.sun_track_table(scenario)
-    events = pipeline.sun_events_table(scenario)
+    track = ModelChain(scenario).sun_track()
+    events = ModelChain(scenario).sun_events()
     out = figures.sun_track_figure(track, events, tmp_path / "sun.png")
     assert_png(out)
     hours, ref, label = figures.hours_from_sunrise(track["time_utc"].to_numpy(), events)
@@ -128,7 +125,7 @@ def test_surface_temperature_figure(scenario, tmp_path):
     np.testing.assert_allclose(frame["thermal_factor"], expected, rtol=1e-12)
     # noon is hottest, about 178 h after sunrise
     assert 170 < frame["hours_from_sunrise_h"].iloc[int(np.argmax(t_K))] < 186
-    assert frame["sun_up"].sum() == int((pipeline.sun_track_table(scenario).disk_fraction > 0)
+    assert frame["sun_up"].sum() == int((ModelChain(scenario).sun_track().disk_fraction > 0)
                                         .sum())  # fmt: skip
 
 
@@ -138,7 +135,7 @@ def test_surface_temperature_figure(scenario, tmp_path):
 
 
 def test_panel_power_figure_aligned_and_misaligned(scenario, power, misaligned, tmp_path):
-    events = pipeline.sun_events_table(scenario)
+    events = ModelChain(scenario).sun_events()
     out = figures.panel_power_figure(
         power,
         tmp_path / "p.png",
@@ -205,7 +202,7 @@ def test_soc_and_runtime_figures(constant_run, tmp_path):
 
 
 def test_trade_figure_delegates_to_trade_result_plot(tmp_path):
-    from sim.trades import TradeResult
+    from lusee.trades import TradeResult
 
     hours = np.arange(0.0, 400.0, 2.0)
     frame = pd.DataFrame(
@@ -311,7 +308,7 @@ def test_conops_figure_rejects_bad_values(tmp_path):
 
 def test_shading_hours_per_cell_counts_the_table(scenario, table):
     layout = scenario.layout()
-    hours = figures.shading_hours_per_cell(table, layout)
+    hours = shading_hours_per_cell(table, layout)
     assert list(hours.cell_id) == list(layout.cell_id)
     col = {c: i for i, c in enumerate(table.cell_id.tolist())}
     for cid in hours.cell_id[hours.shaded_h.argsort().to_numpy()[[0, 50, -1]]]:
@@ -331,9 +328,9 @@ def test_shading_hours_per_cell_counts_the_table(scenario, table):
     assert 350 < top.max() <= 366 and 170 < east.max() < 190
 
 
-def test_energy_lost_per_cell_is_an_independent_sum(scenario, table, power):
+def test_sunlight_lost_per_cell_is_an_independent_sum(scenario, table, power):
     layout = scenario.layout()
-    lost = figures.energy_lost_per_cell(table, layout)
+    lost = sunlight_lost_per_cell(table, layout)
     col = {c: i for i, c in enumerate(table.cell_id.tolist())}
     area = dict(zip(layout.cell_id.tolist(), layout.area_m2.tolist(), strict=True))
     for cid in lost.cell_id.tolist()[::13]:
@@ -345,18 +342,20 @@ def test_energy_lost_per_cell_is_an_independent_sum(scenario, table, power):
         assert row.lost_Wh == pytest.approx(want, rel=1e-12, abs=1e-12)
         assert row.incident_Wh == pytest.approx(float(e0.sum() * area[cid] * STEP_H), rel=1e-12)
     assert lost.lost_Wh.sum() > 0 and (lost.lost_Wh <= lost.incident_Wh + 1e-9).all()
-    # the panel sums agree with the pipeline's energy-weighted shadow-loss fractions
-    by_panel = lost.groupby("panel")[["lost_Wh", "incident_Wh"]].sum()
-    for p, frac in pipeline.shadow_loss_by_panel(table, layout).items():
-        got = by_panel.loc[p, "lost_Wh"] / by_panel.loc[p, "incident_Wh"]
-        assert got == pytest.approx(frac, rel=1e-9)
+    # the panel fractions equal the energy-weighted sums written out by hand
+    w = table.disk_fraction / table.distance_au**2
+    full = np.maximum(table.cos_incidence, 0) * layout.area_m2[None, :] * w[:, None]
+    for p, frac in sunlight_lost_fraction(table, layout).items():
+        sel = np.asarray(layout.panel) == p
+        want = ((1 - table.lit_fraction) * full)[:, sel].sum() / full[:, sel].sum()
+        assert frac == pytest.approx(want, rel=1e-9)
     # the power run's irradiance gives the same beam
-    via_power = figures.energy_lost_per_cell(table, layout, power=power)
+    via_power = sunlight_lost_per_cell(table, layout, power=power)
     np.testing.assert_allclose(via_power.lost_Wh, lost.lost_Wh, rtol=1e-9, atol=1e-9)
     # ... and a run at a fixed irradiance uses that irradiance
     fixed = run_power(table, layout, PVConfig(model="simple"), irradiance_W_m2=1000.0,
                       temperature_C=20.0)  # fmt: skip
-    got = figures.energy_lost_per_cell(table, layout, power=fixed).set_index("cell_id")
+    got = sunlight_lost_per_cell(table, layout, power=fixed).set_index("cell_id")
     for cid in (lost.cell_id[lost.lost_Wh.idxmax()], "east-1-01", "west-2-13"):
         j = col[cid]
         want = float(
@@ -379,12 +378,12 @@ def test_per_cell_results_follow_the_layout_not_the_table_order(scenario, table)
         cos_incidence=table.cos_incidence[:, ::-1],
         masks=None,
     )
-    pd.testing.assert_frame_equal(figures.shading_hours_per_cell(rev, layout),
-                                  figures.shading_hours_per_cell(table, layout))  # fmt: skip
-    pd.testing.assert_frame_equal(figures.energy_lost_per_cell(rev, layout),
-                                  figures.energy_lost_per_cell(table, layout))  # fmt: skip
+    pd.testing.assert_frame_equal(shading_hours_per_cell(rev, layout),
+                                  shading_hours_per_cell(table, layout))  # fmt: skip
+    pd.testing.assert_frame_equal(sunlight_lost_per_cell(rev, layout),
+                                  sunlight_lost_per_cell(table, layout))  # fmt: skip
     with pytest.raises(InputError):
-        figures.shading_hours_per_cell(table, layout.select(panel="top"))
+        shading_hours_per_cell(table, layout.select(panel="top"))
 
 
 def test_layout_shading_map(scenario, table, power, tmp_path):

@@ -13,15 +13,14 @@ import pytest
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
 
+from lusee.chain import ModelChain, lunar_day_window  # noqa: E402
+from lusee.scenario import load_scenario  # noqa: E402
 from lusee_geom.errors import InputError  # noqa: E402
-from lusee_geom.pipeline import shading_table, sun_events_table  # noqa: E402
-from lusee_geom.scenario import load_scenario  # noqa: E402
 from viz import playback  # noqa: E402
 from viz.playback import (  # noqa: E402
     default_sunrise,
     lit_colors,
     record_playback,
-    run_playback,
     shadow_outlines,
 )
 
@@ -37,15 +36,14 @@ def scenario():
 
 @pytest.fixture(scope="module")
 def exact(scenario):
-    table, _ = shading_table(scenario, progress=False)
+    table = ModelChain(scenario).shading
     return scenario.assembly(), scenario.layout(), table
 
 
 @pytest.fixture(scope="module")
 def rays(scenario):
     sc = scenario.with_overrides({"shading.method": "rays", "shading.resolution_mm": 8.0})
-    table, _ = shading_table(sc, progress=False)
-    return table
+    return ModelChain(sc).shading
 
 
 def conops_frame(table) -> pd.DataFrame:
@@ -215,7 +213,7 @@ def test_step_indexed_table_uses_a_step_timeline(tmp_path):
     sun = tmp_path / "sun.csv"
     sun.write_text("az_deg,el_deg\n90,5\n180,30\n270,10\n")
     sc = load_scenario(None).with_overrides({"shading.sun_csv": str(sun)})
-    table, _ = shading_table(sc, progress=False)
+    table = ModelChain(sc).shading
     out = tmp_path / "s.rrd"
     series = pd.DataFrame({"mode": ["a", None, "b"], "x_W": [1.0, 2.0, 3.0]})
     record_playback(out, assembly=sc.assembly(), layout=sc.layout(), table=table, series=series)
@@ -230,9 +228,7 @@ def test_run_playback_on_a_short_window_adds_pv_power(tmp_path, scenario, exact,
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     out = tmp_path / "job.rrd"
     conops = conops_frame(exact[2])
-    result = run_playback(
-        scenario, out, lunar_day=False, series=conops, spawn=True, progress=False
-    )
+    result = ModelChain(scenario).playback(out, lunar_day=False, series=conops, spawn=True)
     assert result["path"] == out and result["n_steps"] == 9 and not result["spawned"]
     verify(out)
     found = chunks(out)
@@ -244,10 +240,10 @@ def test_run_playback_on_a_short_window_adds_pv_power(tmp_path, scenario, exact,
 
 def test_lunar_day_window_brackets_the_first_day():
     sc = load_scenario(None)
-    events = sun_events_table(sc)
+    events = ModelChain(sc).sun_events()
     rise = events[events.event == "sunrise"].time_utc.iloc[0]
     sunset = events[events.event == "sunset"].time_utc.iloc[0]
-    w = playback.lunar_day_window(sc, margin_h=1.0)
+    w = lunar_day_window(sc, margin_h=1.0)
     start, stop = pd.Timestamp(w["time.start"]), pd.Timestamp(w["time.stop"])
     assert abs(start - (rise - pd.Timedelta("1h"))) < pd.Timedelta("1s")
     assert abs(stop - (sunset + pd.Timedelta("1h"))) < pd.Timedelta("1s")
@@ -338,7 +334,7 @@ def test_series_groups_by_name_and_dtype():
 
 
 def test_cli_playback_with_conops_series(tmp_path, capsys):
-    from lusee_geom.cli import main
+    from lusee.cli import main
 
     out = tmp_path / "run.rrd"
     args = ["playback", "--start", "2026-01-10T19:00", "--stop", "2026-01-12T00:00"]

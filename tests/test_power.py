@@ -6,11 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from lusee.cli import main
+from lusee.scenario import default_scenario
 from lusee_geom import frames, sun
-from lusee_geom.cli import main
 from lusee_geom.errors import InputError
 from lusee_geom.layout import default_layout
-from lusee_geom.scenario import default_scenario
 from lusee_geom.shading import ShadowScene, compute_shading
 from lusee_geom.tables import ShadingTable
 from sim.power import PVConfig, run_power
@@ -78,11 +78,17 @@ def test_mirror_symmetry_yaw_plus_minus():
 
 
 def test_ephemeris_run_energy_adds_up():
-    from lusee_geom import pipeline
+    from lusee.chain import ModelChain
+    from lusee.params import pv_config
 
     scenario = default_scenario().with_overrides({"time.step": "2h"})
-    table, _ = pipeline.shading_table(scenario, progress=False)
-    result = run_power(table, scenario.layout(), PVConfig.from_scenario(scenario))
+    chain = ModelChain(scenario)
+    table, result = chain.shading, chain.power
+    # the chain reuses its ephemeris sun for the PV temperature: the same numbers as
+    # the standalone model, which runs the ephemeris again from the table's times
+    alone = run_power(table, scenario.layout(), pv_config(scenario), site=scenario.site())
+    np.testing.assert_array_equal(result.temperature_C, alone.temperature_C)
+    np.testing.assert_array_equal(result.power_W, alone.power_W)
     energy = result.energy_Wh()
     assert energy["total"] == pytest.approx(sum(v for k, v in energy.items() if k != "total"))
     night = table.disk_fraction == 0

@@ -6,14 +6,14 @@ import tomllib
 
 import pytest
 
-from lusee_geom.errors import InputError
-from lusee_geom.scenario import (
+from lusee.scenario import (
     SCHEMA,
     default_scenario,
     load_scenario,
     scenario_template,
     schema_markdown,
 )
+from lusee_geom.errors import InputError
 
 
 def test_template_is_valid_toml_and_loads_to_the_defaults(tmp_path):

@@ -232,11 +232,11 @@ def test_bad_inputs_raise_clear_errors():
 @pytest.fixture(scope="module")
 def default_day():
     """The default scenario's lunar cycle, every 3 h, and its scene."""
-    from lusee_geom import pipeline
-    from lusee_geom.scenario import default_scenario
+    from lusee.chain import ModelChain
+    from lusee.scenario import default_scenario
 
     scenario = default_scenario().with_overrides({"time.step": "3h"})
-    sun = pipeline.sun_input(scenario)
+    sun = ModelChain(scenario).sun
     scene = ShadowScene.from_assembly(scenario.assembly(), scenario.layout())
     exact = compute_shading(scene, sun.sun_body)
     return scene, sun.sun_body, exact.lit_fraction

@@ -7,7 +7,7 @@ import json
 import pandas as pd
 import pytest
 
-from lusee_geom.cli import main
+from lusee.cli import main
 
 
 def test_constant_load_summary_matches_hand_arithmetic(capsys, tmp_path):

@@ -11,9 +11,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lusee_geom.cli import main
-from lusee_geom.scenario import load_scenario
-from viz import study
+from lusee import study
+from lusee.cli import main
+from lusee.scenario import load_scenario
 
 SMALL = """
 [time]

@@ -1,4 +1,4 @@
-"""Trade studies (sim.trades) and their executors (sim.executors).
+"""Trade studies (lusee.trades) and their executors (lusee.executors).
 
 Small grids and 2-3 h steps keep the whole file well under 90 s; the body-frame
 lookup table (about 10 s) is built once for the module.
@@ -12,9 +12,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lusee_geom.scenario import default_scenario
-from sim import trades
-from sim.executors import TaskError, get_executor
+from lusee import trades
+from lusee.executors import TaskError, get_executor
+from lusee.scenario import default_scenario
 
 STEP = "3h"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -9,8 +9,8 @@ state) and are written atomically by :func:`write_png`.
 =============================  ============================================  ==================
 function                       input                                         paper figure
 =============================  ============================================  ==================
-:func:`sun_track_figure`       ``pipeline.sun_track_table`` and              solar track
-                               ``pipeline.sun_events_table``
+:func:`sun_track_figure`       ``ModelChain.sun_track`` and                  solar track
+                               ``ModelChain.sun_events``
 :func:`surface_temperature_    UTC times and a :class:`~lusee_geom.sun.Site`  lunar temperature,
 figure`                                                                      PV efficiency
 :func:`panel_power_figure`     :class:`sim.power.PowerResult` (aligned, and  panel power,
@@ -20,7 +20,7 @@ figure`
 :func:`constant_load_soc_      :class:`sim.constant_loads.ConstantLoadRun`   SOC
 figure`
 :func:`runtime_figure`         :class:`sim.constant_loads.ConstantLoadRun`   runtime vs min SOC
-:func:`trade_figure`           :class:`sim.trades.TradeResult`               side fraction, tilt
+:func:`trade_figure`           :class:`lusee.trades.TradeResult`               side fraction, tilt
 :func:`conops_figure`          ConOps time series (:data:`CONOPS_COLUMNS`)   ConOps four panels
 :func:`layout_shading_map`     :class:`~lusee_geom.tables.ShadingTable` and  (new) per-cell
                                :class:`~lusee_geom.layout.Layout`            shading map
@@ -30,7 +30,7 @@ The numbers a figure draws come from pure functions that tests and notebooks
 can call on their own: :func:`hours_from_sunrise`,
 :func:`surface_temperature_frame`, :func:`panel_energy_table`,
 :func:`power_consumption_table`, :func:`check_conops_series`,
-:func:`shading_hours_per_cell` and :func:`energy_lost_per_cell`.
+:func:`shading_hours_per_cell` and :func:`sunlight_lost_per_cell`.
 
 Time axes: time series are drawn against UTC (concise date ticks), or, where
 the paper does, against hours from the first sunrise of the window (disk
@@ -40,7 +40,7 @@ centre on the horizon, from the ephemeris events).
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -52,8 +52,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import atomic_path
-from lusee_geom.instrument import MODE_NAMES, SAFE_MODES
-from lusee_geom.scenario import schema_default
+from sim.conops import ConOpsLimits
+from sim.instrument import MODE_NAMES, SAFE_MODES
+from sim.shadow_loss import (
+    shading_hours_per_cell,
+    step_h_of,
+    sunlight_lost_per_cell,
+)
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -65,7 +70,6 @@ if TYPE_CHECKING:
     from sim.efficiency import EfficiencyTable
     from sim.power import PowerResult
     from sim.temperature import TemperatureTable
-    from sim.trades import TradeResult
 
 __all__ = [
     "BUS_FLOOR_SOC",
@@ -78,7 +82,6 @@ __all__ = [
     "check_conops_series",
     "conops_figure",
     "constant_load_soc_figure",
-    "energy_lost_per_cell",
     "hours_from_sunrise",
     "layout_shading_map",
     "new_figure",
@@ -89,6 +92,7 @@ __all__ = [
     "runtime_figure",
     "shading_hours_per_cell",
     "sun_track_figure",
+    "sunlight_lost_per_cell",
     "surface_temperature_figure",
     "surface_temperature_frame",
     "trade_figure",
@@ -105,7 +109,7 @@ BUS_FLOOR_SOC = 0.08
 BUS_FLOOR_V = 24.0
 
 #: The ConOps SOC floor (about 28 V) [-] (the scenario's default ``conops.soc_floor``).
-CONOPS_FLOOR_SOC = schema_default("conops.soc_floor")
+CONOPS_FLOOR_SOC = ConOpsLimits().soc_floor
 
 #: Columns of a ConOps time series, the contract of :func:`conops_figure`.
 CONOPS_COLUMNS: tuple[str, ...] = (
@@ -241,18 +245,6 @@ def _date_axis(ax: Axes) -> None:
     ax.set_xlabel("time [UTC]")
 
 
-def _step_h_of(index: NDArray[Any], index_name: str, step_h: float | None) -> float:
-    if step_h is not None:
-        s = float(step_h)
-        if not (np.isfinite(s) and s > 0):
-            raise InputError(f"expected a positive step, got {step_h!r}", field="step_h")
-        return s
-    if index_name != "time_utc" or len(index) < 2:
-        return 1.0
-    dt = np.diff(np.asarray(index).astype("datetime64[ns]").astype(np.int64))
-    return float(np.median(dt)) / 3.6e12
-
-
 # --------------------------------------------------------------------------------------
 # Sun
 # --------------------------------------------------------------------------------------
@@ -267,7 +259,7 @@ def hours_from_sunrise(
     ----------
     times : (n_t,) datetime64 (UTC)
     events : pandas.DataFrame, optional
-        :func:`lusee_geom.pipeline.sun_events_table` (columns ``event``,
+        :meth:`lusee.chain.ModelChain.sun_events` (columns ``event``,
         ``time_utc``). Without a ``sunrise`` row the reference is ``times[0]``.
 
     Returns
@@ -318,10 +310,10 @@ def sun_track_figure(
     Parameters
     ----------
     track : pandas.DataFrame
-        :func:`lusee_geom.pipeline.sun_track_table` (columns ``time_utc``,
+        :meth:`lusee.chain.ModelChain.sun_track` (columns ``time_utc``,
         ``sun_alt_deg`` [deg], ``sun_az_deg`` [deg]).
     events : pandas.DataFrame
-        :func:`lusee_geom.pipeline.sun_events_table` (``event``, ``time_utc``,
+        :meth:`lusee.chain.ModelChain.sun_events` (``event``, ``time_utc``,
         ``sun_az_deg``); may be empty.
     path : path-like
         PNG file.
@@ -537,7 +529,7 @@ def panel_power_figure(
     labels : (str, str)
         Legend names of the two runs.
     events : pandas.DataFrame, optional
-        :func:`lusee_geom.pipeline.sun_events_table`: draws the time axis as
+        :meth:`lusee.chain.ModelChain.sun_events`: draws the time axis as
         hours from the first sunrise (else UTC dates).
 
     Returns
@@ -845,13 +837,90 @@ def runtime_figure(
 # --------------------------------------------------------------------------------------
 
 
-def trade_figure(result: TradeResult, path: str | os.PathLike[str]) -> Path:
-    """A trade study's figure: delegates to :meth:`sim.trades.TradeResult.plot`.
+def _plot_sweep(res: Any, ax) -> None:
+    ok = res.ok()
+    xcol = res.x or "label"
+    x = ok[xcol].to_numpy()
+    ax.plot(x, ok["energy_day_Wh"], "o-", color="k", label="energy per lunar day")
+    ax.set_xlabel(xcol)
+    ax.set_ylabel("energy per lunar day [Wh]")
+    ax2 = ax.twinx()
+    ax2.plot(x, ok["dawn_power_W"], "s--", color="tab:orange", label="dawn (first 24 h)")
+    ax2.plot(x, ok["dusk_power_W"], "^--", color="tab:purple", label="dusk (last 24 h)")
+    ax2.set_ylabel("mean power [W]")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc="best", fontsize=8)
+    sk = res.frame[res.frame["status"] != "ok"]
+    if len(sk):
+        ax.set_title(f"{len(sk)} case(s) skipped (do not fit)", fontsize=9)
+    ax.grid(alpha=0.3)
+
+
+def _plot_layouts(res: Any, ax) -> None:
+    ok = res.ok()
+    labels = ok["label"].tolist()
+    pos = np.arange(len(labels))
+    ax.bar(pos, ok["energy_day_Wh"], color="tab:blue")
+    ax.set_xticks(pos, labels, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("energy per lunar day [Wh]")
+    ax2 = ax.twinx()
+    ax2.plot(
+        pos, 100 * ok["power_shadow_loss"], "o", color="tab:red", label="power lost to shadow"
+    )
+    ax2.plot(pos, 100 * ok["shadow_loss"], "x", color="k", label="direct sun shadowed")
+    ax2.set_ylabel("loss [%]")
+    ax2.legend(fontsize=8)
+
+
+def _plot_misalignment(res: Any, ax) -> None:
+    f = res.ok()
+    for col, c in (("yaw_deg", "tab:blue"), ("pitch_deg", "tab:green"), ("roll_deg", "tab:red")):
+        g = f.groupby(col)["decrement"]
+        ax.plot(g.max().index, 100 * g.max(), "o-", color=c, label=f"{col}: worst")
+        ax.plot(g.mean().index, 100 * g.mean(), ".:", color=c, label=f"{col}: mean")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("misalignment [deg]")
+    ax.set_ylabel("energy decrement vs aligned [%]")
+    worst = 100 * res.info.get("worst_decrement", 0.0)
+    ax.set_title(f"worst {res.info.get('worst_case', '')}: {worst:.2f} %", fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+
+
+_PLOTTERS: dict[str, Callable[[Any, Any], None]] = {
+    "layouts": _plot_layouts,
+    "misalignment": _plot_misalignment,
+}
+
+
+def _plot_series(res: Any, ax) -> None:
+    h = res.hours_h
+    on = np.zeros(len(h), dtype=bool)
+    for power in res.series.values():
+        on |= power > 0
+    for label, power in res.series.items():
+        ax.plot(h, power, lw=1.2, label=label)
+    if on.any():  # the first lunar day (with a margin of a few steps)
+        i0 = int(np.argmax(on))
+        off = np.flatnonzero(~on[i0:])
+        i1 = i0 + int(off[0]) if off.size else len(h) - 1
+        ax.set_xlim(h[max(i0 - 3, 0)], h[min(i1 + 3, len(h) - 1)])
+    ax.set_xlabel("time since sunrise [h]")
+    ax.set_ylabel("total PV power [W]")
+    if len(res.series) <= 12:
+        ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+
+
+def trade_figure(result: Any, path: str | os.PathLike[str]) -> Path:
+    """A trade study's figure: the metric against the swept parameter, and the power.
 
     Parameters
     ----------
-    result : sim.trades.TradeResult
-        Side fraction, tilt, misalignment, layouts or turntable.
+    result : lusee.trades.TradeResult
+        Side fraction, tilt, misalignment, layouts or turntable (``name``,
+        ``frame``, ``hours_h``, ``series``, ``info``, ``x``).
     path : path-like
         PNG file.
 
@@ -859,7 +928,16 @@ def trade_figure(result: TradeResult, path: str | os.PathLike[str]) -> Path:
     -------
     pathlib.Path
     """
-    return Path(result.plot(path))
+    fig = Figure(figsize=(12, 4.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(1, 2)
+    _PLOTTERS.get(result.name, _plot_sweep)(result, ax1)
+    _plot_series(result, ax2)
+    fig.suptitle(f"LuSEE-Night trade: {result.name.replace('_', ' ')}")
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    return path
 
 
 # --------------------------------------------------------------------------------------
@@ -1047,7 +1125,7 @@ def conops_figure(
     handles.append(Patch(color=_NIGHT_COLOUR, label="night"))
     fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8,
                title="mode (band along the top of each panel)", title_fontsize=8)  # fmt: skip
-    hours = _step_h_of(t, "time_utc", None) * len(t)
+    hours = step_h_of(t, "time_utc", None) * len(t)
     safe = int(np.isin(modes, _SAFE_MODES).sum())
     fig.suptitle(f"LuSEE-Night ConOps over {hours:.0f} h"
                  + (f" ({safe} step(s) in safe modes)" if safe else ""))  # fmt: skip
@@ -1057,167 +1135,6 @@ def conops_figure(
 # --------------------------------------------------------------------------------------
 # Per-cell shading map
 # --------------------------------------------------------------------------------------
-
-
-def _cell_frame(layout: Layout) -> pd.DataFrame:
-    return pd.DataFrame(
-        {
-            "cell_id": np.asarray(layout.cell_id),
-            "panel": np.asarray(layout.panel),
-            "string_id": np.asarray(layout.string_id),
-        }
-    )
-
-
-def shading_hours_per_cell(
-    table: ShadingTable,
-    layout: Layout,
-    *,
-    step_h: float | None = None,
-    lit_tol: float = 0.0,
-) -> pd.DataFrame:
-    """Hours each cell faces the sun and hours it is (partly) shaded.
-
-    A step counts as *sun-facing* for a cell when part of the solar disk is
-    above the horizon (``disk_fraction > 0``) and the sun is in front of the
-    cell (``cos_incidence > 0``); as *shaded* when it is sun-facing and
-    ``lit_fraction < 1 - lit_tol``. Each step counts ``step_h`` hours.
-
-    Parameters
-    ----------
-    table : lusee_geom.tables.ShadingTable
-        Matched to the layout by cell id.
-    layout : lusee_geom.layout.Layout
-    step_h : float, optional [h]
-        Hours per step; default the median step of a time-indexed table (1 h
-        per step for a step-indexed one).
-    lit_tol : float [-]
-        Lit fractions within this of 1 count as fully lit (default 0: any
-        shadow counts).
-
-    Returns
-    -------
-    pandas.DataFrame
-        One row per cell in layout order: ``cell_id``, ``panel``,
-        ``string_id``, ``sun_facing_h`` [h], ``shaded_h`` [h],
-        ``shaded_fraction`` (``shaded_h / sun_facing_h``, 0 when never
-        facing the sun) [-], ``mean_lit_facing`` (mean lit fraction over the
-        sun-facing steps, 1 when none) [-].
-
-    Raises
-    ------
-    InputError
-        Cells of the table and layout do not match; a bad ``step_h``.
-    """
-    t = table.reordered_to(layout)
-    dt = _step_h_of(t.index, t.index_name, step_h)
-    facing = (t.disk_fraction[:, None] > 0.0) & (t.cos_incidence > 0.0)
-    shaded = facing & (t.lit_fraction < 1.0 - float(lit_tol))
-    n_facing = facing.sum(axis=0)
-    out = _cell_frame(layout)
-    out["sun_facing_h"] = n_facing * dt
-    out["shaded_h"] = shaded.sum(axis=0) * dt
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out["shaded_fraction"] = np.where(n_facing > 0, shaded.sum(axis=0) / n_facing, 0.0)
-        lit_sum = np.where(facing, t.lit_fraction, 0.0).sum(axis=0)
-        out["mean_lit_facing"] = np.where(n_facing > 0, lit_sum / n_facing, 1.0)
-    return out
-
-
-def _beam_from_power(t: ShadingTable, layout: Layout, power: PowerResult) -> NDArray[np.float64]:
-    """Per-step normal-incidence irradiance [W m-2] the power run used.
-
-    ``PowerResult.irradiance_W_m2`` is after shading (``beam x lit x cos+``),
-    so the beam is ``E / (lit cos)`` on any lit, sun-facing cell (the same for
-    all cells of a step); steps with no such cell fall back to the table's
-    ``S (1 au / r)^2 disk``.
-    """
-    from lusee_geom.constants import SOLAR_CONSTANT_W_M2
-
-    if power.index_name != t.index_name or not np.array_equal(power.index, t.index):
-        raise InputError("the power run's time steps differ from the shading table's",
-                         field="power")  # fmt: skip
-    pos = {c: i for i, c in enumerate(np.asarray(power.cell_id).tolist())}
-    missing = [c for c in layout.cell_id.tolist() if c not in pos]
-    if missing:
-        raise InputError(f"the power run has no cell {missing[0]!r} of the layout",
-                         field="power")  # fmt: skip
-    irr = np.asarray(power.irradiance_W_m2)[:, [pos[c] for c in layout.cell_id.tolist()]]
-    denom = t.lit_fraction * np.clip(t.cos_incidence, 0.0, 1.0)
-    ok = denom > 1e-6
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(ok, irr / np.where(ok, denom, 1.0), np.nan)
-    beam = SOLAR_CONSTANT_W_M2 / t.distance_au**2 * t.disk_fraction
-    has = ok.any(axis=1)
-    if has.any():
-        beam = beam.copy()
-        beam[has] = np.nanmedian(ratio[has], axis=1)
-    return beam
-
-
-def energy_lost_per_cell(
-    table: ShadingTable,
-    layout: Layout,
-    *,
-    power: PowerResult | None = None,
-    step_h: float | None = None,
-) -> pd.DataFrame:
-    """Sunlight lost to shadow on each cell over the table [Wh].
-
-    ``lost_Wh = sum_t (1 - lit) x E0 x A x dt``, with ``E0`` the unshaded
-    plane-of-array irradiance on the cell
-    (:func:`sim.irradiance.plane_of_array_irradiance` with ``lit = 1``:
-    ``S (1 au / r)^2 x disk_fraction x max(cos i, 0)``), ``A`` the cell area
-    and ``dt`` the step. This is incident optical energy, not electrical
-    energy (multiply by about 0.27 for the electrical loss of an unshaded
-    string; mismatch in series strings can lose more).
-
-    Parameters
-    ----------
-    table : lusee_geom.tables.ShadingTable
-    layout : lusee_geom.layout.Layout
-    power : sim.power.PowerResult, optional
-        A power run on this table and layout: its irradiance (after shading)
-        gives the per-step beam it used (e.g. a fixed ``irradiance_W_m2`` for
-        a sun-CSV run) and its step; by default the beam comes from the table.
-    step_h : float, optional [h]
-        Hours per step (default: the power run's, else the table's median
-        step, 1 h per step for a step-indexed table).
-
-    Returns
-    -------
-    pandas.DataFrame
-        One row per cell in layout order: ``cell_id``, ``panel``,
-        ``string_id``, ``area_m2`` [m2], ``incident_Wh`` (unshaded, [Wh]),
-        ``lost_Wh`` [Wh], ``lost_fraction`` (``lost / incident``, 0 when
-        nothing is incident) [-].
-
-    Raises
-    ------
-    InputError
-        Cells or steps of the table, layout and power run do not match.
-    """
-    from sim.irradiance import plane_of_array_irradiance
-
-    t = table.reordered_to(layout)
-    if power is not None:
-        beam = _beam_from_power(t, layout, power)
-        e0 = beam[:, None] * np.clip(t.cos_incidence, 0.0, 1.0)
-        dt = float(power.step_h) if step_h is None else _step_h_of(t.index, t.index_name, step_h)
-    else:
-        e0 = plane_of_array_irradiance(1.0, t.cos_incidence, t.disk_fraction, t.distance_au)
-        dt = _step_h_of(t.index, t.index_name, step_h)
-    area = np.asarray(layout.area_m2, dtype=float)
-    incident = (e0 * area[None, :]).sum(axis=0) * dt
-    lost = ((1.0 - t.lit_fraction) * e0 * area[None, :]).sum(axis=0) * dt
-    out = _cell_frame(layout)
-    out["area_m2"] = area
-    out["incident_Wh"] = incident
-    out["lost_Wh"] = lost
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out["lost_fraction"] = np.where(incident > 0, lost / np.where(incident > 0, incident,
-                                                                     1.0), 0.0)  # fmt: skip
-    return out
 
 
 _AXIS_NAMES = (("x", "East", "West"), ("y", "North", "South"), ("z", "up", "down"))
@@ -1261,7 +1178,7 @@ def layout_shading_map(
     from outside with up at the top, the top face from above with North up);
     every cell is drawn as its rectangle. Top row: hours shaded
     (:func:`shading_hours_per_cell`); bottom row: sunlight lost to shadow
-    [Wh] (:func:`energy_lost_per_cell`). One colour scale per row, shared by
+    [Wh] (:func:`sunlight_lost_per_cell`). One colour scale per row, shared by
     the panels.
 
     Parameters
@@ -1271,7 +1188,7 @@ def layout_shading_map(
     path : path-like
         PNG file.
     power : sim.power.PowerResult, optional
-        Passed to :func:`energy_lost_per_cell`.
+        Passed to :func:`sunlight_lost_per_cell`.
     step_h : float, optional [h]
     lit_tol : float [-]
         Passed to :func:`shading_hours_per_cell`.
@@ -1286,7 +1203,7 @@ def layout_shading_map(
     from matplotlib.colors import Normalize
 
     hours = shading_hours_per_cell(table, layout, step_h=step_h, lit_tol=lit_tol)
-    energy = energy_lost_per_cell(table, layout, power=power, step_h=step_h)
+    energy = sunlight_lost_per_cell(table, layout, power=power, step_h=step_h)
     # West to East: by the x component of the panel's mean normal
     panels = sorted(layout.panels, key=lambda p: float(layout.normal[layout.panel == p, 0].mean()))
     frames = []
@@ -1322,7 +1239,7 @@ def layout_shading_map(
             ax.set_title(f"{p} ({len(sel)} cells): {stat}", fontsize=9)
         fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=list(axes[r]), label=label,
                      shrink=0.9)  # fmt: skip
-    step = _step_h_of(table.index, table.index_name, step_h)
+    step = step_h_of(table.index, table.index_name, step_h)
     fig.suptitle(f"Shading per cell over {table.n_steps} steps of {step:g} h "
                  f"({table.metadata.get('method', '?')} shadows)")  # fmt: skip
     return write_png(fig, path)

@@ -1,9 +1,9 @@
 """Rerun playback of the instrument over a time window: shadows, sun and power.
 
 :func:`record_playback` writes one ``.rrd`` recording (rerun-sdk 0.41) of a
-shading table on its assembly and layout; :func:`run_playback` is the whole
-``lusee playback`` job on a scenario (first lunar day, shading table, PV
-power, recording). Open a file with ``rerun RUN.rrd``.
+shading table on its assembly and layout; :func:`write_playback` adds the PV
+power and other series of computed results (the ``lusee playback`` job is
+:meth:`lusee.chain.ModelChain.playback`). Open a file with ``rerun RUN.rrd``.
 
 Entity tree (3D, lander body frame B under an ENU root; metres):
 
@@ -97,12 +97,11 @@ __all__ = [
     "SERIES_GROUPS",
     "default_sunrise",
     "lit_colors",
-    "lunar_day_window",
     "record_playback",
-    "run_playback",
     "series_group",
     "shadow_outlines",
     "viewer_available",
+    "write_playback",
 ]
 
 #: Rerun application id of the recordings (blueprints are kept per id).
@@ -1213,74 +1212,36 @@ def _log_series(
 
 
 # =============================================================== the scenario job
-def lunar_day_window(scenario: Any, margin_h: float = 1.0) -> dict[str, str]:
-    """Scenario overrides that cut its window to the first lunar day in it.
-
-    From ``margin_h`` before the first sunrise in the window to ``margin_h``
-    after the sunset that follows it, clipped to the window; if the window has
-    no sunrise it starts at the window start, if no sunset after it it ends
-    at the window stop.
-
-    Parameters
-    ----------
-    scenario : lusee_geom.scenario.Scenario
-    margin_h : float [h]
-
-    Returns
-    -------
-    dict
-        ``{"time.start": ISO, "time.stop": ISO}`` (UTC, whole seconds).
-    """
-    from lusee_geom.pipeline import sun_events_table
-
-    t0 = np.datetime64(scenario["time.start"], "ns")
-    t1 = np.datetime64(scenario["time.stop"], "ns")
-    margin = np.timedelta64(round(margin_h * 3600e9), "ns")
-    events = sun_events_table(scenario)
-    rises = events.loc[events["event"] == "sunrise", "time_utc"].to_numpy(dtype="M8[ns]")
-    sets = events.loc[events["event"] == "sunset", "time_utc"].to_numpy(dtype="M8[ns]")
-    start = max(t0, rises[0] - margin) if rises.size else t0
-    after = sets[sets > (rises[0] if rises.size else t0)]
-    stop = min(t1, after[0] + margin) if after.size else t1
-    if stop <= start:
-        start, stop = t0, t1
-
-    def iso(t: np.datetime64) -> str:
-        return np.datetime_as_string(t.astype("datetime64[s]"), unit="s")
-
-    return {"time.start": str(iso(start)), "time.stop": str(iso(stop))}
-
-
-def run_playback(
-    scenario: Any,
+def write_playback(
     out_path: str | os.PathLike[str],
     *,
-    lunar_day: bool = True,
-    power: bool = True,
+    assembly: Assembly,
+    layout: Layout,
+    table: ShadingTable,
+    turntable_deg: float = 0.0,
+    power: Any = None,
     series: pd.DataFrame | None = None,
     outlines: bool = True,
     spawn: bool = False,
     progress: bool = True,
+    from_cache: bool = False,
 ) -> dict[str, Any]:
-    """The ``lusee playback`` job: shade the scenario, run the PV model, write the recording.
+    """Write the recording of computed results: the ``lusee playback`` job's last step.
 
     Parameters
     ----------
-    scenario : lusee_geom.scenario.Scenario
     out_path : str or path-like
         ``.rrd`` file.
-    lunar_day : bool
-        Cut the scenario's window to its first lunar day
-        (:func:`lunar_day_window`); pass False when the user chose the window.
-    power : bool
-        Add the PV model's per-panel and total power
-        (:func:`sim.power.run_power`, the scenario's ``pv`` settings) to the
-        series (time-indexed tables only).
+    assembly, layout, table, turntable_deg
+        As in :func:`record_playback`.
+    power : sim.power.PowerResult, optional
+        Its per-panel and total power join the series.
     series : pandas.DataFrame, optional
         More series (e.g. ConOps), see :func:`record_playback`.
     outlines, spawn, progress : bool
-        As in :func:`record_playback`; ``progress`` also drives the shading
-        progress bar.
+        As in :func:`record_playback`.
+    from_cache : bool
+        Whether the shading came from the cache (reported).
 
     Returns
     -------
@@ -1291,20 +1252,11 @@ def run_playback(
     """
     import pandas as pd
 
-    from lusee_geom.pipeline import shading_table
-
     t0 = time.perf_counter()
     path = _check_out(out_path)
-    if lunar_day and not scenario["shading.sun_csv"]:
-        scenario = scenario.with_overrides(lunar_day_window(scenario), source="lunar day")
-    table, info = shading_table(scenario, progress=progress)
-    layout = scenario.layout()
     frames = []
-    if power and table.index_name == "time_utc":
-        from sim.power import PVConfig, run_power
-
-        result = run_power(table, layout, PVConfig.from_scenario(scenario), site=scenario.site())
-        frames.append(result.panels_frame())
+    if power is not None:
+        frames.append(power.panels_frame())
     if series is not None:
         frames.append(_as_frame(series))
     merged = None
@@ -1314,10 +1266,10 @@ def run_playback(
         merged = _merge_series(frames[0], frames[1], table)
     record_playback(
         path,
-        assembly=scenario.assembly(),
+        assembly=assembly,
         layout=layout,
         table=table,
-        turntable_deg=scenario["assembly.turntable_deg"],
+        turntable_deg=turntable_deg,
         series=merged,
         masks=table.masks,
         outlines=outlines,
@@ -1343,7 +1295,7 @@ def run_playback(
         "start_utc": None if first is None else first.isoformat(),
         "stop_utc": None if last is None else last.isoformat(),
         "method": table.metadata.get("method", ""),
-        "from_cache": info["cache_hit"],
+        "from_cache": from_cache,
         "spawned": spawned,
         "elapsed_s": round(elapsed, 3),
         "text": text,

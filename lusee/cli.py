@@ -78,7 +78,7 @@ def _add_shading(p: argparse.ArgumentParser) -> None:
 
 
 def _scenario_from_args(args: argparse.Namespace):  # -> Scenario
-    from lusee_geom.scenario import load_scenario
+    from lusee.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     overrides: dict[str, Any] = {}
@@ -324,14 +324,17 @@ def build_parser() -> argparse.ArgumentParser:
 # --- subcommands ------------------------------------------------------------------------
 
 
-def _cmd_sun(args: argparse.Namespace) -> int:
-    from lusee_geom import pipeline
+def _chain(args: argparse.Namespace, **kwargs: Any):  # -> lusee.chain.ModelChain
+    from lusee.chain import ModelChain
 
-    scenario = _scenario_from_args(args)
-    if args.events:
-        frame = pipeline.sun_events_table(scenario)
-    else:
-        frame = pipeline.sun_track_table(scenario)
+    return ModelChain(_scenario_from_args(args), **kwargs)
+
+
+def _cmd_sun(args: argparse.Namespace) -> int:
+    from lusee import pipeline
+
+    chain = _chain(args)
+    frame = chain.sun_events() if args.events else chain.sun_track()
     if args.out:
         from lusee_geom.fileio import write_table
 
@@ -345,7 +348,7 @@ def _cmd_sun(args: argparse.Namespace) -> int:
 
 
 def _cmd_geometry(args: argparse.Namespace) -> int:
-    from lusee_geom import pipeline
+    from lusee import pipeline
 
     scenario = _scenario_from_args(args)
     summary = pipeline.geometry_summary(scenario)
@@ -358,47 +361,43 @@ def _cmd_geometry(args: argparse.Namespace) -> int:
 
 
 def _cmd_shadows(args: argparse.Namespace) -> int:
-    from lusee_geom import pipeline
+    from lusee import pipeline
     from lusee_geom.tables import write_shading_table
 
-    scenario = _scenario_from_args(args)
+    chain = _chain(args, use_cache=not args.no_cache, progress=True)
     _check_table_suffix(args.out, (".parquet", ".csv", ".nc"))
-    table, info = pipeline.shading_table(scenario, use_cache=not args.no_cache)
+    table = chain.shading
     written = write_shading_table(table, args.out)
-    print(pipeline.format_shading(table, info))
+    print(pipeline.format_shading(table, chain.results.shading_info))
     print(f"wrote {written}" + (" and its masks" if table.masks is not None else ""))
     return 0
 
 
 def _cmd_power(args: argparse.Namespace) -> int:
-    from lusee_geom import pipeline
-    from lusee_geom.fileio import write_table
+    from lusee import pipeline
+    from lusee.chain import ModelChain
     from lusee_geom.tables import read_shading_table
-    from sim.power import PVConfig, lunar_day_energy, run_power
+    from sim.power import lunar_day_energy
 
     _check_table_suffix(args.out, (".parquet", ".csv"))
     scenario = _scenario_from_args(args)
     if args.model:
         scenario = scenario.with_overrides({"pv.model": args.model})
     if args.shading:
-        table = read_shading_table(args.shading)
+        chain = ModelChain.from_shading(scenario, read_shading_table(args.shading))
     else:
-        table, _ = pipeline.shading_table(scenario, use_cache=not args.no_cache)
-    result = run_power(
-        table,
-        scenario.layout(),
-        PVConfig.from_scenario(scenario),
-        site=scenario.site() if table.index_name == "time_utc" else None,
-        irradiance_W_m2=args.irradiance_W_m2,
-        temperature_C=args.temperature_C,
-    )
+        chain = ModelChain(scenario, use_cache=not args.no_cache, progress=True)
+    table = chain.shading
+    if args.irradiance_W_m2 is None and args.temperature_C is None:
+        result = chain.power
+    else:
+        result = chain.run_power(
+            irradiance_W_m2=args.irradiance_W_m2, temperature_C=args.temperature_C
+        )
     out = Path(args.out)
-    panels_out = out.with_name(f"{out.stem}.panels{out.suffix}")
-    cells_out = out.with_name(f"{out.stem}.cells{out.suffix}")
-    meta = {"model": result.model, **{k: str(v) for k, v in table.metadata.items()}}
-    write_table(result.strings_frame(), out, metadata=meta)
-    write_table(result.panels_frame(), panels_out, metadata=meta)
-    write_table(result.cells_frame(), cells_out, metadata=meta)
+    paths = result.save(
+        out.parent, out.stem, out.suffix, metadata={k: str(v) for k, v in table.metadata.items()}
+    )
     energy = result.energy_Wh()
     days = lunar_day_energy(result, scenario.site())
     print(
@@ -422,7 +421,7 @@ def _cmd_power(args: argparse.Namespace) -> int:
             "lunar_days": json.loads(days.to_json(orient="records", date_format="iso")),
         }
         write_text_atomic(args.summary, json.dumps(summary, indent=2) + "\n")
-    print(f"wrote {out}, {panels_out} and {cells_out}")
+    print(f"wrote {paths['strings']}, {paths['panels']} and {paths['cells']}")
     return 0
 
 
@@ -442,8 +441,8 @@ def _float_list(text: str | None, flag: str) -> list[float] | None:
 
 
 def _cmd_trade(args: argparse.Namespace) -> int:
-    from sim import trades
-    from sim.executors import get_executor
+    from lusee import trades
+    from lusee.executors import get_executor
 
     scenario = _scenario_from_args(args)
     values = _float_list(args.values, "--values")
@@ -489,15 +488,12 @@ def _cmd_trade(args: argparse.Namespace) -> int:
 
 
 def _cmd_soc(args: argparse.Namespace) -> int:
-    from lusee_geom.fileio import write_table, write_text_atomic
-    from sim.constant_loads import run_constant_loads
+    from lusee_geom.fileio import write_text_atomic
 
     _check_table_suffix(args.out, (".parquet", ".csv"))
-    scenario = _scenario_from_args(args)
-    run = run_constant_loads(scenario, min_soc=args.min_soc, night_hours=args.night_hours)
-    write_table(run.series, args.out)
+    run = _chain(args).constant_loads(min_soc=args.min_soc, night_hours=args.night_hours)
     out = Path(args.out)
-    write_table(run.runtime_curve, out.with_name(f"{out.stem}.runtime{out.suffix}"))
+    run.save(out.parent, out.stem, out.suffix)
     s = run.summary
     print(
         f"constant loads: night {s['night_load_W']:.3f} W at the bus (battery draw "
@@ -518,8 +514,9 @@ def _cmd_soc(args: argparse.Namespace) -> int:
 
 
 def _cmd_conops(args: argparse.Namespace) -> int:
-    from lusee_geom.fileio import write_table, write_text_atomic
-    from sim.conops import format_conops, run_conops
+    from lusee.chain import ModelChain
+    from lusee_geom.fileio import write_text_atomic
+    from sim.conops import format_conops
 
     _check_table_suffix(args.out, (".parquet", ".csv"))
     scenario = _scenario_from_args(args)
@@ -530,12 +527,9 @@ def _cmd_conops(args: argparse.Namespace) -> int:
     if args.cycles is not None and args.cycles < 1:
         raise InputError(f"expected at least 1 cycle, got {args.cycles}", source="--cycles")
     table = Path(args.table).resolve() if args.table else None
-    result = run_conops(scenario, cycles=args.cycles, table=table, progress=True)
+    result = ModelChain(scenario, progress=True).conops(cycles=args.cycles, table=table)
     out = Path(args.out)
-    write_table(result.series, out)
-    write_table(result.switches, out.with_name(f"{out.stem}.switches.csv"))
-    write_table(result.phases, out.with_name(f"{out.stem}.phases.csv"))
-    result.table.write(out.with_name(f"{out.stem}.conops.csv"))
+    result.save(out.parent, out.stem, out.suffix)
     if args.summary:
         write_text_atomic(args.summary, json.dumps(result.summary, indent=2) + "\n")
     print(format_conops(result))
@@ -545,36 +539,30 @@ def _cmd_conops(args: argparse.Namespace) -> int:
 
 
 def _cmd_playback(args: argparse.Namespace) -> int:
-    from viz.playback import run_playback
-
-    scenario = _scenario_from_args(args)
+    chain = _chain(args, progress=True)
     series = None
     if not args.no_conops:
-        from sim.conops import run_conops
-
         try:
-            series = run_conops(scenario, cycles=1).series
+            series = chain.conops(cycles=1).series
         except InputError as exc:
             if exc.field != "shading.sun_csv":
                 raise
             print(f"lusee playback: no ConOps series: {exc}", file=sys.stderr)
     window_given = args.start is not None or args.stop is not None
-    result = run_playback(
-        scenario,
+    result = chain.playback(
         args.out,
         lunar_day=not window_given,
         series=series,
         outlines=not args.no_outlines,
         spawn=args.spawn,
-        progress=True,
     )
     print(result["text"])
     return 0
 
 
 def _cmd_lut(args: argparse.Namespace) -> int:
+    from lusee.chain import progress_bar
     from lusee_geom import lut
-    from lusee_geom.pipeline import progress_bar
     from lusee_geom.shading import ShadowScene
 
     _check_table_suffix(args.out, (".nc",))
@@ -623,7 +611,7 @@ def _check_table_suffix(path: str, allowed: tuple[str, ...]) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from viz.study import run_study
+    from lusee.study import run_study
 
     scenario = _scenario_from_args(args)
     result = run_study(scenario, Path(args.out), progress=True)
@@ -632,7 +620,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
-    from lusee_geom import scenario
+    from lusee import scenario
 
     if args.schema:
         print(scenario.schema_markdown(), end="")

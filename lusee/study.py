@@ -79,17 +79,18 @@ def _file_digest(path: Path) -> str:
 
 
 def source_digest() -> str:
-    """SHA-256 of the toolkit's Python sources (``lusee_geom``, ``sim``, ``viz``).
+    """SHA-256 of the toolkit's Python sources (``lusee_geom``, ``sim``, ``viz``, ``lusee``).
 
     Part of every stage key, so an edited (editable-installed) toolkit never
     reuses results that older code computed.
     """
+    import lusee
     import lusee_geom
     import sim
     import viz
     from lusee_geom.cache import source_digest as digest
 
-    return digest(lusee_geom, sim, viz)
+    return digest(lusee_geom, sim, viz, lusee)
 
 
 def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), **extra) -> str:
@@ -97,7 +98,7 @@ def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), *
 
     Parameters
     ----------
-    scenario : lusee_geom.scenario.Scenario
+    scenario : lusee.scenario.Scenario
     sections : iterable of str
         Scenario sections (``"pv"``) or single keys (``"report.trades"``).
     upstream : iterable of str
@@ -218,88 +219,68 @@ def _unless_unsupported(field: str, compute: Callable[[], Any]) -> tuple[Any, di
         return None, {"skipped": str(exc)}
 
 
-def _geometry(scenario, out: Path) -> dict[str, Any]:
-    from lusee_geom.pipeline import geometry_summary
+def _geometry(chain, out: Path) -> dict[str, Any]:
+    from lusee.pipeline import geometry_summary
 
-    g = geometry_summary(scenario)
+    g = geometry_summary(chain.scenario)
     write_text_atomic(out / "geometry.json", json.dumps(g, indent=2) + "\n")
     return g
 
 
-def _sun(scenario, out: Path):
-    from lusee_geom.pipeline import sun_events_table, sun_track_table
-
-    track = sun_track_table(scenario)
-    events = sun_events_table(scenario)
+def _sun(chain, out: Path):
+    track = chain.sun_track()
+    events = chain.sun_events()
     write_table(track, out / "sun.csv")
     write_table(events, out / "events.csv")
     return track, events
 
 
-def _shading(scenario, out: Path):
-    from lusee_geom.pipeline import shading_table
+def _shading(chain, out: Path):
     from lusee_geom.tables import write_shading_table
 
-    table, info = shading_table(scenario, progress=False)
+    table = chain.shading
     write_shading_table(table, out / "shading.parquet")
-    return table, info
+    return table, chain.results.shading_info
 
 
-def _power(scenario, table, out: Path, name: str):
-    from sim.power import PVConfig, lunar_day_energy, run_power
-
-    power = run_power(
-        table, scenario.layout(), PVConfig.from_scenario(scenario), site=scenario.site()
-    )
-    write_table(power.panels_frame(), out / f"{name}.panels.parquet")
-    days = lunar_day_energy(power, scenario.site())
+def _power(chain, out: Path, name: str):
+    power = chain.power
+    power.save(out, name, ".parquet")
+    days = chain.lunar_day_energy()
     write_table(days, out / f"{name}.lunar_days.csv")
     return power, days
 
 
-def _misaligned(scenario, out: Path):
-    from lusee_geom.pipeline import shading_table
-
-    yaw, pitch, roll = scenario["report.misalignment_deg"]
-    sc = scenario.with_overrides(
+def _misaligned(chain, out: Path):
+    yaw, pitch, roll = chain.scenario["report.misalignment_deg"]
+    tilted = chain.with_overrides(
         {"attitude.yaw_deg": yaw, "attitude.pitch_deg": pitch, "attitude.roll_deg": roll},
         source="report.misalignment_deg",
     )
-    table, _ = shading_table(sc, progress=False)
-    return _power(sc, table, out, "power_misaligned")
+    return _power(tilted, out, "power_misaligned")
 
 
-def _constant_loads(scenario, table, out: Path):
-    from sim.constant_loads import run_constant_loads
-
-    run, skipped = _unless_unsupported(
-        "night_hours",
-        lambda: run_constant_loads(scenario, min_soc=scenario["conops.soc_floor"], table=table),
-    )
+def _constant_loads(chain, out: Path):
+    run, skipped = _unless_unsupported("night_hours", chain.constant_loads)
     if skipped:
         return skipped
-    write_table(run.series, out / "soc.parquet")
-    write_table(run.runtime_curve, out / "soc.runtime.csv")
+    run.save(out, "soc", ".parquet")
     return run
 
 
-def _conops(scenario, out: Path):
-    from sim.conops import run_conops
-
-    res, skipped = _unless_unsupported("shading.sun_csv", lambda: run_conops(scenario))
+def _conops(chain, out: Path):
+    res, skipped = _unless_unsupported("shading.sun_csv", chain.conops)
     if skipped:
         return skipped
-    write_table(res.series, out / "conops.parquet")
-    write_table(res.phases, out / "conops.phases.csv")
-    write_table(res.switches, out / "conops.switches.csv")
-    res.table.write(out / "conops.conops.csv")
+    res.save(out, "conops", ".parquet")
     return res
 
 
-def _trades(scenario, out: Path):
-    from sim.executors import SerialExecutor
-    from sim.trades import side_fraction_trade, tilt_trade
+def _trades(chain, out: Path):
+    from lusee.executors import SerialExecutor
+    from lusee.trades import side_fraction_trade, tilt_trade
 
+    scenario = chain.scenario
     if not scenario["report.trades"]:
         return {"skipped": "report.trades = false"}
     step = scenario["report.trade_step"]
@@ -323,26 +304,23 @@ def _trades(scenario, out: Path):
     return res
 
 
-def _layouts(scenario, out: Path) -> dict[str, Any]:
+def _layouts(chain, out: Path) -> dict[str, Any]:
     """The scenario's layout with each of ``report.layout_tops``: tables, power, losses."""
-    from lusee_geom.pipeline import shading_table, shadow_loss_by_panel
-    from sim.power import PVConfig, run_power
+    from sim.shadow_loss import sunlight_lost_fraction
 
+    scenario = chain.scenario
     if scenario["layout.file"] or scenario["layout.generator"] != "default":
         return {"skipped": "the scenario names its own layout (layout.file or a generator)"}
     res = {}
     for top in scenario["report.layout_tops"]:
         params = {**scenario["layout.params"], "top": top}
-        sc = scenario.with_overrides({"layout.params": params}, source="report.layout_tops")
-        table, _ = shading_table(sc, progress=False)
-        layout = sc.layout()
-        power = run_power(table, layout, PVConfig.from_scenario(sc), site=sc.site())
+        c = chain.with_overrides({"layout.params": params}, source="report.layout_tops")
         res[top] = {
-            "table": table,
-            "layout": layout,
-            "power": power,
-            "energy_window_Wh": float(power.total_power_W.sum() * power.step_h),
-            "shadow_loss_fraction": shadow_loss_by_panel(table, layout),
+            "table": c.shading,
+            "layout": c.layout,
+            "power": c.power,
+            "energy_window_Wh": float(c.power.total_power_W.sum() * c.power.step_h),
+            "shadow_loss_fraction": sunlight_lost_fraction(c.shading, c.layout),
         }
     return res
 
@@ -362,9 +340,11 @@ FIGURES: dict[str, str] = {
 }
 
 
-def _figures(scenario, out: Path, r: dict[str, Any]) -> dict[str, str]:
+def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
     """Draw every figure whose inputs exist; returns file -> reason for those skipped."""
     from viz import figures as f
+
+    scenario = chain.scenario
 
     d = out / "figures"
     d.mkdir(parents=True, exist_ok=True)
@@ -385,7 +365,7 @@ def _figures(scenario, out: Path, r: dict[str, Any]) -> dict[str, str]:
         labels=("aligned", f"yaw {yaw:+g}, pitch {pitch:+g}, roll {roll:+g} deg"),
         events=events,
     )
-    f.layout_shading_map(table, scenario.layout(), d / "layout_shading.png", power=power)
+    f.layout_shading_map(table, chain.layout, d / "layout_shading.png", power=power)
     from sim.loads import constant_loads
 
     loads = constant_loads(scenario["loads.margin"], scenario["loads.component_power_W"])
@@ -419,13 +399,11 @@ def _figures(scenario, out: Path, r: dict[str, Any]) -> dict[str, str]:
     return skipped
 
 
-def _playback(scenario, out: Path, conops) -> dict[str, Any]:
-    if not scenario["report.playback"]:
+def _playback(chain, out: Path, conops) -> dict[str, Any]:
+    if not chain.scenario["report.playback"]:
         return {"skipped": "report.playback = false"}
-    from viz.playback import run_playback
-
     series = None if isinstance(conops, dict) else conops.series
-    res = run_playback(scenario, out / "playback.rrd", series=series, progress=False)
+    res = chain.playback(out / "playback.rrd", series=series)
     res.pop("path", None)
     return res
 
@@ -442,7 +420,9 @@ def _num(x: Any, fmt: str) -> str:
 
 
 def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, Any]:
-    from lusee_geom.pipeline import iso_utc_seconds, shadow_loss_by_panel
+    from lusee.pipeline import iso_utc_seconds
+    from lusee_geom.sun import parse_step
+    from sim.shadow_loss import sunlight_lost_fraction
 
     geometry = r["geometry"]
     track, events = r["sun"]
@@ -450,9 +430,7 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
     power, days = r["power"]
     mis, _ = r["misaligned"]
     day = track["sun_alt_deg"].to_numpy() > 0
-    from lusee_geom.pipeline import scenario_step_h
-
-    step_h = scenario_step_h(scenario)
+    step_h = parse_step(scenario["time.step"]) / 3.6e12
     e_aligned = float(power.total_power_W.sum() * power.step_h)
     e_mis = float(mis.total_power_W.sum() * mis.step_h)
     out: dict[str, Any] = {
@@ -483,7 +461,7 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
         "shading": {
             "method": table.metadata["method"],
             "from_cache": bool(shading_info["cache_hit"]),
-            "shadow_loss_fraction": shadow_loss_by_panel(table, scenario.layout()),
+            "shadow_loss_fraction": sunlight_lost_fraction(table, scenario.layout()),
         },
         "power": {
             "model": power.model,
@@ -680,7 +658,8 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
         ``summary`` (what ``summary.json`` holds), ``text`` (printable) and
         ``stages`` (name, ran or cached, seconds).
     """
-    from lusee_geom.pipeline import format_events, format_geometry, progress_bar
+    from lusee.chain import ModelChain, progress_bar
+    from lusee.pipeline import format_events, format_geometry
 
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -690,6 +669,7 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
     if bar is not None:
         bar.unit = "stage"
     cache = StageCache(out, progress=bar)
+    chain = ModelChain(scenario)
     keys: dict[str, str] = {}
 
     def key(name: str, *upstream: str) -> str:
@@ -699,37 +679,32 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
     r: dict[str, Any] = {}
     try:
         # the sun first: a window outside the kernels fails before anything is written
-        r["sun"] = cache.run("sun", key("sun"), lambda: _sun(scenario, out))
-        r["geometry"] = cache.run("geometry", key("geometry"), lambda: _geometry(scenario, out))
-        r["shading"] = cache.run("shading", key("shading"), lambda: _shading(scenario, out))
-        table = r["shading"][0]
+        r["sun"] = cache.run("sun", key("sun"), lambda: _sun(chain, out))
+        r["geometry"] = cache.run("geometry", key("geometry"), lambda: _geometry(chain, out))
+        r["shading"] = cache.run("shading", key("shading"), lambda: _shading(chain, out))
+        chain.results.shading, chain.results.shading_info = r["shading"]
         r["power"] = cache.run(
-            "power",
-            key("power", "shading"),
-            lambda: _power(scenario, table, out, "power"),
+            "power", key("power", "shading"), lambda: _power(chain, out, "power")
         )
+        chain.results.power = r["power"][0]
         r["misaligned"] = cache.run(
-            "misaligned", key("misaligned", "power"), lambda: _misaligned(scenario, out)
+            "misaligned", key("misaligned", "power"), lambda: _misaligned(chain, out)
         )
         r["constant_loads"] = cache.run(
             "constant_loads",
             key("constant_loads", "power"),
-            lambda: _constant_loads(scenario, table, out),
+            lambda: _constant_loads(chain, out),
         )
-        r["conops"] = cache.run("conops", key("conops", "power"), lambda: _conops(scenario, out))
-        r["trades"] = cache.run("trades", key("trades", "power"), lambda: _trades(scenario, out))
-        r["layouts"] = cache.run(
-            "layouts", key("layouts", "power"), lambda: _layouts(scenario, out)
-        )
+        r["conops"] = cache.run("conops", key("conops", "power"), lambda: _conops(chain, out))
+        r["trades"] = cache.run("trades", key("trades", "power"), lambda: _trades(chain, out))
+        r["layouts"] = cache.run("layouts", key("layouts", "power"), lambda: _layouts(chain, out))
         upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops")
         upstream += ("trades", "layouts")
-        skipped = cache.run(
-            "figures", key("figures", *upstream), lambda: _figures(scenario, out, r)
-        )
+        skipped = cache.run("figures", key("figures", *upstream), lambda: _figures(chain, out, r))
         r["playback"] = cache.run(
             "playback",
             key("playback", "conops", "shading"),
-            lambda: _playback(scenario, out, r["conops"]),
+            lambda: _playback(chain, out, r["conops"]),
         )
     finally:
         if bar is not None:

@@ -14,6 +14,7 @@ the defaults. Relative paths in a scenario file are relative to that file.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import itertools
 import math
 import tomllib
@@ -24,8 +25,18 @@ from typing import Any
 
 import numpy as np
 
-from lusee_geom import constants, instrument
+from lusee_geom import constants
 from lusee_geom.errors import InputError
+from lusee_geom.shading import compute_shading
+from sim import instrument
+from sim.battery import BatteryParameters
+from sim.cell import CellParameters
+from sim.conops import ConOpsLimits, PlannerSettings, operate_conops
+from sim.loads import LOAD_MARGIN
+from sim.power import PVConfig
+from sim.relay import relay_passes
+from sim.string import StringOptions
+from sim.thermal import DataRates, EnclosureThermal
 
 __all__ = [
     "SCHEMA",
@@ -37,6 +48,17 @@ __all__ = [
     "schema_default",
     "schema_markdown",
 ]
+
+
+def _default(model: Any, name: str) -> Any:
+    """The default of field or parameter ``name`` of a model (a dataclass or a function):
+    each default lives with its model, and the schema reads it from there."""
+    if dataclasses.is_dataclass(model):
+        f = {f.name: f for f in dataclasses.fields(model)}[name]
+        if f.default is not dataclasses.MISSING:
+            return f.default
+        return f.default_factory()  # type: ignore[misc]
+    return inspect.signature(model).parameters[name].default
 
 
 def _finite(x: Any) -> str | None:
@@ -229,7 +251,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "shading.method",
         str,
-        "exact",
+        _default(compute_shading, "method"),
         "",
         "Shadow method: exact (polygon projection) or rays (ray-traced sample grid).",
         None,
@@ -238,7 +260,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "shading.resolution_mm",
         (int, float),
-        1.0,
+        _default(compute_shading, "resolution_mm"),
         "mm",
         "Sample spacing on each cell for the rays method.",
         _range(1e-3, 1e3),
@@ -246,7 +268,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "shading.sun_disk",
         str,
-        "point",
+        _default(compute_shading, "sun_disk"),
         "",
         "Sun model: point (disk centre) or disk (average over the solar disk: penumbra).",
         None,
@@ -255,7 +277,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "shading.backend",
         str,
-        "auto",
+        _default(compute_shading, "backend"),
         "",
         "Ray backend for the rays method.",
         None,
@@ -272,7 +294,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.model",
         str,
-        "electrical",
+        _default(PVConfig, "model"),
         "",
         "PV model: electrical (single-diode cells in series strings with bypass diodes, "
         "maximum power point) or simple (area x efficiency x irradiance, no mismatch).",
@@ -282,7 +304,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.life",
         str,
-        "bol",
+        _default(PVConfig, "life"),
         "",
         "Efficiency curve: bol (with the paper's 5% dust and 5% radiation derates: the "
         "paper's mission case) or eol (the vendor's end-of-life curve, which already holds "
@@ -293,7 +315,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.dust_derate",
         (int, float, dict),
-        0.05,
+        _default(PVConfig, "dust_derate"),
         "",
         "Dust obscuration derate (fraction): one number, or a table per panel, e.g. "
         "{top = 0.05, east = 0.02, west = 0.02}.",
@@ -302,7 +324,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.radiation_derate",
         (int, float, dict),
-        0.05,
+        _default(PVConfig, "radiation_derate"),
         "",
         "Radiation degradation derate (fraction): one number or a table per panel.",
         _fraction_or_table,
@@ -310,7 +332,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.mpp",
         str,
-        "string",
+        _default(PVConfig, "mpp"),
         "",
         "Where the maximum power point is tracked: per string or per panel.",
         None,
@@ -319,7 +341,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.tracker",
         str,
-        "global",
+        _default(PVConfig, "tracker"),
         "",
         "MPP search: global (never trapped) or perturb-observe (can be trapped on the "
         "second peak a bypassed cell makes).",
@@ -329,7 +351,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.converter_efficiency",
         (int, float),
-        0.95,
+        _default(PVConfig, "converter_efficiency"),
         "",
         "Efficiency of the peak power tracker's converter.",
         _range(0.0, 1.0),
@@ -337,7 +359,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.temperature_csv",
         str,
-        "",
+        _default(PVConfig, "temperature_csv"),
         "",
         "Optional PV temperature table: columns time_utc,temperature_C or "
         "local_hour,temperature_C; empty for the lunar surface temperature model.",
@@ -345,7 +367,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.efficiency_csv",
         str,
-        "",
+        _default(PVConfig, "efficiency_csv"),
         "",
         "Optional efficiency table: columns temperature_C,efficiency_bol,efficiency_eol; "
         "empty for the built-in 3G30C-class table.",
@@ -353,7 +375,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.cell.voc_V",
         (int, float),
-        2.70,
+        _default(CellParameters, "voc_V"),
         "V",
         "Cell open-circuit voltage at reference.",
         _range(0.0, 100.0),
@@ -361,7 +383,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.cell.isc_A",
         (int, float),
-        0.520,
+        _default(CellParameters, "isc_A"),
         "A",
         "Cell short-circuit current at reference, for the datasheet cell area.",
         _range(0.0, 100.0),
@@ -369,7 +391,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.cell.vmp_V",
         (int, float),
-        2.409,
+        _default(CellParameters, "vmp_V"),
         "V",
         "Cell voltage at maximum power.",
         _range(0.0, 100.0),
@@ -377,7 +399,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.cell.imp_A",
         (int, float),
-        0.503,
+        _default(CellParameters, "imp_A"),
         "A",
         "Cell current at maximum power.",
         _range(0.0, 100.0),
@@ -385,7 +407,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.cell.t_ref_C",
         (int, float),
-        28.0,
+        _default(CellParameters, "t_ref_C"),
         "C",
         "Reference temperature of the datasheet.",
         _range(-273.15, 200.0),
@@ -393,7 +415,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.cell.dvoc_dT_V_K",
         (int, float),
-        -0.0060,
+        _default(CellParameters, "dvoc_dT_V_K"),
         "V/K",
         "Temperature coefficient of Voc.",
         _range(-1.0, 1.0),
@@ -401,7 +423,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.cell.disc_dT_A_K",
         (int, float),
-        10e-6 * 30.18,
+        _default(CellParameters, "disc_dT_A_K"),
         "A/K",
         "Temperature coefficient of Isc (10 uA/cm2/K for 30.18 cm2).",
         _range(-1.0, 1.0),
@@ -409,7 +431,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.cell.area_m2",
         (int, float),
-        30.18e-4,
+        _default(CellParameters, "area_m2"),
         "m2",
         "Area of the datasheet cell; layout cells scale the currents by their area.",
         _range(1e-6, 10.0),
@@ -417,7 +439,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.cell.breakdown_voltage_V",
         (int, float),
-        -5.0,
+        _default(CellParameters, "breakdown_voltage_V"),
         "V",
         "Reverse breakdown voltage of a cell (negative).",
         _range(-1000.0, 0.0),
@@ -425,7 +447,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.string.bypass_diodes",
         str,
-        "per-cell",
+        _default(StringOptions, "bypass_diodes"),
         "",
         "Bypass diodes: one per cell, or none.",
         None,
@@ -434,7 +456,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "pv.string.bypass_vf_V",
         (int, float),
-        0.4,
+        _default(StringOptions, "bypass_vf_V"),
         "V",
         "Bypass diode forward drop.",
         _range(0.0, 5.0),
@@ -467,7 +489,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "battery.capacity_Wh",
         (int, float),
-        7160.0,
+        _default(BatteryParameters, "capacity_Wh"),
         "Wh",
         "Nameplate battery energy (8 Li-ion cells in series, about 241 Ah x 29.7 V).",
         _range(1e-3, 1e7),
@@ -475,7 +497,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "battery.charge_efficiency",
         (int, float),
-        0.95,
+        _default(BatteryParameters, "charge_efficiency"),
         "",
         "Fraction of bus energy stored on charge.",
         _range(1e-6, 1.0),
@@ -483,7 +505,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "battery.discharge_efficiency",
         (int, float),
-        0.95,
+        _default(BatteryParameters, "discharge_efficiency"),
         "",
         "Fraction of drawn energy delivered to the bus on discharge.",
         _range(1e-6, 1.0),
@@ -491,7 +513,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "battery.soc_min",
         (int, float),
-        0.0,
+        _default(BatteryParameters, "soc_min"),
         "",
         "Hard floor of the state of charge: load beyond it is unserved.",
         _range(0.0, 1.0),
@@ -499,7 +521,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "battery.soc_max",
         (int, float),
-        1.0,
+        _default(BatteryParameters, "soc_max"),
         "",
         "Ceiling of the state of charge: surplus PV is spilled.",
         _range(0.0, 1.0),
@@ -507,7 +529,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "battery.self_discharge_per_day",
         (int, float),
-        0.01 / 28.0,
+        _default(BatteryParameters, "self_discharge_per_day"),
         "1/day",
         "Fraction of the stored energy lost per day (about 1% per 28 days).",
         _range(0.0, 0.999),
@@ -515,7 +537,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "battery.temperature_min_C",
         (int, float),
-        -5.0,
+        _default(BatteryParameters, "operating_range_C")[0],
         "C",
         "Battery operating range, low end (the battery sits in the enclosure).",
         _finite,
@@ -523,7 +545,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "battery.temperature_max_C",
         (int, float),
-        30.0,
+        _default(BatteryParameters, "operating_range_C")[1],
         "C",
         "Battery operating range, high end (informational: the enclosure runs warmer by "
         "day; the safe-mode limit is conops.temperature_max_C).",
@@ -532,7 +554,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "battery.charge_min_C",
         (int, float),
-        -5.0,
+        _default(BatteryParameters, "charge_min_C"),
         "C",
         "Charging is blocked below this battery (enclosure) temperature: Li-ion cells must "
         "not be charged cold; default the low end of the operating range.",
@@ -551,7 +573,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "loads.margin",
         (int, float),
-        0.10,
+        LOAD_MARGIN,
         "",
         "Uncertainty margin on the total load (bus load = (1 + margin) x sum).",
         _range(0.0, 10.0),
@@ -587,7 +609,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.initial_soc",
         (int, float),
-        0.5,
+        _default(operate_conops, "soc0"),
         "",
         "State of charge at the first sunrise (a modelling choice: landing with a part "
         "charged battery).",
@@ -596,7 +618,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.soc_floor",
         (int, float),
-        0.30,
+        _default(ConOpsLimits, "soc_floor"),
         "",
         "ConOps SOC floor (about 28 V): below it the instrument enters a safe mode.",
         _range(0.0, 1.0),
@@ -604,7 +626,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.dawn_margin",
         (int, float),
-        0.05,
+        _default(PlannerSettings, "dawn_margin"),
         "",
         "Planner: the night duty cycle keeps the SOC at dawn at least this far above the floor.",
         _range(0.0, 1.0),
@@ -612,7 +634,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.tx_min_soc",
         (int, float),
-        0.50,
+        _default(ConOpsLimits, "tx_min_soc"),
         "",
         "TX waits at dawn until the SOC first reaches this value.",
         _range(0.0, 1.0),
@@ -620,7 +642,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.safe_recover_soc",
         (int, float),
-        0.40,
+        _default(ConOpsLimits, "safe_recover_soc"),
         "",
         "A low-SOC safe mode ends by day once the SOC is back above this value.",
         _range(0.0, 1.0),
@@ -628,7 +650,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.temperature_min_C",
         (int, float),
-        -5.0,
+        _default(ConOpsLimits, "temperature_min_C"),
         "C",
         "Enclosure (and battery) temperature below which the instrument enters a safe mode.",
         _finite,
@@ -636,7 +658,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.temperature_max_C",
         (int, float),
-        55.0,
+        _default(ConOpsLimits, "temperature_max_C"),
         "C",
         "Enclosure temperature above which the instrument enters a safe mode "
         "(a modelling choice for the electronics).",
@@ -645,7 +667,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.temperature_hysteresis_C",
         (int, float),
-        2.0,
+        _default(ConOpsLimits, "temperature_hysteresis_C"),
         "C",
         "A temperature safe mode ends once back inside the range by this much.",
         _range(0.0, 100.0),
@@ -653,7 +675,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.storage_full_fraction",
         (int, float),
-        0.98,
+        _default(ConOpsLimits, "storage_full_fraction"),
         "",
         "SSD fill fraction at which the spectrometer is stopped (a safe mode).",
         _range(0.0, 1.0),
@@ -661,7 +683,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.storage_resume_fraction",
         (int, float),
-        0.90,
+        _default(ConOpsLimits, "storage_resume_fraction"),
         "",
         "SSD fill fraction below which a storage-full safe mode ends.",
         _range(0.0, 1.0),
@@ -669,7 +691,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.night_period_h",
         (int, float),
-        24.0,
+        _default(PlannerSettings, "night_period_h"),
         "h",
         "Planner: the night duty cycle repeats with this period (science first, then "
         "powersave), so observations spread uniformly through the night.",
@@ -678,7 +700,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.first_night_duty_factor",
         (int, float),
-        0.5,
+        _default(PlannerSettings, "first_night_duty_factor"),
         "",
         "Planner: the first night's duty cycle is this fraction of the planned one.",
         _range(0.0, 1.0),
@@ -686,7 +708,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.checkin_h",
         list,
-        [6.0, 24.0],
+        list(_default(PlannerSettings, "checkin_h")),
         "h",
         "Planner: first-night check-in contacts, hours after sunset (the first relay pass "
         "at or after each); the mid-night check-in is added by conops.checkin_midnight.",
@@ -695,14 +717,14 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.checkin_midnight",
         bool,
-        True,
+        _default(PlannerSettings, "checkin_midnight"),
         "",
         "Planner: add a check-in contact half way through the first night.",
     ),
     Key(
         "conops.checkin_duration_h",
         (int, float),
-        1.0,
+        _default(PlannerSettings, "checkin_duration_h"),
         "h",
         "Planner: length of each check-in contact window.",
         _range(0.0, 100.0),
@@ -710,7 +732,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.day_science_h",
         (int, float),
-        2.0,
+        _default(PlannerSettings, "day_science_h"),
         "h",
         "Planner: daytime science (MPPT off, charging paused) per period.",
         _range(0.0, 1000.0),
@@ -718,7 +740,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.day_science_period_h",
         (int, float),
-        12.0,
+        _default(PlannerSettings, "day_science_period_h"),
         "h",
         "Planner: period of the daytime science windows (Maintenance first, then Science).",
         _range(0.25, 1000.0),
@@ -726,7 +748,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "relay.mask_deg",
         (int, float),
-        10.0,
+        _default(relay_passes, "mask_deg"),
         "deg",
         "Elevation mask for Lunar Pathfinder passes.",
         _range(-90.0, 90.0),
@@ -741,7 +763,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "relay.rotation",
         str,
-        "spice",
+        _default(relay_passes, "rotation"),
         "",
         "Moon orientation under the relay orbit: spice (the sun's model) or sidereal "
         "(the team's z-rotation).",
@@ -759,7 +781,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "thermal.time_constant_s",
         (int, float),
-        5000.0,
+        _default(EnclosureThermal, "time_constant_s"),
         "s",
         "Enclosure thermal time constant.",
         _range(1.0, 1e9),
@@ -767,7 +789,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "thermal.day_power_W",
         list,
-        [0.0, 10.0, 20.0, 40.0],
+        list(_default(EnclosureThermal, "day_power_W")),
         "W",
         "Day equilibria (radiator switch closed): internal power points.",
         _number_list,
@@ -775,7 +797,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "thermal.day_temperature_C",
         list,
-        [10.0, 20.0, 30.0, 50.0],
+        list(_default(EnclosureThermal, "day_temperature_C")),
         "C",
         "Day equilibria: enclosure temperature at each power point.",
         _number_list,
@@ -783,7 +805,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "thermal.night_power_W",
         list,
-        [0.0, 10.0, 20.0, 30.0],
+        list(_default(EnclosureThermal, "night_power_W")),
         "W",
         "Night equilibria (radiator switch open): internal power points.",
         _number_list,
@@ -791,7 +813,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "thermal.night_temperature_C",
         list,
-        [-10.0, 5.0, 10.0, 15.0],
+        list(_default(EnclosureThermal, "night_temperature_C")),
         "C",
         "Night equilibria: enclosure temperature at each power point.",
         _number_list,
@@ -799,7 +821,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "data.spectrometer_kB_s",
         (int, float),
-        5.0,
+        _default(DataRates, "spectrometer_kB_s"),
         "kB/s",
         "Data rate while the spectrometer runs.",
         _range(0.0, 1e6),
@@ -807,7 +829,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "data.housekeeping_kB_s",
         (int, float),
-        0.1,
+        _default(DataRates, "housekeeping_kB_s"),
         "kB/s",
         "Housekeeping data rate (always).",
         _range(0.0, 1e6),
@@ -815,7 +837,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "data.downlink_kB_s",
         (int, float),
-        20.0,
+        _default(DataRates, "downlink_kB_s"),
         "kB/s",
         "Downlink rate while transmitting in a relay pass.",
         _range(0.0, 1e6),
@@ -823,7 +845,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "data.capacity_GB",
         (int, float),
-        32.0,
+        _default(DataRates, "capacity_GB"),
         "GB",
         "SSD capacity (1 GB = 1e9 bytes).",
         _range(1e-6, 1e6),
@@ -831,7 +853,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "data.initial_GB",
         (int, float),
-        0.0,
+        _default(DataRates, "initial_GB"),
         "GB",
         "Data on the SSD at the first sunrise.",
         _range(0.0, 1e6),
@@ -1182,7 +1204,7 @@ def schema_markdown() -> str:
     lines = [
         "# Scenario reference",
         "",
-        "Generated from `lusee_geom.scenario.SCHEMA` (`lusee scenario --schema`), the",
+        "Generated from `lusee.scenario.SCHEMA` (`lusee scenario --schema`), the",
         "schema the loader validates against. Keys live in TOML tables named by the",
         "part before the last dot: `site.lat_deg` is `lat_deg` under `[site]`.",
         "Command-line flags override the file; relative paths are relative to it.",

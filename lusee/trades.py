@@ -3,7 +3,7 @@
 Each trade is one call, ``xxx_trade(scenario, <grid>, executor=None, ...)``,
 returning a :class:`TradeResult` with ``.frame`` (one row per case),
 ``.plot(path)`` (PNG), ``.summary()`` (dict) and ``.save(out_dir)`` (table,
-PNG and summary JSON). Cases run on an executor from :mod:`sim.executors`
+PNG and summary JSON). Cases run on an executor from :mod:`lusee.executors`
 (``None`` runs them serially here; a kind name such as ``"local"`` makes one
 and closes it afterwards). A case is a pure function of its scenario, so the
 serial, local and Dask executors give bit-identical numbers.
@@ -78,7 +78,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -183,22 +183,10 @@ class TradeResult:
         return write_table(self.frame, path, field="trade table")
 
     def plot(self, path: str | Path) -> Path:
-        """Draw the trade's figure to a PNG (Agg canvas, atomic write)."""
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
+        """Draw the trade's figure to a PNG (:func:`viz.figures.trade_figure`)."""
+        from viz.figures import trade_figure
 
-        from lusee_geom.fileio import atomic_path
-
-        fig = Figure(figsize=(12, 4.8), layout="constrained")
-        FigureCanvasAgg(fig)
-        ax1, ax2 = fig.subplots(1, 2)
-        _PLOTTERS.get(self.name, _plot_sweep)(self, ax1)
-        _plot_series(self, ax2)
-        fig.suptitle(f"LuSEE-Night trade: {self.name.replace('_', ' ')}")
-        path = Path(path)
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=110)
-        return path
+        return trade_figure(self, path)
 
     def save(self, out_dir: str | Path, table_suffix: str = ".csv") -> dict[str, Path]:
         """Write ``<name>.csv`` (or Parquet), ``<name>.png`` and ``<name>_summary.json``."""
@@ -282,14 +270,13 @@ def day_metrics(
 
 
 def _shadow_losses(table, layout) -> dict[str, float]:
-    full = table.cos_incidence * layout.area_m2[None, :] * table.disk_fraction[:, None]
-    lost = (1.0 - table.lit_fraction) * full
-    total = full.sum()
-    out = {"shadow_loss": float(lost.sum() / total) if total > 0 else 0.0}
-    top = np.asarray(layout.panel) == "top"
-    t_full = full[:, top].sum()
-    out["shadow_loss_top"] = float(lost[:, top].sum() / t_full) if t_full > 0 else 0.0
-    return out
+    """Sunlight blocked in total and on the top panel (:mod:`sim.shadow_loss`)."""
+    from sim.shadow_loss import sunlight_lost_fraction
+
+    return {
+        "shadow_loss": sunlight_lost_fraction(table, layout, by="all")["all"],
+        "shadow_loss_top": sunlight_lost_fraction(table, layout).get("top", 0.0),
+    }
 
 
 # --------------------------------------------------------------------------------------
@@ -309,21 +296,17 @@ class _Case:
     unshaded: bool = False
 
 
-def _power_rows(table, layout, scenario, case: _Case) -> list[tuple[dict[str, Any], np.ndarray]]:
-    from sim.power import PVConfig, run_power
-
-    site = scenario.site()
-    losses = _shadow_losses(table, layout)
+def _power_rows(chain, case: _Case) -> list[tuple[dict[str, Any], np.ndarray]]:
+    """One row per PV variant of ``case`` on the chain's shading table."""
+    losses = _shadow_losses(chain.shading, chain.layout)
     out = []
     for vlabel, pv in case.variants:
-        sc = scenario.with_overrides(pv, source="trade variant") if pv else scenario
-        config = PVConfig.from_scenario(sc)
-        res = run_power(table, layout, config, site=site)
+        c = chain.with_pv(pv, source="trade variant") if pv else chain
+        res = c.power
         row = {**case.params, **day_metrics(res.index, res.total_power_W, res.step_h, case.days)}
         row.update(losses)
         if case.unshaded:
-            lit = table.replace(lit_fraction=np.ones_like(table.lit_fraction))
-            full = run_power(lit, layout, config, site=site)
+            full = c.unshaded().power
             e_full = float(full.total_power_W.sum())
             e = float(res.total_power_W.sum())
             row["power_shadow_loss"] = 1.0 - e / e_full if e_full > 0 else 0.0
@@ -335,10 +318,9 @@ def _power_rows(table, layout, scenario, case: _Case) -> list[tuple[dict[str, An
 
 def _run_exact_case(case: _Case) -> list[tuple[dict[str, Any], np.ndarray]]:
     """Exact shadows (cached) plus the power model, for every PV variant of a case."""
-    from lusee_geom.pipeline import shading_table
+    from lusee.chain import ModelChain
 
-    table, _ = shading_table(case.scenario, progress=False)
-    return _power_rows(table, case.scenario.layout(), case.scenario, case)
+    return _power_rows(ModelChain(case.scenario), case)
 
 
 @dataclass(frozen=True)
@@ -353,6 +335,7 @@ class _LutChunk:
     sun_enu: np.ndarray
     disk_fraction: np.ndarray
     distance_au: np.ndarray
+    temperature_C: np.ndarray
     attitudes: tuple[tuple[float, float, float], ...]
 
 
@@ -400,6 +383,8 @@ def lut_shading_table(lut, layout, index, sun_enu, disk_fraction, distance_au, a
 
 
 def _run_lut_chunk(chunk: _LutChunk) -> list[tuple[dict[str, Any], np.ndarray]]:
+    from lusee.chain import ModelChain
+
     layout = chunk.scenario.layout()
     out = []
     for yaw, pitch, roll in chunk.attitudes:
@@ -418,7 +403,9 @@ def _run_lut_chunk(chunk: _LutChunk) -> list[tuple[dict[str, Any], np.ndarray]]:
             scenario=chunk.scenario,
             days=chunk.days,
         )
-        out.extend(_power_rows(table, layout, chunk.scenario, case))
+        chain = ModelChain.from_shading(chunk.scenario, table, layout=layout)
+        chain.results.pv_temperature_C = chunk.temperature_C  # the same for every attitude
+        out.extend(_power_rows(chain, case))
     return out
 
 
@@ -457,7 +444,7 @@ class _use_executor:
         self.owned = None
 
     def __enter__(self):
-        from sim.executors import get_executor
+        from lusee.executors import get_executor
 
         if self.given is None:
             self.owned = get_executor("serial")
@@ -792,8 +779,8 @@ def misalignment_trade(
 
 
 def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> TradeResult:
+    from lusee.chain import ModelChain
     from lusee_geom.lut import build_lut_for_assembly
-    from lusee_geom.sun import sun_position
 
     base = _base(scenario, step)
     days = _lunar_days(base)
@@ -817,7 +804,9 @@ def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> 
             sun_disk=level["shading.sun_disk"],
         )
         t_lut = time.perf_counter() - t
-    pos = sun_position(level.times(), level.site())
+    chain = ModelChain(level)
+    pos = chain.sun.position
+    temperature_C = chain.pv_temperature_C
     with _use_executor(executor) as ex:
         n_workers = getattr(ex, "workers", None) or 1
         n = chunks or max(1, 4 * n_workers)
@@ -834,6 +823,7 @@ def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> 
                 sun_enu=pos.enu,
                 disk_fraction=pos.disk_fraction,
                 distance_au=pos.distance_au,
+                temperature_C=temperature_C,
                 attitudes=part,
             )
             for k, part in enumerate(parts)
@@ -905,84 +895,3 @@ def _finish(res: TradeResult, out_dir) -> TradeResult:
     if out_dir is not None:
         res.info["files"] = {k: str(v) for k, v in res.save(out_dir).items()}
     return res
-
-
-# --------------------------------------------------------------------------------------
-# Figures
-# --------------------------------------------------------------------------------------
-
-
-def _plot_sweep(res: TradeResult, ax) -> None:
-    ok = res.ok()
-    xcol = res.x or "label"
-    x = ok[xcol].to_numpy()
-    ax.plot(x, ok["energy_day_Wh"], "o-", color="k", label="energy per lunar day")
-    ax.set_xlabel(xcol)
-    ax.set_ylabel("energy per lunar day [Wh]")
-    ax2 = ax.twinx()
-    ax2.plot(x, ok["dawn_power_W"], "s--", color="tab:orange", label="dawn (first 24 h)")
-    ax2.plot(x, ok["dusk_power_W"], "^--", color="tab:purple", label="dusk (last 24 h)")
-    ax2.set_ylabel("mean power [W]")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, loc="best", fontsize=8)
-    sk = res.frame[res.frame["status"] != "ok"]
-    if len(sk):
-        ax.set_title(f"{len(sk)} case(s) skipped (do not fit)", fontsize=9)
-    ax.grid(alpha=0.3)
-
-
-def _plot_layouts(res: TradeResult, ax) -> None:
-    ok = res.ok()
-    labels = ok["label"].tolist()
-    pos = np.arange(len(labels))
-    ax.bar(pos, ok["energy_day_Wh"], color="tab:blue")
-    ax.set_xticks(pos, labels, rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel("energy per lunar day [Wh]")
-    ax2 = ax.twinx()
-    ax2.plot(
-        pos, 100 * ok["power_shadow_loss"], "o", color="tab:red", label="power lost to shadow"
-    )
-    ax2.plot(pos, 100 * ok["shadow_loss"], "x", color="k", label="direct sun shadowed")
-    ax2.set_ylabel("loss [%]")
-    ax2.legend(fontsize=8)
-
-
-def _plot_misalignment(res: TradeResult, ax) -> None:
-    f = res.ok()
-    for col, c in (("yaw_deg", "tab:blue"), ("pitch_deg", "tab:green"), ("roll_deg", "tab:red")):
-        g = f.groupby(col)["decrement"]
-        ax.plot(g.max().index, 100 * g.max(), "o-", color=c, label=f"{col}: worst")
-        ax.plot(g.mean().index, 100 * g.mean(), ".:", color=c, label=f"{col}: mean")
-    ax.axhline(0, color="k", lw=0.5)
-    ax.set_xlabel("misalignment [deg]")
-    ax.set_ylabel("energy decrement vs aligned [%]")
-    worst = 100 * res.info.get("worst_decrement", 0.0)
-    ax.set_title(f"worst {res.info.get('worst_case', '')}: {worst:.2f} %", fontsize=9)
-    ax.legend(fontsize=7, ncol=2)
-    ax.grid(alpha=0.3)
-
-
-_PLOTTERS: dict[str, Callable[[TradeResult, Any], None]] = {
-    "layouts": _plot_layouts,
-    "misalignment": _plot_misalignment,
-}
-
-
-def _plot_series(res: TradeResult, ax) -> None:
-    h = res.hours_h
-    on = np.zeros(len(h), dtype=bool)
-    for power in res.series.values():
-        on |= power > 0
-    for label, power in res.series.items():
-        ax.plot(h, power, lw=1.2, label=label)
-    if on.any():  # the first lunar day (with a margin of a few steps)
-        i0 = int(np.argmax(on))
-        off = np.flatnonzero(~on[i0:])
-        i1 = i0 + int(off[0]) if off.size else len(h) - 1
-        ax.set_xlim(h[max(i0 - 3, 0)], h[min(i1 + 3, len(h) - 1)])
-    ax.set_xlabel("time since sunrise [h]")
-    ax.set_ylabel("total PV power [W]")
-    if len(res.series) <= 12:
-        ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)

@@ -1,0 +1,869 @@
+"""The model chain: one scenario, sun -> geometry -> shading -> irradiance -> PV temperature
+-> cell/string/panel power -> battery -> ConOps, every intermediate kept.
+
+In the manner of pvlib's ``ModelChain``: build it once from a scenario, ask
+for any result, and it computes what that result needs, once, keeping every
+intermediate in one :class:`ChainResults` (units in the names). It can be
+entered mid-way: from a shading table (:meth:`ModelChain.from_shading`), from
+a body-frame sun CSV (the scenario's ``shading.sun_csv``), or from a PV power
+series (:meth:`ModelChain.from_power`). Every command, the study, the
+playback, the constant-load analysis, the ConOps and every trade case run
+through it; none re-derives an upstream result.
+
+Example
+-------
+>>> from lusee.chain import ModelChain
+>>> chain = ModelChain()  # the built-in default scenario
+>>> power = chain.power  # sun, shading, irradiance, temperature, then power
+>>> chain.results.shading.n_steps == power.total_power_W.size
+True
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lusee_geom import __version__
+from lusee_geom.errors import InputError
+
+__all__ = [
+    "ChainResults",
+    "ModelChain",
+    "SunInput",
+    "lunar_day_window",
+    "progress_bar",
+    "read_sun_csv",
+]
+
+
+# --------------------------------------------------------------------------------------
+# Sun input
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SunInput:
+    """Sun directions for a shading run, from the ephemeris or from a file.
+
+    Attributes
+    ----------
+    index_name : str
+        ``"time_utc"`` (ephemeris) or ``"step"`` (rows of a sun CSV).
+    index : (n_t,) datetime64[ns] or int64
+    sun_body : (n_t, 3) float
+        Unit vectors to the sun in the lander body frame.
+    disk_fraction : (n_t,) float
+        Fraction of the solar disk above the horizon (1 for a sun CSV).
+    distance_au : (n_t,) float [au]
+    angular_radius_deg : (n_t,) float [deg]
+    source : str
+        ``"ephemeris"`` or the CSV path.
+    position : lusee_geom.sun.SunPosition or None
+        The site-frame sun (ephemeris only): altitude, azimuth, ENU vector.
+    """
+
+    index_name: str
+    index: np.ndarray
+    sun_body: np.ndarray
+    disk_fraction: np.ndarray
+    distance_au: np.ndarray
+    angular_radius_deg: np.ndarray
+    source: str
+    position: Any = None
+
+
+def read_sun_csv(path) -> SunInput:
+    """Body-frame sun directions from a CSV with columns ``az_deg,el_deg`` (one row per step).
+
+    Raises
+    ------
+    InputError
+        Missing file or column, non-numeric values, azimuth outside
+        [-360, 360] or elevation outside [-90, 90] (naming the row).
+    """
+    from lusee_geom.constants import SUN_ANGULAR_RADIUS_1AU_DEG
+    from lusee_geom.fileio import read_csv_columns
+    from lusee_geom.frames import vector_from_az_el
+
+    cols = read_csv_columns(
+        path, {"az_deg": (-360.0, 360.0), "el_deg": (-90.0, 90.0)}, what="sun directions"
+    )
+    n = len(cols["az_deg"])
+    return SunInput(
+        index_name="step",
+        index=np.arange(n, dtype=np.int64),
+        sun_body=vector_from_az_el(cols["az_deg"], cols["el_deg"]),
+        disk_fraction=np.ones(n),
+        distance_au=np.ones(n),
+        angular_radius_deg=np.full(n, SUN_ANGULAR_RADIUS_1AU_DEG),
+        source=str(path),
+    )
+
+
+def progress_bar(total: int, desc: str):
+    """A progress bar on stderr (silent when stderr is not a terminal)."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", disable=None, leave=False)
+
+
+# --------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class ChainResults:
+    """Every intermediate of one run of the chain (None until computed).
+
+    Attributes
+    ----------
+    sun : SunInput
+        Body-frame sun directions, disk fraction and distance per step.
+    shading : lusee_geom.tables.ShadingTable
+        Lit fraction and incidence per step and cell.
+    shading_info : dict
+        ``cache_hit``, ``elapsed_s``, ``rays_traced``, ``rays_brute_force``.
+    pv_temperature_C : (n_t,) float [C]
+        PV temperature per step (the surface model, a user table, or fixed).
+    power : sim.power.PowerResult
+        Per-cell irradiance [W m-2], per-string operating points, per-panel
+        and total power [W].
+    constant_loads : sim.constant_loads.ConstantLoadRun
+        The paper's constant-load battery analysis.
+    conops : sim.conops.ConOpsResult
+        Operations over lunar cycles: modes, SOC, data, temperature.
+    """
+
+    sun: SunInput | None = None
+    shading: Any = None
+    shading_info: dict[str, Any] = field(default_factory=dict)
+    pv_temperature_C: np.ndarray | None = None
+    power: Any = None
+    constant_loads: Any = None
+    conops: Any = None
+
+    @property
+    def irradiance_W_m2(self) -> np.ndarray | None:
+        """(n_t, n_cells) plane-of-array direct irradiance per cell [W m-2]."""
+        return None if self.power is None else self.power.irradiance_W_m2
+
+    def save(self, directory: str | Path, stem: str = "", suffix: str = ".parquet") -> dict:
+        """Write every computed result into ``directory`` (file names as the study's).
+
+        Returns
+        -------
+        dict
+            Result name -> {table name -> Path}.
+        """
+        from lusee_geom.tables import write_shading_table
+
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        pre = f"{stem}." if stem else ""
+        out: dict[str, Any] = {}
+        if self.shading is not None:
+            out["shading"] = {
+                "table": write_shading_table(self.shading, d / f"{pre}shading{suffix}")
+            }
+        if self.power is not None:
+            out["power"] = self.power.save(d, f"{pre}power", suffix)
+        if self.constant_loads is not None:
+            out["constant_loads"] = self.constant_loads.save(d, f"{pre}soc", suffix)
+        if self.conops is not None:
+            out["conops"] = self.conops.save(d, f"{pre}conops", suffix)
+        return out
+
+
+# --------------------------------------------------------------------------------------
+# The chain
+# --------------------------------------------------------------------------------------
+
+
+class ModelChain:
+    """The scenario-to-results chain.
+
+    Parameters
+    ----------
+    scenario : lusee.scenario.Scenario, str, path or None
+        A validated scenario, a scenario file, or None for the built-in default.
+    use_cache : bool
+        Read the result cache for the shading (a fresh result is always stored).
+    progress : bool
+        Progress bars on stderr for the long stages.
+    results : ChainResults, optional
+        Results already known (entering the chain mid-way).
+
+    Attributes
+    ----------
+    scenario : lusee.scenario.Scenario
+    results : ChainResults
+    """
+
+    def __init__(
+        self,
+        scenario: Any = None,
+        *,
+        use_cache: bool = True,
+        progress: bool = False,
+        results: ChainResults | None = None,
+    ) -> None:
+        from lusee.scenario import Scenario, load_scenario
+
+        self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        self.use_cache = use_cache
+        self.progress = progress
+        self.results = results or ChainResults()
+        self._assembly = None
+        self._layout = None
+        self._pv_config = None
+
+    # ---- entry points ------------------------------------------------------------------
+
+    @classmethod
+    def from_shading(cls, scenario: Any, table, *, layout=None, **kwargs: Any) -> ModelChain:
+        """A chain entered at the shading table (power and what follows from ``table``).
+
+        ``layout`` is the scenario's layout when the caller has it built already.
+
+        Raises
+        ------
+        InputError
+            The table's cells do not match the scenario's layout.
+        """
+        chain = cls(scenario, **kwargs)
+        chain._layout = layout
+        table.check_matches(chain.layout)
+        chain.results.shading = table
+        chain.results.shading_info = {"cache_hit": False, "source": "given"}
+        return chain
+
+    @classmethod
+    def from_power(cls, scenario: Any, power, **kwargs: Any) -> ModelChain:
+        """A chain entered at the PV power (battery and ConOps from ``power``)."""
+        chain = cls(scenario, **kwargs)
+        chain.results.power = power
+        return chain
+
+    def with_overrides(self, overrides: dict[str, Any], source: str = "override") -> ModelChain:
+        """A new chain on the scenario with ``overrides`` (nothing computed carried over)."""
+        return ModelChain(
+            self.scenario.with_overrides(overrides, source=source),
+            use_cache=self.use_cache,
+            progress=self.progress,
+        )
+
+    def with_pv(self, overrides: dict[str, Any], source: str = "pv variant") -> ModelChain:
+        """A chain with other ``pv.*`` settings on this chain's sun and shading (and PV
+        temperature, unless ``pv.temperature_csv`` changes): a PV variant computes
+        only the power again.
+
+        Raises
+        ------
+        InputError
+            A key outside ``pv``.
+        """
+        bad = [k for k in overrides if not k.startswith("pv.")]
+        if bad:
+            raise InputError(f"expected only pv.* keys, got {bad[0]!r}", field=bad[0])
+        chain = ModelChain(
+            self.scenario.with_overrides(overrides, source=source),
+            use_cache=self.use_cache,
+            progress=self.progress,
+            results=ChainResults(
+                sun=self.results.sun,
+                shading=self.shading,
+                shading_info=dict(self.results.shading_info),
+            ),
+        )
+        chain._assembly, chain._layout = self._assembly, self._layout
+        if chain.scenario["pv.temperature_csv"] == self.scenario["pv.temperature_csv"]:
+            chain.results.pv_temperature_C = self.results.pv_temperature_C
+        return chain
+
+    def unshaded(self) -> ModelChain:
+        """The same chain with every cell fully lit (``lit_fraction = 1``): the reference
+        for the electrical loss to shadow. Sun, incidence and PV temperature are shared."""
+        table = self.shading
+        chain = ModelChain(
+            self.scenario,
+            use_cache=self.use_cache,
+            progress=self.progress,
+            results=ChainResults(
+                sun=self.results.sun,
+                shading=table.replace(lit_fraction=np.ones_like(table.lit_fraction)),
+                shading_info={"cache_hit": False, "source": "unshaded reference"},
+                pv_temperature_C=self.results.pv_temperature_C,
+            ),
+        )
+        chain._assembly, chain._layout = self._assembly, self._layout
+        return chain
+
+    # ---- geometry ----------------------------------------------------------------------
+
+    @property
+    def assembly(self):
+        """The scenario's assembly (loaded once)."""
+        if self._assembly is None:
+            self._assembly = self.scenario.assembly()
+        return self._assembly
+
+    @property
+    def layout(self):
+        """The scenario's PV layout (built once)."""
+        if self._layout is None:
+            self._layout = self.scenario.layout()
+        return self._layout
+
+    # ---- sun ---------------------------------------------------------------------------
+
+    @property
+    def sun(self) -> SunInput:
+        """The sun in the body frame: the scenario's ``shading.sun_csv``, else the ephemeris
+        over its window turned into the body frame by its attitude."""
+        if self.results.sun is None:
+            sc = self.scenario
+            if sc["shading.sun_csv"]:
+                self.results.sun = read_sun_csv(sc.resolve_path(sc["shading.sun_csv"]))
+            else:
+                from lusee_geom.frames import body_from_enu
+                from lusee_geom.sun import sun_position
+
+                pos = sun_position(sc.times(), sc.site())
+                self.results.sun = SunInput(
+                    index_name="time_utc",
+                    index=pos.time_utc,
+                    sun_body=body_from_enu(pos.enu, **sc.attitude()),
+                    disk_fraction=pos.disk_fraction,
+                    distance_au=pos.distance_au,
+                    angular_radius_deg=pos.angular_radius_deg,
+                    source="ephemeris",
+                    position=pos,
+                )
+        return self.results.sun
+
+    def sun_track(self) -> pd.DataFrame:
+        """The site-frame sun track (``time_utc, sun_alt_deg, sun_az_deg, sun_e, sun_n,
+        sun_u, distance_au, disk_fraction``), from the chain's ephemeris sun.
+
+        Raises
+        ------
+        InputError
+            The chain's sun is a body-frame CSV (no site track).
+        """
+        pos = self.sun.position
+        if pos is None:
+            raise InputError("a body-frame sun CSV has no site track", field="shading.sun_csv")
+        return pos.to_frame()
+
+    def sun_events(self) -> pd.DataFrame:
+        """Sunrise, sunset, first/last light and noon in the window
+        (``event, time_utc, sun_az_deg``)."""
+        from lusee_geom.sun import sun_events
+
+        sc = self.scenario
+        return sun_events(sc["time.start"], sc["time.stop"], sc.site())
+
+    # ---- shading -----------------------------------------------------------------------
+
+    @property
+    def shading(self):
+        """The shading table of the layout under the chain's sun (cached by content)."""
+        if self.results.shading is None:
+            self.results.shading, self.results.shading_info = self._shade()
+        return self.results.shading
+
+    def _shade(self):
+        from lusee_geom import frames as frames_module
+        from lusee_geom import raytrace as raytrace_module
+        from lusee_geom import shading as shading_module
+        from lusee_geom.cache import ResultCache, content_key, source_digest
+        from lusee_geom.frames import az_el_from_vector
+        from lusee_geom.shading import ShadowScene, compute_shading
+        from lusee_geom.tables import CellMasks, ShadingTable
+
+        t0 = time.perf_counter()
+        sc = self.scenario
+        assembly, layout, sun = self.assembly, self.layout, self.sun
+        method = sc["shading.method"]
+        sun_disk = sc["shading.sun_disk"]
+        resolution = sc["shading.resolution_mm"] if method == "rays" else None
+        turntable = sc["assembly.turntable_deg"]
+        geometry_hash = assembly.content_hash()
+        layout_hash = layout.content_hash()
+        key = content_key(
+            kind="shading",
+            geometry=geometry_hash,
+            layout=layout_hash,
+            turntable_deg=turntable,
+            sun_body=sun.sun_body,
+            angular_radius_deg=sun.angular_radius_deg if sun_disk == "disk" else None,
+            method=method,
+            resolution_mm=resolution,
+            sun_disk=sun_disk,
+            backend=sc["shading.backend"] if method == "rays" else None,
+            code=source_digest(frames_module, raytrace_module, shading_module),
+        )
+        cache = ResultCache()
+        hit = cache.get(key, "shading") if self.use_cache else None
+        info = {"cache_hit": hit is not None, "rays_traced": 0, "rays_brute_force": 0}
+        if hit is not None:
+            lit, cos_inc = hit["lit_fraction"], hit["cos_incidence"]
+            masks = None
+            if "mask_packed" in hit:
+                masks = CellMasks(
+                    shapes=hit["mask_shapes"],
+                    offsets=hit["mask_offsets"],
+                    packed=hit["mask_packed"],
+                    resolution_mm=float(resolution),
+                )
+        else:
+            scene = ShadowScene.from_assembly(assembly, layout, turntable)
+            bar = progress_bar(len(sun.index), f"shadows ({method})") if self.progress else None
+            try:
+                result = compute_shading(
+                    scene,
+                    sun.sun_body,
+                    method=method,
+                    resolution_mm=sc["shading.resolution_mm"],
+                    sun_disk=sun_disk,
+                    angular_radius_deg=sun.angular_radius_deg,
+                    backend=sc["shading.backend"],
+                    progress=bar.update if bar is not None else None,
+                )
+            finally:
+                if bar is not None:
+                    bar.close()
+            lit, cos_inc, masks = result.lit_fraction, result.cos_incidence, result.masks
+            info["rays_traced"] = result.rays_traced
+            info["rays_brute_force"] = result.rays_brute_force
+            arrays = {"lit_fraction": lit, "cos_incidence": cos_inc}
+            if masks is not None:
+                arrays.update(
+                    mask_shapes=masks.shapes, mask_offsets=masks.offsets, mask_packed=masks.packed
+                )
+            cache.put(key, "shading", arrays)
+        az, el = az_el_from_vector(sun.sun_body)
+        metadata = {
+            "lusee_version": __version__,
+            "scenario": sc.name,
+            "scenario_source": sc.source_label,
+            "geometry_hash": geometry_hash,
+            "layout_hash": layout_hash,
+            "sun_hash": content_key(sun_body=sun.sun_body, index=sun.index.astype("int64")),
+            "sun_source": sun.source,
+            "method": method,
+            "resolution_mm": "" if resolution is None else f"{resolution:g}",
+            "sun_disk": sun_disk,
+            "turntable_deg": f"{turntable:g}",
+            **{k: f"{v:g}" for k, v in sc.attitude().items()},
+            "cache_key": key,
+        }
+        table = ShadingTable(
+            index_name=sun.index_name,
+            index=sun.index,
+            cell_id=np.asarray(layout.cell_id),
+            panel=np.asarray(layout.panel),
+            string_id=np.asarray(layout.string_id),
+            lit_fraction=lit,
+            cos_incidence=cos_inc,
+            disk_fraction=sun.disk_fraction,
+            sun_az_deg=az,
+            sun_el_deg=el,
+            distance_au=sun.distance_au,
+            metadata=metadata,
+            masks=masks,
+        )
+        info["elapsed_s"] = time.perf_counter() - t0
+        return table, info
+
+    # ---- PV ----------------------------------------------------------------------------
+
+    @property
+    def pv_temperature_C(self) -> np.ndarray:
+        """(n_t,) PV temperature [C]: the scenario's ``pv.temperature_csv``, else the lunar
+        surface model at the site, from the chain's sun (no second ephemeris run).
+
+        Raises
+        ------
+        InputError
+            A step-indexed table (a body-frame sun CSV) has no times.
+        """
+        if self.results.pv_temperature_C is None:
+            from sim.temperature import TemperatureTable, pv_temperature_K
+
+            given = self.results.shading
+            index_name, index = (
+                (given.index_name, given.index)
+                if given is not None
+                else (self.sun.index_name, self.sun.index)
+            )
+            if index_name != "time_utc":
+                raise InputError(
+                    "a step-indexed shading table (from --sun-csv) has no times: give a fixed "
+                    "temperature (--temperature-C)",
+                    field="temperature_C",
+                )
+            config = self.pv_config
+            user = (
+                TemperatureTable.from_csv(config.temperature_csv)
+                if config.temperature_csv
+                else None
+            )
+            sun = self.results.sun
+            same_grid = (
+                sun is not None and sun.position is not None and np.array_equal(sun.index, index)
+            )
+            times = sun.position if same_grid else index
+            self.results.pv_temperature_C = (
+                pv_temperature_K(times, self.scenario.site(), table=user) - 273.15
+            )
+        return self.results.pv_temperature_C
+
+    @property
+    def pv_config(self):
+        """The PV model's settings (:class:`sim.power.PVConfig`)."""
+        if self._pv_config is None:
+            from lusee.params import pv_config
+
+            self._pv_config = pv_config(self.scenario)
+        return self._pv_config
+
+    @property
+    def power(self):
+        """PV power per string, panel and in total (:class:`sim.power.PowerResult`)."""
+        if self.results.power is None:
+            self.results.power = self.run_power()
+        return self.results.power
+
+    def run_power(
+        self,
+        *,
+        irradiance_W_m2: float | None = None,
+        temperature_C: float | None = None,
+        config=None,
+    ):
+        """The PV model on the chain's shading table, optionally with a fixed irradiance
+        [W m-2] or temperature [C] or another :class:`sim.power.PVConfig`; the default
+        call is :attr:`power`."""
+        from sim.power import run_power
+
+        table = self.shading
+        temp = temperature_C if temperature_C is not None else self.pv_temperature_C
+        return run_power(
+            table,
+            self.layout,
+            config or self.pv_config,
+            irradiance_W_m2=irradiance_W_m2,
+            temperature_C=temp,
+        )
+
+    def lunar_day_energy(self) -> pd.DataFrame:
+        """Energy per complete lunar day of the window, per panel and in total."""
+        from sim.power import lunar_day_energy
+
+        return lunar_day_energy(self.power, self.scenario.site())
+
+    # ---- battery -----------------------------------------------------------------------
+
+    def constant_loads(self, *, min_soc: float | None = None, night_hours: float | None = None):
+        """The paper's constant-load analysis on the chain's PV power
+        (:class:`sim.constant_loads.ConstantLoadRun`).
+
+        Parameters
+        ----------
+        min_soc : float, optional [-]
+            SOC floor for the runtime (default ``conops.soc_floor``).
+        night_hours : float, optional [h]
+            Night length (default: the first complete night of the window).
+        """
+        from lusee.params import battery_parameters
+        from lusee_geom.sun import lunar_days, lunar_nights
+        from sim.constant_loads import constant_load_run
+        from sim.loads import constant_loads
+
+        sc = self.scenario
+        site = sc.site()
+        start, stop = sc["time.start"], sc["time.stop"]
+        source = "ephemeris"
+        if night_hours is None:
+            nights = lunar_nights(start, stop, site)
+            if nights.empty:
+                raise InputError(
+                    f"no complete lunar night between {start} and {stop}: widen the window "
+                    "or give the night length",
+                    field="night_hours",
+                )
+            night_hours = float(nights["night_h"].iloc[0])
+        else:
+            source = "given"
+        power = self.power
+        days = lunar_days(start, stop, site)
+        day_window = None
+        if not days.empty:
+            day_window = (
+                np.datetime64(days["sunrise_utc"].iloc[0], "ns"),
+                np.datetime64(days["sunset_utc"].iloc[0], "ns"),
+            )
+        run = constant_load_run(
+            power,
+            sun_up=self.shading.disk_fraction > 0,
+            loads=constant_loads(sc["loads.margin"], sc["loads.component_power_W"]),
+            battery=battery_parameters(sc),
+            night_hours=night_hours,
+            night_length_source=source,
+            min_soc=sc["conops.soc_floor"] if min_soc is None else min_soc,
+            day_window=day_window,
+        )
+        self.results.constant_loads = run
+        return run
+
+    # ---- operations --------------------------------------------------------------------
+
+    def relay_passes(self, start: Any, stop: Any) -> pd.DataFrame:
+        """The scenario's relay passes over a window: its pass file, or the orbit (cached)."""
+        from lusee.params import relay_settings
+        from lusee_geom.cache import ResultCache, content_key, source_digest
+        from sim import relay as relay_module
+        from sim.relay import RelayOrbit, read_pass_file, relay_passes
+
+        sc = self.scenario
+        if sc["relay.pass_file"]:
+            return read_pass_file(sc.resolve_path(sc["relay.pass_file"]))
+        site = sc.site()
+        orbit = RelayOrbit()
+        settings = relay_settings(sc)
+        key = content_key(
+            kind="relay",
+            start=str(np.datetime64(start, "ns")),
+            stop=str(np.datetime64(stop, "ns")),
+            site=[site.lat_deg, site.lon_deg, site.height_m],
+            orbit=repr(orbit),
+            mask_deg=settings["mask_deg"],
+            step=settings["step"],
+            rotation=settings["rotation"],
+            code=source_digest(relay_module),
+        )
+        cache = ResultCache()
+        hit = cache.get(key, "relay")
+        if hit is not None:
+            s = hit["start_ns"].astype("datetime64[ns]")
+            e = hit["end_ns"].astype("datetime64[ns]")
+            return pd.DataFrame(
+                {
+                    "start_utc": s,
+                    "end_utc": e,
+                    "duration_h": (e - s).astype(np.int64) / 3.6e12,
+                    "max_elevation_deg": hit["max_elevation_deg"],
+                }
+            )
+        passes = relay_passes(start, stop, site, orbit, **settings)
+        cache.put(
+            key,
+            "relay",
+            {
+                "start_ns": passes["start_utc"].to_numpy("datetime64[ns]").astype(np.int64),
+                "end_ns": passes["end_utc"].to_numpy("datetime64[ns]").astype(np.int64),
+                "max_elevation_deg": passes["max_elevation_deg"].to_numpy(float),
+            },
+        )
+        return passes
+
+    def conops(self, *, cycles: int | None = None, table: Any = None, max_iterations: int = 4):
+        """Operations over ``cycles`` lunar cycles from the first sunrise at or after the
+        scenario's start (:class:`sim.conops.ConOpsResult`).
+
+        The PV power comes from a chain over the ConOps grid (the cycles' own
+        window); ``table`` is a :class:`sim.conops.ConOpsTable` or a CSV path
+        (default ``conops.table``, else the planner's).
+
+        Raises
+        ------
+        InputError
+            Fewer than 1 cycle; a body-frame sun CSV (the ConOps needs times).
+        """
+        from lusee import params
+        from sim.conops import lunar_cycles, operate_conops, read_conops_table
+        from sim.relay import pass_fraction
+
+        sc = self.scenario
+        if sc["shading.sun_csv"]:
+            raise InputError(
+                "the ConOps needs the ephemeris sun on its own time grid; a sun CSV cannot "
+                "be used",
+                field="shading.sun_csv",
+            )
+        n_cycles = int(cycles if cycles is not None else sc["conops.cycles"])
+        if n_cycles < 1:
+            raise InputError(f"expected at least 1 cycle, got {n_cycles}", field="--cycles")
+        modes = params.mode_set(sc)
+        bat = params.battery_parameters(sc)
+        thermal = params.enclosure_thermal(sc)
+        limits = params.conops_limits(sc)
+        rates = params.data_rates(sc)
+        planner = params.planner_settings(sc)
+        lc = lunar_cycles(sc["time.start"], n_cycles, sc["time.step"], sc.site())
+        step_end = lc.times[-1] + np.timedelta64(round(lc.step_h * 3.6e12), "ns")
+        passes = self.relay_passes(lc.times[0], step_end)
+        frac = pass_fraction(lc.times, sc["time.step"], passes)
+        grid = self._on_grid(lc.times)
+        if table is None and sc["conops.table"]:
+            table = sc.resolve_path(sc["conops.table"])
+        if isinstance(table, str | Path):
+            table = read_conops_table(table)
+        result = operate_conops(
+            lc,
+            grid.power.total_power_W,
+            grid.shading.disk_fraction > 0.0,
+            frac,
+            passes,
+            modes,
+            bat,
+            thermal,
+            limits,
+            rates,
+            planner,
+            soc0=sc["conops.initial_soc"],
+            table=table,
+            max_iterations=max_iterations,
+            name=sc.name,
+        )
+        self.results.conops = result
+        return result
+
+    def _on_grid(self, times: np.ndarray) -> ModelChain:
+        """This chain if its sun is on ``times``, else a chain over that window."""
+        sun = self.results.sun
+        if sun is not None and np.array_equal(sun.index, times):
+            return self
+        grid = self.with_overrides(
+            {
+                "time.start": np.datetime_as_string(times[0], unit="ns"),
+                "time.stop": np.datetime_as_string(times[-1], unit="ns"),
+            },
+            source="conops window",
+        )
+        if grid.shading.index.size != times.size or np.any(grid.shading.index != times):
+            raise InputError(
+                "the ConOps needs the ephemeris sun on its own time grid", field="time.step"
+            )
+        return grid
+
+    # ---- playback ----------------------------------------------------------------------
+
+    def playback(
+        self,
+        out_path: str | Path,
+        *,
+        lunar_day: bool = True,
+        power: bool = True,
+        series: pd.DataFrame | None = None,
+        outlines: bool = True,
+        spawn: bool = False,
+    ) -> dict[str, Any]:
+        """The ``lusee playback`` job: a rerun recording of the chain's shading and power.
+
+        Parameters
+        ----------
+        out_path : str or path
+            ``.rrd`` file.
+        lunar_day : bool
+            Cut the window to its first lunar day (:func:`lunar_day_window`), on a
+            chain of its own; False when the user chose the window.
+        power : bool
+            Add the PV power per panel and in total (time-indexed tables only).
+        series : pandas.DataFrame, optional
+            More series (e.g. ConOps), see :func:`viz.playback.record_playback`.
+        outlines, spawn : bool
+            Exact shadow outlines; start the viewer when there is a display.
+
+        Returns
+        -------
+        dict
+            As :func:`viz.playback.write_playback`.
+        """
+        from viz.playback import write_playback
+
+        chain = self
+        if lunar_day and not self.scenario["shading.sun_csv"]:
+            chain = self.with_overrides(lunar_day_window(self.scenario), source="lunar day")
+        table = chain.shading
+        return write_playback(
+            out_path,
+            assembly=chain.assembly,
+            layout=chain.layout,
+            table=table,
+            turntable_deg=chain.scenario["assembly.turntable_deg"],
+            power=chain.power if power and table.index_name == "time_utc" else None,
+            series=series,
+            outlines=outlines,
+            spawn=spawn,
+            progress=self.progress,
+            from_cache=bool(chain.results.shading_info.get("cache_hit")),
+        )
+
+    # ---- the whole chain ---------------------------------------------------------------
+
+    def run(self, through: str = "power") -> ChainResults:
+        """Run the chain up to ``through`` (``"sun"``, ``"shading"``, ``"power"``,
+        ``"constant_loads"`` or ``"conops"``) and return :attr:`results`."""
+        order = ("sun", "shading", "power", "constant_loads", "conops")
+        if through not in order:
+            raise InputError(
+                f"expected one of {', '.join(order)}, got {through!r}", field="through"
+            )
+        want = order[: order.index(through) + 1]
+        if "sun" in want and self.results.shading is None:
+            _ = self.sun
+        if "shading" in want:
+            _ = self.shading
+        if "power" in want:
+            _ = self.power
+        if "constant_loads" in want:
+            self.constant_loads()
+        if "conops" in want:
+            self.conops()
+        return self.results
+
+
+def lunar_day_window(scenario: Any, margin_h: float = 1.0) -> dict[str, str]:
+    """Scenario overrides that cut its window to the first lunar day in it.
+
+    From ``margin_h`` before the first sunrise in the window to ``margin_h``
+    after the sunset that follows it, clipped to the window; if the window has
+    no sunrise it starts at the window start, if no sunset after it it ends
+    at the window stop.
+
+    Parameters
+    ----------
+    scenario : lusee.scenario.Scenario
+    margin_h : float [h]
+
+    Returns
+    -------
+    dict
+        ``{"time.start": ISO, "time.stop": ISO}`` (UTC, whole seconds).
+    """
+    from lusee_geom.sun import sun_events
+
+    t0 = np.datetime64(scenario["time.start"], "ns")
+    t1 = np.datetime64(scenario["time.stop"], "ns")
+    margin = np.timedelta64(round(margin_h * 3600e9), "ns")
+    events = sun_events(scenario["time.start"], scenario["time.stop"], scenario.site())
+    rises = events.loc[events["event"] == "sunrise", "time_utc"].to_numpy(dtype="M8[ns]")
+    sets = events.loc[events["event"] == "sunset", "time_utc"].to_numpy(dtype="M8[ns]")
+    start = max(t0, rises[0] - margin) if rises.size else t0
+    after = sets[sets > (rises[0] if rises.size else t0)]
+    stop = min(t1, after[0] + margin) if after.size else t1
+    if stop <= start:
+        start, stop = t0, t1
+    return {
+        "time.start": np.datetime_as_string(start.astype("datetime64[s]"), unit="s"),
+        "time.stop": np.datetime_as_string(stop.astype("datetime64[s]"), unit="s"),
+    }
