@@ -237,9 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--min-soc",
         type=float,
-        default=0.30,
         metavar="X",
-        help="SOC floor as a fraction (0.3 is 30%%; default 0.3)",
+        help="SOC floor as a fraction (0.3 is 30%%; default: the scenario's conops.soc_floor, "
+        "0.3)",
     )
     p.add_argument(
         "--night-hours",
@@ -465,7 +465,9 @@ def _cmd_trade(args: argparse.Namespace) -> int:
                 **common,
             )  # fmt: skip
         elif args.kind == "layouts":
-            layouts: dict[str, Any] = {"border": "border", "stripes": "stripes"}
+            from lusee_geom.layout_generators import TOP_PATTERNS
+
+            layouts: dict[str, Any] = {name: name for name in TOP_PATTERNS}
             for path in args.layout_files:
                 if not Path(path).is_file():
                     raise InputError("layout file not found", source=path)

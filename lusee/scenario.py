@@ -27,6 +27,7 @@ import numpy as np
 
 from lusee_geom import constants
 from lusee_geom.errors import InputError
+from lusee_geom.layout_generators import GENERATORS, NO_TOP, TOP_PATTERNS
 from lusee_geom.shading import compute_shading
 from sim import instrument
 from sim.battery import BatteryParameters
@@ -104,8 +105,9 @@ def _attitude_list(x: Any) -> str | None:
 
 
 def _tops_list(x: Any) -> str | None:
-    ok = all(v in ("border", "stripes", "none") for v in x)
-    return None if ok else "a list of top patterns: border, stripes, none"
+    names = (*TOP_PATTERNS, NO_TOP)
+    ok = all(v in names for v in x)
+    return None if ok else f"a list of top patterns: {', '.join(names)}"
 
 
 def _hours_list(x: Any) -> str | None:
@@ -476,7 +478,7 @@ SCHEMA: tuple[Key, ...] = (
         "",
         "Built-in layout generator when no file is given.",
         None,
-        ("default", "border", "stripes", "sides"),
+        tuple(sorted(GENERATORS, key=lambda g: g != "default")),
     ),
     Key(
         "layout.params",
@@ -901,7 +903,7 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "report.layout_tops",
         list,
-        ["border", "stripes"],
+        list(TOP_PATTERNS),
         "",
         "lusee run: top-face patterns whose per-cell shading maps and energies are compared "
         "(with the default generator; a layout file gets its own map only).",
@@ -1048,7 +1050,8 @@ class Scenario:
 
     def layout(self):  # -> lusee_geom.layout.Layout
         """Load or generate the PV layout the scenario names."""
-        from lusee_geom.layout import layout_from_generator, read_layout
+        from lusee_geom.layout import read_layout
+        from lusee_geom.layout_generators import layout_from_generator
 
         if self.values["layout.file"]:
             return read_layout(self.resolve_path(self.values["layout.file"]))

@@ -654,23 +654,26 @@ def layouts_trade(
     Parameters
     ----------
     layouts : mapping of label to spec, optional
-        A spec is ``"border"`` or ``"stripes"`` (the default generator with
-        that top and the scenario's other generator parameters), a path to a
-        layout CSV (``layout.file``), or a mapping of scenario overrides.
-        Default ``{"border": "border", "stripes": "stripes"}``.
+        A spec is a top pattern of
+        :data:`lusee_geom.layout_generators.TOP_PATTERNS` (``"border"``,
+        ``"stripes"``: the default generator with that top and the scenario's
+        other generator parameters), a path to a layout CSV (``layout.file``),
+        or a mapping of scenario overrides. Default: every top pattern.
 
     The frame has two rows per layout (``bypass_diodes`` per-cell and none)
     with ``shadow_loss`` (geometric, direct-sun energy lost to shadow) and
     ``power_shadow_loss`` (electrical energy lost against the same layout
     fully lit: this is where bypass diodes matter).
     """
-    layouts = {"border": "border", "stripes": "stripes"} if layouts is None else layouts
+    from lusee_geom.layout_generators import TOP_PATTERNS
+
+    layouts = {name: name for name in TOP_PATTERNS} if layouts is None else layouts
     keep = _layout_params(scenario)
     cases = []
     for label, spec in layouts.items():
         if isinstance(spec, Mapping):
             overrides = dict(spec)
-        elif str(spec) in ("border", "stripes"):
+        elif str(spec) in TOP_PATTERNS:
             overrides = {
                 "layout.file": "",
                 "layout.generator": "default",

@@ -154,7 +154,7 @@ NB01 = [
         ## Two top layouts
 
         The `default` generator takes the keyword parameters in `layout.params`
-        (see `docs/scenario.md` and `lusee_geom.layout.default_layout`): `top`
+        (see `docs/scenario.md` and `lusee_geom.layout_generators.default_layout`): `top`
         (`"border"`, `"stripes"` or `"none"`), `side_fraction` (share of the total
         area on the East/West faces), `total_area_m2` and `side_tilt_deg`. Here only
         the top layout changes; both keep the team's areas (0.313 m2 on top, 0.1565 m2

@@ -30,6 +30,7 @@ from sim.loads import constant_loads
 
 __all__ = [
     "OCV_TABLE",
+    "SOC_FLOOR",
     "RESISTANCE_TABLE",
     "BatteryParameters",
     "BatteryResult",
@@ -62,6 +63,10 @@ OCV_TABLE: dict[float, float] = {
     0.90: 32.67,
     1.00: 33.60,
 }
+
+#: The operations' SOC floor [-]: about 28 V at the bus (the paper's ConOps keeps
+#: the battery above 30 %); the default of every SOC floor (ConOps rules, runtime).
+SOC_FLOOR: float = 0.30
 
 #: Pack internal resistance against SOC (SOC fraction [-] -> [ohm]); linear
 #: interpolation in between, clamped to the end values outside 8-90 %.
@@ -548,7 +553,7 @@ def integrate_soc(
 
 def constant_load_analysis(
     night_hours: float,
-    min_soc: float = 0.30,
+    min_soc: float = SOC_FLOOR,
     params: BatteryParameters | None = None,
     loads: dict[str, float] | None = None,
     pv_power_W: ArrayLike | None = None,

@@ -49,6 +49,7 @@ from numpy.typing import NDArray
 
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import jsonable
+from sim.battery import SOC_FLOOR
 from sim.instrument import MODE_NAMES
 from sim.loads import LOAD_MARGIN
 from sim.thermal import DataRates
@@ -540,7 +541,7 @@ def lunar_cycles(start: Any, n_cycles: int, step: str, site) -> LunarCycles:
 class ConOpsLimits:
     """Thresholds of the DCB's rules (defaults: the scenario schema's)."""
 
-    soc_floor: float = 0.3
+    soc_floor: float = SOC_FLOOR
     safe_recover_soc: float = 0.4
     tx_min_soc: float = 0.5
     temperature_min_C: float = -5.0

@@ -20,6 +20,8 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from sim.battery import SOC_FLOOR
+
 __all__ = ["ConstantLoadRun", "constant_load_run"]
 
 
@@ -70,7 +72,7 @@ def constant_load_run(
     battery,
     night_hours: float,
     night_length_source: str = "given",
-    min_soc: float = 0.30,
+    min_soc: float = SOC_FLOOR,
     day_window: tuple[np.datetime64, np.datetime64] | None = None,
 ) -> ConstantLoadRun:
     """The constant-load analysis on a PV power series.

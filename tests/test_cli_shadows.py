@@ -72,7 +72,7 @@ def test_rerun_comes_from_cache_and_a_change_is_never_stale(capsys, tmp_path):
     assert not np.array_equal(read_shading_table(out).lit_fraction, lit_cached)
     # a layout file edited in place is a new input
     layout = tmp_path / "cells.csv"
-    from lusee_geom.layout import default_layout
+    from lusee_geom.layout_generators import default_layout
 
     default_layout().to_csv(layout)
     run_cli(capsys, "shadows", *WINDOW, "--layout", layout, "--out", out)

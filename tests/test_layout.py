@@ -13,18 +13,17 @@ from hypothesis import strategies as st
 from lusee_geom.dimensions import DIMENSIONS
 from lusee_geom.errors import InputError
 from lusee_geom.frames import az_el_from_vector
-from lusee_geom.layout import (
-    COLUMNS,
+from lusee_geom.layout import COLUMNS, Layout, read_layout, validate_layout
+from lusee_geom.layout_generators import (
     GENERATORS,
-    Layout,
+    TOP_PATTERNS,
     border_top_layout,
     default_layout,
     layout_from_generator,
     max_top_area_m2,
-    read_layout,
+    register_top_pattern,
     side_panels_layout,
     stripes_top_layout,
-    validate_layout,
 )
 
 D = DIMENSIONS
@@ -434,10 +433,39 @@ def test_rigid_motion_keeps_layout_valid_and_areas(q, t):
 def test_layout_pickles_round_trip() -> None:
     import pickle
 
-    from lusee_geom.layout import default_layout
+    from lusee_geom.layout_generators import default_layout
 
     a = default_layout(top="stripes")
     b = pickle.loads(pickle.dumps(a))
     assert b.content_hash() == a.content_hash()
     assert list(b.strings) == list(a.strings)
     np.testing.assert_array_equal(b.normal, a.normal)
+
+
+def test_a_registered_top_pattern_is_known_everywhere():
+    # one function and one registration: default_layout, the generator table, the
+    # scenario's layout.params.top and report.layout_tops all take it
+    from lusee.scenario import load_scenario
+
+    def wide_border(area_m2=None, **kw):
+        return border_top_layout(area_m2=area_m2, **kw)
+
+    limits = TOP_PATTERNS["border"].depth_limits
+    register_top_pattern("wide", wide_border, limits)
+    try:
+        with pytest.raises(InputError, match="exists already"):
+            register_top_pattern("wide", wide_border, limits)
+        a = default_layout(top="wide")
+        b = default_layout(top="border")
+        np.testing.assert_array_equal(a.center_m, b.center_m)
+        assert max_top_area_m2("wide") == max_top_area_m2("border")
+        assert GENERATORS["wide"] is wide_border
+        sc = load_scenario(None).with_overrides(
+            {"layout.params": {"top": "wide"}, "report.layout_tops": ["wide", "border"]}
+        )
+        assert sc.layout().n_cells == b.n_cells
+        with pytest.raises(InputError, match="top patterns"):
+            load_scenario(None).with_overrides({"report.layout_tops": ["ring"]})
+    finally:
+        TOP_PATTERNS.pop("wide", None)
+        GENERATORS.pop("wide", None)

@@ -12,7 +12,7 @@ from lusee_geom import frames
 from lusee_geom import lut as lutmod
 from lusee_geom.assembly import load_assembly
 from lusee_geom.errors import InputError
-from lusee_geom.layout import default_layout
+from lusee_geom.layout_generators import default_layout
 from lusee_geom.lut import (
     ShadingLUT,
     build_lut,

@@ -13,7 +13,8 @@ import pytest
 
 from lusee_geom import frames, sun
 from lusee_geom.assembly import load_assembly
-from lusee_geom.layout import Layout, border_top_layout, stripes_top_layout
+from lusee_geom.layout import Layout
+from lusee_geom.layout_generators import border_top_layout, stripes_top_layout
 from lusee_geom.shading import ShadowScene, compute_shading
 
 

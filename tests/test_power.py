@@ -10,7 +10,7 @@ from lusee.cli import main
 from lusee.scenario import default_scenario
 from lusee_geom import frames, sun
 from lusee_geom.errors import InputError
-from lusee_geom.layout import default_layout
+from lusee_geom.layout_generators import default_layout
 from lusee_geom.shading import ShadowScene, compute_shading
 from lusee_geom.tables import ShadingTable
 from sim.power import PVConfig, run_power

@@ -186,7 +186,7 @@ def test_exact_path_resolves_a_1e_9_rad_rotation():
     # by about 2e-9 rad x 2 m = 4e-9 m, which the exact path must see (the failure
     # of issue 16 was this, from the test rotating the cells but not the parts).
     from lusee_geom.assembly import load_assembly
-    from lusee_geom.layout import default_layout
+    from lusee_geom.layout_generators import default_layout
 
     assembly, layout = load_assembly("builtin:lusee_night"), default_layout()
     meshes = assembly.posed()
@@ -201,7 +201,7 @@ def test_exact_path_resolves_a_1e_9_rad_rotation():
 @pytest.fixture(scope="module")
 def lusee_scene():
     from lusee_geom.assembly import load_assembly
-    from lusee_geom.layout import default_layout
+    from lusee_geom.layout_generators import default_layout
 
     return load_assembly("builtin:lusee_night"), default_layout()
 
