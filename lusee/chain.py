@@ -689,7 +689,8 @@ class ModelChain:
             Fewer than 1 cycle; a body-frame sun CSV (the ConOps needs times).
         """
         from lusee import params
-        from sim.conops import lunar_cycles, operate_conops, read_conops_table
+        from sim.conops import operate_conops
+        from sim.conops_table import lunar_cycles, read_conops_table
         from sim.relay import pass_fraction
 
         sc = self.scenario

@@ -343,7 +343,9 @@ def _cmd_sun(args: argparse.Namespace) -> int:
     elif args.events:
         print(pipeline.format_events(frame))
     else:
-        frame.to_csv(sys.stdout, index=False)
+        from lusee_geom.fileio import csv_text_times
+
+        csv_text_times(frame).to_csv(sys.stdout, index=False)
     return 0
 
 
@@ -411,14 +413,14 @@ def _cmd_power(args: argparse.Namespace) -> int:
             f"{day.energy_total_Wh:.0f} Wh, peak {day.peak_power_W:.1f} W"
         )
     if args.summary:
-        from lusee_geom.fileio import write_text_atomic
+        from lusee_geom.fileio import jsonable, write_text_atomic
 
         summary = {
             "model": result.model,
             "n_steps": len(result.index),
             "energy_Wh": energy,
             "peak_power_W": float(result.total_power_W.max()),
-            "lunar_days": json.loads(days.to_json(orient="records", date_format="iso")),
+            "lunar_days": jsonable(days.to_dict("records")),
         }
         write_text_atomic(args.summary, json.dumps(summary, indent=2) + "\n")
     print(f"wrote {paths['strings']}, {paths['panels']} and {paths['cells']}")

@@ -15,8 +15,10 @@ from typing import Any
 
 from lusee_geom.errors import InputError
 from sim.battery import BatteryParameters
-from sim.conops import ConOpsLimits, ModeSet, PlannerSettings
+from sim.conops import ConOpsLimits
 from sim.instrument import MODE_NAMES
+from sim.modes import ModeSet
+from sim.planner import PlannerSettings
 from sim.power import PVConfig
 from sim.thermal import DataRates, EnclosureThermal
 

@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lusee_geom.times import iso_utc_seconds
+
 __all__ = [
     "format_events",
     "format_geometry",
@@ -19,12 +21,6 @@ __all__ = [
     "geometry_summary",
     "iso_utc_seconds",
 ]
-
-
-def iso_utc_seconds(t) -> str:
-    """ISO 8601 UTC rounded to the nearest second."""
-    ns = np.datetime64(t, "ns") + np.timedelta64(500, "ms")
-    return np.datetime_as_string(ns.astype("datetime64[s]"), unit="s")
 
 
 def format_events(frame: pd.DataFrame) -> str:

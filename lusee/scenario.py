@@ -32,8 +32,9 @@ from lusee_geom.shading import compute_shading
 from sim import instrument
 from sim.battery import BatteryParameters
 from sim.cell import CellParameters
-from sim.conops import ConOpsLimits, PlannerSettings, operate_conops
+from sim.conops import ConOpsLimits, operate_conops
 from sim.loads import LOAD_MARGIN
+from sim.planner import PlannerSettings
 from sim.power import PVConfig
 from sim.relay import relay_passes
 from sim.string import StringOptions

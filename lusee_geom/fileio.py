@@ -13,7 +13,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_path", "checked_suffix", "read_csv_columns", "write_table", "write_text_atomic"]
+__all__ = [
+    "atomic_path",
+    "checked_suffix",
+    "csv_text_times",
+    "read_csv_columns",
+    "write_table",
+    "write_text_atomic",
+]
 
 
 @contextlib.contextmanager
@@ -107,7 +114,7 @@ def write_table(
     suffix = checked_suffix(target, TABLE_SUFFIXES, field)
     with atomic_path(target) as tmp:
         if suffix == ".csv":
-            frame.to_csv(tmp, index=False)
+            csv_text_times(frame).to_csv(tmp, index=False)
         else:
             import pyarrow as pa
             import pyarrow.parquet as pq
@@ -119,6 +126,25 @@ def write_table(
                 table = table.replace_schema_metadata(merged)
             pq.write_table(table, tmp)
     return target
+
+
+def csv_text_times(frame):
+    """``frame`` with its datetime columns as ISO 8601 UTC text ending in ``Z``
+    (:func:`lusee_geom.times.iso_utc`), the one timestamp format of text outputs."""
+    import pandas as pd
+
+    from lusee_geom.times import iso_utc
+
+    cols = [c for c in frame.columns if pd.api.types.is_datetime64_any_dtype(frame[c].dtype)]
+    if not cols:
+        return frame
+    out = frame.copy()
+    for c in cols:
+        values = out[c]
+        if isinstance(values.dtype, pd.DatetimeTZDtype):
+            values = values.dt.tz_convert("UTC").dt.tz_localize(None)
+        out[c] = iso_utc(values.to_numpy(dtype="datetime64[ns]"))
+    return out
 
 
 def read_text_csv(path: str | os.PathLike[str], what: str = "table"):
@@ -173,7 +199,10 @@ def jsonable(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return jsonable(obj.tolist())
     if isinstance(obj, np.datetime64) or type(obj).__name__ == "Timestamp":
-        return str(obj)[:19]
+        from lusee_geom.times import iso_utc, utc_scalar
+
+        t = utc_scalar(obj, "time")
+        return str(iso_utc(t, unit="s" if t.astype(np.int64) % 1_000_000_000 == 0 else "ns"))
     if isinstance(obj, np.generic):
         obj = obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):

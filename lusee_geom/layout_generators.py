@@ -885,5 +885,3 @@ def layout_from_generator(
         return func(**kwargs)
     except InputError as exc:
         raise InputError(exc.message, source=source, field=fld(exc.field)) from None
-
-

@@ -35,13 +35,14 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom import constants, frames, kernels
 from lusee_geom.errors import InputError
+from lusee_geom.times import utc_scalar, utc_vector
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -86,65 +87,6 @@ FRAME_COLUMNS: tuple[str, ...] = (
 # ---------------------------------------------------------------------------
 # Time parsing
 # ---------------------------------------------------------------------------
-
-
-def _as_utc(value: Any, field_name: str, source: str | None = None) -> NDArray[np.datetime64]:
-    """Parse times (ISO strings, datetime64, datetime, pandas) to UTC datetime64[ns].
-
-    Naive inputs are taken as UTC; inputs with a UTC offset or time zone are
-    converted to UTC. The result has the input's shape (0-d for a scalar).
-    """
-    import pandas as pd
-
-    try:
-        if isinstance(value, pd.Series | pd.Index):
-            value = pd.to_datetime(value, utc=True)
-            if isinstance(value, pd.Series):
-                value = value.dt.tz_localize(None)
-            else:
-                value = value.tz_localize(None)
-            return value.to_numpy(dtype="datetime64[ns]")
-        if isinstance(value, pd.Timestamp):
-            ts = value.tz_convert("UTC").tz_localize(None) if value.tzinfo else value
-            return np.asarray(ts.to_datetime64(), dtype="datetime64[ns]")
-        if isinstance(value, _dt.datetime) and value.tzinfo is not None:
-            value = value.astimezone(_dt.UTC).replace(tzinfo=None)
-        arr = np.asarray(value)
-        if arr.size == 0:
-            return np.zeros(arr.shape, dtype="datetime64[ns]")
-        if arr.dtype.kind == "M":
-            return arr.astype("datetime64[ns]")
-        if arr.dtype.kind not in "USO":
-            raise TypeError(f"expected times (ISO strings or datetime64), got dtype {arr.dtype}")
-        flat = pd.to_datetime(arr.ravel(), utc=True).tz_localize(None)
-        return flat.to_numpy(dtype="datetime64[ns]").reshape(arr.shape)
-    except (ValueError, TypeError, OverflowError) as exc:
-        raise InputError(
-            f"cannot read as UTC times (ISO 8601 strings or datetime64): {exc}",
-            source=source,
-            field=field_name,
-        ) from exc
-
-
-def _as_utc_scalar(value: Any, field_name: str) -> np.datetime64:
-    arr = _as_utc(value, field_name)
-    if arr.size != 1:
-        raise InputError(f"expected one time, got {arr.size}", field=field_name)
-    t = arr.ravel()[0]
-    if np.isnat(t):
-        raise InputError("time must not be NaT (missing)", field=field_name)
-    return t
-
-
-def _as_utc_vector(times: Any, field_name: str = "time_utc") -> NDArray[np.datetime64]:
-    t = np.atleast_1d(_as_utc(times, field_name))
-    if t.ndim != 1:
-        raise InputError(
-            f"expected a 1-D sequence of times, got shape {t.shape}", field=field_name
-        )
-    if t.size and np.isnat(t).any():
-        raise InputError("times must not be NaT (missing)", field=field_name)
-    return t
 
 
 _STEP_UNITS_NS: dict[str, int] = {
@@ -236,8 +178,8 @@ def time_grid(
     InputError
         For a bad step, unreadable times, or ``stop <= start``.
     """
-    t0 = _as_utc_scalar(start, "start")
-    t1 = _as_utc_scalar(stop, "stop")
+    t0 = utc_scalar(start, "start")
+    t1 = utc_scalar(stop, "stop")
     ns = parse_step(step)
     if t1 <= t0:
         raise InputError(
@@ -679,7 +621,7 @@ def sun_position(times: ArrayLike, site: Site = DEFAULT_SITE) -> SunPosition:
     """
     if not isinstance(site, Site):
         raise InputError(f"expected a Site, got {type(site).__name__}", field="site")
-    t = _as_utc_vector(times, "time_utc")
+    t = utc_vector(times, "time_utc")
     n = t.shape[0]
     if n == 0:
         z = np.zeros(0)
@@ -838,7 +780,7 @@ def sun_events(
     if not isinstance(site, Site):
         raise InputError(f"expected a Site, got {type(site).__name__}", field="site")
     grid = time_grid(start, stop, scan_step)
-    t1 = _as_utc_scalar(stop, "stop")
+    t1 = utc_scalar(stop, "stop")
     if grid[-1] != t1:
         grid = np.append(grid, t1)
     kernels.check_window(grid[[0, -1]], field="start/stop")

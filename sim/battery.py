@@ -30,8 +30,8 @@ from sim.loads import constant_loads
 
 __all__ = [
     "OCV_TABLE",
-    "SOC_FLOOR",
     "RESISTANCE_TABLE",
+    "SOC_FLOOR",
     "BatteryParameters",
     "BatteryResult",
     "battery_step",

@@ -584,7 +584,8 @@ class SingleDiodeCorrection:
         -------
         SingleDiodeCorrection
         """
-        from sim.cell import CellParameters, cell_mpp, fit_single_diode
+        from sim.cell import CellParameters, fit_single_diode
+        from sim.string import cell_mpp
 
         tab = default_cell_efficiency_table() if table is None else table
         if cell is None or isinstance(cell, CellParameters):

@@ -1,4 +1,9 @@
-"""Concept of operations: modes, the ConOps table, its planner, safe modes, multi-cycle runs.
+"""Concept of operations: the DCB's rules, safe modes and multi-cycle runs.
+
+The parts it runs live beside it: the modes (:mod:`sim.modes`), the ConOps
+table and the lunar cycles (:mod:`sim.conops_table`) and the planner
+(:mod:`sim.planner`); :func:`operate_conops` plans (unless given a table),
+simulates and verifies.
 
 The instrument's flight computer (DCB) switches between modes by a table
 keyed only on the time in the lunar cycle (hours from sunrise by day, hours
@@ -38,8 +43,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,490 +51,22 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from lusee_geom.errors import InputError
 from lusee_geom.fileio import jsonable
+from lusee_geom.times import iso_utc_seconds
 from sim.battery import SOC_FLOOR
+from sim.conops_table import ConOpsTable, LunarCycles
 from sim.instrument import MODE_NAMES
-from sim.loads import LOAD_MARGIN
+from sim.modes import ModeSet
+from sim.planner import Plan, PlannerSettings, plan_conops
 from sim.thermal import DataRates
 
 __all__ = [
-    "TABLE_COLUMNS",
     "ConOpsLimits",
     "ConOpsResult",
-    "ConOpsTable",
-    "DataRates",
-    "LunarCycles",
-    "ModeSet",
-    "PlannerSettings",
     "format_conops",
-    "lunar_cycles",
     "operate_conops",
-    "plan_conops",
-    "read_conops_table",
     "simulate_conops",
 ]
-
-#: Columns of a ConOps table file.
-TABLE_COLUMNS: tuple[str, ...] = ("cycles", "from", "start_h", "end_h", "mode")
-
-_CYCLE_SELECTORS = ("all", "first")
-_REFERENCES = ("sunrise", "sunset")
-_DAY_REF = "sunrise"
-
-
-# ---------------------------------------------------------------------------
-# Modes
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ModeSet:
-    """Component powers and the modes as fractions of them.
-
-    Attributes
-    ----------
-    components : tuple of str
-    nominal_W : (n_comp,) float [W]
-    fractions : (n_modes, n_comp) float [-]
-        Row ``i`` is mode :data:`sim.instrument.MODE_NAMES` ``[i]``.
-    margin : float [-]
-        Load margin: bus load = ``(1 + margin)`` x component sum.
-    """
-
-    components: tuple[str, ...]
-    nominal_W: NDArray[np.float64]
-    fractions: NDArray[np.float64]
-    margin: float = LOAD_MARGIN
-
-    @classmethod
-    def from_tables(
-        cls,
-        component_power_W: Mapping[str, float],
-        mode_fractions: Mapping[str, Mapping[str, float]],
-        margin: float = LOAD_MARGIN,
-        *,
-        source: str | None = None,
-    ) -> ModeSet:
-        """Modes from component powers and per-mode component fractions.
-
-        Parameters
-        ----------
-        component_power_W : mapping of str to float [W]
-            Merged over the defaults (:data:`sim.instrument.COMPONENT_POWER_W`
-            and the battery heater).
-        mode_fractions : mapping of mode name to (component -> fraction [-])
-            One entry per mode of :data:`sim.instrument.MODE_NAMES`; a mode
-            left out keeps its default.
-        margin : float [-]
-        source : str, optional
-            Where the tables came from, for error messages.
-
-        Raises
-        ------
-        InputError
-            A mode naming an unknown component (names ``modes.NAME``), or a
-            component power naming an unknown component (``loads.component_power_W``).
-        """
-        from sim.instrument import BATTERY_HEATER_W, COMPONENT_POWER_W, MODE_COMPONENTS
-
-        defaults = {**COMPONENT_POWER_W, "heater": BATTERY_HEATER_W}
-        powers = {**defaults, **component_power_W}
-        components = tuple(powers)
-        fractions = np.zeros((len(MODE_NAMES), len(components)))
-        for i, name in enumerate(MODE_NAMES):
-            table = mode_fractions.get(name, MODE_COMPONENTS[name])
-            for comp, frac in table.items():
-                if comp not in powers:
-                    raise InputError(
-                        f"unknown component {comp!r}; known: {', '.join(components)} "
-                        "(add it to loads.component_power_W)",
-                        source=source,
-                        field=f"modes.{name}",
-                    )
-                fractions[i, components.index(comp)] = float(frac)
-        return cls(
-            components=components,
-            nominal_W=np.array([powers[c] for c in components], dtype=float),
-            fractions=fractions,
-            margin=float(margin),
-        )
-
-    def index(self, mode: str) -> int:
-        """Integer code of a mode."""
-        return MODE_NAMES.index(mode)
-
-    def _column(self, comp: str) -> NDArray[np.float64]:
-        if comp not in self.components:
-            return np.zeros(len(MODE_NAMES))
-        return self.fractions[:, self.components.index(comp)]
-
-    @property
-    def charging(self) -> NDArray[np.bool_]:
-        """(n_modes,) bool: the PPT is on, so PV reaches the bus."""
-        return self._column("PPT") > 0.0
-
-    @property
-    def spectrometer_on(self) -> NDArray[np.bool_]:
-        """(n_modes,) bool: the spectrometer runs (science data)."""
-        return self._column("spectrometer") > 0.0
-
-    @property
-    def tx_W(self) -> NDArray[np.float64]:
-        """(n_modes,) float [W]: RF_TX power while keyed in a pass."""
-        if "RF_TX" not in self.components:
-            return np.zeros(len(MODE_NAMES))
-        return self._column("RF_TX") * self.nominal_W[self.components.index("RF_TX")]
-
-    @property
-    def base_W(self) -> NDArray[np.float64]:
-        """(n_modes,) float [W]: component sum without RF_TX (no margin)."""
-        return self.fractions @ self.nominal_W - self.tx_W
-
-    def bus_load_W(self, mode: str, tx_fraction: float = 0.0) -> float:
-        """Bus load of a mode [W], margin included, TX keyed for ``tx_fraction``."""
-        i = self.index(mode)
-        return (1.0 + self.margin) * float(self.base_W[i] + self.tx_W[i] * tx_fraction)
-
-    def component_power_W(
-        self, mode_code: NDArray[np.int_], tx_fraction: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
-        """(n_t, n_comp) float [W]: each component's power per step (no margin)."""
-        p = self.fractions[mode_code] * self.nominal_W
-        if "RF_TX" in self.components:
-            p[:, self.components.index("RF_TX")] *= tx_fraction
-        return p
-
-
-# ---------------------------------------------------------------------------
-# The ConOps table
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ConOpsTable:
-    """Mode by time in the lunar cycle.
-
-    Attributes
-    ----------
-    rows : pandas.DataFrame
-        Columns :data:`TABLE_COLUMNS`; ``end_h`` is ``inf`` for ``end``
-        (until the next sunset or sunrise). Rows of a group (``cycles``,
-        ``from``) are sorted, contiguous from hour 0. ``cycles`` is ``all``
-        or ``first`` (the first lunar cycle only, replacing ``all`` for that
-        phase).
-    source : str
-        Where the table came from (a file, or ``planner``).
-    row_numbers : (n_rows,) object
-        Row labels for messages: the 1-based data row, and the file line when
-        read from a file (``"3 (line 7)"``).
-    """
-
-    rows: pd.DataFrame
-    source: str = "planner"
-    row_numbers: NDArray[Any] | None = None
-
-    @classmethod
-    def from_frame(cls, frame: pd.DataFrame, source: str = "planner") -> ConOpsTable:
-        """Validate a table (see :func:`read_conops_table` for the rules)."""
-        missing = [c for c in TABLE_COLUMNS if c not in frame.columns]
-        if missing:
-            header = ", ".join(map(str, frame.columns)) or "nothing"
-            raise InputError(
-                f"missing column; the header has {header}, expected {','.join(TABLE_COLUMNS)}",
-                source=source,
-                field=missing[0],
-            )
-        n = len(frame)
-        lines = frame.attrs.get("line_numbers")
-        labels = np.array(
-            [f"{i + 1}" + (f" (line {lines[i]})" if lines else "") for i in range(n)],
-            dtype=object,
-        )
-        out = {c: [] for c in TABLE_COLUMNS}
-        for i in range(n):
-            row = labels[i]
-            cyc = str(frame["cycles"].iloc[i]).strip()
-            ref = str(frame["from"].iloc[i]).strip()
-            mode = str(frame["mode"].iloc[i]).strip()
-            if cyc not in _CYCLE_SELECTORS:
-                raise InputError(
-                    f"row {row}: expected one of {', '.join(_CYCLE_SELECTORS)}, got {cyc!r}",
-                    source=source,
-                    field="cycles",
-                )
-            if ref not in _REFERENCES:
-                raise InputError(
-                    f"row {row}: expected one of {', '.join(_REFERENCES)}, got {ref!r}",
-                    source=source,
-                    field="from",
-                )
-            if mode not in MODE_NAMES:
-                raise InputError(
-                    f"row {row}: unknown mode {mode!r}; expected one of {', '.join(MODE_NAMES)}",
-                    source=source,
-                    field="mode",
-                )
-            start = _hours(frame["start_h"].iloc[i], row, "start_h", source, allow_end=False)
-            end = _hours(frame["end_h"].iloc[i], row, "end_h", source, allow_end=True)
-            if not end > start:
-                raise InputError(
-                    f"row {row}: ends (hour {end:g}) before it starts (hour {start:g})",
-                    source=source,
-                    field="end_h",
-                )
-            for c, v in zip(TABLE_COLUMNS, (cyc, ref, start, end, mode), strict=True):
-                out[c].append(v)
-        rows = pd.DataFrame(out)
-        numbers = labels
-        for cyc in _CYCLE_SELECTORS:
-            for ref in _REFERENCES:
-                sel = np.flatnonzero((rows["cycles"] == cyc).to_numpy() & (rows["from"] == ref))
-                if sel.size == 0:
-                    if cyc == "all":
-                        raise InputError(
-                            f"no rows for cycles=all from={ref}: every "
-                            f"{'day' if ref == 'sunrise' else 'night'} needs a schedule",
-                            source=source,
-                            field="from",
-                        )
-                    continue
-                _check_group(rows.iloc[sel], numbers[sel], source)
-        return cls(rows=rows, source=source, row_numbers=numbers)
-
-    def group(self, first_cycle: bool, ref: str) -> pd.DataFrame:
-        """The rows that apply to a phase (``ref`` sunrise: day, sunset: night)."""
-        r = self.rows
-        if first_cycle:
-            sel = (r["cycles"] == "first") & (r["from"] == ref)
-            if sel.any():
-                return r[sel]
-        return r[(r["cycles"] == "all") & (r["from"] == ref)]
-
-    def schedule(self, cycles: LunarCycles) -> NDArray[np.int_]:
-        """(n_t,) int: the scheduled mode code of every step of ``cycles``.
-
-        Raises
-        ------
-        InputError
-            A phase longer than the table covers (a gap at its end), naming
-            the table's last row of that group.
-        """
-        code = np.full(cycles.times.size, -1, dtype=np.int64)
-        for first in (True, False):
-            for ref in _REFERENCES:
-                rows = self.group(first, ref)
-                sel = (cycles.cycle == 1) == first
-                sel &= cycles.is_day == (ref == _DAY_REF)
-                if not sel.any():
-                    continue
-                h = cycles.hours[sel]
-                starts = rows["start_h"].to_numpy(float)
-                ends = rows["end_h"].to_numpy(float)
-                k = np.searchsorted(starts, h, side="right") - 1
-                gap = (k < 0) | (h >= ends[np.maximum(k, 0)])
-                if gap.any():
-                    last = self._numbers()[rows.index[-1]]
-                    span = cycles.day_hours() if ref == _DAY_REF else cycles.night_hours()
-                    raise InputError(
-                        f"row {last}: the table stops at hour {ends[-1]:g} from {ref} but a "
-                        f"{'day' if ref == _DAY_REF else 'night'} lasts up to "
-                        f"{float(span.max()):.2f} h; end the last row with 'end'",
-                        source=self.source,
-                        field="end_h",
-                    )
-                modes = rows["mode"].to_numpy()
-                code[sel] = [MODE_NAMES.index(m) for m in modes[k]]
-        return code
-
-    def _numbers(self) -> NDArray[Any]:
-        n = self.row_numbers
-        return np.arange(1, len(self.rows) + 1) if n is None else n
-
-    def to_frame(self) -> pd.DataFrame:
-        """The table as written to a file (``end_h`` ``end`` for open rows)."""
-        f = self.rows.copy()
-        f["end_h"] = [("end" if math.isinf(v) else f"{v:.6g}") for v in f["end_h"]]
-        f["start_h"] = [f"{v:.6g}" for v in f["start_h"]]
-        return f
-
-    def write(self, path: str | Path) -> Path:
-        """Write the table as CSV, atomically."""
-        from lusee_geom.fileio import checked_suffix, write_text_atomic
-
-        checked_suffix(path, (".csv",), source=str(path))
-        text = (
-            "# LuSEE-Night ConOps table: mode by hours from sunrise (day) or sunset (night).\n"
-            "# cycles: all, or first (the first lunar cycle only); end_h: a number or 'end'.\n"
-            + self.to_frame().to_csv(index=False)
-        )
-        write_text_atomic(path, text)
-        return Path(path)
-
-
-def _hours(value: Any, row: str, col: str, source: str, *, allow_end: bool) -> float:
-    text = str(value).strip()
-    if allow_end and text.lower() in ("end", "inf"):
-        return math.inf
-    try:
-        x = float(text)
-    except ValueError:
-        x = math.nan
-    if not (math.isfinite(x) and x >= 0.0):
-        expected = "a number of hours >= 0" + (" or 'end'" if allow_end else "")
-        raise InputError(f"row {row}: expected {expected}, got {text!r}", source=source, field=col)
-    return x
-
-
-def _check_group(rows: pd.DataFrame, numbers: NDArray[Any], source: str) -> None:
-    starts = rows["start_h"].to_numpy(float)
-    ends = rows["end_h"].to_numpy(float)
-    ref = rows["from"].iloc[0]
-    cyc = rows["cycles"].iloc[0]
-    where = f"(cycles={cyc}, from={ref})"
-    if starts[0] != 0.0:
-        raise InputError(
-            f"row {numbers[0]}: gap: hours 0 to {starts[0]:g} from {ref} are not covered {where}",
-            source=source,
-            field="start_h",
-        )
-    for j in range(1, starts.size):
-        row = numbers[j]
-        if starts[j] < starts[j - 1]:
-            raise InputError(
-                f"row {row}: rows are not sorted: starts at hour {starts[j]:g}, before the "
-                f"previous row's {starts[j - 1]:g} {where}",
-                source=source,
-                field="start_h",
-            )
-        if starts[j] < ends[j - 1]:
-            raise InputError(
-                f"row {row}: overlaps the previous row (starts at hour {starts[j]:g}, the "
-                f"previous ends at {ends[j - 1]:g}) {where}",
-                source=source,
-                field="start_h",
-            )
-        if starts[j] > ends[j - 1]:
-            raise InputError(
-                f"row {row}: gap: hours {ends[j - 1]:g} to {starts[j]:g} are not covered {where}",
-                source=source,
-                field="start_h",
-            )
-
-
-def read_conops_table(path: str | Path) -> ConOpsTable:
-    """Read and validate a ConOps table CSV.
-
-    Columns ``cycles`` (``all`` or ``first``), ``from`` (``sunrise`` or
-    ``sunset``), ``start_h``, ``end_h`` (hours from that event; ``end_h`` may
-    be ``end``: until the next sunset or sunrise) and ``mode`` (one of
-    :data:`sim.instrument.MODE_NAMES`). Lines starting with ``#`` are
-    comments. Within each (cycles, from) group the rows must be sorted,
-    start at hour 0, and neither overlap nor leave gaps; ``all`` rows are
-    needed for both sunrise and sunset.
-
-    Raises
-    ------
-    InputError
-        Naming the file, the column and the 1-based data row.
-    """
-    from lusee_geom.fileio import read_text_csv
-
-    return ConOpsTable.from_frame(read_text_csv(path, "ConOps table"), source=str(path))
-
-
-# ---------------------------------------------------------------------------
-# Lunar cycles
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class LunarCycles:
-    """The run's time grid split into lunar cycles (sunrise to next sunrise).
-
-    Attributes
-    ----------
-    times : (n_t,) datetime64[ns]
-        Step starts (steps are ``[t, t + step)``).
-    step_h : float [h]
-    sunrise : (n_cycles + 1,) datetime64[ns]
-    sunset : (n_cycles,) datetime64[ns]
-    cycle : (n_t,) int
-        1-based cycle of each step.
-    is_day : (n_t,) bool
-        The step starts between a sunrise and the next sunset.
-    hours : (n_t,) float [h]
-        Since the phase's start event (sunrise by day, sunset by night).
-    """
-
-    times: NDArray[np.datetime64]
-    step_h: float
-    sunrise: NDArray[np.datetime64]
-    sunset: NDArray[np.datetime64]
-    cycle: NDArray[np.int_]
-    is_day: NDArray[np.bool_]
-    hours: NDArray[np.float64]
-
-    @property
-    def n_cycles(self) -> int:
-        return int(self.sunset.size)
-
-    def night_hours(self) -> NDArray[np.float64]:
-        """(n_cycles,) float [h]: length of each night."""
-        return (self.sunrise[1:] - self.sunset).astype(np.int64) / 3.6e12
-
-    def day_hours(self) -> NDArray[np.float64]:
-        """(n_cycles,) float [h]: length of each day."""
-        return (self.sunset - self.sunrise[:-1]).astype(np.int64) / 3.6e12
-
-
-def lunar_cycles(start: Any, n_cycles: int, step: str, site) -> LunarCycles:
-    """``n_cycles`` lunar cycles from the first sunrise at or after ``start``.
-
-    The grid starts at the first multiple of ``step`` (counted from midnight
-    UTC of the sunrise's day) at or after the sunrise and ends at the last
-    one before the sunrise that closes the last cycle.
-    """
-    from lusee_geom.sun import parse_step, sun_events
-
-    t0 = np.datetime64(start, "ns")
-    span = np.timedelta64(int((n_cycles + 1.2) * 29.6 * 86400), "s")
-    events = sun_events(t0, t0 + span, site)
-    rises = events.loc[events["event"] == "sunrise", "time_utc"].to_numpy("datetime64[ns]")
-    sets = events.loc[events["event"] == "sunset", "time_utc"].to_numpy("datetime64[ns]")
-    if rises.size < n_cycles + 1:
-        raise InputError(
-            f"found {rises.size} sunrises after {start}; {n_cycles} cycles need {n_cycles + 1}",
-            field="conops.cycles",
-        )
-    rises = rises[: n_cycles + 1]
-    sets = sets[(sets > rises[0]) & (sets < rises[-1])]
-    if sets.size != n_cycles:
-        raise InputError(
-            f"expected one sunset per cycle, found {sets.size} for {n_cycles} (a horizon "
-            "profile that hides the sun more than once a day?)",
-            field="site.horizon_csv" if site.horizon is not None else "conops.cycles",
-        )
-    dt = int(parse_step(step))
-    day0 = rises[0].astype("datetime64[D]").astype("datetime64[ns]")
-    first = day0 + np.timedelta64(-(-int((rises[0] - day0).astype(np.int64)) // dt) * dt, "ns")
-    n = int((rises[-1] - first).astype(np.int64) - 1) // dt + 1
-    times = first + np.arange(n, dtype=np.int64) * np.timedelta64(dt, "ns")
-    k_rise = np.searchsorted(rises, times, side="right") - 1
-    k_set = np.searchsorted(sets, times, side="right") - 1
-    is_day = (k_set < k_rise) | (k_set < 0)
-    ref = np.where(is_day, rises[k_rise], sets[np.maximum(k_set, 0)])
-    hours = (times - ref).astype(np.int64) / 3.6e12
-    return LunarCycles(
-        times=times,
-        step_h=dt / 3.6e12,
-        sunrise=rises,
-        sunset=sets,
-        cycle=k_rise + 1,
-        is_day=is_day,
-        hours=hours,
-    )
-
 
 # ---------------------------------------------------------------------------
 # Limits and the simulator
@@ -539,7 +75,8 @@ def lunar_cycles(start: Any, n_cycles: int, step: str, site) -> LunarCycles:
 
 @dataclass(frozen=True)
 class ConOpsLimits:
-    """Thresholds of the DCB's rules (defaults: the scenario schema's)."""
+    """Thresholds of the DCB's rules (the scenario's ``[conops]`` keys take their defaults
+    from here)."""
 
     soc_floor: float = SOC_FLOOR
     safe_recover_soc: float = 0.4
@@ -782,202 +319,6 @@ def simulate_conops(
 
 
 # ---------------------------------------------------------------------------
-# Planner
-# ---------------------------------------------------------------------------
-
-
-def _alternate(period_h: float, first_h: float, first: str, second: str) -> list[tuple]:
-    """Rows ``first`` for ``first_h`` then ``second`` for the rest, every ``period_h``."""
-    if first_h <= 0.0:
-        return [(0.0, math.inf, second)]
-    if first_h >= period_h:
-        return [(0.0, math.inf, first)]
-    rows: list[tuple] = []
-    t0 = 0.0
-    for _ in range(math.ceil(400.0 / period_h)):  # longer than any lunar day or night
-        rows.append((t0, t0 + first_h, first))
-        rows.append((t0 + first_h, t0 + period_h, second))
-        t0 += period_h
-    rows[-1] = (rows[-1][0], math.inf, rows[-1][2])
-    return rows
-
-
-def _paint(rows: list[tuple], start: float, end: float, mode: str) -> list[tuple]:
-    """Overwrite ``[start, end)`` of a contiguous row list with ``mode``."""
-    out: list[tuple] = []
-    for a, b, m in rows:
-        if b <= start or a >= end:
-            out.append((a, b, m))
-            continue
-        if a < start:
-            out.append((a, start, m))
-        if b > end:
-            out.append((end, b, m))
-    out.append((start, end, mode))
-    out.sort(key=lambda r: r[0])
-    merged: list[tuple] = []
-    for r in out:
-        if merged and merged[-1][2] == r[2] and merged[-1][1] == r[0]:
-            merged[-1] = (merged[-1][0], r[1], r[2])
-        else:
-            merged.append(r)
-    return merged
-
-
-def _table(groups: dict[tuple[str, str], list[tuple]]) -> ConOpsTable:
-    recs = [
-        {"cycles": c, "from": ref, "start_h": a, "end_h": b, "mode": m}
-        for (c, ref), rows in groups.items()
-        for a, b, m in rows
-    ]
-    frame = pd.DataFrame(recs, columns=list(TABLE_COLUMNS))
-    return ConOpsTable.from_frame(frame, source="planner")
-
-
-@dataclass(frozen=True)
-class PlannerSettings:
-    """How the planner lays out a ConOps table (the scenario's ``conops.*`` planner keys).
-
-    Attributes
-    ----------
-    dawn_margin : float [-]
-        SOC above ``ConOpsLimits.soc_floor`` to reach at every dawn.
-    night_period_h : float [h]
-        Science then Powersave repeat with this period at night.
-    first_night_duty_factor : float [-]
-        The first night's duty is this times the standard nights' (conservative).
-    checkin_h : tuple of float [h]
-        First-night check-in contacts, hours after sunset (in the next relay pass).
-    checkin_midnight : bool
-        Also check in at mid-night.
-    checkin_duration_h : float [h]
-    day_science_h, day_science_period_h : float [h]
-        Daytime Science windows of this length every period.
-    """
-
-    dawn_margin: float = 0.05
-    night_period_h: float = 24.0
-    first_night_duty_factor: float = 0.5
-    checkin_h: tuple[float, ...] = (6.0, 24.0)
-    checkin_midnight: bool = True
-    checkin_duration_h: float = 1.0
-    day_science_h: float = 2.0
-    day_science_period_h: float = 12.0
-
-
-@dataclass(frozen=True)
-class Plan:
-    """What the planner chose (all JSON-ready)."""
-
-    night_duty: float
-    first_night_duty: float
-    checkins_h: list[float]
-    iterations: int
-    target_dawn_soc: float
-    notes: list[str] = field(default_factory=list)
-
-
-def _night_duty(
-    modes: ModeSet, battery, night_h: float, e_dusk_Wh: float, target_soc: float
-) -> float:
-    """Duty cycle of Science against Powersave that lands the night at ``target_soc``."""
-    p_s = modes.bus_load_W("Science")
-    p_p = modes.bus_load_W("Powersave")
-    sd = e_dusk_Wh * (1.0 - (1.0 - battery.self_discharge_per_day) ** (night_h / 24.0))
-    usable = e_dusk_Wh - sd - target_soc * battery.capacity_Wh
-    mean_W = usable * battery.discharge_efficiency / night_h
-    if p_s <= p_p:
-        return 1.0
-    return float(np.clip((mean_W - p_p) / (p_s - p_p), 0.0, 1.0))
-
-
-def plan_conops(
-    cycles: LunarCycles,
-    passes: pd.DataFrame,
-    modes: ModeSet,
-    battery,
-    limits: ConOpsLimits | None = None,
-    settings: PlannerSettings | None = None,
-    *,
-    night_duty: float | None = None,
-) -> tuple[ConOpsTable, Plan]:
-    """The planner's ConOps table (before verification).
-
-    Day: Maintenance with Science windows of ``day_science_h`` every
-    ``day_science_period_h``. Night: Science for ``duty x period`` then
-    Powersave, every ``night_period_h``, the duty chosen so a battery full at
-    dusk reaches dawn at ``soc_floor + dawn_margin`` over the longest night of
-    the run (or ``night_duty`` if given). First night: the duty times
-    ``first_night_duty_factor`` and Transmission windows for the check-ins at
-    the first relay pass at or after each check-in hour.
-
-    Parameters
-    ----------
-    cycles : LunarCycles
-    passes : pandas.DataFrame
-        Relay passes (``start_utc``, ``end_utc``).
-    modes : ModeSet
-    battery : sim.battery.BatteryParameters
-    limits : ConOpsLimits, optional
-    settings : PlannerSettings, optional
-    night_duty : float, optional [-]
-    """
-    limits = limits or ConOpsLimits()
-    cfg = settings or PlannerSettings()
-    bat = battery
-    target = limits.soc_floor + cfg.dawn_margin
-    night_h = float(cycles.night_hours().max())
-    if night_duty is None:
-        night_duty = _night_duty(modes, bat, night_h, bat.soc_max * bat.capacity_Wh, target)
-    factor = cfg.first_night_duty_factor
-    period = cfg.night_period_h
-    day_rows = _alternate(
-        cfg.day_science_period_h,
-        cfg.day_science_period_h - cfg.day_science_h,
-        "Maintenance",
-        "Science",
-    )
-    night_rows = _alternate(period, night_duty * period, "Science", "Powersave")
-    first_rows = _alternate(period, factor * night_duty * period, "Science", "Powersave")
-    notes: list[str] = []
-    checkins: list[float] = []
-    first_night = float(cycles.night_hours()[0])
-    targets = list(cfg.checkin_h)
-    if cfg.checkin_midnight:
-        targets.append(first_night / 2.0)
-    dur = cfg.checkin_duration_h
-    sunset = cycles.sunset[0]
-    starts = passes["start_utc"].to_numpy("datetime64[ns]")
-    ends = passes["end_utc"].to_numpy("datetime64[ns]")
-    for h in sorted(targets):
-        at = sunset + np.timedelta64(round(h * 3.6e12), "ns")
-        k = np.flatnonzero(ends > at)
-        if k.size == 0 or starts[k[0]] >= cycles.sunrise[1]:
-            notes.append(f"no relay pass after hour {h:g} of the first night: check-in dropped")
-            continue
-        begin = max(float((starts[k[0]] - sunset).astype(np.int64) / 3.6e12), h)
-        if dur > 0 and begin < first_night:
-            first_rows = _paint(first_rows, begin, begin + dur, "Transmission")
-            checkins.append(round(begin, 6))
-    table = _table(
-        {
-            ("all", "sunrise"): day_rows,
-            ("all", "sunset"): night_rows,
-            ("first", "sunset"): first_rows,
-        }
-    )
-    plan = Plan(
-        night_duty=float(night_duty),
-        first_night_duty=float(factor * night_duty),
-        checkins_h=checkins,
-        iterations=0,
-        target_dawn_soc=float(target),
-        notes=notes,
-    )
-    return table, plan
-
-
-# ---------------------------------------------------------------------------
 # The whole run
 # ---------------------------------------------------------------------------
 
@@ -1117,7 +458,7 @@ def operate_conops(
 
     plan = None
     if planned:
-        table, plan = plan_conops(lc, passes, modes, bat, limits, planner)
+        table, plan = plan_conops(lc, passes, modes, bat, limits.soc_floor, planner)
         run = once(table)
         iterations = 1
         target = plan.target_dawn_soc
@@ -1139,7 +480,9 @@ def operate_conops(
             duty = float(np.clip(plan.night_duty + step, 0.0, 1.0))
             if duty == plan.night_duty:
                 break
-            table, new_plan = plan_conops(lc, passes, modes, bat, limits, planner, night_duty=duty)
+            table, new_plan = plan_conops(
+                lc, passes, modes, bat, limits.soc_floor, planner, night_duty=duty
+            )
             plan = new_plan
             run = once(table)
             iterations += 1
@@ -1317,8 +660,8 @@ def _summary(name, lc, run, phases, switches, passes, table, plan, bat) -> dict[
     return {
         "scenario": name,
         "cycles": lc.n_cycles,
-        "start_utc": str(lc.times[0])[:19],
-        "stop_utc": str(lc.times[-1])[:19],
+        "start_utc": iso_utc_seconds(lc.times[0]),
+        "stop_utc": iso_utc_seconds(lc.times[-1]),
         "step_h": dt,
         "table_source": table.source,
         "plan": None if plan is None else dict(plan.__dict__),
@@ -1352,7 +695,7 @@ def format_conops(result: ConOpsResult) -> str:
     """A short text report of a ConOps run: the plan, then one line per day and night."""
     s = result.summary
     lines = [
-        f"ConOps: {s['cycles']} lunar cycle(s) from {s['start_utc']} UTC, step "
+        f"ConOps: {s['cycles']} lunar cycle(s) from {s['start_utc']}, step "
         f"{s['step_h'] * 60:g} min, table: {s['table_source']}, {s['relay_passes']} relay passes"
     ]
     plan = s.get("plan")

@@ -64,11 +64,10 @@ from lusee_geom.errors import InputError
 from lusee_geom.sun import (
     DEFAULT_SITE,
     Site,
-    _as_utc_scalar,
-    _as_utc_vector,
     parse_step,
     time_grid,
 )
+from lusee_geom.times import as_utc, utc_scalar, utc_vector
 
 __all__ = [
     "PASS_COLUMNS",
@@ -154,7 +153,7 @@ class RelayOrbit:
                 raise InputError(f"must be a finite angle in degrees, got {v!r}", field=name)
         if self.a_m * (1.0 - self.e) <= 0.0:  # pragma: no cover - guarded above
             raise InputError("periapsis radius must be positive", field="a_m")
-        _as_utc_scalar(self.ref_time_utc, "ref_time_utc")
+        utc_scalar(self.ref_time_utc, "ref_time_utc")
 
     @property
     def gm_m3_s2(self) -> float:
@@ -215,7 +214,7 @@ class RelayOrbit:
 
 @functools.lru_cache(maxsize=16)
 def _ref_et(ref_time_utc: str) -> float:
-    t = np.atleast_1d(_as_utc_scalar(ref_time_utc, "ref_time_utc"))
+    t = np.atleast_1d(utc_scalar(ref_time_utc, "ref_time_utc"))
     return float(kernels.et_from_utc(t)[0])
 
 
@@ -301,7 +300,7 @@ def _checked_inputs(
 ) -> tuple[NDArray[np.float64], RelayOrbit]:
     """Validated TDB seconds of ``times`` (inside the kernels for ``"spice"``) and the orbit."""
     _check_rotation(rotation)
-    t = _as_utc_vector(times)
+    t = utc_vector(times)
     if rotation == "spice":
         kernels.check_window(t)
     return kernels.et_from_utc(t), RelayOrbit() if orbit is None else orbit
@@ -435,7 +434,7 @@ def relay_passes(
                          field="mask_deg")  # fmt: skip
     parse_step(step)
     grid = time_grid(start, stop, step)
-    t_stop = _as_utc_scalar(stop, "stop")
+    t_stop = utc_scalar(stop, "stop")
     if grid[-1] < t_stop:
         grid = np.append(grid, t_stop)
     if rotation == "spice":
@@ -512,7 +511,7 @@ def _pass_arrays(
         parsed = np.empty(len(values), dtype="datetime64[ns]")
         for i, v in enumerate(values):
             try:
-                t = _as_utc(v, col, source)
+                t = as_utc(v, col, source)
             except InputError as exc:
                 raise InputError(
                     f"row {i + 1}: {v!r} is not a readable UTC time (ISO 8601)",
@@ -559,14 +558,6 @@ def _pass_arrays(
                 field="start_utc",
             )
     return starts, ends
-
-
-def _as_utc(value: Any, field_name: str, source: str | None) -> NDArray[np.datetime64]:
-    from lusee_geom.sun import _as_utc as _sun_as_utc
-
-    if isinstance(value, str) and not value.strip():
-        raise InputError("empty time", source=source, field=field_name)
-    return _sun_as_utc(value, field_name, source)
 
 
 def read_pass_file(path: str | PathLike[str]) -> pd.DataFrame:
@@ -631,7 +622,7 @@ def in_pass(times: ArrayLike, passes: pd.DataFrame) -> NDArray[np.bool_]:
         For unreadable times or an invalid pass table (as
         :func:`read_pass_file`).
     """
-    t = _as_utc_vector(times)
+    t = utc_vector(times)
     starts, ends = _pass_arrays(passes)
     if starts.size == 0:
         return np.zeros(t.shape, dtype=bool)
@@ -665,7 +656,7 @@ def pass_fraction(step_start: ArrayLike, step: Any, passes: pd.DataFrame) -> NDA
     """
     from lusee_geom.sun import parse_step
 
-    t = _as_utc_vector(step_start).astype("datetime64[ns]").astype(np.int64)
+    t = utc_vector(step_start).astype("datetime64[ns]").astype(np.int64)
     dt = int(parse_step(step))
     starts, ends = _pass_arrays(passes)
     if starts.size == 0:

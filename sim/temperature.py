@@ -66,6 +66,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
 from lusee_geom.sun import DEFAULT_SITE, Site, SunPosition, sun_position
+from lusee_geom.times import utc_vector
 
 __all__ = [
     "DAY_AMPLITUDE_K",
@@ -296,23 +297,6 @@ def surface_temperature_K(
 # ---------------------------------------------------------------------------
 
 
-def _as_utc_ns(values: ArrayLike, src: str | None, name: str) -> NDArray[np.datetime64]:
-    import pandas as pd
-
-    arr = np.asarray(values)
-    if arr.dtype.kind == "M":
-        return arr.astype("datetime64[ns]").ravel()
-    text = pd.Series(arr.ravel()).astype(str).str.strip()
-    parsed = pd.to_datetime(text, utc=True, errors="coerce", format="ISO8601")
-    bad = parsed.isna().to_numpy()
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise InputError(
-            f"row {i + 1}: {text.iloc[i]!r} is not an ISO 8601 UTC time", source=src, field=name
-        )
-    return parsed.dt.tz_localize(None).to_numpy(dtype="datetime64[ns]")
-
-
 @dataclass(frozen=True, eq=False)
 class TemperatureTable:
     """A user temperature curve that replaces the analytic surface model.
@@ -362,7 +346,7 @@ class TemperatureTable:
         xname = "time_utc" if self.kind == "time" else "local_hour"
         temp = np.asarray(self.temperature_C, dtype=float).ravel()
         if self.kind == "time":
-            x = _as_utc_ns(self.x, src, xname)
+            x = utc_vector(np.ravel(self.x), xname, src)
         else:
             x = np.asarray(self.x, dtype=float).ravel()
         if x.shape != temp.shape:
@@ -477,7 +461,7 @@ class TemperatureTable:
             )
             return cls("local_hour", v["local_hour"], v["temperature_C"], source=src)
         v = read_csv_columns(path, {"temperature_C": limits}, what="temperature")
-        times = _as_utc_ns(frame["time_utc"].to_numpy(), src, "time_utc")
+        times = utc_vector(np.ravel(frame["time_utc"].to_numpy()), "time_utc", src)
         return cls("time", times, v["temperature_C"], source=src)
 
     def to_frame(self):  # -> pandas.DataFrame
@@ -545,7 +529,7 @@ class TemperatureTable:
         t = (
             times.time_utc
             if isinstance(times, SunPosition)
-            else _as_utc_ns(np.atleast_1d(np.asarray(times)), None, "time_utc")
+            else utc_vector(np.ravel(np.atleast_1d(np.asarray(times))), "time_utc", None)
         )
         lo, hi = self.x[0], self.x[-1]
         outside = (t < lo) | (t > hi)

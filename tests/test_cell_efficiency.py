@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lusee_geom.errors import InputError
-from sim.cell import cell_mpp, fit_single_diode
+from sim.cell import fit_single_diode
 from sim.cell_efficiency import (
     INTENSITY_FACTOR,
     INTENSITY_IRRADIANCE_W_M2,
@@ -15,6 +15,7 @@ from sim.cell_efficiency import (
     cold_saturating_temperature_factor,
     default_cell_efficiency_table,
 )
+from sim.string import cell_mpp
 
 TAB = default_cell_efficiency_table()
 

@@ -17,18 +17,12 @@ from lusee.params import battery_parameters, mode_set
 from lusee.scenario import load_scenario
 from lusee_geom.errors import InputError
 from sim.battery import BatteryParameters
-from sim.conops import (
-    ConOpsLimits,
-    ConOpsTable,
-    DataRates,
-    LunarCycles,
-    plan_conops,
-    read_conops_table,
-    simulate_conops,
-)
+from sim.conops import ConOpsLimits, simulate_conops
+from sim.conops_table import ConOpsTable, LunarCycles, read_conops_table
 from sim.instrument import MODE_NAMES
+from sim.planner import plan_conops
 from sim.relay import pass_fraction
-from sim.thermal import EnclosureThermal
+from sim.thermal import DataRates, EnclosureThermal
 
 HOURLY = {"time.step": "1h"}
 T0 = np.datetime64("2030-01-01T00:00", "ns")

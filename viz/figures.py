@@ -52,6 +52,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import atomic_path
+from lusee_geom.times import utc_vector
 from sim.conops import ConOpsLimits
 from sim.instrument import MODE_NAMES, SAFE_MODES
 from sim.shadow_loss import (
@@ -199,20 +200,6 @@ def _require_columns(frame: Any, columns: Sequence[str], source: str) -> pd.Data
     return frame
 
 
-def _utc(values: Any, source: str, field: str) -> NDArray[np.datetime64]:
-    """UTC times as naive datetime64[ns] (tz-aware input converted to UTC)."""
-    ser = pd.Series(values) if not isinstance(values, pd.Series) else values
-    if isinstance(ser.dtype, pd.DatetimeTZDtype):
-        ser = ser.dt.tz_convert("UTC").dt.tz_localize(None)
-    if not pd.api.types.is_datetime64_any_dtype(ser.dtype):
-        raise InputError(f"expected datetime64 UTC times, got dtype {ser.dtype}", source=source,
-                         field=field)  # fmt: skip
-    out = ser.to_numpy(dtype="datetime64[ns]")
-    if np.any(np.isnat(out)):
-        raise InputError("NaT among the times", source=source, field=field)
-    return out
-
-
 def _runs(mask: ArrayLike) -> list[tuple[int, int]]:
     """``(start, stop)`` index pairs (stop exclusive) of the True runs of ``mask``."""
     m = np.asarray(mask, dtype=bool)
@@ -270,12 +257,12 @@ def hours_from_sunrise(
     label : str
         Axis label naming the reference.
     """
-    t = _utc(np.asarray(times), "times", "time_utc")
+    t = utc_vector(np.asarray(times), "time_utc", "times")
     if events is not None and len(events):
         _require_columns(events, ("event", "time_utc"), "sun events")
         rises = events.loc[events["event"] == "sunrise", "time_utc"]
         if len(rises):
-            ref = _utc(rises, "sun events", "time_utc")[0]
+            ref = utc_vector(rises, "time_utc", "sun events")[0]
             label = f"hours from sunrise {np.datetime_as_string(ref, unit='m')} UTC [h]"
             return (t - ref) / np.timedelta64(1, "h"), ref, label
     ref = t[0]
@@ -288,7 +275,7 @@ def _event_lines(ax: Axes, events: pd.DataFrame | None, ref: np.datetime64) -> N
         return
     styles = {"sunrise": "-", "sunset": "-", "noon": ":", "first_light": "--",
               "last_light": "--"}  # fmt: skip
-    t = _utc(events["time_utc"], "sun events", "time_utc")
+    t = utc_vector(events["time_utc"], "time_utc", "sun events")
     for name, ti in zip(events["event"].tolist(), t, strict=True):
         h = (ti - ref) / np.timedelta64(1, "h")
         ax.axvline(h, color="0.4", lw=0.8, ls=styles.get(name, "-."), zorder=1)
@@ -401,7 +388,7 @@ def surface_temperature_frame(
     from sim.temperature import pv_temperature_K
 
     site = site or DEFAULT_SITE
-    t = _utc(np.asarray(times), "times", "time_utc")
+    t = utc_vector(np.asarray(times), "time_utc", "times")
     pos = sun_position(t, site)
     temp_K = pv_temperature_K(pos, site, table=temperature_table)
     table = efficiency or default_efficiency_table()
@@ -665,7 +652,7 @@ def power_consumption_figure(
     ax.grid(axis="y", alpha=0.3)
     if series is not None:
         _require_columns(series, ("time_utc", "load_W"), "load series")
-        t = _utc(series["time_utc"], "load series", "time_utc")
+        t = utc_vector(series["time_utc"], "time_utc", "load series")
         ax2 = axes[1]
         ax2.step(t, series["load_W"], where="post", color="k", lw=1.3, label="total load")
         ax2.axhline(table.loc["total", "night_W"], color="tab:blue", ls=":", lw=1,
@@ -738,7 +725,7 @@ def constant_load_soc_figure(
     """
     s = _require_columns(run.series, ("time_utc", "soc", "bus_voltage_V", "pv_power_W",
                                       "load_W"), "constant-load series")  # fmt: skip
-    t = _utc(s["time_utc"], "constant-load series", "time_utc")
+    t = utc_vector(s["time_utc"], "time_utc", "constant-load series")
     load = s["load_W"].to_numpy(dtype=float)
     day_load = run.summary.get("day_load_W")
     night = (~np.isclose(load, float(day_load)) if day_load is not None
@@ -975,7 +962,7 @@ def check_conops_series(series: pd.DataFrame, source: str = "ConOps series") -> 
     if not len(series):
         raise InputError("no rows", source=source, field="time_utc")
     out = series.copy()
-    out["time_utc"] = _utc(series["time_utc"], source, "time_utc")
+    out["time_utc"] = utc_vector(series["time_utc"], "time_utc", source)
     t = out["time_utc"].to_numpy()
     if len(t) > 1 and not np.all(t[1:] > t[:-1]):
         raise InputError("times must be strictly increasing", source=source, field="time_utc")

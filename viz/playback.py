@@ -79,6 +79,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
+from lusee_geom.times import utc_scalar, utc_vector
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -302,39 +303,6 @@ def _is_text_dtype(dtype: Any) -> bool:
         or pd.api.types.is_string_dtype(dtype)
         or isinstance(dtype, pd.CategoricalDtype)
     )
-
-
-def _utc_scalar(value: Any, field: str) -> np.datetime64:
-    """One UTC time (ISO text, datetime, numpy or pandas) as naive datetime64[ns]."""
-    import pandas as pd
-
-    try:
-        ts = pd.Timestamp(value)
-    except (ValueError, TypeError) as exc:
-        raise InputError(
-            f"expected a UTC time (ISO 8601), got {value!r} ({exc})", field=field
-        ) from None
-    if ts is pd.NaT or pd.isna(ts):
-        raise InputError(f"expected a UTC time, got {value!r}", field=field)
-    if ts.tzinfo is not None:
-        ts = ts.tz_convert("UTC").tz_localize(None)
-    return np.datetime64(ts.value, "ns")
-
-
-def _utc_vector(values: Any, field: str) -> NDArray[np.datetime64]:
-    import pandas as pd
-
-    try:
-        idx = pd.DatetimeIndex(pd.to_datetime(values))
-    except (ValueError, TypeError) as exc:
-        raise InputError(f"expected UTC times, got {exc}", source="series", field=field) from None
-    if idx.tz is not None:
-        idx = idx.tz_convert("UTC").tz_localize(None)
-    out = idx.to_numpy(dtype="datetime64[ns]")
-    if np.isnat(out).any():
-        row = int(np.flatnonzero(np.isnat(out))[0])
-        raise InputError(f"row {row + 1}: missing time (NaT)", source="series", field=field)
-    return out
 
 
 def _float_meta(table: ShadingTable, key: str) -> float | None:
@@ -619,9 +587,9 @@ def _series_rows(
 
     n = len(frame)
     if "time_utc" in frame.columns:
-        times = _utc_vector(frame["time_utc"], "time_utc")
+        times = utc_vector(frame["time_utc"], "time_utc", "series")
     elif isinstance(frame.index, pd.DatetimeIndex):
-        times = _utc_vector(frame.index, "index")
+        times = utc_vector(frame.index, "index", "series")
     elif "step" in frame.columns or frame.index.name == "step":
         raw = frame["step"] if "step" in frame.columns else frame.index.to_series()
         steps = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
@@ -898,7 +866,7 @@ def record_playback(
     has_time = table.index_name == "time_utc"
     if has_time:
         sunrise = (
-            _utc_scalar(sunrise_utc, "sunrise_utc")
+            utc_scalar(sunrise_utc, "sunrise_utc")
             if sunrise_utc is not None
             else default_sunrise(table)
         )
