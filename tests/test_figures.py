@@ -287,7 +287,7 @@ def test_conops_figure_names_a_missing_column(column, tmp_path):
 def test_conops_figure_rejects_bad_values(tmp_path):
     s = conops_series(40)
     cases = {
-        "time_utc": s.assign(time_utc=s.time_utc.astype(str)),
+        "time_utc": s.assign(time_utc="yesterday"),
         "in_pass": s.assign(in_pass="yes"),
         "soc": s.assign(soc="full"),
     }

@@ -955,7 +955,7 @@ def check_conops_series(series: pd.DataFrame, source: str = "ConOps series") -> 
     ------
     InputError
         A missing column (the field is the column name), no rows, times not
-        datetime64 or not increasing, non-numeric values, flags that are not
+        that are not UTC times or not increasing, non-numeric values, flags that are not
         boolean.
     """
     _require_columns(series, CONOPS_COLUMNS, source)
