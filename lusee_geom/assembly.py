@@ -10,11 +10,20 @@ Manifest format (TOML), for the built-in models and for users' own CAD exports::
     name = "deployer_px"            # str, unique
     file = "deployer_px.stl"        # path relative to the manifest
     group = "turntable"             # "fixed" or "turntable"
-    units = "m"                     # optional: "m" (default) or "mm"
+    units = "m"                     # optional: "m" (default), "cm", "mm" or "in";
+                                    # STEP: the file's own unit unless given
     translate_m = [0.0, 0.0, 0.0]   # optional [x, y, z] [m], always metres
     rotate_deg = [0.0, 0.0, 0.0]    # optional [rx, ry, rz] [deg]
+    split = true                    # optional: one part per connected component
+                                    # ("name/0", "name/1"...); default: a STEP file
+                                    # with several solids gives one part per solid,
+                                    # false keeps any file as one part
+    simplify = 0.25                 # optional: keep about this fraction of the
+                                    # triangles (quadric decimation, for previews;
+                                    # needs the simplify extra)
 
-Placement: the file's coordinates are scaled by ``units`` to metres, rotated
+Placement: the file's coordinates are scaled by ``units`` to metres (STEP
+files are converted to metres by cascadio from the unit in their header), rotated
 about x, then y, then z (fixed axes), then translated
 (:func:`lusee_geom.frames.transform_from_rotate_translate`). The result is the
 part in the lander body frame B at turntable angle 0.
@@ -25,19 +34,12 @@ coordinates are used as stored, so a y-up export needs ``rotate_deg = [90, 0,
 0]``). STEP/STP are read through trimesh with the optional ``cascadio``
 package (``pip install 'lusee-geom[step]'``).
 
-Checks on every part, in order:
-
-1. the file exists and yields at least one triangle, with finite vertices and
-   valid face indices, else :class:`~lusee_geom.errors.InputError`;
-2. duplicated vertices are merged (``merge_vertices``, on the file's own
-   coordinates, before scaling, so exactly coincident vertices always merge);
-3. faces of area at most :data:`DEGENERATE_AREA_M2` (after scaling to metres)
-   are dropped with an :class:`AssemblyWarning` naming the part (they cast no
-   shadow and have no normal; CAD tessellations often contain such slivers).
-   A part left with no face is an error;
-4. a part that is not watertight loads, with an :class:`AssemblyWarning`
-   naming it (CAD exports often are not); a watertight part wound inward
-   (negative volume) is inverted, with a warning.
+Checks and repairs on every part: :mod:`lusee_geom.intake` (units checked
+against :data:`~lusee_geom.intake.PLAUSIBLE_EXTENT_M`, vertices merged,
+degenerate and duplicate faces dropped, winding fixed, inward parts inverted,
+open parts reported with their holes and boundary length, optional splitting
+and simplification); every repair is an :class:`AssemblyWarning` naming the
+manifest and the part. ``docs/cad_intake.md`` describes it.
 
 Every manifest error is an :class:`~lusee_geom.errors.InputError` whose source
 is the manifest file and whose field is ``part[i].KEY`` (``i`` counted from 0
@@ -49,7 +51,6 @@ from __future__ import annotations
 import hashlib
 import math
 import tomllib
-import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,10 +58,20 @@ from typing import Any, Literal
 
 import numpy as np
 import trimesh
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from lusee_geom.errors import InputError
 from lusee_geom.frames import enu_from_body, transform_from_rotate_translate, turntable_rotation
+from lusee_geom.intake import (
+    DEGENERATE_AREA_M2,
+    UNITS,
+    AssemblyWarning,
+    IntakeReport,
+    intake_mesh,
+    is_step,
+    read_step_bodies,
+    step_length_unit,
+)
 
 __all__ = [
     "BUILTIN_PREFIX",
@@ -74,27 +85,28 @@ __all__ = [
     "PartSpec",
     "load_assembly",
     "load_part",
+    "load_parts",
     "read_manifest",
 ]
 
 #: Part groups: ``fixed`` moves with the lander body, ``turntable`` also turns
 #: with the turntable about body +z.
 GROUPS: tuple[str, ...] = ("fixed", "turntable")
-#: Accepted ``units`` and their scale to metres.
-UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}
-#: Faces with area at most this [m2] are degenerate and dropped (1 um2).
-DEGENERATE_AREA_M2: float = 1e-12
 #: Prefix of built-in assembly names in :func:`load_assembly`.
 BUILTIN_PREFIX: str = "builtin:"
 
-_PART_KEYS = ("name", "file", "group", "units", "translate_m", "rotate_deg")
+_PART_KEYS = (
+    "name",
+    "file",
+    "group",
+    "units",
+    "translate_m",
+    "rotate_deg",
+    "split",
+    "simplify",
+)
 _REQUIRED = ("name", "file", "group")
 _ASSEMBLY_KEYS = ("name", "description")
-_STEP_SUFFIXES = ("step", "stp")
-
-
-class AssemblyWarning(UserWarning):
-    """A part loaded, but not cleanly (not watertight, degenerate faces dropped, inverted)."""
 
 
 # --------------------------------------------------------------------------- manifest
@@ -113,12 +125,19 @@ class PartSpec:
     group : str
         ``"fixed"`` or ``"turntable"``.
     units : str
-        Units of the file's coordinates, ``"m"`` or ``"mm"``.
+        Units of the file's coordinates, a key of :data:`UNITS`.
     translate_m : (3,) float [m]
     rotate_deg : (3,) float [deg]
         ``[rx, ry, rz]``, applied x, then y, then z, then the translation.
     index : int
         Position of the entry in the manifest, from 0.
+    units_given : bool
+        ``units`` was written in the manifest (else it is the default).
+    split : bool or None
+        True: one part per connected component; False: one part; None
+        (default): one part per solid of a STEP file holding several.
+    simplify : float or None
+        Fraction of triangles kept by quadric decimation, in (0, 1).
     """
 
     name: str
@@ -128,6 +147,9 @@ class PartSpec:
     translate_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rotate_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     index: int = 0
+    units_given: bool = False
+    split: bool | None = None
+    simplify: float | None = None
 
     @property
     def scale(self) -> float:
@@ -201,7 +223,18 @@ def _parse_part(entry: object, i: int, src: Path) -> PartSpec:
         raise err("group", f"expected 'fixed' or 'turntable', got {group!r}")
     units = entry.get("units", "m")
     if units not in UNITS:
-        raise err("units", f"expected 'm' or 'mm', got {units!r}")
+        raise err("units", f"expected one of {', '.join(map(repr, UNITS))}, got {units!r}")
+    split = entry.get("split")
+    if split is not None and not isinstance(split, bool):
+        raise err("split", f"expected true or false, got {split!r}")
+    simplify = entry.get("simplify")
+    if simplify is not None and not (
+        _is_number(simplify) and math.isfinite(simplify) and 0 < simplify < 1
+    ):
+        raise err(
+            "simplify",
+            f"expected the fraction of triangles to keep, a number in (0, 1), got {simplify!r}",
+        )
     vecs: dict[str, tuple[float, float, float]] = {}
     for key in ("translate_m", "rotate_deg"):
         v = entry.get(key, [0.0, 0.0, 0.0])
@@ -220,6 +253,9 @@ def _parse_part(entry: object, i: int, src: Path) -> PartSpec:
         translate_m=vecs["translate_m"],
         rotate_deg=vecs["rotate_deg"],
         index=i,
+        units_given="units" in entry,
+        split=split,
+        simplify=None if simplify is None else float(simplify),
     )
 
 
@@ -335,6 +371,8 @@ class Part:
         The mesh file it was read from (None for an in-memory part).
     spec : PartSpec or None
         The manifest entry.
+    intake : IntakeReport or None
+        What intake found and repaired (None for an in-memory part).
     """
 
     name: str
@@ -343,6 +381,7 @@ class Part:
     is_watertight: bool
     source: Path | None = None
     spec: PartSpec | None = field(default=None, repr=False)
+    intake: IntakeReport | None = field(default=None, repr=False)
 
     @property
     def n_triangles(self) -> int:
@@ -355,83 +394,15 @@ class Part:
         return self.group == "turntable"
 
 
-def _clean_mesh(
-    vertices: ArrayLike,
-    faces: ArrayLike,
-    *,
-    scale: float,
-    transform: NDArray[np.float64],
-    label: str,
-    src: str | Path,
-    fld: str,
-) -> tuple[trimesh.Trimesh, bool]:
-    """Check, merge, scale, place and clean one mesh; see the module docstring."""
-    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-    f = np.asarray(faces)
-    if f.size == 0 or len(v) == 0:
-        raise InputError(
-            f"{label}: no triangles could be read (unreadable or empty mesh)",
-            source=src,
-            field=fld,
-        )
-    f = f.reshape(-1, 3).astype(np.int64)
-    if not np.isfinite(v).all():
-        n_bad = int((~np.isfinite(v)).any(axis=1).sum())
-        raise InputError(
-            f"{label}: {n_bad} vertices are not finite (NaN or inf)", source=src, field=fld
-        )
-    if f.min() < 0 or f.max() >= len(v):
-        raise InputError(
-            f"{label}: face indices out of range [0, {len(v)})", source=src, field=fld
-        )
-    mesh = trimesh.Trimesh(vertices=v, faces=f, process=False)
-    mesh.merge_vertices(merge_tex=True, merge_norm=True)
-
-    area_m2 = mesh.area_faces * scale**2
-    keep = area_m2 > DEGENERATE_AREA_M2
-    if not keep.all():
-        n_drop = int((~keep).sum())
-        if n_drop == len(keep):
-            raise InputError(
-                f"{label}: every face is degenerate (area <= {DEGENERATE_AREA_M2} m2)",
-                source=src,
-                field=fld,
-            )
-        warnings.warn(
-            f"{src}: {label}: dropped {n_drop} degenerate faces "
-            f"(area <= {DEGENERATE_AREA_M2} m2) of {len(keep)}",
-            AssemblyWarning,
-            stacklevel=4,
-        )
-        mesh.update_faces(keep)
-        mesh.remove_unreferenced_vertices()
-
-    m = transform[:3, :3] * scale
-    placed = mesh.vertices @ m.T + transform[:3, 3]
-    out = trimesh.Trimesh(vertices=placed + 0.0, faces=mesh.faces, process=False)
-    watertight = bool(out.is_watertight)
-    if watertight and out.is_winding_consistent and out.volume < 0:
-        warnings.warn(
-            f"{src}: {label}: faces wound inward (negative volume); inverted",
-            AssemblyWarning,
-            stacklevel=4,
-        )
-        out = trimesh.Trimesh(vertices=out.vertices, faces=out.faces[:, ::-1], process=False)
-    if not watertight:
-        warnings.warn(
-            f"{src}: {label}: mesh is not watertight (open or non-manifold edges); "
-            "it still casts shadows, but volume and exact projected shadows may be wrong",
-            AssemblyWarning,
-            stacklevel=4,
-        )
-    return out, watertight
-
-
-def _read_mesh(path: Path, label: str, src: Path, fld: str) -> trimesh.Trimesh:
+def _read_bodies(
+    path: Path, label: str, src: Path, fld: str
+) -> list[tuple[NDArray[np.float64], NDArray[np.int64]]]:
+    """The file's solids as (vertices, faces), in file units (STEP: metres)."""
     if not path.is_file():
         raise InputError(f"{label}: mesh file not found: {path}", source=src, field=fld)
     suffix = path.suffix.lower().lstrip(".")
-    if suffix in _STEP_SUFFIXES:
+    step = is_step(path)
+    if step:
         try:
             import cascadio  # noqa: F401
         except ImportError:
@@ -449,6 +420,8 @@ def _read_mesh(path: Path, label: str, src: Path, fld: str) -> trimesh.Trimesh:
             field=fld,
         )
     try:
+        if step:
+            return read_step_bodies(path)
         loaded = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:
         raise InputError(
@@ -462,11 +435,30 @@ def _read_mesh(path: Path, label: str, src: Path, fld: str) -> trimesh.Trimesh:
             source=src,
             field=fld,
         )
-    return loaded
+    return [(loaded.vertices, loaded.faces)]
 
 
-def load_part(spec: PartSpec, manifest_path: str | Path) -> Part:
-    """Load, place and check one manifest entry.
+def _units(spec: PartSpec, path: Path, label: str, src: Path) -> tuple[str, str, float]:
+    """(unit, where it came from, scale of the loaded coordinates to metres)."""
+    if not is_step(path):
+        return spec.units, ("manifest" if spec.units_given else "default"), spec.scale
+    # cascadio converts STEP to metres using the unit in the file's header
+    header = step_length_unit(path)
+    if spec.units_given and header is not None and header != spec.units:
+        raise InputError(
+            f"{label}: units = {spec.units!r}, but the STEP file declares its length unit as "
+            f"{header!r} (cascadio converts it to metres): remove units or set "
+            f"units = {header!r}",
+            source=src,
+            field=f"part[{spec.index}].units",
+        )
+    if header is None:
+        return (spec.units if spec.units_given else "m"), "STEP header", 1.0
+    return header, "STEP header", 1.0
+
+
+def load_parts(spec: PartSpec, manifest_path: str | Path) -> list[Part]:
+    """Load, check, repair, split and place one manifest entry.
 
     Parameters
     ----------
@@ -477,36 +469,83 @@ def load_part(spec: PartSpec, manifest_path: str | Path) -> Part:
 
     Returns
     -------
-    Part
+    list of Part
+        One part named ``spec.name``, or, when split (``spec.split`` or a
+        STEP file with several solids), parts named ``spec.name + "/0"``,
+        ``"/1"``...
 
     Raises
     ------
     InputError
         Missing file, unsupported format, unreadable or empty mesh, non-finite
-        vertices.
+        vertices, implausible units (field ``part[i].units``), a STEP whose
+        header disagrees with ``units``.
+
+    Warns
+    -----
+    AssemblyWarning
+        For every repair, open part, split and simplification.
     """
     src = Path(manifest_path)
     label = _label(spec.name)
     fld = f"part[{spec.index}].file"
     path = spec.path(src.parent)
-    loaded = _read_mesh(path, label, src, fld)
-    mesh, watertight = _clean_mesh(
-        loaded.vertices,
-        loaded.faces,
-        scale=spec.scale,
+    bodies = _read_bodies(path, label, src, fld)
+    units, units_from, scale = _units(spec, path, label, src)
+    built = intake_mesh(
+        bodies,
+        scale=scale,
         transform=spec.transform(),
         label=label,
         src=src,
         fld=fld,
+        units=units,
+        units_from=units_from,
+        units_fld=f"part[{spec.index}].units",
+        split=spec.split,
+        simplify=spec.simplify,
     )
-    return Part(
-        name=spec.name,
-        group=spec.group,
-        mesh=mesh,
-        is_watertight=watertight,
-        source=path,
-        spec=spec,
-    )
+    return [
+        Part(
+            name=spec.name if b.suffix is None else f"{spec.name}/{b.suffix}",
+            group=spec.group,
+            mesh=b.mesh,
+            is_watertight=b.watertight,
+            source=path,
+            spec=spec,
+            intake=b.report,
+        )
+        for b in built
+    ]
+
+
+def load_part(spec: PartSpec, manifest_path: str | Path) -> Part:
+    """Load, place and check one manifest entry that gives one part.
+
+    Parameters
+    ----------
+    spec : PartSpec
+    manifest_path : str or path
+
+    Returns
+    -------
+    Part
+
+    Raises
+    ------
+    InputError
+        As :func:`load_parts`, and when the entry splits into several parts
+        (use :func:`load_parts`).
+    """
+    parts = load_parts(spec, manifest_path)
+    if len(parts) != 1:
+        raise InputError(
+            f"{_label(spec.name)}: the file splits into {len(parts)} parts "
+            "(use load_parts, or split = false)",
+            source=manifest_path,
+            field=f"part[{spec.index}].split",
+        )
+    return parts[0]
 
 
 # --------------------------------------------------------------------------- assembly
@@ -582,16 +621,19 @@ class Assembly:
         built: list[Part] = []
         for i, p in enumerate(parts):
             pname, group, mesh = p if isinstance(p, tuple) else (p.name, p.group, p.mesh)
-            m, wt = _clean_mesh(
-                mesh.vertices,
-                mesh.faces,
+            (body,) = intake_mesh(
+                [(mesh.vertices, mesh.faces)],
                 scale=1.0,
                 transform=np.eye(4),
                 label=_label(pname),
                 src=f"assembly {name!r}",
                 fld=f"part[{i}]",
+                check_units=False,
+                split=False,
             )
-            built.append(Part(name=pname, group=group, mesh=m, is_watertight=wt))
+            built.append(
+                Part(name=pname, group=group, mesh=body.mesh, is_watertight=body.watertight)
+            )
         return cls(name, built, description=description)
 
     # ---- inspection
@@ -825,8 +867,20 @@ def load_assembly(path_or_builtin: str | Path) -> Assembly:
     Warns
     -----
     AssemblyWarning
-        A part is not watertight, had degenerate faces dropped, or was inverted.
+        A part was repaired, split, simplified or inverted, or is not watertight
+        (:mod:`lusee_geom.intake`).
     """
     manifest = read_manifest(_resolve(path_or_builtin))
-    parts = [load_part(spec, manifest.path) for spec in manifest.parts]
+    parts: list[Part] = []
+    owner: dict[str, int] = {s.name: s.index for s in manifest.parts}
+    for spec in manifest.parts:
+        for p in load_parts(spec, manifest.path):
+            if p.name != spec.name and p.name in owner:
+                raise InputError(
+                    f"part {spec.name!r}: split piece {p.name!r} has the name of "
+                    f"part[{owner[p.name]}]; rename one of them",
+                    source=manifest.path,
+                    field=f"part[{spec.index}].name",
+                )
+            parts.append(p)
     return Assembly(manifest.name, parts, source=manifest.path, description=manifest.description)
