@@ -35,7 +35,6 @@ and the part, and counted in the part's :class:`IntakeReport`;
 
 from __future__ import annotations
 
-import math
 import re
 import warnings
 from collections.abc import Sequence
@@ -60,6 +59,7 @@ __all__ = [
     "SHADOW_ERROR_SAMPLES",
     "SHADOW_ERROR_SUN_DIRECTIONS",
     "STEP_LINEAR_DEFLECTION_M",
+    "SUGGESTED_UNITS",
     "UNITS",
     "AssemblyWarning",
     "Body",
@@ -87,6 +87,9 @@ UNITS: dict[str, float] = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
 #: declared in mm (1 mm) and a part over 2 cm drawn in mm but read as metres
 #: (over 20 m) both fall outside.
 PLAUSIBLE_EXTENT_M: tuple[float, float] = (2e-3, 20.0)
+#: Units tried, in this order, when a part's size is implausible (the usual
+#: mix-up is mm against m).
+SUGGESTED_UNITS: tuple[str, ...] = ("mm", "m", "cm", "in")
 #: Vertices closer than this times the part's largest extent are merged
 #: (1 um on a 1 m part: far above float32 round-off of STL and glTF, about
 #: 6e-8 relative, far below any real feature).
@@ -251,21 +254,14 @@ def suggest_units(extent: float, declared: str | None = None) -> str | None:
     Returns
     -------
     str or None
-        Among :data:`UNITS`, the one putting ``extent`` inside
-        :data:`PLAUSIBLE_EXTENT_M` closest (in log scale) to the middle of the
-        range; None if none does.
+        The first of :data:`SUGGESTED_UNITS` putting ``extent`` inside
+        :data:`PLAUSIBLE_EXTENT_M`; None if none does.
     """
     lo, hi = PLAUSIBLE_EXTENT_M
-    mid = math.log(math.sqrt(lo * hi))
-    best: tuple[float, str] | None = None
-    for unit, scale in UNITS.items():
-        size = extent * scale
-        if unit == declared or not (lo <= size <= hi) or size <= 0:
-            continue
-        d = abs(math.log(size) - mid)
-        if best is None or d < best[0]:
-            best = (d, unit)
-    return None if best is None else best[1]
+    for unit in SUGGESTED_UNITS:
+        if unit != declared and lo <= extent * UNITS[unit] <= hi:
+            return unit
+    return None
 
 
 _STEP_SI = {"$": "m", ".MILLI.": "mm", ".CENTI.": "cm", ".MICRO.": "um", ".KILO.": "km"}
