@@ -622,7 +622,8 @@ def intake_mesh(
     out: list[Body] = []
     for k, (v, f) in enumerate(checked):
         piece = f"solid {k} of {len(checked)}" if by_solid else None
-        mesh, counts = _clean(v, f, scale, extent_file, label, src, fld)
+        solid_label = _sub_label(label, str(k) if by_solid else None)
+        mesh, counts = _clean(v, f, scale, extent_file, solid_label, src, fld)
         tol_m = MERGE_TOL_REL * extent_file * scale
         if split:
             comps = split_components(mesh.faces)
