@@ -463,6 +463,7 @@ def fix_winding(faces: ArrayLike) -> tuple[NDArray[np.int64], int]:
     rel = np.concatenate([~consistent, np.zeros(n_comp, dtype=bool)])
     g = sparse.coo_matrix((np.ones(len(a)), (a, b)), shape=(m + 1, m + 1)).tocsr()
     order, pred = csgraph.breadth_first_order(g, m, directed=False)
+    order, pred = order.astype(np.int64), pred.astype(np.int64)  # int32 keys would overflow
     # orientation of each face relative to its tree parent
     key = np.minimum(a, b) * (m + 1) + np.maximum(a, b)
     srt = np.argsort(key)

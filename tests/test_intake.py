@@ -382,3 +382,14 @@ def test_shadow_error_is_zero_for_the_same_mesh_and_grows_with_simplification() 
     coarse = shadow_error(sphere, simplify_mesh(sphere, 0.05)).max_lit_fraction_diff
     fine = shadow_error(sphere, simplify_mesh(sphere, 0.5)).max_lit_fraction_diff
     assert fine < coarse
+
+
+def test_fix_winding_on_a_large_mesh() -> None:
+    """82 k faces: face-pair keys exceed int32 (a regression: scipy returns int32 trees)."""
+    s = trimesh.creation.icosphere(subdivisions=6)
+    f = s.faces.copy()
+    idx = np.random.default_rng(0).choice(len(f), len(f) // 100, replace=False)
+    f[idx] = f[idx, ::-1]
+    fixed, n = fix_winding(f)
+    assert n == len(idx)
+    np.testing.assert_array_equal(fixed, s.faces)
