@@ -369,7 +369,9 @@ def _merge_close(mesh: trimesh.Trimesh, tol: float) -> int:
 def _edges(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Directed edges ``(3f, 2)`` and, per edge, the inverse index of its unique sorted edge."""
     e = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    _, inv = np.unique(np.sort(e, axis=1), axis=0, return_inverse=True)
+    n = int(faces.max()) + 1 if len(faces) else 1
+    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])  # int64, no overflow
+    _, inv = np.unique(key, return_inverse=True)
     return e, inv.reshape(-1)
 
 
@@ -605,7 +607,9 @@ def intake_mesh(
         checked.append((v, _validate(v, np.asarray(bf), label, src, fld)))
     if not checked:
         raise InputError(f"{label}: the file holds no solid", source=src, field=fld)
-    used = np.concatenate([v[np.unique(f)] for v, f in checked])
+    used = np.concatenate(
+        [v[np.bincount(f.reshape(-1), minlength=len(v)) > 0] for v, f in checked]
+    )
     extent_file = float(np.ptp(used, axis=0).max())
     if check_units:
         _check_units(
@@ -699,7 +703,7 @@ def _clean(v, f, scale, extent_file, label, src, fld) -> tuple[trimesh.Trimesh, 
         )
         mesh.update_faces(keep)
     faces = np.asarray(mesh.faces)
-    _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+    first = np.sort(trimesh.grouping.unique_rows(np.sort(faces, axis=1))[0])
     n_dup = len(faces) - len(first)
     if n_dup:
         _warn(src, label, f"dropped {n_dup} duplicate faces (same three vertices) of {len(faces)}")
