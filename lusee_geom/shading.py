@@ -21,10 +21,12 @@ layout:
     Occlusion rays (embree through embreex by default; open3d or trimesh's
     numpy engine as options) from a regular sample grid on every cell toward
     the sun, giving a boolean mask per cell and step; the lit fraction is the
-    mask's mean. Rays are traced only where the exact shadow (grown by a
-    margin that covers the ray-origin lift) can reach: samples outside it
-    are lit, so the masks are identical to brute force at a fraction of the
-    rays.
+    mask's mean. Rays are traced only where the shadow of some conservative
+    proxy of a part (:mod:`lusee_geom.proxies`: the part itself when it is
+    convex and small, else a few boxes that contain it; grown by a margin
+    that covers the ray-origin lift) can reach: samples outside every proxy
+    shadow are lit, so the masks are identical to brute force at a fraction
+    of the rays, and the culling costs the same at 700 and at 1 M triangles.
 
 Definitions (geometric only; the fraction of the solar disk above the horizon
 comes from :mod:`lusee_geom.sun` and stays a separate column):
@@ -51,6 +53,7 @@ real sun blurs into a wide, faint one: use ``"disk"`` when that matters
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -243,30 +246,8 @@ class ShadowScene:
         self.layout = layout
         self.planes = _group_planes(layout)
         self.convex = [bool(m.is_convex) for m in self.meshes]
-        self._pieces: list[list[_Piece]] = []
-        self._solids: list[list[_SolidShadow]] = []
-        for plane in self.planes:
-            pieces: list[_Piece] = []
-            solids: list[_SolidShadow] = []
-            for k, mesh in enumerate(self.meshes):
-                v = np.asarray(mesh.vertices, dtype=float)
-                if self.convex[k]:
-                    got = _clip_convex(v, np.asarray(mesh.edges_unique), plane)
-                    if got is not None:
-                        pieces.append(_Piece(k, *got))
-                elif mesh.is_watertight:
-                    solid = _trim_solid(mesh, plane)
-                    if solid is not None:
-                        solids.append(_SolidShadow(k, solid))
-                else:
-                    tri = v[mesh.faces]  # (f, 3, 3): each triangle is a convex piece
-                    edges = np.array([[0, 1], [1, 2], [2, 0]])
-                    for t in tri:
-                        got = _clip_convex(t, edges, plane)
-                        if got is not None:
-                            pieces.append(_Piece(k, *got))
-            self._pieces.append(pieces)
-            self._solids.append(solids)
+        self._exact_parts: tuple[list[list[_Piece]], list[list[_SolidShadow]]] | None = None
+        self._proxy_pieces: list[list[_Piece]] | None = None
         self._ray_mesh: trimesh.Trimesh | None = None
 
     @classmethod
@@ -281,6 +262,97 @@ class ShadowScene:
         )
 
     @property
+    def n_triangles(self) -> int:
+        """Triangles of all parts."""
+        return int(sum(len(m.faces) for m in self.meshes))
+
+    @functools.cached_property
+    def part_kinds(self) -> list[str]:
+        """How the exact method handles each part: ``"convex"`` (hull of its
+        vertices), ``"solid"`` (watertight, manifold3d projection; includes
+        solids closed again after intake dropped zero-area sliver faces, see
+        :func:`_closed_solid`) or ``"open"`` (one piece per triangle)."""
+        kinds = []
+        for k in range(len(self.meshes)):
+            if self.convex[k]:
+                kinds.append("convex")
+            elif self._solid_mesh(k) is not None:
+                kinds.append("solid")
+            else:
+                kinds.append("open")
+        return kinds
+
+    def _solid_mesh(self, k: int):
+        """The manifold3d solid of part ``k`` (closed first if only slivers are
+        missing), or None."""
+        if k not in self._solid_cache:
+            mesh = self.meshes[k]
+            closed = mesh if mesh.is_watertight else _closed_solid(mesh)
+            self._solid_cache[k] = None if closed is None else _manifold(closed)
+        return self._solid_cache[k]
+
+    @functools.cached_property
+    def _solid_cache(self) -> dict[int, Any]:
+        return {}
+
+    @property
+    def _pieces(self) -> list[list[_Piece]]:
+        return self._exact()[0]
+
+    @property
+    def _solids(self) -> list[list[_SolidShadow]]:
+        return self._exact()[1]
+
+    def _exact(self) -> tuple[list[list[_Piece]], list[list[_SolidShadow]]]:
+        """The exact method's geometry per plane (built on first use: an open
+        part costs one piece per triangle and plane)."""
+        if self._exact_parts is None:
+            all_pieces, all_solids = [], []
+            kinds = self.part_kinds
+            for plane in self.planes:
+                pieces: list[_Piece] = []
+                solids: list[_SolidShadow] = []
+                for k, mesh in enumerate(self.meshes):
+                    v = np.asarray(mesh.vertices, dtype=float)
+                    if kinds[k] == "convex":
+                        got = _clip_convex(v, np.asarray(mesh.edges_unique), plane)
+                        if got is not None:
+                            pieces.append(_Piece(k, *got))
+                    elif kinds[k] == "solid":
+                        solid = _trim_solid(self._solid_mesh(k), plane)
+                        if solid is not None:
+                            solids.append(_SolidShadow(k, solid))
+                    else:
+                        tri = v[mesh.faces]  # (f, 3, 3): each triangle is a convex piece
+                        edges = np.array([[0, 1], [1, 2], [2, 0]])
+                        for t in tri:
+                            got = _clip_convex(t, edges, plane)
+                            if got is not None:
+                                pieces.append(_Piece(k, *got))
+                all_pieces.append(pieces)
+                all_solids.append(solids)
+            self._exact_parts = (all_pieces, all_solids)
+        return self._exact_parts
+
+    @property
+    def proxy_pieces(self) -> list[list[_Piece]]:
+        """Conservative convex proxies (:mod:`lusee_geom.proxies`) clipped to the
+        front of each plane: their shadows contain the parts' shadows."""
+        if self._proxy_pieces is None:
+            from lusee_geom.proxies import part_proxies
+
+            proxies = [p for k, m in enumerate(self.meshes) for p in part_proxies(m, k)]
+            self._proxy_pieces = []
+            for plane in self.planes:
+                pieces = []
+                for px in proxies:
+                    got = _clip_convex(px.vertices, px.edges, plane)
+                    if got is not None:
+                        pieces.append(_Piece(px.part, *got))
+                self._proxy_pieces.append(pieces)
+        return self._proxy_pieces
+
+    @property
     def ray_mesh(self) -> trimesh.Trimesh:
         """All parts as one mesh (for the ray backends)."""
         if self._ray_mesh is None:
@@ -288,7 +360,14 @@ class ShadowScene:
         return self._ray_mesh
 
 
-def _trim_solid(mesh: trimesh.Trimesh, plane: _Plane):
+#: A non-watertight part whose holes together span at most this area [m2] is
+#: closed again for the exact method (:func:`_closed_solid`): that is what an
+#: intake that drops zero-area sliver faces (boolean / CAD output) leaves.
+SLIVER_HOLE_AREA_M2 = 1e-12
+
+
+def _manifold(mesh: trimesh.Trimesh):
+    """The manifold3d solid of a closed mesh, or None if manifold3d rejects it."""
     import manifold3d
 
     m = manifold3d.Manifold(
@@ -297,10 +376,59 @@ def _trim_solid(mesh: trimesh.Trimesh, plane: _Plane):
             tri_verts=np.asarray(mesh.faces, dtype=np.uint32),
         )
     )
-    if m.status() != manifold3d.Error.NoError:
+    return m if m.status() == manifold3d.Error.NoError and not m.is_empty() else None
+
+
+def _closed_solid(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
+    """``mesh`` with its holes closed by fans, when every hole is a sliver.
+
+    A solid from which zero-area faces were dropped is open only along loops
+    of (near) collinear edges. Each boundary loop is closed by a fan of
+    triangles with the loop's orientation reversed; the result is kept only
+    when the fans span at most :data:`SLIVER_HOLE_AREA_M2` in total (so the
+    shadow changes by at most that area over the cosine of incidence) and
+    the closed mesh is watertight. None otherwise (a really open part).
+    """
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if len(faces) < 4:
         return None
+    e = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    key = np.minimum(e[:, 0], e[:, 1]) * (len(mesh.vertices) + 1) + np.maximum(e[:, 0], e[:, 1])
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    once = cnt[inv] == 1
+    if not once.any() or (cnt > 2).any():
+        return None
+    nxt = {int(a): int(b) for a, b in e[once]}  # directed boundary edges a -> b
+    if len(nxt) != int(once.sum()):
+        return None  # a vertex starts two boundary edges: not simple loops
+    v = np.asarray(mesh.vertices, dtype=float)
+    added, area = [], 0.0
+    while nxt:
+        start, _ = next(iter(nxt.items()))
+        loop = [start]
+        while True:
+            b = nxt.pop(loop[-1], None)
+            if b is None:
+                return None
+            if b == start:
+                break
+            loop.append(b)
+        if len(loop) < 3:
+            return None
+        for i in range(1, len(loop) - 1):
+            tri = [loop[0], loop[i + 1], loop[i]]  # reversed: the hole's own orientation
+            a, b, c = v[tri]
+            area += 0.5 * float(np.linalg.norm(np.cross(b - a, c - a)))
+            added.append(tri)
+        if area > SLIVER_HOLE_AREA_M2:
+            return None
+    closed = trimesh.Trimesh(v, np.concatenate([faces, np.array(added)]), process=False)
+    return closed if closed.is_watertight else None
+
+
+def _trim_solid(solid, plane: _Plane):
     n = plane.normal
-    trimmed = m.trim_by_plane(tuple(n), float(n @ plane.origin) + CLIP_HEIGHT_M)
+    trimmed = solid.trim_by_plane(tuple(n), float(n @ plane.origin) + CLIP_HEIGHT_M)
     return None if trimmed.is_empty() else trimmed
 
 
@@ -419,27 +547,39 @@ class _PlaneShadows:
     solids: dict[int, Any] = field(default_factory=dict)  # step -> shapely geometry
 
 
-def _plane_exact(
-    scene: ShadowScene, p: int, s: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], _PlaneShadows]:
-    """Shadowed area [m2] per (step, cell of plane p) for unit sun vectors s (n_t, 3)."""
-    plane = scene.planes[p]
-    n_t, k = len(s), len(plane.cells)
-    shadow = np.zeros((n_t, k))
-    c = s @ plane.normal
-    steps = np.flatnonzero(c > COS_MIN)
-    out = _PlaneShadows()
-    if steps.size == 0:
-        return shadow, out
-    k1 = (s[steps] @ plane.e1) / c[steps]
-    k2 = (s[steps] @ plane.e2) / c[steps]
-    # convex pieces: projected points (steps, m, 2), bbox culling against cells
+def _project_pieces(
+    pieces: Sequence[_Piece], plane: _Plane, s: NDArray[np.float64], steps: NDArray[np.intp]
+) -> tuple[list[NDArray[Any]], list[NDArray[np.intp]], list[NDArray[np.float64]]]:
+    """Shadows of convex pieces on ``plane`` at the given steps of ``s``.
+
+    Parameters
+    ----------
+    pieces : sequence of _Piece
+        Convex geometry in front of the plane.
+    plane : _Plane
+    s : (n_t, 3) float
+        Unit sun vectors.
+    steps : (k,) int
+        Steps with the sun in front of the plane.
+
+    Returns
+    -------
+    geoms, step, bbox : lists of arrays
+        Per piece: the shapely convex hulls of its projection at the steps
+        where its bounding box reaches the cells' bounding box, their steps,
+        and their (xmin, ymin, xmax, ymax) boxes [m].
+    """
     geoms: list[NDArray[Any]] = []
     g_step: list[NDArray[np.intp]] = []
     g_bbox: list[NDArray[np.float64]] = []
+    if steps.size == 0 or not pieces:
+        return geoms, g_step, g_bbox
+    c = s[steps] @ plane.normal
+    k1 = (s[steps] @ plane.e1) / c
+    k2 = (s[steps] @ plane.e2) / c
     cells_lo = plane.bbox[:, :2].min(axis=0)
     cells_hi = plane.bbox[:, 2:].max(axis=0)
-    for piece in scene._pieces[p]:
+    for piece in pieces:
         px = piece.x2d[None, :, 0] - piece.d[None, :] * k1[:, None]  # (T, m)
         py = piece.x2d[None, :, 1] - piece.d[None, :] * k2[:, None]
         lo = np.stack([px.min(axis=1), py.min(axis=1)], axis=1)
@@ -454,6 +594,25 @@ def _plane_exact(
         geoms.append(shapely.convex_hull(mp))
         g_step.append(steps[rows])
         g_bbox.append(np.concatenate([lo[rows], hi[rows]], axis=1))
+    return geoms, g_step, g_bbox
+
+
+def _plane_exact(
+    scene: ShadowScene, p: int, s: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], _PlaneShadows]:
+    """Shadowed area [m2] per (step, cell of plane p) for unit sun vectors s (n_t, 3)."""
+    plane = scene.planes[p]
+    n_t, k = len(s), len(plane.cells)
+    shadow = np.zeros((n_t, k))
+    c = s @ plane.normal
+    steps = np.flatnonzero(c > COS_MIN)
+    out = _PlaneShadows()
+    if steps.size == 0:
+        return shadow, out
+    # convex pieces: projected points (steps, m, 2), bbox culling against cells
+    cells_lo = plane.bbox[:, :2].min(axis=0)
+    cells_hi = plane.bbox[:, 2:].max(axis=0)
+    geoms, g_step, g_bbox = _project_pieces(scene._pieces[p], plane, s, steps)
     # watertight non-convex parts: one shadow outline per step (manifold3d)
     for solid in scene._solids[p]:
         for t in steps:
@@ -798,7 +957,7 @@ def _rays(
         v2d[plane.cells] = layout.v[plane.cells] @ e.T
     cell_frames = (centre2d, u2d, v2d, layout.width_m, layout.height_m)
     shadows_by_step = []
-    if cull:
+    if cull == "exact":
         for sh in _exact_lit(scene, s)[1]:
             order = np.argsort(sh.hull_step, kind="stable")
             bounds = np.searchsorted(sh.hull_step[order], np.arange(len(s) + 1))
@@ -824,16 +983,27 @@ def _rays(
                 keep[np.ix_(np.flatnonzero(on), sel)] = True
                 continue
             lit[np.ix_(np.flatnonzero(on), sel)] = True
-            hulls, bounds = shadows_by_step[p]
             rings, ring_step, ring_margin = [], [], []
-            for j in np.flatnonzero(on):
-                t = steps[j]
-                margin = _margin_m(float(cos[t, p]))
-                for g in hulls[bounds[t] : bounds[t + 1]]:
-                    for r in _rings(g):
-                        rings.append(r)
-                        ring_step.append(j)
-                        ring_margin.append(margin)
+            if cull == "exact":
+                hulls, bounds = shadows_by_step[p]
+                for j in np.flatnonzero(on):
+                    t = steps[j]
+                    margin = _margin_m(float(cos[t, p]))
+                    for g in hulls[bounds[t] : bounds[t + 1]]:
+                        for r in _rings(g):
+                            rings.append(r)
+                            ring_step.append(j)
+                            ring_margin.append(margin)
+            else:  # conservative proxies: convex hulls, one ring each
+                geoms, g_step, _ = _project_pieces(
+                    scene.proxy_pieces[p], plane, s, steps[on]
+                )
+                for gs, ts in zip(geoms, g_step, strict=True):
+                    for g, t in zip(gs, ts, strict=True):
+                        for r in _rings(g):
+                            rings.append(r)
+                            ring_step.append(t - first)
+                            ring_margin.append(_margin_m(float(cos[t, p])))
             _mark_candidates(
                 plane, rings, np.asarray(ring_step, dtype=np.intp), np.asarray(ring_margin),
                 offsets, cell_frames, shapes, keep,
@@ -935,8 +1105,11 @@ def compute_shading(
         Ray backend for ``rays``.
     threads : int, optional
         Threads for ray tracing (default: all cores).
-    cull : bool
-        Trace only samples the exact shadow can reach (identical masks).
+    cull : bool or {"proxy", "exact"}
+        ``True`` / ``"proxy"`` (default): trace only samples that a
+        conservative proxy shadow can reach (identical masks, cost set by the
+        shadowed area); ``"exact"``: cull with the exact shadow polygons
+        (costly for open or large non-convex parts); ``False``: brute force.
     progress : callable, optional
         Called with a step count as steps complete.
 
