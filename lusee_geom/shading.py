@@ -73,6 +73,7 @@ __all__ = [
     "SUN_DISK_MODELS",
     "ShadingResult",
     "ShadowScene",
+    "auto_method",
     "compute_shading",
     "disk_directions",
     "sample_grid",
@@ -81,7 +82,15 @@ __all__ = [
     "unit_sun_vectors",
 ]
 
-METHODS = ("exact", "rays")
+METHODS = ("auto", "exact", "sampled", "rays")
+
+#: ``method="auto"`` uses ``exact`` when the non-convex parts have at most this
+#: many triangles in total (open parts cost one polygon per triangle and step,
+#: watertight ones a manifold3d projection per step, both linear in triangles),
+#: and ``sampled`` otherwise.
+AUTO_EXACT_MAX_NONCONVEX_TRIANGLES = 2000
+#: ... and when the convex parts have at most this many vertices in total.
+AUTO_EXACT_MAX_CONVEX_VERTICES = 20000
 SUN_DISK_MODELS = ("point", "disk")
 
 #: Ray origins are lifted off the cell surface by this much along the normal
@@ -821,10 +830,12 @@ def _mark_candidates(
     cell_frames: tuple[NDArray[np.float64], ...],
     shapes: NDArray[np.int64],
     keep: NDArray[np.bool_],
+    centred: bool = False,
 ) -> None:
     """Mark in ``keep[step, sample]`` the samples of this plane's cells that a
     shadow polygon (a ring), grown by its margin [m], may cover; every other
-    sample of the plane is sunlit.
+    sample of the plane is sunlit. Samples sit where :func:`sample_uv` puts
+    them, or at the centres of the grid's rectangles with ``centred``.
 
     Row by row: the u-extent of each polygon within each sample row of a cell
     (from its vertices in the row band and its edges' crossings of the band's
@@ -894,7 +905,7 @@ def _mark_candidates(
     n_u = shapes[cell, 1]
     krow = np.arange(nv_max)
     valid = lo <= hi
-    off_u = (0.5 + krow * _PHI) % 1.0
+    off_u = np.full(nv_max, 0.5) if centred else (0.5 + krow * _PHI) % 1.0
     nu = n_u[:, None].astype(float)
     j_lo = np.ceil((np.where(valid, lo, 0.0) + 0.5) * nu - off_u[None, :])
     j_hi = np.floor((np.where(valid, hi, -1.0) + 0.5) * nu - off_u[None, :])
@@ -995,9 +1006,7 @@ def _rays(
                             ring_step.append(j)
                             ring_margin.append(margin)
             else:  # conservative proxies: convex hulls, one ring each
-                geoms, g_step, _ = _project_pieces(
-                    scene.proxy_pieces[p], plane, s, steps[on]
-                )
+                geoms, g_step, _ = _project_pieces(scene.proxy_pieces[p], plane, s, steps[on])
                 for gs, ts in zip(geoms, g_step, strict=True):
                     for g, t in zip(gs, ts, strict=True):
                         for r in _rings(g):
@@ -1047,7 +1056,8 @@ class ShadingResult:
     cos_incidence : (n_t, n_cells) float
         ``max(0, n . s)``.
     method : str
-        ``"exact"`` or ``"rays"``.
+        The method used: ``"exact"``, ``"sampled"`` or ``"rays"`` (never
+        ``"auto"``: see ``info``).
     resolution_mm : float or None
         Sample spacing of the rays method [mm].
     sun_disk : str
@@ -1056,6 +1066,13 @@ class ShadingResult:
         Bit-packed sun masks (rays only; True = sunlit sample).
     rays_traced, rays_brute_force : int
         Rays actually traced and rays a brute-force run would trace.
+    lit_error_bound : (n_t, n_cells) float or None
+        ``sampled`` only: a-posteriori bound on ``|lit_fraction - exact|``
+        (:mod:`lusee_geom.sampled`).
+    info : dict
+        How the result was computed: ``requested`` (the method asked for),
+        ``path`` (the method used, as ``method``), ``reason`` (why ``auto``
+        chose it) and method-specific counters.
     """
 
     sun_body: NDArray[np.float64]
@@ -1067,21 +1084,27 @@ class ShadingResult:
     masks: Any = None
     rays_traced: int = 0
     rays_brute_force: int = 0
+    lit_error_bound: Any = None
+    info: dict[str, Any] = field(default_factory=dict)
 
 
 def compute_shading(
     scene: ShadowScene,
     sun_body: ArrayLike,
     *,
-    method: str = "exact",
+    method: str = "auto",
     resolution_mm: float = 1.0,
     sun_disk: str = "point",
     angular_radius_deg: ArrayLike = 0.2666,
     disk_samples: int = DISK_SAMPLES,
     backend: str = "auto",
     threads: int | None = None,
-    cull: bool = True,
+    cull: bool | str = True,
     progress: Callable[[int], None] | None = None,
+    grid_mm: float | None = None,
+    edge_tol_mm: float | None = None,
+    max_depth: int | None = None,
+    chunk_steps: int | None = None,
 ) -> ShadingResult:
     """Lit fraction of every cell at every sun direction.
 
@@ -1091,7 +1114,15 @@ def compute_shading(
         Occluders and cells (:meth:`ShadowScene.from_assembly`).
     sun_body : (n_t, 3) float
         Sun directions in the lander body frame (normalised here).
-    method : {"exact", "rays"}
+    method : {"auto", "exact", "sampled", "rays"}
+        ``"exact"``: polygon projection (exact; cost linear in the triangles
+        of non-convex parts). ``"sampled"``: adaptive ray sampling converged
+        to the exact area within ``lit_error_bound``
+        (:mod:`lusee_geom.sampled`; cost set by the shadow edges). ``"rays"``:
+        a fixed sample grid with per-sample masks. ``"auto"`` (default):
+        ``exact`` for few or small non-convex parts (see
+        :data:`AUTO_EXACT_MAX_NONCONVEX_TRIANGLES`), ``sampled`` otherwise;
+        the choice is in ``info``.
     resolution_mm : float [mm]
         Sample spacing for ``rays``.
     sun_disk : {"point", "disk"}
@@ -1112,6 +1143,9 @@ def compute_shading(
         (costly for open or large non-convex parts); ``False``: brute force.
     progress : callable, optional
         Called with a step count as steps complete.
+    grid_mm, edge_tol_mm, max_depth, chunk_steps : optional
+        ``sampled`` only: initial grid [mm], edge tolerance [mm], refinement
+        levels and steps per chunk (defaults in :mod:`lusee_geom.sampled`).
 
     Returns
     -------
@@ -1140,7 +1174,37 @@ def compute_shading(
     dirs = disk_directions(s, angular_radius_deg, disk_samples) if sun_disk == "disk" else s[None]
     masks = None
     traced = brute = 0
-    if method == "exact":
+    info: dict[str, Any] = {"requested": method}
+    bound = None
+    if method == "auto":
+        method, info["reason"] = auto_method(scene)
+    info["path"] = method
+    if method == "sampled":
+        from lusee_geom import sampled
+
+        kw = {
+            k: v
+            for k, v in (
+                ("grid_mm", grid_mm), ("edge_tol_mm", edge_tol_mm),
+                ("max_depth", max_depth), ("chunk_steps", chunk_steps),
+            )
+            if v is not None
+        }  # fmt: skip
+        lit = np.zeros((len(s), layout.n_cells))
+        bound = np.zeros((len(s), layout.n_cells))
+        unresolved = 0
+        for d in dirs:
+            got = sampled.sampled_lit_fraction(
+                scene, d, backend=backend, threads=threads, progress=progress, **kw
+            )
+            lit += got.lit_fraction
+            bound += got.error_bound
+            traced += got.rays_traced
+            unresolved += got.squares_unresolved
+        lit /= len(dirs)
+        bound /= len(dirs)
+        info["squares_unresolved"] = unresolved
+    elif method == "exact":
         lit = np.zeros((len(s), layout.n_cells))
         for d in dirs:
             lit += _exact_lit(scene, d)[0]
@@ -1174,4 +1238,31 @@ def compute_shading(
         masks=masks,
         rays_traced=traced,
         rays_brute_force=brute,
+        lit_error_bound=bound,
+        info=info,
+    )
+
+
+def auto_method(scene: ShadowScene) -> tuple[str, str]:
+    """The method ``compute_shading(method="auto")`` uses for ``scene``, and why.
+
+    Returns
+    -------
+    method : {"exact", "sampled"}
+    reason : str
+    """
+    nonconvex = sum(len(m.faces) for m, c in zip(scene.meshes, scene.convex, strict=True) if not c)
+    convex_v = sum(len(m.vertices) for m, c in zip(scene.meshes, scene.convex, strict=True) if c)
+    if (
+        nonconvex <= AUTO_EXACT_MAX_NONCONVEX_TRIANGLES
+        and convex_v <= AUTO_EXACT_MAX_CONVEX_VERTICES
+    ):
+        return "exact", (
+            f"{nonconvex} triangles in non-convex parts (<= "
+            f"{AUTO_EXACT_MAX_NONCONVEX_TRIANGLES}) and {convex_v} convex-part vertices "
+            f"(<= {AUTO_EXACT_MAX_CONVEX_VERTICES}): polygon projection is cheaper"
+        )
+    return "sampled", (
+        f"{nonconvex} triangles in non-convex parts, {convex_v} convex-part vertices: "
+        "adaptive sampling (cost set by the shadow edges, not the triangles)"
     )

@@ -1,0 +1,468 @@
+"""Lit fractions by adaptive ray sampling, converged to the exact shadow area.
+
+The ``sampled`` method of :func:`lusee_geom.shading.compute_shading`: its cost
+follows the length of the shadow edges on the cells, not the triangle count,
+so it is the method for CAD-scale (and open) meshes, where projecting every
+triangle (the ``exact`` method) is slow.
+
+Algorithm, per chunk of :data:`CHUNK_STEPS` steps (memory is independent of
+the number of steps):
+
+1. Each cell is tiled by a square-ish grid of ``grid_mm`` spacing (the
+   ``n_u x n_v`` sub-rectangles of :func:`~lusee_geom.shading.sample_grid`).
+   Squares that no conservative proxy shadow (:mod:`lusee_geom.proxies`) can
+   reach are lit without a ray.
+2. The corners of the other squares are traced (one occlusion ray each, on
+   the line through the point toward the sun, starting :data:`CLIP_HEIGHT_M`
+   above the plane: the geometry the exact method keeps). A square whose
+   corners agree is taken as wholly lit or wholly shadowed.
+3. A square whose corners disagree along exactly two sides (one straight
+   shadow edge through it) gets the two edge crossings located by bisection
+   to ``edge_tol_mm``; the edge is then checked for straightness by two rays
+   ``edge_tol_mm`` to either side of the chord's midpoint. If both agree, the
+   square's shadowed area is the marching-squares polygon of its shadowed
+   corners and the two crossings (exact for a straight edge). Otherwise
+   (a shadow corner, two edges, a saddle) the square is split in four and
+   each child treated the same way, down to ``max_depth`` halvings; a leaf
+   still unresolved there keeps its marching-squares area.
+
+Error bound (returned per cell and step as ``lit_error_bound``): the shadowed
+area is in error by at most ``2 * edge_tol * d`` per accepted edge square
+(``d`` its diagonal [m]: the crossings are within ``edge_tol / 2`` and the
+edge within ``edge_tol`` of the chord) plus the full area of every
+unresolved leaf (``(grid / 2**max_depth)**2`` each, at shadow corners),
+divided by the cell area. It assumes that every shadow and every lit gap is
+at least ``grid_mm`` wide where it crosses the grid and that an edge crosses
+a square side at most once (a narrower sliver between four lit corners is
+missed, costing at most its own area). With the defaults (2 mm grid,
+1e-3 mm tolerance, 4 levels: 0.125 mm leaves) a straight shadow edge costs
+at most 5.7e-9 m2 per 2 mm of its length and a shadow corner at most
+1.6e-8 m2: on a 60 cm2 cell crossed by a monopole's shadow (two 80 mm
+edges, four corners) the bound is 1.0e-4 of the cell's area and the error
+itself typically 1e-6 (the crossings' errors average out).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lusee_geom.errors import InputError
+from lusee_geom.shading import (
+    CLIP_HEIGHT_M,
+    COS_MIN,
+    ShadowScene,
+    _mark_candidates,
+    _project_pieces,
+    _rings,
+    sample_grid,
+)
+
+__all__ = [
+    "CHUNK_STEPS",
+    "EDGE_TOL_MM",
+    "GRID_MM",
+    "MAX_DEPTH",
+    "SampledLit",
+    "sampled_lit_fraction",
+]
+
+#: Initial grid spacing [mm].
+GRID_MM = 2.0
+#: Bisection and straightness tolerance of a shadow edge [mm].
+EDGE_TOL_MM = 1e-3
+#: Halvings of an edge square that is not crossed by one straight edge.
+MAX_DEPTH = 4
+#: Steps shaded together (bounds memory; the tracer sees one batch per round).
+CHUNK_STEPS = 64
+#: Longest distance a ray origin is moved along the sun from its cell point [m]
+#: (to reach CLIP_HEIGHT_M above the plane at grazing sun; float32 origins).
+MAX_ORIGIN_SHIFT_M = 1.0
+#: Extra margin around proxy shadows [m] (float32 ray origins).
+_MARGIN_M = 1e-6
+
+
+@dataclass(frozen=True)
+class SampledLit:
+    """Result of :func:`sampled_lit_fraction`.
+
+    Attributes
+    ----------
+    lit_fraction : (n_t, n_cells) float
+        Lit fraction, 0 where the sun is behind the cell.
+    error_bound : (n_t, n_cells) float
+        A-posteriori bound on ``|lit_fraction - exact|`` (see the module
+        docstring for what it assumes).
+    rays_traced : int
+        Occlusion rays traced.
+    squares_unresolved : int
+        Leaf squares left unresolved at the deepest level (shadow corners).
+    """
+
+    lit_fraction: NDArray[np.float64]
+    error_bound: NDArray[np.float64]
+    rays_traced: int
+    squares_unresolved: int
+
+
+class _Grid:
+    """Lattice of one chunk: cells tiled by squares of level 0, refined by halvings.
+
+    Points are integer lattice coordinates (J along u, K along v) at the
+    finest level, ``2**max_depth`` per level-0 square side."""
+
+    def __init__(self, scene: ShadowScene, grid_mm: float, max_depth: int) -> None:
+        lay = scene.layout
+        self.layout = lay
+        self.shapes = np.array(
+            [
+                sample_grid(w, h, grid_mm)[::-1]
+                for w, h in zip(lay.width_m, lay.height_m, strict=True)
+            ],
+            dtype=np.int64,
+        ).reshape(-1, 2)  # (n_v, n_u)
+        self.offsets = np.concatenate([[0], np.cumsum(self.shapes[:, 0] * self.shapes[:, 1])])
+        self.scale = 1 << max_depth
+        self.nu = self.shapes[:, 1] * self.scale  # lattice units per cell width
+        self.nv = self.shapes[:, 0] * self.scale
+        self.du = lay.width_m / self.nu  # [m] per lattice unit
+        self.dv = lay.height_m / self.nv
+        self.corner = (
+            lay.center_m - 0.5 * lay.width_m[:, None] * lay.u - 0.5 * lay.height_m[:, None] * lay.v
+        )
+        self.ku = int(self.nu.max()) + 1
+        self.kv = int(self.nv.max()) + 1
+
+
+def _positions(g: _Grid, cell, J, K) -> NDArray[np.float64]:
+    lay = g.layout
+    return (
+        g.corner[cell]
+        + (J * g.du[cell])[:, None] * lay.u[cell]
+        + (K * g.dv[cell])[:, None] * lay.v[cell]
+    )
+
+
+class _Tracer:
+    def __init__(self, scene, s, cos_cell, backend, threads) -> None:
+        from lusee_geom.raytrace import make_occlusion_tracer
+
+        self.fn = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
+        self.s = s
+        self.cos_cell = cos_cell
+        self.rays = 0
+
+    def lit(self, t, cell, pts) -> NDArray[np.bool_]:
+        """Lit (True) for points ``pts`` (n, 3) [m] of cells at chunk steps ``t``."""
+        if len(pts) == 0:
+            return np.zeros(0, dtype=bool)
+        shift = np.minimum(CLIP_HEIGHT_M / self.cos_cell[t, cell], MAX_ORIGIN_SHIFT_M)
+        d = self.s[t]
+        o = pts + shift[:, None] * d
+        self.rays += len(pts)
+        return ~self.fn(
+            np.ascontiguousarray(o, dtype=np.float32), np.ascontiguousarray(d, dtype=np.float32)
+        )
+
+
+def _trace_lattice(g: _Grid, tr: _Tracer, t, cell, J, K) -> NDArray[np.bool_]:
+    """Lit state of lattice points, each distinct point traced once."""
+    key = ((t * g.layout.n_cells + cell) * g.kv + K) * g.ku + J
+    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    lit = tr.lit(t[first], cell[first], _positions(g, cell[first], J[first], K[first]))
+    return lit[inv]
+
+
+def _bisect(g, tr, t, cell, a, b, lit_a, rounds) -> NDArray[np.float64]:
+    """Crossings (n, 2) lattice coords on segments a -> b (n, 2) whose ends differ."""
+    lo = np.zeros(len(a))
+    hi = np.ones(len(a))
+    for _ in range(rounds):
+        m = 0.5 * (lo + hi)
+        p = a + m[:, None] * (b - a)
+        lit = tr.lit(t, cell, _positions(g, cell, p[:, 0], p[:, 1]))
+        same = lit == lit_a
+        lo = np.where(same, m, lo)
+        hi = np.where(same, hi, m)
+    m = 0.5 * (lo + hi)
+    return a + m[:, None] * (b - a)
+
+
+#: Corner offsets (J, K) of a square in counter-clockwise order, in units of its size.
+_CORNERS = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.int64)
+
+
+def _shoelace(pts: NDArray[np.float64], valid: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Area of polygons given as (n, m, 2) slots of which ``valid`` (n, m) are used,
+    in order; invalid slots repeat the previous valid point (zero contribution)."""
+    m = valid.shape[1]
+    idx = np.where(valid, np.arange(m)[None, :], -1)
+    idx = np.maximum.accumulate(idx, axis=1)
+    last = idx[:, -1:]
+    idx = np.where(idx < 0, last, idx)
+    q = np.take_along_axis(pts, idx[:, :, None], axis=1)
+    x, y = q[:, :, 0], q[:, :, 1]
+    xn, yn = np.roll(x, -1, axis=1), np.roll(y, -1, axis=1)
+    return 0.5 * np.abs(np.sum(x * yn - xn * y, axis=1))
+
+
+def _process(
+    g: _Grid,
+    tr: _Tracer,
+    t: NDArray[np.intp],
+    cell: NDArray[np.intp],
+    J0: NDArray[np.int64],
+    K0: NDArray[np.int64],
+    size: int,
+    edge_tol_m: float,
+    dark: NDArray[np.float64],
+    bound: NDArray[np.float64],
+    unresolved: list[int],
+    bits: NDArray[np.bool_] | None = None,
+) -> None:
+    """Shadowed area [m2] of squares of side ``size`` lattice units into ``dark``
+    (n_steps * n_cells,) and their error bound into ``bound``; recursive."""
+    n = len(t)
+    if n == 0:
+        return
+    nc = g.layout.n_cells
+    flat = t * nc + cell
+    cj = J0[:, None] + size * _CORNERS[None, :, 0]  # (n, 4)
+    ck = K0[:, None] + size * _CORNERS[None, :, 1]
+    if bits is None:
+        bits = _trace_lattice(
+            g, tr, np.repeat(t, 4), np.repeat(cell, 4), cj.ravel(), ck.ravel()
+        ).reshape(n, 4)
+    area_unit = g.du[cell] * g.dv[cell]  # [m2] per lattice unit square
+    n_lit = bits.sum(axis=1)
+    full = n_lit == 0
+    np.add.at(dark, flat[full], area_unit[full] * size * size)
+    mixed = (n_lit > 0) & (n_lit < 4)
+    if not mixed.any():
+        return
+    sel = np.flatnonzero(mixed)
+    b = bits[sel]
+    change = b != np.roll(b, -1, axis=1)  # edge i: corner i -> i + 1
+    simple = change.sum(axis=1) == 2
+    accepted = np.zeros(len(sel), dtype=bool)
+    area = np.zeros(len(sel))
+    if simple.any():
+        si = sel[simple]
+        bs, ch = b[simple], change[simple]
+        # the two crossing edges, from corner i to corner i + 1 (lattice coords)
+        ei = np.argsort(~ch, axis=1, kind="stable")[:, :2]  # (m, 2) edge indices
+        pj, pk = cj[si], ck[si]
+        rows = np.arange(len(si))[:, None]
+        a = np.stack([pj[rows, ei], pk[rows, ei]], axis=-1).astype(float)  # (m, 2, 2)
+        e2 = (ei + 1) % 4
+        bb = np.stack([pj[rows, e2], pk[rows, e2]], axis=-1).astype(float)
+        lit_a = bs[rows, ei]
+        # canonical direction (so that a side shared by two squares is bisected once)
+        flip = (bb[..., 0] < a[..., 0]) | (bb[..., 1] < a[..., 1])
+        lo_pt = np.where(flip[..., None], bb, a)
+        hi_pt = np.where(flip[..., None], a, bb)
+        lit_lo = np.where(flip, ~lit_a, lit_a)
+        ts, cs = np.repeat(t[si], 2), np.repeat(cell[si], 2)
+        lo_f, hi_f, lit_f = lo_pt.reshape(-1, 2), hi_pt.reshape(-1, 2), lit_lo.ravel()
+        key = (((ts * nc + cs) * g.kv + lo_f[:, 1].astype(np.int64)) * g.ku
+               + lo_f[:, 0].astype(np.int64)) * 2 + (hi_f[:, 1] > lo_f[:, 1])  # fmt: skip
+        _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+        side_m = size * max(float(g.du.max()), float(g.dv.max()))
+        rounds = max(1, math.ceil(math.log2(side_m / edge_tol_m)))
+        cross = _bisect(
+            g, tr, ts[first], cs[first], lo_f[first], hi_f[first], lit_f[first], rounds
+        )[inv].reshape(-1, 2, 2)
+        # straightness: a ray edge_tol to each side of the chord's midpoint
+        scale = np.stack([g.du[cell[si]], g.dv[cell[si]]], axis=1)  # [m] per unit
+        pa, pb = cross[:, 0] * scale, cross[:, 1] * scale
+        d = pb - pa
+        length = np.linalg.norm(d, axis=1)
+        nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(length, 1e-300)[:, None]
+        corners_m = np.stack([pj, pk], axis=-1) * scale[:, None, :]  # (m, 4, 2)
+        off = np.einsum("mij,mj->mi", corners_m - pa[:, None, :], nrm)
+        off_dark = np.where(~bs, np.abs(off), -1.0)
+        k_dark = np.argmax(off_dark, axis=1)
+        side = np.sign(off[np.arange(len(si)), k_dark])
+        mid = 0.5 * (pa + pb)
+        probe = np.concatenate(
+            [mid + (side * edge_tol_m)[:, None] * nrm, mid - (side * edge_tol_m)[:, None] * nrm]
+        ) / np.concatenate([scale, scale])
+        two = np.concatenate([si, si])
+        lit_p = tr.lit(t[two], cell[two], _positions(g, cell[two], probe[:, 0], probe[:, 1]))
+        m = len(si)
+        straight = (~lit_p[:m]) & lit_p[m:] & (length > 0)
+        # marching squares: shadowed corners and the two crossings, in order
+        slots = np.zeros((m, 8, 2))
+        valid = np.zeros((m, 8), dtype=bool)
+        slots[:, 0::2] = corners_m
+        valid[:, 0::2] = ~bs
+        slots[rows, 2 * ei + 1] = cross * scale[:, None, :]
+        valid[rows, 2 * ei + 1] = True
+        area[simple] = _shoelace(slots, valid)
+        accepted[simple] = straight
+    if accepted.any():
+        ai = sel[accepted]
+        np.add.at(dark, flat[ai], area[accepted])
+        diag = size * np.hypot(g.du[cell[ai]], g.dv[cell[ai]])
+        np.add.at(bound, flat[ai], 2.0 * edge_tol_m * diag)
+    rest = sel[~accepted]
+    if rest.size == 0:
+        return
+    if size == 1:  # deepest level: keep the estimate, bound by the whole square
+        unresolved[0] += rest.size
+        est = np.where(simple[~accepted], area[~accepted], 0.5 * area_unit[rest])
+        np.add.at(dark, flat[rest], est)
+        np.add.at(bound, flat[rest], area_unit[rest])
+        return
+    h = size // 2
+    tt, cc, j0, k0 = t[rest], cell[rest], J0[rest], K0[rest]
+    # the 3 x 3 lattice of the four children: known corners, five new points
+    gj = j0[:, None] + h * np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])[None, :]
+    gk = k0[:, None] + h * np.array([0, 0, 0, 1, 1, 1, 2, 2, 2])[None, :]
+    known = {0: 0, 2: 1, 8: 2, 6: 3}
+    grid_bits = np.zeros((rest.size, 9), dtype=bool)
+    for slot, c in known.items():
+        grid_bits[:, slot] = bits[rest, c]
+    new = np.array([1, 3, 4, 5, 7])
+    r = rest.size
+    grid_bits[:, new] = _trace_lattice(
+        g, tr, np.repeat(tt, 5), np.repeat(cc, 5), gj[:, new].ravel(), gk[:, new].ravel()
+    ).reshape(r, 5)
+    child_slots = np.array([[0, 1, 4, 3], [1, 2, 5, 4], [3, 4, 7, 6], [4, 5, 8, 7]])
+    cb = grid_bits[:, child_slots].reshape(-1, 4)  # (4r, 4)
+    cj0 = gj[:, child_slots[:, 0]].ravel()
+    ck0 = gk[:, child_slots[:, 0]].ravel()
+    _process(
+        g, tr, np.repeat(tt, 4), np.repeat(cc, 4), cj0, ck0, h, edge_tol_m, dark, bound,
+        unresolved, cb,
+    )  # fmt: skip
+
+
+def sampled_lit_fraction(
+    scene: ShadowScene,
+    s: NDArray[np.float64],
+    *,
+    grid_mm: float = GRID_MM,
+    edge_tol_mm: float = EDGE_TOL_MM,
+    max_depth: int = MAX_DEPTH,
+    chunk_steps: int = CHUNK_STEPS,
+    backend: str = "auto",
+    threads: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> SampledLit:
+    """Lit fractions converged to the exact area by adaptive sampling.
+
+    Parameters
+    ----------
+    scene : ShadowScene
+    s : (n_t, 3) float
+        Unit sun vectors, body frame.
+    grid_mm : float [mm]
+        Initial grid spacing: shadows and lit gaps narrower than this can be
+        missed (see the module docstring).
+    edge_tol_mm : float [mm]
+        Shadow-edge location tolerance.
+    max_depth : int
+        Halvings of squares with a shadow corner.
+    chunk_steps : int
+        Steps per chunk (results do not depend on it; memory does).
+    backend, threads
+        Ray backend and threads (:func:`lusee_geom.raytrace.make_occlusion_tracer`).
+    progress : callable, optional
+        Called with a step count as chunks complete.
+
+    Returns
+    -------
+    SampledLit
+
+    Raises
+    ------
+    InputError
+        Non-positive grid, tolerance or chunk size, or a negative depth.
+    """
+    for name, val in (("grid_mm", grid_mm), ("edge_tol_mm", edge_tol_mm)):
+        if not (math.isfinite(val) and val > 0):
+            raise InputError(f"expected a positive length in mm, got {val!r}", field=name)
+    if int(max_depth) < 0 or int(max_depth) > 12:
+        raise InputError(f"expected 0 to 12, got {max_depth!r}", field="max_depth")
+    if int(chunk_steps) < 1:
+        raise InputError(f"expected at least 1, got {chunk_steps!r}", field="chunk_steps")
+    lay = scene.layout
+    g = _Grid(scene, grid_mm, int(max_depth))
+    n_t, nc = len(s), lay.n_cells
+    cos_cell = s @ lay.normal.T  # (n_t, n_cells)
+    lit = np.zeros((n_t, nc))
+    err = np.zeros((n_t, nc))
+    unresolved = [0]
+    tr = None
+    half_diag = 0.5 * np.hypot(lay.width_m / g.shapes[:, 1], lay.height_m / g.shapes[:, 0])
+    cell_frames = _cell_frames(scene)
+    rays = 0
+    for first in range(0, n_t, int(chunk_steps)):
+        steps = np.arange(first, min(first + int(chunk_steps), n_t))
+        n_sq = int(g.offsets[-1])
+        keep = np.zeros((len(steps), n_sq), dtype=bool)
+        any_on = False
+        for p, plane in enumerate(scene.planes):
+            c = s[steps] @ plane.normal
+            on = c > COS_MIN
+            if not on.any():
+                continue
+            any_on = True
+            lit[np.ix_(steps[on], plane.cells)] = 1.0
+            geoms, g_step, _ = _project_pieces(scene.proxy_pieces[p], plane, s, steps[on])
+            margin0 = float(half_diag[plane.cells].max()) + _MARGIN_M
+            rings, ring_step, ring_margin = [], [], []
+            for gs, ts in zip(geoms, g_step, strict=True):
+                for geom, t in zip(gs, ts, strict=True):
+                    for r in _rings(geom):
+                        rings.append(r)
+                        ring_step.append(t - first)
+                        ring_margin.append(margin0 + _MARGIN_M / float(s[t] @ plane.normal))
+            _mark_candidates(
+                plane, rings, np.asarray(ring_step, dtype=np.intp), np.asarray(ring_margin),
+                g.offsets, cell_frames, g.shapes, keep, centred=True,
+            )  # fmt: skip
+        if any_on and keep.any():
+            if tr is None:
+                tr = _Tracer(scene, s, np.maximum(cos_cell, COS_MIN), backend, threads)
+            tr.s = s[steps]
+            tr.cos_cell = np.maximum(cos_cell[steps], COS_MIN)
+            tt, fl = np.nonzero(keep)
+            cell = np.searchsorted(g.offsets, fl, side="right") - 1
+            local = fl - g.offsets[cell]
+            nu0 = g.shapes[cell, 1]
+            K0 = (local // nu0) * g.scale
+            J0 = (local % nu0) * g.scale
+            dark = np.zeros(len(steps) * nc)
+            bound = np.zeros(len(steps) * nc)
+            _process(g, tr, tt, cell, J0, K0, g.scale, edge_tol_mm * 1e-3, dark, bound, unresolved)
+            area = lay.area_m2[None, :]
+            lit[steps] -= dark.reshape(len(steps), nc) / area
+            err[steps] = bound.reshape(len(steps), nc) / area
+        if progress is not None:
+            progress(len(steps))
+    if tr is not None:
+        rays = tr.rays
+    lit = np.clip(lit, 0.0, 1.0)
+    lit[cos_cell <= COS_MIN] = 0.0
+    err[cos_cell <= COS_MIN] = 0.0
+    return SampledLit(lit, err, rays, unresolved[0])
+
+
+def _cell_frames(scene: ShadowScene) -> tuple[NDArray[np.float64], ...]:
+    """Per-cell (centre, u, v) in their plane's 2D coordinates, width and height [m]."""
+    lay = scene.layout
+    centre2d = np.empty((lay.n_cells, 2))
+    u2d = np.empty((lay.n_cells, 2))
+    v2d = np.empty((lay.n_cells, 2))
+    for plane in scene.planes:
+        e = np.stack([plane.e1, plane.e2])
+        centre2d[plane.cells] = (lay.center_m[plane.cells] - plane.origin) @ e.T
+        u2d[plane.cells] = lay.u[plane.cells] @ e.T
+        v2d[plane.cells] = lay.v[plane.cells] @ e.T
+    return centre2d, u2d, v2d, lay.width_m, lay.height_m
