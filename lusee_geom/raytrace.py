@@ -8,6 +8,7 @@ a direction hit any triangle?
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 from collections.abc import Callable
@@ -43,18 +44,25 @@ def _threads(threads: int | None) -> int:
     return max(1, int(threads) if threads else (os.cpu_count() or 1))
 
 
+@functools.cache
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """One shared pool per thread count (many small tracer calls would otherwise
+    pay for starting threads each time)."""
+    return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lusee-rays")
+
+
 def _chunked(fn, origins, dirs, threads: int) -> NDArray[np.bool_]:
     n = len(origins)
     if threads == 1 or n <= CHUNK_RAYS:
         return fn(origins, dirs)
     bounds = [*range(0, n, CHUNK_RAYS), n]
     out = np.empty(n, dtype=bool)
-    with ThreadPoolExecutor(max_workers=threads) as pool:
-        futures = [
-            (a, b, pool.submit(fn, origins[a:b], dirs[a:b])) for a, b in itertools.pairwise(bounds)
-        ]
-        for a, b, f in futures:
-            out[a:b] = f.result()
+    pool = _pool(threads)
+    futures = [
+        (a, b, pool.submit(fn, origins[a:b], dirs[a:b])) for a, b in itertools.pairwise(bounds)
+    ]
+    for a, b, f in futures:
+        out[a:b] = f.result()
     return out
 
 

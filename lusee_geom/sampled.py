@@ -136,6 +136,15 @@ class _Grid:
         )
         self.ku = int(self.nu.max()) + 1
         self.kv = int(self.nv.max()) + 1
+        # level-0 corner lattice: (n_v + 1) x (n_u + 1) points per cell, C order
+        c_shapes = self.shapes + 1
+        self.c_offsets = np.concatenate([[0], np.cumsum(c_shapes[:, 0] * c_shapes[:, 1])])
+        self.c_cell = np.repeat(np.arange(lay.n_cells), np.diff(self.c_offsets))
+        local = np.arange(self.c_offsets[-1]) - self.c_offsets[self.c_cell]
+        nu1 = c_shapes[self.c_cell, 1]
+        self.c_pts = _positions(
+            self, self.c_cell, (local % nu1) * self.scale, (local // nu1) * self.scale
+        )
 
 
 def _positions(g: _Grid, cell, J, K) -> NDArray[np.float64]:
@@ -230,22 +239,29 @@ def _process(
     if n == 0:
         return
     nc = g.layout.n_cells
-    flat = t * nc + cell
-    cj = J0[:, None] + size * _CORNERS[None, :, 0]  # (n, 4)
-    ck = K0[:, None] + size * _CORNERS[None, :, 1]
+    nb = len(dark)
     if bits is None:
+        cj = J0[:, None] + size * _CORNERS[None, :, 0]  # (n, 4)
+        ck = K0[:, None] + size * _CORNERS[None, :, 1]
         bits = _trace_lattice(
             g, tr, np.repeat(t, 4), np.repeat(cell, 4), cj.ravel(), ck.ravel()
         ).reshape(n, 4)
-    area_unit = g.du[cell] * g.dv[cell]  # [m2] per lattice unit square
     n_lit = bits.sum(axis=1)
-    full = n_lit == 0
-    np.add.at(dark, flat[full], area_unit[full] * size * size)
-    mixed = (n_lit > 0) & (n_lit < 4)
-    if not mixed.any():
+    full = np.flatnonzero(n_lit == 0)
+    if full.size:
+        w = g.du[cell[full]] * g.dv[cell[full]] * (size * size)
+        dark += np.bincount(t[full] * nc + cell[full], weights=w, minlength=nb)
+    sel = np.flatnonzero((n_lit > 0) & (n_lit < 4))
+    if sel.size == 0:
         return
-    sel = np.flatnonzero(mixed)
-    b = bits[sel]
+    # from here on only the mixed squares
+    t, cell, J0, K0, bits = t[sel], cell[sel], J0[sel], K0[sel], bits[sel]
+    sel = np.arange(len(t))
+    flat = t * nc + cell
+    cj = J0[:, None] + size * _CORNERS[None, :, 0]  # (n, 4)
+    ck = K0[:, None] + size * _CORNERS[None, :, 1]
+    area_unit = g.du[cell] * g.dv[cell]  # [m2] per lattice unit square
+    b = bits
     change = b != np.roll(b, -1, axis=1)  # edge i: corner i -> i + 1
     simple = change.sum(axis=1) == 2
     accepted = np.zeros(len(sel), dtype=bool)
@@ -306,17 +322,17 @@ def _process(
         accepted[simple] = straight
     if accepted.any():
         ai = sel[accepted]
-        np.add.at(dark, flat[ai], area[accepted])
+        dark += np.bincount(flat[ai], weights=area[accepted], minlength=nb)
         diag = size * np.hypot(g.du[cell[ai]], g.dv[cell[ai]])
-        np.add.at(bound, flat[ai], 2.0 * edge_tol_m * diag)
+        bound += np.bincount(flat[ai], weights=2.0 * edge_tol_m * diag, minlength=nb)
     rest = sel[~accepted]
     if rest.size == 0:
         return
     if size == 1:  # deepest level: keep the estimate, bound by the whole square
         unresolved[0] += rest.size
         est = np.where(simple[~accepted], area[~accepted], 0.5 * area_unit[rest])
-        np.add.at(dark, flat[rest], est)
-        np.add.at(bound, flat[rest], area_unit[rest])
+        dark += np.bincount(flat[rest], weights=est, minlength=nb)
+        bound += np.bincount(flat[rest], weights=area_unit[rest], minlength=nb)
         return
     h = size // 2
     tt, cc, j0, k0 = t[rest], cell[rest], J0[rest], K0[rest]
@@ -436,11 +452,22 @@ def sampled_lit_fraction(
             cell = np.searchsorted(g.offsets, fl, side="right") - 1
             local = fl - g.offsets[cell]
             nu0 = g.shapes[cell, 1]
-            K0 = (local // nu0) * g.scale
-            J0 = (local % nu0) * g.scale
+            k, j = local // nu0, local % nu0
+            # level-0 corners: each distinct one traced once (dense per-chunk lattice)
+            c0 = g.c_offsets[cell] + k * (nu0 + 1) + j
+            ids = np.stack([c0, c0 + 1, c0 + nu0 + 2, c0 + nu0 + 1], axis=1)  # CCW
+            need = np.zeros((len(steps), int(g.c_offsets[-1])), dtype=bool)
+            need[tt[:, None], ids] = True
+            tn, cn = np.nonzero(need)
+            state = need  # reused: the traced lit state of every needed corner
+            state[tn, cn] = tr.lit(tn, g.c_cell[cn], g.c_pts[cn])
+            bits = state[tt[:, None], ids]
             dark = np.zeros(len(steps) * nc)
             bound = np.zeros(len(steps) * nc)
-            _process(g, tr, tt, cell, J0, K0, g.scale, edge_tol_mm * 1e-3, dark, bound, unresolved)
+            _process(
+                g, tr, tt, cell, j * g.scale, k * g.scale, g.scale, edge_tol_mm * 1e-3, dark,
+                bound, unresolved, bits,
+            )  # fmt: skip
             area = lay.area_m2[None, :]
             lit[steps] -= dark.reshape(len(steps), nc) / area
             err[steps] = bound.reshape(len(steps), nc) / area
