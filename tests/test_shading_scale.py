@@ -1,0 +1,230 @@
+"""The CAD-scale shading paths: proxy-culled masks, the sampled lit fraction
+against the exact polygons, the automatic choice, chunking, sliver repair."""
+
+from __future__ import annotations
+
+import manifold3d
+import numpy as np
+import pytest
+import trimesh
+
+from lusee_geom import frames
+from lusee_geom.proxies import part_proxies
+from lusee_geom.shading import ShadowScene, compute_shading
+from tests.test_shading import X, Y, box, cells
+
+
+def _manifold_mesh(m: manifold3d.Manifold) -> trimesh.Trimesh:
+    g = m.to_mesh()
+    return trimesh.Trimesh(np.asarray(g.vert_properties[:, :3], float), g.tri_verts, process=False)
+
+
+def _open_deck(seg: int = 48, drop: float = 0.03) -> list[trimesh.Trimesh]:
+    """A few-thousand-triangle non-watertight deck: a bored turntable, a slotted
+    deployer and a rod, 3 % of the faces dropped."""
+    tt = manifold3d.Manifold.cylinder(0.02, 0.15, 0.15, seg) - manifold3d.Manifold.cylinder(
+        0.03, 0.03, 0.03, seg
+    ).translate((0, 0, -0.005))
+    dep = manifold3d.Manifold.cube((0.12, 0.06, 0.084)).translate((0.08, -0.03, 0.02))
+    dep = dep - manifold3d.Manifold.cube((0.11, 0.04, 0.04)).translate((0.1, -0.02, 0.05))
+    rod = (
+        manifold3d.Manifold.cylinder(1.0, 0.006, 0.006, seg)
+        .rotate((90.0, 0.0, 0.0))
+        .translate((-0.1, 0.2, 0.07))
+    )
+    rng = np.random.default_rng(3)
+    out = []
+    for m in (tt, dep.refine(3), rod):
+        t = _manifold_mesh(m)
+        keep = rng.random(len(t.faces)) >= drop
+        out.append(trimesh.Trimesh(t.vertices, t.faces[keep], process=False))
+    return out
+
+
+def _ring_layout():
+    rows = [((x, y, 0.0), X, Y, 0.08, 0.04) for x in (-0.3, -0.2, 0.2, 0.3) for y in (-0.3, 0.0, 0.3)]
+    rows += [((x, 0.25, 0.0), X, Y, 0.08, 0.04) for x in (-0.05, 0.05)]
+    return cells(rows)
+
+
+SUN = frames.vector_from_az_el(
+    np.array([10.0, 95.0, 170.0, 200.0, 260.0, 300.0, 45.0, 135.0]),
+    np.array([8.0, 15.0, 25.0, 40.0, 12.0, 60.0, 5.0, 30.0]),
+)
+
+
+# --- proxies ----------------------------------------------------------------------------
+
+
+def test_proxies_contain_every_vertex():
+    for mesh in _open_deck():
+        for px in part_proxies(mesh, 0):
+            assert len(px.vertices) == 8 or px.exact
+        # every vertex lies in some proxy (convex hull test via barycentric LP-free check:
+        # boxes are parallelepipeds, so test in each box's own axes)
+        v = np.asarray(mesh.vertices)
+        inside = np.zeros(len(v), dtype=bool)
+        for px in part_proxies(mesh, 0):
+            c = px.vertices
+            o, a = c[0], np.stack([c[1] - c[0], c[2] - c[0], c[4] - c[0]])
+            coef = np.linalg.solve(a.T, (v - o).T).T
+            inside |= np.all((coef >= -1e-9) & (coef <= 1 + 1e-9), axis=1)
+        assert inside.all()
+
+
+def test_proxy_culled_masks_identical_to_brute_force_on_an_open_mesh():
+    scene = ShadowScene(_open_deck(), _ring_layout())
+    culled = compute_shading(scene, SUN, method="rays", resolution_mm=2.0)
+    brute = compute_shading(scene, SUN, method="rays", resolution_mm=2.0, cull=False)
+    assert np.array_equal(culled.masks.packed, brute.masks.packed)
+    assert culled.rays_traced < 0.5 * brute.rays_traced
+    assert brute.masks.lit_fraction().min() < 0.9  # the case casts shadow
+
+
+def test_proxy_and_exact_culling_agree_on_the_builtin_assembly():
+    from lusee_geom.assembly import load_assembly
+    from lusee_geom.layout import default_layout
+
+    scene = ShadowScene.from_assembly(load_assembly("builtin:lusee_night"), default_layout())
+    s = SUN[:4]
+    a = compute_shading(scene, s, method="rays", resolution_mm=4.0)
+    b = compute_shading(scene, s, method="rays", resolution_mm=4.0, cull="exact")
+    assert np.array_equal(a.masks.packed, b.masks.packed)
+    assert a.rays_traced == b.rays_traced  # convex parts: the proxies are the parts
+
+
+# --- sampled lit fractions against exact --------------------------------------------------
+
+
+@pytest.mark.parametrize("el_deg", [5.0, 20.0, 45.0])
+@pytest.mark.parametrize("az_deg", [180.0, 200.0])
+def test_sampled_matches_analytic_wall(el_deg, az_deg):
+    H, T, a, L, W = 0.104, 0.002, 0.05, 0.30, 0.2
+    wall = box([-2.0, 0.0, 0.0], [2.0, T, H])
+    lay = cells([((0.0, a + L / 2, 0.0), X, Y, W, L)])
+    s = frames.vector_from_az_el(az_deg, el_deg)[None]
+    res = compute_shading(ShadowScene([wall], lay), s, method="sampled")
+    reach = T + H * np.cos(np.radians(az_deg - 180.0)) / np.tan(np.radians(el_deg))
+    expected = 1.0 - np.clip(reach - a, 0.0, L) / L
+    err = abs(res.lit_fraction[0, 0] - expected)
+    # straight edge: well inside the stated bound (2 * 1e-6 m * diagonal per square)
+    assert err <= res.lit_error_bound[0, 0] + 1e-12
+    assert err < 1e-5
+
+
+def test_sampled_within_bound_of_exact_on_an_open_mesh():
+    scene = ShadowScene(_open_deck(), _ring_layout())
+    exact = compute_shading(scene, SUN, method="exact").lit_fraction
+    res = compute_shading(scene, SUN, method="sampled")
+    err = np.abs(res.lit_fraction - exact)
+    assert (exact < 0.999).sum() > 5  # shadows to resolve
+    # Known limit (lusee_geom.sampled): lit gaps narrower than the 2 mm grid (here
+    # light through the dropped faces) fall outside the bound; they are rare and small.
+    within = err <= res.lit_error_bound + 1e-9
+    assert within.mean() >= 0.98
+    assert err.max() < 1e-3  # of a 32 cm2 cell: 3.2 mm2
+
+
+def test_sampled_within_bound_of_exact_on_the_builtin_assembly(lusee):
+    scene, s = lusee
+    exact = compute_shading(scene, s, method="exact").lit_fraction
+    res = compute_shading(scene, s, method="sampled")
+    err = np.abs(res.lit_fraction - exact)
+    assert np.all(err <= res.lit_error_bound + 1e-9)
+    assert err.max() < 2e-4
+
+
+@pytest.fixture(scope="module")
+def lusee():
+    from lusee_geom.assembly import load_assembly
+    from lusee_geom.layout import default_layout
+
+    scene = ShadowScene.from_assembly(load_assembly("builtin:lusee_night"), default_layout())
+    # directions where no sub-grid lit sliver forms (see lusee_geom.sampled: gaps
+    # narrower than the 2 mm grid are outside the bound)
+    s = frames.vector_from_az_el(
+        np.array([30.0, 120.0, 175.0, 250.0, 330.0]), np.array([20.0, 35.0, 12.0, 50.0, 25.0])
+    )
+    return scene, s
+
+
+def test_sampled_results_do_not_depend_on_the_chunk_size():
+    scene = ShadowScene(_open_deck(), _ring_layout())
+    a = compute_shading(scene, SUN, method="sampled", chunk_steps=1)
+    b = compute_shading(scene, SUN, method="sampled", chunk_steps=3)
+    c = compute_shading(scene, SUN, method="sampled", chunk_steps=64)
+    np.testing.assert_array_equal(a.lit_fraction, b.lit_fraction)
+    np.testing.assert_array_equal(a.lit_fraction, c.lit_fraction)
+    np.testing.assert_array_equal(a.lit_error_bound, c.lit_error_bound)
+
+
+def test_sampled_bad_parameters_raise():
+    from lusee_geom.errors import InputError
+
+    scene = ShadowScene(_open_deck()[:1], _ring_layout())
+    for kw in ({"grid_mm": 0.0}, {"edge_tol_mm": -1.0}, {"chunk_steps": 0}, {"max_depth": -1}):
+        with pytest.raises(InputError):
+            compute_shading(scene, SUN[:1], method="sampled", **kw)
+
+
+# --- the automatic choice ---------------------------------------------------------------
+
+
+def test_auto_picks_exact_for_the_builtin_assembly(lusee):
+    scene, s = lusee
+    res = compute_shading(scene, s)
+    assert res.method == "exact" and res.info == res.info | {"requested": "auto", "path": "exact"}
+    assert "reason" in res.info
+    np.testing.assert_array_equal(
+        res.lit_fraction, compute_shading(scene, s, method="exact").lit_fraction
+    )
+
+
+def test_auto_picks_sampled_for_a_big_open_mesh():
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.05)  # 20480 triangles
+    sphere = trimesh.Trimesh(
+        sphere.vertices + [0.0, 0.0, 0.1], sphere.faces[np.arange(len(sphere.faces)) % 40 != 0]
+    )
+    assert not sphere.is_watertight and len(sphere.faces) > 10000
+    lay = cells([((0.0, 0.1, 0.0), X, Y, 0.1, 0.1)])
+    res = compute_shading(ShadowScene([sphere], lay), frames.vector_from_az_el(180.0, 45.0)[None])
+    assert res.method == "sampled" and res.info["path"] == "sampled"
+    assert res.lit_error_bound is not None and res.lit_fraction[0, 0] < 1.0
+
+
+# --- zero-area slivers -------------------------------------------------------------------
+
+
+def test_solid_missing_only_sliver_faces_is_projected_as_a_solid():
+    solid = box([-0.05, -0.05, 0.02], [0.05, 0.05, 0.1])
+    u = (
+        manifold3d.Manifold.cube((0.1, 0.1, 0.08)).translate((-0.05, -0.05, 0.02))
+        - manifold3d.Manifold.cube((0.04, 0.2, 0.2)).translate((-0.02, -0.1, 0.05))
+    )
+    solid = _manifold_mesh(u)
+    v = np.asarray(solid.vertices)
+    # add a degenerate (collinear) vertex on an edge and split the two faces: then drop
+    # the zero-area face, as an intake does
+    f = np.asarray(solid.faces)
+    a, b = f[0, 0], f[0, 1]
+    mid = len(v)
+    v2 = np.vstack([v, 0.5 * (v[a] + v[b])])
+    f2 = np.vstack([f[1:], [[a, mid, f[0, 2]], [mid, b, f[0, 2]]]])
+    # the neighbour across edge (a, b) is split too, leaving a zero-area sliver hole
+    other = [i for i, t in enumerate(f2[:-2]) if {a, b} <= set(t.tolist())][0]
+    t = f2[other].tolist()
+    c = [x for x in t if x not in (a, b)][0]
+    rot = t[t.index(b) :] + t[: t.index(b)]  # (b, a, c)
+    assert rot[1] == a
+    f2 = np.vstack([np.delete(f2, other, axis=0), [[b, mid, c], [mid, a, c]]])
+    closed = trimesh.Trimesh(v2, f2, process=False)
+    assert closed.is_watertight
+    opened = trimesh.Trimesh(v2, f2[:-1], process=False)  # drop one face: a real hole
+    lay = cells([((0.0, 0.2, 0.0), X, Y, 0.2, 0.2)])
+    s = frames.vector_from_az_el([180.0, 200.0], [20.0, 35.0])
+    ref = compute_shading(ShadowScene([solid], lay), s, method="exact").lit_fraction
+    assert ShadowScene([closed], lay).part_kinds == ["solid"]
+    assert ShadowScene([opened], lay).part_kinds == ["open"]
+    np.testing.assert_allclose(
+        compute_shading(ShadowScene([closed], lay), s, method="exact").lit_fraction, ref, atol=1e-7
+    )
