@@ -40,11 +40,7 @@ def _box(lo, hi) -> mf.Manifold:
 
 
 def _rod_x(r: float, x0: float, x1: float, y: float, z: float, seg: int) -> mf.Manifold:
-    return (
-        mf.Manifold.cylinder(x1 - x0, r, r, seg)
-        .rotate((0.0, 90.0, 0.0))
-        .translate((x0, y, z))
-    )
+    return mf.Manifold.cylinder(x1 - x0, r, r, seg).rotate((0.0, 90.0, 0.0)).translate((x0, y, z))
 
 
 def _parts(seg: int) -> dict[str, mf.Manifold]:
@@ -66,9 +62,9 @@ def _parts(seg: int) -> dict[str, mf.Manifold]:
             0.01, 0.04, seg, 0.03
         ).translate((0.078, 0.078, 0.0))
         parts[f"preamp_{name}"] = pre.rotate((0.0, 0.0, rot))
-    parts["sband"] = (
-        _cyl(0.025, 0.07, seg, 0.02) - _cyl(0.015, 0.08, seg, 0.025)
-    ) + _box([-0.06, -0.06, 0.088], [0.06, 0.06, 0.1])
+    parts["sband"] = (_cyl(0.025, 0.07, seg, 0.02) - _cyl(0.015, 0.08, seg, 0.025)) + _box(
+        [-0.06, -0.06, 0.088], [0.06, 0.06, 0.1]
+    )
     return parts
 
 

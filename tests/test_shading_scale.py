@@ -42,7 +42,8 @@ def _open_deck(seg: int = 48, drop: float = 0.03) -> list[trimesh.Trimesh]:
 
 
 def _ring_layout():
-    rows = [((x, y, 0.0), X, Y, 0.08, 0.04) for x in (-0.3, -0.2, 0.2, 0.3) for y in (-0.3, 0.0, 0.3)]
+    xs, ys = (-0.3, -0.2, 0.2, 0.3), (-0.3, 0.0, 0.3)
+    rows = [((x, y, 0.0), X, Y, 0.08, 0.04) for x in xs for y in ys]
     rows += [((x, 0.25, 0.0), X, Y, 0.08, 0.04) for x in (-0.05, 0.05)]
     return cells(rows)
 
@@ -183,7 +184,8 @@ def test_auto_picks_exact_for_the_builtin_assembly(lusee):
 def test_auto_picks_sampled_for_a_big_open_mesh():
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.05)  # 20480 triangles
     sphere = trimesh.Trimesh(
-        sphere.vertices + [0.0, 0.0, 0.1], sphere.faces[np.arange(len(sphere.faces)) % 40 != 0]
+        sphere.vertices + np.array([0.0, 0.0, 0.1]),
+        sphere.faces[np.arange(len(sphere.faces)) % 40 != 0],
     )
     assert not sphere.is_watertight and len(sphere.faces) > 10000
     lay = cells([((0.0, 0.1, 0.0), X, Y, 0.1, 0.1)])
@@ -197,10 +199,9 @@ def test_auto_picks_sampled_for_a_big_open_mesh():
 
 def test_solid_missing_only_sliver_faces_is_projected_as_a_solid():
     solid = box([-0.05, -0.05, 0.02], [0.05, 0.05, 0.1])
-    u = (
-        manifold3d.Manifold.cube((0.1, 0.1, 0.08)).translate((-0.05, -0.05, 0.02))
-        - manifold3d.Manifold.cube((0.04, 0.2, 0.2)).translate((-0.02, -0.1, 0.05))
-    )
+    u = manifold3d.Manifold.cube((0.1, 0.1, 0.08)).translate(
+        (-0.05, -0.05, 0.02)
+    ) - manifold3d.Manifold.cube((0.04, 0.2, 0.2)).translate((-0.02, -0.1, 0.05))
     solid = _manifold_mesh(u)
     v = np.asarray(solid.vertices)
     # add a degenerate (collinear) vertex on an edge and split the two faces: then drop
@@ -211,9 +212,9 @@ def test_solid_missing_only_sliver_faces_is_projected_as_a_solid():
     v2 = np.vstack([v, 0.5 * (v[a] + v[b])])
     f2 = np.vstack([f[1:], [[a, mid, f[0, 2]], [mid, b, f[0, 2]]]])
     # the neighbour across edge (a, b) is split too, leaving a zero-area sliver hole
-    other = [i for i, t in enumerate(f2[:-2]) if {a, b} <= set(t.tolist())][0]
+    other = next(i for i, t in enumerate(f2[:-2]) if {a, b} <= set(t.tolist()))
     t = f2[other].tolist()
-    c = [x for x in t if x not in (a, b)][0]
+    c = next(x for x in t if x not in (a, b))
     rot = t[t.index(b) :] + t[: t.index(b)]  # (b, a, c)
     assert rot[1] == a
     f2 = np.vstack([np.delete(f2, other, axis=0), [[b, mid, c], [mid, a, c]]])
