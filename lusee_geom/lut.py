@@ -629,8 +629,10 @@ def _grid_description(az: NDArray[np.float64], el: NDArray[np.float64]) -> str:
     return f"{a}; {e}"
 
 
-def _sun_kwargs(sun_disk: str, angular_radius_deg: float, disk_samples: int) -> dict[str, Any]:
-    kw: dict[str, Any] = {"method": "exact", "sun_disk": sun_disk}
+def _sun_kwargs(
+    sun_disk: str, angular_radius_deg: float, disk_samples: int, method: str = "exact"
+) -> dict[str, Any]:
+    kw: dict[str, Any] = {"method": method, "sun_disk": sun_disk}
     if sun_disk == "disk":
         kw.update(angular_radius_deg=angular_radius_deg, disk_samples=disk_samples)
     return kw
@@ -646,6 +648,7 @@ def build_lut(
     sun_disk: Literal["point", "disk"] = "point",
     angular_radius_deg: float = 0.2666,
     disk_samples: int = DISK_SAMPLES,
+    method: str = "exact",
 ) -> ShadingLUT:
     """Tabulate the exact lit fraction of every cell of ``scene`` over a direction grid.
 
@@ -683,6 +686,13 @@ def build_lut(
         Solar angular radius for ``"disk"`` (0.2666 deg at 1 au).
     disk_samples : int
         Directions over the disk for ``"disk"``.
+    method : {"exact", "auto", "sampled"}
+        Shadow method of :func:`compute_shading`. ``"exact"`` (default) makes
+        every node bit-identical to a direct exact computation; ``"auto"`` or
+        ``"sampled"`` suit CAD-scale (e.g. million-triangle, open) assemblies,
+        whose exact shadows cost one polygon per triangle: nodes are then
+        within the sampled method's error bound. ``metadata["method"]`` is
+        the method used.
 
     Returns
     -------
@@ -706,9 +716,15 @@ def build_lut(
     dirs = [vector_from_az_el(a, e).reshape(-1, 3)]
     dirs += [np.array([[0.0, 0.0, np.sign(x)]]) for x in el[pole]]
     s = np.concatenate(dirs)
-    lit = compute_shading(
-        scene, s, progress=progress, **_sun_kwargs(sun_disk, angular_radius_deg, disk_samples)
-    ).lit_fraction
+    if method not in ("exact", "auto", "sampled"):
+        raise InputError(f"expected one of exact, auto, sampled, got {method!r}", field="method")
+    shaded = compute_shading(
+        scene,
+        s,
+        progress=progress,
+        **_sun_kwargs(sun_disk, angular_radius_deg, disk_samples, method),
+    )
+    lit = shaded.lit_fraction
     n_cells = scene.layout.n_cells
     table = np.empty((az.size, el.size, n_cells))
     n_free = int((~pole).sum())
@@ -718,7 +734,7 @@ def build_lut(
     meta = {
         "format": LUT_FORMAT,
         "lusee_version": str(lusee_geom.__version__),
-        "method": "exact",
+        "method": shaded.method,
         "sun_disk": sun_disk,
         "scene_geometry_sha256": scene_geometry_hash(scene),
         "layout_sha256": scene.layout.content_hash(),
