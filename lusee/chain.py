@@ -380,9 +380,7 @@ class ModelChain:
         return self.results.shading
 
     def _shade(self):
-        from lusee_geom import frames as frames_module
-        from lusee_geom import raytrace as raytrace_module
-        from lusee_geom import shading as shading_module
+        from lusee_geom import frames, proxies, raytrace, sampled, shading
         from lusee_geom.cache import ResultCache, content_key, source_digest
         from lusee_geom.frames import az_el_from_vector
         from lusee_geom.shading import ShadowScene, compute_shading
@@ -408,13 +406,14 @@ class ModelChain:
             resolution_mm=resolution,
             sun_disk=sun_disk,
             backend=sc["shading.backend"] if method == "rays" else None,
-            code=source_digest(frames_module, raytrace_module, shading_module),
+            code=source_digest(frames, raytrace, shading, proxies, sampled),
         )
         cache = ResultCache()
         hit = cache.get(key, "shading") if self.use_cache else None
         info = {"cache_hit": hit is not None, "rays_traced": 0, "rays_brute_force": 0}
         if hit is not None:
             lit, cos_inc = hit["lit_fraction"], hit["cos_incidence"]
+            used = str(hit["method_used"]) if "method_used" in hit else method
             masks = None
             if "mask_packed" in hit:
                 masks = CellMasks(
@@ -441,9 +440,11 @@ class ModelChain:
                 if bar is not None:
                     bar.close()
             lit, cos_inc, masks = result.lit_fraction, result.cos_incidence, result.masks
+            used = result.method
             info["rays_traced"] = result.rays_traced
             info["rays_brute_force"] = result.rays_brute_force
-            arrays = {"lit_fraction": lit, "cos_incidence": cos_inc}
+            info["method_reason"] = result.info.get("reason", "")
+            arrays = {"lit_fraction": lit, "cos_incidence": cos_inc, "method_used": np.array(used)}
             if masks is not None:
                 arrays.update(
                     mask_shapes=masks.shapes, mask_offsets=masks.offsets, mask_packed=masks.packed
@@ -458,7 +459,8 @@ class ModelChain:
             "layout_hash": layout_hash,
             "sun_hash": content_key(sun_body=sun.sun_body, index=sun.index.astype("int64")),
             "sun_source": sun.source,
-            "method": method,
+            "method": used,
+            "method_requested": method,
             "resolution_mm": "" if resolution is None else f"{resolution:g}",
             "sun_disk": sun_disk,
             "turntable_deg": f"{turntable:g}",

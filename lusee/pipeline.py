@@ -147,6 +147,7 @@ def format_shading(table, info: dict[str, Any]) -> str:
     lines = [
         f"shadows: {table.n_steps} steps x {table.n_cells} cells, method "
         f"{table.metadata['method']}"
+        + (" (chosen by auto)" if table.metadata.get("method_requested") == "auto" else "")
         + (f" at {table.metadata['resolution_mm']} mm" if table.metadata["resolution_mm"] else "")
         + f", sun {table.metadata['sun_disk']}, "
         + ("from cache" if info["cache_hit"] else f"computed in {info['elapsed_s']:.2f} s"),
@@ -155,7 +156,7 @@ def format_shading(table, info: dict[str, Any]) -> str:
         lines.append(
             f"rays traced: {info['rays_traced']:,} of {info['rays_brute_force']:,} "
             f"({info['rays_traced'] / info['rays_brute_force']:.1%}; the rest culled by the "
-            "exact shadow bounds)"
+            "parts' bounding proxies)"
         )
     lines.append(f"{'panel':<8} {'mean lit (sunlit steps)':>24} {'min lit':>8}")
     for panel in dict.fromkeys(table.panel):

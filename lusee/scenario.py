@@ -28,7 +28,7 @@ import numpy as np
 from lusee_geom import constants
 from lusee_geom.errors import InputError
 from lusee_geom.layout_generators import GENERATORS, NO_TOP, TOP_PATTERNS
-from lusee_geom.shading import compute_shading
+from lusee_geom.shading import METHODS, compute_shading
 from sim import instrument
 from sim.battery import BatteryParameters
 from sim.cell import CellParameters
@@ -256,9 +256,11 @@ SCHEMA: tuple[Key, ...] = (
         str,
         _default(compute_shading, "method"),
         "",
-        "Shadow method: exact (polygon projection) or rays (ray-traced sample grid).",
+        "Shadow method: auto (exact for few or convex parts, sampled for CAD-scale meshes; "
+        "the table's metadata says which ran), exact (polygon projection), sampled (adaptive "
+        "ray sampling with an error bound) or rays (ray-traced sample grid and masks).",
         None,
-        ("exact", "rays"),
+        METHODS,
     ),
     Key(
         "shading.resolution_mm",

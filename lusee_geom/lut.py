@@ -120,6 +120,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from lusee_geom.constants import SUN_ANGULAR_RADIUS_1AU_DEG
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import atomic_path
 from lusee_geom.frames import az_el_from_vector, vector_from_az_el
@@ -646,7 +647,7 @@ def build_lut(
     progress: Callable[[int], None] | None = None,
     metadata: Mapping[str, Any] | None = None,
     sun_disk: Literal["point", "disk"] = "point",
-    angular_radius_deg: float = 0.2666,
+    angular_radius_deg: float = SUN_ANGULAR_RADIUS_1AU_DEG,
     disk_samples: int = DISK_SAMPLES,
     method: str = "exact",
 ) -> ShadingLUT:
@@ -683,7 +684,7 @@ def build_lut(
         two models differ by more than the interpolation error (see the
         module docstring).
     angular_radius_deg : float [deg]
-        Solar angular radius for ``"disk"`` (0.2666 deg at 1 au).
+        Solar angular radius for ``"disk"`` (default its value at 1 au).
     disk_samples : int
         Directions over the disk for ``"disk"``.
     method : {"exact", "auto", "sampled"}
@@ -864,7 +865,7 @@ def interpolation_error(
         s,
         **_sun_kwargs(
             meta.get("sun_disk", "point"),
-            float(meta.get("angular_radius_deg", 0.2666)),
+            float(meta.get("angular_radius_deg", SUN_ANGULAR_RADIUS_1AU_DEG)),
             int(meta.get("disk_samples", DISK_SAMPLES)),
         ),
     )

@@ -65,6 +65,7 @@ import shapely
 import trimesh
 from numpy.typing import ArrayLike, NDArray
 
+from lusee_geom.constants import SUN_ANGULAR_RADIUS_1AU_DEG
 from lusee_geom.errors import InputError
 
 __all__ = [
@@ -1095,7 +1096,7 @@ def compute_shading(
     method: str = "auto",
     resolution_mm: float = 1.0,
     sun_disk: str = "point",
-    angular_radius_deg: ArrayLike = 0.2666,
+    angular_radius_deg: ArrayLike = SUN_ANGULAR_RADIUS_1AU_DEG,
     disk_samples: int = DISK_SAMPLES,
     backend: str = "auto",
     threads: int | None = None,
@@ -1129,7 +1130,7 @@ def compute_shading(
         Point sun at the disk centre, or the average over the solar disk.
     angular_radius_deg : float or (n_t,) float [deg]
         Solar angular radius for ``sun_disk="disk"`` (from the ephemeris
-        distance; 0.2666 deg at 1 au).
+        distance; default its value at 1 au, 0.26656 deg).
     disk_samples : int
         Directions over the disk for ``sun_disk="disk"``.
     backend : {"auto", "embreex", "open3d", "triangle"}
