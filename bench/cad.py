@@ -76,8 +76,9 @@ BRUTE_RAYS = 20_000_000
 
 
 def _sun(quick: bool) -> np.ndarray:
-    from lusee_geom import pipeline
     from lusee_geom.scenario import default_scenario
+
+    from lusee_geom import pipeline
 
     s = pipeline.sun_input(default_scenario()).sun_body
     return s[::4] if quick else s
