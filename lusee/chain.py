@@ -162,7 +162,7 @@ class ChainResults:
         dict
             Result name -> {table name -> Path}.
         """
-        from lusee_geom.tables import write_shading_table
+        from lusee_geom.table_io import write_shading_table
 
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)

@@ -364,7 +364,7 @@ def _cmd_geometry(args: argparse.Namespace) -> int:
 
 def _cmd_shadows(args: argparse.Namespace) -> int:
     from lusee import pipeline
-    from lusee_geom.tables import write_shading_table
+    from lusee_geom.table_io import write_shading_table
 
     chain = _chain(args, use_cache=not args.no_cache, progress=True)
     _check_table_suffix(args.out, (".parquet", ".csv", ".nc"))
@@ -378,7 +378,7 @@ def _cmd_shadows(args: argparse.Namespace) -> int:
 def _cmd_power(args: argparse.Namespace) -> int:
     from lusee import pipeline
     from lusee.chain import ModelChain
-    from lusee_geom.tables import read_shading_table
+    from lusee_geom.table_io import read_shading_table
     from sim.power import lunar_day_energy
 
     _check_table_suffix(args.out, (".parquet", ".csv"))

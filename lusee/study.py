@@ -236,7 +236,7 @@ def _sun(chain, out: Path):
 
 
 def _shading(chain, out: Path):
-    from lusee_geom.tables import write_shading_table
+    from lusee_geom.table_io import write_shading_table
 
     table = chain.shading
     write_shading_table(table, out / "shading.parquet")

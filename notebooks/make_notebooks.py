@@ -192,7 +192,7 @@ NB01 = [
         `shading.method`, `exact` by default): a `ShadingTable`, per step
         and cell the lit fraction, the cosine of incidence and the fraction of the
         solar disk above the horizon. `table.to_frame()` gives the long form, and
-        `lusee_geom.tables.write_shading_table` writes it to Parquet, CSV or NetCDF.
+        `lusee_geom.table_io.write_shading_table` writes it to Parquet, CSV or NetCDF.
         """,
     ),
     (

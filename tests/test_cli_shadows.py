@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from lusee.cli import main
-from lusee_geom.tables import read_shading_table
+from lusee_geom.table_io import read_shading_table
 
 WINDOW = ["--start", "2026-01-10T18:00", "--stop", "2026-01-12T18:00", "--step", "2h"]
 

@@ -21,6 +21,7 @@ import lusee_geom
 from lusee_geom.cache import CacheWarning, ResultCache, cache_dir, content_key
 from lusee_geom.errors import InputError
 from lusee_geom.layout import Layout
+from lusee_geom.table_io import read_masks, read_shading_table, write_masks, write_shading_table
 from lusee_geom.tables import (
     PARQUET_METADATA_KEY,
     CellMasks,
@@ -28,10 +29,6 @@ from lusee_geom.tables import (
     long_columns,
     masks_path_for,
     meta_path_for,
-    read_masks,
-    read_shading_table,
-    write_masks,
-    write_shading_table,
 )
 
 FORMATS = (".parquet", ".csv", ".nc")
