@@ -283,13 +283,19 @@ class ModelChain:
             ),
         )
         chain._assembly, chain._layout = self._assembly, self._layout
-        if chain.scenario["pv.temperature_csv"] == self.scenario["pv.temperature_csv"]:
+        from sim.power import temperature_inputs
+
+        if temperature_inputs(chain.pv_config) == temperature_inputs(self.pv_config):
             chain.results.pv_temperature_C = self.results.pv_temperature_C
         return chain
 
     def unshaded(self) -> ModelChain:
         """The same chain with every cell fully lit (``lit_fraction = 1``): the reference
-        for the electrical loss to shadow. Sun, incidence and PV temperature are shared."""
+        for the electrical loss to shadow. Sun and incidence are shared; so is the PV
+        temperature unless it depends on the irradiance (the ``panel`` model: an
+        unshaded panel runs warmer)."""
+        from sim.power import temperature_depends_on_irradiance
+
         table = self.shading
         chain = ModelChain(
             self.scenario,
@@ -299,7 +305,11 @@ class ModelChain:
                 sun=self.results.sun,
                 shading=table.replace(lit_fraction=np.ones_like(table.lit_fraction)),
                 shading_info={"cache_hit": False, "source": "unshaded reference"},
-                pv_temperature_C=self.results.pv_temperature_C,
+                pv_temperature_C=(
+                    None
+                    if temperature_depends_on_irradiance(self.pv_config)
+                    else self.results.pv_temperature_C
+                ),
             ),
         )
         chain._assembly, chain._layout = self._assembly, self._layout
@@ -489,8 +499,11 @@ class ModelChain:
 
     @property
     def pv_temperature_C(self) -> np.ndarray:
-        """(n_t,) PV temperature [C]: the scenario's ``pv.temperature_csv``, else the lunar
-        surface model at the site, from the chain's sun (no second ephemeris run).
+        """(n_t,) or (n_t, n_cells) PV temperature [C] by the scenario's
+        ``pv.temperature_model`` (:func:`sim.power.pv_temperature_C`): each panel's
+        energy balance on the chain's irradiance (``panel``, the default) or the
+        regolith surface, from the chain's sun (no second ephemeris run) and, for the
+        panel normals, the lander attitude.
 
         Raises
         ------
@@ -498,33 +511,40 @@ class ModelChain:
             A step-indexed table (a body-frame sun CSV) has no times.
         """
         if self.results.pv_temperature_C is None:
-            from sim.temperature import TemperatureTable, pv_temperature_K
-
-            given = self.results.shading
-            index_name, index = (
-                (given.index_name, given.index)
-                if given is not None
-                else (self.sun.index_name, self.sun.index)
+            from lusee_geom.frames import enu_from_body
+            from sim.power import (
+                cell_irradiance_W_m2,
+                pv_temperature_C,
+                temperature_depends_on_irradiance,
             )
+
+            config = self.pv_config
+            sun = self.results.sun
+            needs_irradiance = temperature_depends_on_irradiance(config)
+            if needs_irradiance or self.results.shading is not None:
+                table = self.shading.reordered_to(self.layout)
+                index_name, index = table.index_name, table.index
+            else:  # the regolith or a user table: the sun's times suffice
+                index_name, index = self.sun.index_name, self.sun.index
+            irradiance = cell_irradiance_W_m2(table, config) if needs_irradiance else None
             if index_name != "time_utc":
                 raise InputError(
                     "a step-indexed shading table (from --sun-csv) has no times: give a fixed "
                     "temperature (--temperature-C)",
                     field="temperature_C",
                 )
-            config = self.pv_config
-            user = (
-                TemperatureTable.from_csv(config.temperature_csv)
-                if config.temperature_csv
-                else None
-            )
-            sun = self.results.sun
             same_grid = (
                 sun is not None and sun.position is not None and np.array_equal(sun.index, index)
             )
-            times = sun.position if same_grid else index
-            self.results.pv_temperature_C = (
-                pv_temperature_K(times, self.scenario.site(), table=user) - 273.15
+            normal_enu = self.layout.normal @ enu_from_body(**self.scenario.attitude()).T
+            self.results.pv_temperature_C = pv_temperature_C(
+                index,
+                self.layout,
+                irradiance,
+                config,
+                self.scenario.site(),
+                sun=sun.position if same_grid else None,
+                normal_elevation_deg=np.degrees(np.arcsin(np.clip(normal_enu[:, 2], -1, 1))),
             )
         return self.results.pv_temperature_C
 

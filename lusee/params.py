@@ -53,6 +53,9 @@ def pv_config(scenario) -> PVConfig:
         string={k.split(".", 2)[2]: val for k, val in v.items() if k.startswith("pv.string.")},
         temperature_csv=path("pv.temperature_csv"),
         efficiency_csv=path("pv.efficiency_csv"),
+        iam_model=v["pv.iam_model"],
+        temperature_model=v["pv.temperature_model"],
+        panel_back=dict(v["pv.panel_back"]),
     )
 
 

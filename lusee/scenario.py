@@ -33,9 +33,11 @@ from sim import instrument
 from sim.battery import BatteryParameters
 from sim.cell import CellParameters
 from sim.conops import ConOpsLimits, operate_conops
+from sim.iam import IAM_MODELS
 from sim.loads import LOAD_MARGIN
+from sim.panel_thermal import BACK_SIDES
 from sim.planner import PlannerSettings
-from sim.power import PVConfig
+from sim.power import TEMPERATURE_MODELS, PVConfig
 from sim.relay import relay_passes
 from sim.string import StringOptions
 from sim.thermal import DataRates, EnclosureThermal
@@ -84,6 +86,11 @@ def _fraction_or_table(x: Any) -> str | None:
 
 def _number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _back_table(x: Any) -> str | None:
+    ok = all(isinstance(k, str) and v in BACK_SIDES for k, v in x.items())
+    return None if ok else f"a table of panel = one of {', '.join(BACK_SIDES)}"
 
 
 def _power_table(x: Any) -> str | None:
@@ -376,6 +383,37 @@ SCHEMA: tuple[Key, ...] = (
         "",
         "Optional efficiency table: columns temperature_C,efficiency_bol,efficiency_eol; "
         "empty for the built-in 3G30C-class table.",
+    ),
+    Key(
+        "pv.iam_model",
+        str,
+        _default(PVConfig, "iam_model"),
+        "",
+        "Incidence-angle modifier on the direct beam: measured (the team's panels: 0.956 of "
+        "the cosine at 70 deg, 0.833 at 80, 0.68 at 85), cosine (none), or a pvlib model.",
+        None,
+        IAM_MODELS,
+    ),
+    Key(
+        "pv.temperature_model",
+        str,
+        _default(PVConfig, "temperature_model"),
+        "",
+        "PV temperature: panel (each panel's transient energy balance: sun, IR to regolith "
+        "and space, back side, heat capacity) or regolith (the surface temperature, the "
+        "paper's simplification). A pv.temperature_csv replaces both.",
+        None,
+        TEMPERATURE_MODELS,
+    ),
+    Key(
+        "pv.panel_back",
+        dict,
+        _default(PVConfig, "panel_back"),
+        "",
+        "Back side of each panel for the panel temperature model: insulated, radiating or "
+        "enclosure (conducting to it); panels not named are insulated.",
+        _back_table,
+        merge=True,
     ),
     Key(
         "pv.cell.voc_V",

@@ -335,7 +335,7 @@ class _LutChunk:
     sun_enu: np.ndarray
     disk_fraction: np.ndarray
     distance_au: np.ndarray
-    temperature_C: np.ndarray
+    temperature_C: np.ndarray | None
     attitudes: tuple[tuple[float, float, float], ...]
 
 
@@ -403,8 +403,12 @@ def _run_lut_chunk(chunk: _LutChunk) -> list[tuple[dict[str, Any], np.ndarray]]:
             scenario=chunk.scenario,
             days=chunk.days,
         )
-        chain = ModelChain.from_shading(chunk.scenario, table, layout=layout)
-        chain.results.pv_temperature_C = chunk.temperature_C  # the same for every attitude
+        tilted = chunk.scenario.with_overrides(
+            {"attitude.yaw_deg": yaw, "attitude.pitch_deg": pitch, "attitude.roll_deg": roll},
+            source="trade attitude",
+        )  # the attitude also tilts the panel normals of the panel temperature model
+        chain = ModelChain.from_shading(tilted, table, layout=layout)
+        chain.results.pv_temperature_C = chunk.temperature_C  # None: per attitude
         out.extend(_power_rows(chain, case))
     return out
 
@@ -807,9 +811,14 @@ def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> 
             sun_disk=level["shading.sun_disk"],
         )
         t_lut = time.perf_counter() - t
+    from sim.power import temperature_depends_on_irradiance
+
     chain = ModelChain(level)
     pos = chain.sun.position
-    temperature_C = chain.pv_temperature_C
+    # one PV temperature for every attitude, unless it follows each attitude's irradiance
+    temperature_C = (
+        None if temperature_depends_on_irradiance(chain.pv_config) else chain.pv_temperature_C
+    )
     with _use_executor(executor) as ex:
         n_workers = getattr(ex, "workers", None) or 1
         n = chunks or max(1, 4 * n_workers)

@@ -78,7 +78,7 @@ References
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -91,6 +91,7 @@ from sim.temperature import STEFAN_BOLTZMANN_W_M2_K4
 __all__ = [
     "BACK_SIDES",
     "PanelThermalParameters",
+    "cell_temperature_C",
     "face_view_factors",
     "panel_steady_temperature_K",
     "panel_temperature_K",
@@ -534,3 +535,75 @@ def panel_temperature_K(
         out[i + 1] = temp
         q_a = q_b
     return out
+
+
+def cell_temperature_C(
+    times: ArrayLike,
+    irradiance_W_m2: ArrayLike,
+    panel: ArrayLike,
+    normal_elevation_deg: ArrayLike,
+    regolith_temperature_K: ArrayLike,
+    *,
+    area_m2: ArrayLike | None = None,
+    back: Mapping[str, str] | None = None,
+    efficiency: float = 0.28,
+    params: PanelThermalParameters = PanelThermalParameters(),
+) -> NDArray[np.float64]:
+    """PV cell temperature [C] from each panel's transient energy balance.
+
+    Every panel (the cells sharing a ``panel`` name) is one isothermal node
+    (:func:`panel_temperature_K`) driven by its area-weighted mean irradiance;
+    its cells take its temperature.
+
+    Parameters
+    ----------
+    times : (n_t,) datetime64 or float [s]
+    irradiance_W_m2 : (n_t, n_cells) float [W m-2]
+        Plane-of-array irradiance on each cell after shading and incidence losses.
+    panel : (n_cells,) str
+    normal_elevation_deg : (n_cells,) float [deg]
+        Elevation of each cell's normal above the local horizontal (site frame).
+    regolith_temperature_K : (n_t,) float [K]
+    area_m2 : (n_cells,) float [m2], optional
+        Cell areas for the panel mean (default equal).
+    back : mapping of panel name to {"insulated", "radiating", "enclosure"}, optional
+        Back-side coupling per panel; default ``params.back`` for every panel.
+    efficiency : float [-]
+        Fraction of the absorbed irradiance taken out as electrical power
+        (default 0.28, a 3G30C-class cell at its operating point; the panel
+        temperature moves by about 1.3 K per 0.01 of it).
+    params : PanelThermalParameters
+        The thermo-optical parameters of every panel.
+
+    Returns
+    -------
+    (n_t, n_cells) float [C]
+    """
+    import dataclasses
+
+    e = np.asarray(irradiance_W_m2, dtype=float)
+    names = np.asarray(panel).astype(str)
+    elev = np.broadcast_to(np.asarray(normal_elevation_deg, dtype=float), names.shape)
+    area = np.ones(names.shape) if area_m2 is None else np.asarray(area_m2, dtype=float)
+    panels = list(dict.fromkeys(names.tolist()))
+    e_panel = np.empty((e.shape[0], len(panels)))
+    elev_panel = np.empty(len(panels))
+    per_panel = []
+    for j, p in enumerate(panels):
+        sel = names == p
+        w = area[sel] / area[sel].sum()
+        e_panel[:, j] = e[:, sel] @ w
+        elev_panel[j] = float(np.degrees(np.arcsin(np.clip(
+            np.mean(np.sin(np.radians(elev[sel]))), -1.0, 1.0))))  # fmt: skip
+        kind = (back or {}).get(p, params.back)
+        per_panel.append(dataclasses.replace(params, back=kind))
+    t_k = panel_temperature_K(
+        times,
+        e_panel,
+        regolith_temperature_K,
+        elev_panel,
+        per_panel,
+        electrical_power_W_m2=efficiency * e_panel,
+    )
+    index = np.array([panels.index(p) for p in names.tolist()], dtype=np.intp)
+    return t_k[:, index] - 273.15

@@ -55,7 +55,25 @@ class PVConfig:
     string : dict
         ``[pv.string]`` keys (``bypass_diodes``, ``bypass_vf_V``).
     temperature_csv, efficiency_csv : str
-        Optional user tables (resolved paths, or empty).
+        Optional user tables (resolved paths, or empty). A temperature table
+        is the PV temperature itself (it replaces ``temperature_model``).
+    iam_model : str
+        Incidence-angle modifier (:func:`sim.iam.iam`): ``"measured"`` (the
+        team's panels: 0.956 of the cosine at 70 deg, 0.833 at 80, 0.68 at
+        85), ``"cosine"`` (none), or a pvlib model (``"physical"``,
+        ``"ashrae"``, ``"martin_ruiz"``, ...).
+    temperature_model : {"panel", "regolith"}
+        PV temperature from each panel's transient energy balance
+        (:func:`sim.panel_thermal.cell_temperature_C`: absorbed sun, IR to the
+        regolith and to space, its back side, its heat capacity), or the
+        regolith's surface temperature (the paper's simplification).
+    panel_back : dict
+        Back-side coupling per panel for the ``panel`` model (``insulated``,
+        ``radiating`` or ``enclosure``; a panel not named is ``insulated``).
+        Default: the top cells conduct to the enclosure (they sit on its top
+        face; 1 W m-2 K-1 to 20 C, :class:`sim.panel_thermal.PanelThermalParameters`),
+        the side panels have an insulated back (mounted over the walls' blankets:
+        the hot, conservative bound for power).
     """
 
     model: str = "electrical"
@@ -69,6 +87,76 @@ class PVConfig:
     string: dict[str, Any] = field(default_factory=dict)
     temperature_csv: str = ""
     efficiency_csv: str = ""
+    iam_model: str = "measured"
+    temperature_model: str = "panel"
+    panel_back: dict[str, str] = field(default_factory=lambda: {"top": "enclosure"})
+
+
+#: PV temperature models of :attr:`PVConfig.temperature_model`.
+TEMPERATURE_MODELS: tuple[str, ...] = ("panel", "regolith")
+
+
+def temperature_depends_on_irradiance(config: PVConfig) -> bool:
+    """Whether the PV temperature changes with the cells' irradiance (the ``panel``
+    model without a user table), so that another attitude, shading or
+    incidence model needs its own temperature."""
+    return not config.temperature_csv and config.temperature_model == "panel"
+
+
+def temperature_inputs(config: PVConfig) -> tuple:
+    """The settings the PV temperature depends on besides the irradiance: equal
+    tuples mean the same temperature for the same shading."""
+    return (
+        config.temperature_csv,
+        config.temperature_model,
+        config.iam_model if temperature_depends_on_irradiance(config) else None,
+        tuple(sorted(config.panel_back.items())),
+    )
+
+
+def beam_irradiance_W_m2(table, irradiance_W_m2: float | None = None) -> NDArray[np.float64]:
+    """(n_t,) direct beam at normal incidence [W m-2]: ``S (1 au / r)^2 x disk``, or the
+    given ``irradiance_W_m2`` at every step."""
+    from lusee_geom.constants import SOLAR_CONSTANT_W_M2
+
+    if irradiance_W_m2 is not None:
+        return np.full(table.n_steps, float(irradiance_W_m2))
+    r = np.asarray(table.distance_au, dtype=float)
+    return SOLAR_CONSTANT_W_M2 / r**2 * np.asarray(table.disk_fraction, dtype=float)
+
+
+def cell_irradiance_W_m2(
+    table, config: PVConfig | None = None, irradiance_W_m2: float | None = None
+) -> NDArray[np.float64]:
+    """Plane-of-array direct irradiance on each cell [W m-2], incidence losses included.
+
+    ``S (1 au / r)^2 x disk x lit x max(cos i, 0) x IAM(i)`` (or, with
+    ``irradiance_W_m2``, that value in place of ``S (1 au / r)^2 x disk``),
+    with the incidence-angle modifier of ``config.iam_model``.
+
+    Parameters
+    ----------
+    table : lusee_geom.tables.ShadingTable
+    config : PVConfig, optional
+    irradiance_W_m2 : float, optional [W m-2]
+
+    Returns
+    -------
+    (n_t, n_cells) float [W m-2]
+    """
+    from sim.iam import aoi_deg_from_cos, iam
+    from sim.irradiance import plane_of_array_irradiance
+
+    config = config or PVConfig()
+    if irradiance_W_m2 is None:
+        irr = plane_of_array_irradiance(
+            table.lit_fraction, table.cos_incidence, table.disk_fraction, table.distance_au
+        )
+    else:
+        irr = float(irradiance_W_m2) * table.lit_fraction * np.clip(table.cos_incidence, 0, 1)
+    if config.iam_model != "cosine":
+        irr = irr * iam(aoi_deg_from_cos(np.clip(table.cos_incidence, 0.0, 1.0)), config.iam_model)
+    return irr
 
 
 @dataclass(frozen=True)
@@ -92,6 +180,9 @@ class PowerResult:
     panel_power_W : (n_t, n_panels) float [W]
     total_power_W : (n_t,) float [W]
     model : str
+    beam_W_m2 : (n_t,) float [W m-2]
+        The direct beam at normal incidence the run used
+        (:func:`beam_irradiance_W_m2`).
     """
 
     index_name: str
@@ -111,6 +202,7 @@ class PowerResult:
     panel_power_W: NDArray[np.float64]
     total_power_W: NDArray[np.float64]
     model: str
+    beam_W_m2: NDArray[np.float64] | None = None
 
     def strings_frame(self) -> pd.DataFrame:
         """Long form, one row per step and string: ``index, string_id, panel,
@@ -189,29 +281,102 @@ class PowerResult:
         return out
 
 
-def _temperature_C(table, config: PVConfig, site, temperature_C):
-    n_t = table.n_steps
-    if temperature_C is not None:
-        temp = np.asarray(temperature_C, dtype=float)
-        if temp.ndim == 0:
-            return np.full(n_t, float(temp))
-        if temp.shape not in ((n_t,), (n_t, table.n_cells)) or not np.all(np.isfinite(temp)):
-            raise InputError(
-                f"expected one finite temperature or {n_t} (or {n_t} x {table.n_cells}), got "
-                f"shape {temp.shape}",
-                field="temperature_C",
-            )
-        return temp
+def _require_times(table) -> None:
     if table.index_name != "time_utc":
         raise InputError(
             "a step-indexed shading table (from --sun-csv) has no times: give a fixed "
             "temperature (--temperature-C)",
             field="temperature_C",
         )
-    from sim.temperature import TemperatureTable, pv_temperature_K
 
-    user = TemperatureTable.from_csv(config.temperature_csv) if config.temperature_csv else None
-    return pv_temperature_K(table.index, site, table=user) - 273.15
+
+def _given_temperature_C(table, temperature_C) -> NDArray[np.float64]:
+    n_t = table.n_steps
+    temp = np.asarray(temperature_C, dtype=float)
+    if temp.ndim == 0:
+        return np.full(n_t, float(temp))
+    if temp.shape not in ((n_t,), (n_t, table.n_cells)) or not np.all(np.isfinite(temp)):
+        raise InputError(
+            f"expected one finite temperature or {n_t} (or {n_t} x {table.n_cells}), got "
+            f"shape {temp.shape}",
+            field="temperature_C",
+        )
+    return temp
+
+
+def pv_temperature_C(
+    times: NDArray[np.datetime64],
+    layout,
+    irradiance_W_m2: NDArray[np.float64] | None,
+    config: PVConfig | None = None,
+    site=None,
+    *,
+    sun=None,
+    normal_elevation_deg: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """PV temperature [C] by the configured model.
+
+    ``config.temperature_csv`` if set (the PV temperature itself); else
+    ``temperature_model = "panel"``: each panel's transient energy balance
+    (:func:`sim.panel_thermal.cell_temperature_C`) driven by ``irradiance_W_m2``
+    and the regolith's surface temperature; ``"regolith"``: the surface
+    temperature itself (:func:`sim.temperature.pv_temperature_K`).
+
+    Parameters
+    ----------
+    times : (n_t,) datetime64 (UTC)
+    layout : lusee_geom.layout.Layout
+    irradiance_W_m2 : (n_t, n_cells) float [W m-2] or None
+        Plane-of-array irradiance in the layout's cell order
+        (:func:`cell_irradiance_W_m2`); needed by the ``panel`` model only.
+    config : PVConfig, optional
+    site : lusee_geom.sun.Site, optional
+    sun : lusee_geom.sun.SunPosition, optional
+        The sun on ``times`` (saves running the ephemeris again).
+    normal_elevation_deg : (n_cells,) float [deg], optional
+        Elevation of each cell normal in the site frame (default: the body
+        frame's, a level lander).
+
+    Returns
+    -------
+    (n_t,) or (n_t, n_cells) float [C]
+
+    Raises
+    ------
+    InputError
+        An unknown model, or the ``panel`` model without irradiance.
+    """
+    from lusee_geom.sun import DEFAULT_SITE
+    from sim.temperature import TemperatureTable, pv_temperature_K, surface_temperature_K
+
+    config = config or PVConfig()
+    site = site or DEFAULT_SITE
+    when = sun if sun is not None else times
+    if config.temperature_csv:
+        user = TemperatureTable.from_csv(config.temperature_csv)
+        return pv_temperature_K(when, site, table=user) - 273.15
+    if config.temperature_model == "regolith":
+        return pv_temperature_K(when, site) - 273.15
+    if config.temperature_model != "panel":
+        raise InputError(
+            f"expected one of {', '.join(TEMPERATURE_MODELS)}, got {config.temperature_model!r}",
+            field="pv.temperature_model",
+        )
+    from sim.panel_thermal import cell_temperature_C
+
+    if irradiance_W_m2 is None:
+        raise InputError("the panel model needs the irradiance", field="irradiance_W_m2")
+    if normal_elevation_deg is None:
+        normal_elevation_deg = np.degrees(np.arcsin(np.clip(layout.normal[:, 2], -1.0, 1.0)))
+    return cell_temperature_C(
+        times,
+        irradiance_W_m2,
+        np.asarray(layout.panel),
+        normal_elevation_deg,
+        surface_temperature_K(when, site),
+        area_m2=layout.area_m2,
+        back=config.panel_back,
+    )
 
 
 def run_power(
@@ -222,6 +387,7 @@ def run_power(
     site=None,
     irradiance_W_m2: float | None = None,
     temperature_C: float | ArrayLike | None = None,
+    normal_elevation_deg: ArrayLike | None = None,
 ) -> PowerResult:
     """Run the PV model on a shading table.
 
@@ -240,7 +406,10 @@ def run_power(
         geometry runs on a sun CSV).
     temperature_C : float or (n_t,) or (n_t, n_cells) float, optional [C]
         The PV temperature (fixed, per step, or per step and cell) instead of
-        the surface model at ``site``.
+        the model of ``config.temperature_model`` (:func:`pv_temperature_C`).
+    normal_elevation_deg : (n_cells,) float [deg], optional
+        Cell normals' elevation in the site frame, for the panel temperature
+        model (default: a level lander).
 
     Returns
     -------
@@ -251,21 +420,19 @@ def run_power(
     InputError
         The table's cells do not match the layout; bad tables or parameters.
     """
-    from lusee_geom.sun import DEFAULT_SITE
     from sim.efficiency import Derates, EfficiencyTable, default_efficiency_table
-    from sim.irradiance import plane_of_array_irradiance
 
     config = config or PVConfig()
-    site = site or DEFAULT_SITE
     table.check_matches(layout)
     table = table.reordered_to(layout)
-    if irradiance_W_m2 is None:
-        irr = plane_of_array_irradiance(
-            table.lit_fraction, table.cos_incidence, table.disk_fraction, table.distance_au
-        )
+    irr = cell_irradiance_W_m2(table, config, irradiance_W_m2)
+    if temperature_C is not None:
+        temp = _given_temperature_C(table, temperature_C)
     else:
-        irr = float(irradiance_W_m2) * table.lit_fraction * np.clip(table.cos_incidence, 0, 1)
-    temp = _temperature_C(table, config, site, temperature_C)
+        _require_times(table)
+        temp = pv_temperature_C(
+            table.index, layout, irr, config, site, normal_elevation_deg=normal_elevation_deg
+        )
     derates = Derates(dust=config.dust_derate, radiation=config.radiation_derate)
     derate = derates.factor(np.asarray(layout.panel), life=config.life)  # (n_cells,)
     strings = list(layout.strings.items())
@@ -311,6 +478,7 @@ def run_power(
         panel_power_W=panel_power,
         total_power_W=panel_power.sum(axis=1),
         model=config.model,
+        beam_W_m2=beam_irradiance_W_m2(table, irradiance_W_m2),
     )
 
 

@@ -113,34 +113,16 @@ def shading_hours_per_cell(
 
 
 def _beam_from_power(t: ShadingTable, layout: Layout, power: PowerResult) -> NDArray[np.float64]:
-    """Per-step normal-incidence irradiance [W m-2] the power run used.
-
-    ``PowerResult.irradiance_W_m2`` is after shading (``beam x lit x cos+``),
-    so the beam is ``E / (lit cos)`` on any lit, sun-facing cell (the same for
-    all cells of a step); steps with no such cell fall back to the table's
-    ``S (1 au / r)^2 disk``.
-    """
-    from lusee_geom.constants import SOLAR_CONSTANT_W_M2
-
+    """Per-step normal-incidence irradiance [W m-2] the power run used
+    (:attr:`sim.power.PowerResult.beam_W_m2`)."""
     if power.index_name != t.index_name or not np.array_equal(power.index, t.index):
         raise InputError("the power run's time steps differ from the shading table's",
                          field="power")  # fmt: skip
-    pos = {c: i for i, c in enumerate(np.asarray(power.cell_id).tolist())}
-    missing = [c for c in layout.cell_id.tolist() if c not in pos]
+    missing = sorted(set(layout.cell_id.tolist()) - set(np.asarray(power.cell_id).tolist()))
     if missing:
         raise InputError(f"the power run has no cell {missing[0]!r} of the layout",
                          field="power")  # fmt: skip
-    irr = np.asarray(power.irradiance_W_m2)[:, [pos[c] for c in layout.cell_id.tolist()]]
-    denom = t.lit_fraction * np.clip(t.cos_incidence, 0.0, 1.0)
-    ok = denom > 1e-6
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(ok, irr / np.where(ok, denom, 1.0), np.nan)
-    beam = SOLAR_CONSTANT_W_M2 / t.distance_au**2 * t.disk_fraction
-    has = ok.any(axis=1)
-    if has.any():
-        beam = beam.copy()
-        beam[has] = np.nanmedian(ratio[has], axis=1)
-    return beam
+    return np.asarray(power.beam_W_m2, dtype=float)
 
 
 def sunlight_lost_per_cell(
