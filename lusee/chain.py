@@ -635,7 +635,7 @@ class ModelChain:
             )
         run = constant_load_run(
             power,
-            sun_up=self.shading.disk_fraction > 0,
+            sun_up=self.sun.disk_fraction > 0,
             loads=constant_loads(sc["loads.margin"], sc["loads.component_power_W"]),
             battery=battery_parameters(sc),
             night_hours=night_hours,

@@ -1,0 +1,119 @@
+"""The model chain: each result computed once, entered mid-way, results that save themselves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lusee.chain import ModelChain
+from lusee.params import pv_config
+from lusee.scenario import load_scenario
+from lusee_geom.errors import InputError
+from lusee_geom.table_io import read_shading_table, write_shading_table
+from sim.power import run_power
+
+#: Two days around the first 2026 sunrise, 2 h steps: small and quick.
+WINDOW = {"time.start": "2026-01-10T12:00", "time.stop": "2026-01-12T12:00", "time.step": "2h"}
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(None).with_overrides(WINDOW)
+
+
+def test_each_stage_runs_once(scenario, monkeypatch):
+    import lusee_geom.shading
+    import lusee_geom.sun
+
+    calls = {"shade": 0, "sun": 0}
+    shade, sun = lusee_geom.shading.compute_shading, lusee_geom.sun.sun_position
+
+    def counted_shade(*a, **k):
+        calls["shade"] += 1
+        return shade(*a, **k)
+
+    def counted_sun(*a, **k):
+        calls["sun"] += 1
+        return sun(*a, **k)
+
+    monkeypatch.setattr(lusee_geom.shading, "compute_shading", counted_shade)
+    monkeypatch.setattr(lusee_geom.sun, "sun_position", counted_sun)
+    chain = ModelChain(scenario, use_cache=False)
+    power = chain.power
+    assert chain.power is power and chain.results.power is power
+    chain.constant_loads(night_hours=354.0)
+    _ = chain.pv_temperature_C, chain.shading, chain.sun
+    assert calls == {"shade": 1, "sun": 1}  # the PV temperature reused the ephemeris sun
+    assert chain.results.irradiance_W_m2 is power.irradiance_W_m2
+
+
+def test_entering_at_the_shading_table_gives_the_same_power(scenario, tmp_path):
+    whole = ModelChain(scenario)
+    path = tmp_path / "t.parquet"
+    write_shading_table(whole.shading, path)
+    again = ModelChain.from_shading(scenario, read_shading_table(path))
+    np.testing.assert_array_equal(again.power.total_power_W, whole.power.total_power_W)
+    # ... and the standalone PV model (which runs the ephemeris itself) agrees too
+    alone = run_power(whole.shading, whole.layout, pv_config(scenario), site=scenario.site())
+    np.testing.assert_array_equal(alone.power_W, whole.power.power_W)
+
+
+def test_entering_at_the_power(scenario):
+    whole = ModelChain(scenario)
+    from_power = ModelChain.from_power(scenario, whole.power)
+    a = whole.constant_loads(night_hours=354.0)
+    b = from_power.constant_loads(night_hours=354.0)
+    pd.testing.assert_frame_equal(a.series, b.series)
+    assert from_power.results.shading is None  # never shaded: it started at the power
+    assert from_power.results.sun is not None  # day and night come from the sun
+
+
+def test_pv_variants_and_the_unshaded_reference(scenario):
+    chain = ModelChain(scenario)
+    no_bypass = chain.with_pv({"pv.string.bypass_diodes": "none"})
+    assert no_bypass.results.shading is chain.shading  # same sun and shading
+    e = chain.power.energy_Wh()["total"]
+    assert no_bypass.power.energy_Wh()["total"] < e
+    full = chain.unshaded()
+    assert np.all(full.shading.lit_fraction == 1.0)
+    assert full.power.energy_Wh()["total"] > e
+    with pytest.raises(InputError, match="pv"):
+        chain.with_pv({"battery.capacity_Wh": 1.0})
+
+
+def test_results_save_themselves(scenario, tmp_path):
+    chain = ModelChain(scenario)
+    chain.constant_loads(night_hours=354.0)
+    files = chain.results.save(tmp_path, "day")
+    names = sorted(p.name for group in files.values() for p in group.values())
+    assert names == [
+        "day.power.cells.parquet",
+        "day.power.panels.parquet",
+        "day.power.parquet",
+        "day.shading.parquet",
+        "day.soc.parquet",
+        "day.soc.runtime.parquet",
+    ]
+    panels = pd.read_parquet(tmp_path / "day.power.panels.parquet")
+    np.testing.assert_array_equal(panels["power_total_W"], chain.power.total_power_W)
+
+
+def test_run_through_and_bad_stage(scenario):
+    chain = ModelChain(scenario)
+    res = chain.run("power")
+    assert res.shading is not None and res.power is not None and res.conops is None
+    with pytest.raises(InputError, match="through"):
+        chain.run("everything")
+
+
+def test_temperature_models(scenario):
+    panel = ModelChain(scenario)
+    regolith = ModelChain(scenario.with_overrides({"pv.temperature_model": "regolith"}))
+    t_panel, t_reg = panel.pv_temperature_C, regolith.pv_temperature_C
+    assert t_reg.ndim == 1 and t_panel.shape == (panel.shading.n_steps, panel.layout.n_cells)
+    day = panel.shading.disk_fraction > 0
+    east = np.asarray(panel.layout.panel) == "east"
+    # a sun-facing panel in vacuum is far warmer at dawn than the regolith around it
+    first = np.flatnonzero(day)[1]
+    assert t_panel[first, east].mean() > t_reg[first] + 100.0
