@@ -309,6 +309,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="LUT.nc", default="lut.nc", help="NetCDF output")
     p.set_defaults(func=_cmd_lut)
 
+    from lusee.export_cli import add_export_parser
+
+    add_export_parser(sub)
+
     p = sub.add_parser(
         "scenario",
         help="scenario reference and template",
