@@ -9,22 +9,31 @@ and tilt trades, the figures, the rerun playback, and ``report.md`` with
 Stages are cached in the output directory: each stage has a key, the content
 hash of the scenario values it depends on (with the contents of the files
 they name), the keys of the stages it uses and the toolkit's version. A stage
-whose key and output files are unchanged is loaded from
-``DIR/.stages/NAME.pkl`` instead of run, so a rerun only redoes what changed
-(change ``pv.dust_derate`` and the shading stays, the power and everything
-after it reruns) and an interrupted run resumes after its last finished
-stage. Every output is written atomically.
+whose key is unchanged and whose files all still have the SHA-256 recorded
+when they were written is loaded from ``DIR/.stages/NAME/`` (JSON, ``.npz``
+and Parquet, never pickle: :mod:`lusee.stage_store`) instead of run, so a
+rerun only redoes what changed (change ``pv.dust_derate`` and the shading
+stays, the power and everything after it reruns); a changed, missing or
+foreign file makes the stage run again, with a note in the stage log.
+
+A run is a transaction (:class:`StageCache`): the stages write into
+``DIR/.staging/`` and the visible results are replaced only when every stage
+has succeeded, so after a failure or a kill ``DIR`` holds exactly the last
+complete run, and the next run resumes after the last finished stage. A lock
+(``DIR/.lock``) makes a second run into the same directory refuse at once.
 """
 
 from __future__ import annotations
 
-import copyreg
+import contextlib
+import fcntl
 import hashlib
 import json
 import math
-import pickle
+import os
+import shutil
+import stat
 import time
-import types
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,13 +45,6 @@ from lusee_geom.fileio import atomic_path, jsonable, write_table, write_text_ato
 
 __all__ = ["STAGES", "StageCache", "run_study", "stage_key"]
 
-
-def _mapping_proxy(d: dict) -> types.MappingProxyType:
-    return types.MappingProxyType(d)
-
-
-# read-only mappings (table metadata) pickle as themselves
-copyreg.pickle(types.MappingProxyType, lambda m: (_mapping_proxy, (dict(m),)))
 
 #: Scenario sections each stage depends on (besides the stages it uses).
 STAGES: dict[str, tuple[str, ...]] = {
@@ -124,12 +126,63 @@ def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), *
     )
 
 
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 (hex) of a file's bytes."""
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+#: Names in DIR that belong to the run machinery, never to the visible results.
+_PRIVATE = (".stages", ".staging", ".lock")
+
+
+def _is_part(name: str) -> bool:
+    """A temporary file of :func:`lusee_geom.fileio.atomic_path` (``.NAME.XXXX.part.EXT``)."""
+    return name.startswith(".") and ".part" in name
+
+
+def _regular_files(root: Path) -> dict[str, int]:
+    """Regular files below ``root`` (relative posix path -> mtime [ns]), temporaries aside."""
+    if not root.is_dir():
+        return {}
+    out = {}
+    for p in root.rglob("*"):
+        st = p.lstat()
+        if stat.S_ISREG(st.st_mode) and not _is_part(p.name):
+            out[p.relative_to(root).as_posix()] = st.st_mtime_ns
+    return out
+
+
+def _place(src: Path, dst: Path) -> None:
+    """Put ``src``'s content at ``dst`` (a hard link where possible, else a copy), atomically."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(dst) as tmp:
+        tmp.unlink()
+        try:
+            os.link(src, tmp)
+        except OSError:
+            shutil.copy2(src, tmp)
+
+
 @dataclass
 class StageCache:
-    """Stage results kept in ``DIR/.stages`` (a pickle per stage and a manifest).
+    """The stage cache and the transaction of one ``lusee run`` into ``out_dir``.
 
-    The pickles are a local cache written and read by this toolkit only, never
-    an exchange format.
+    Layout of the directory:
+
+    * the visible results (``report.md``, ``summary.json``, tables, figures):
+      exactly the files of the last *complete* run;
+    * ``.staging/``: where the stages of the current run write; its files move
+      into the directory only when every stage has succeeded (:meth:`commit`);
+    * ``.stages/NAME/``: each stage's result as JSON, ``.npz`` and Parquet
+      (:mod:`lusee.stage_store`, no pickle), and ``.stages/manifest.json``
+      with each stage's key and the SHA-256 of every file it wrote and of its
+      stored result;
+    * ``.lock``: held (``fcntl.flock``) by the run writing into the directory.
+
+    A stage is reused only when its key is unchanged and every file recorded
+    for it still has the recorded SHA-256 (found in ``.staging`` or among the
+    visible results); otherwise it is recomputed and the log says why.
     """
 
     out_dir: Path
@@ -137,70 +190,227 @@ class StageCache:
     log: list[dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        self.out_dir = Path(self.out_dir)
         self.dir = self.out_dir / ".stages"
+        self.staging = self.out_dir / ".staging"
         self.manifest_path = self.dir / "manifest.json"
+        self.commit_path = self.dir / "commit.json"
+        self.committed_path = self.dir / "committed.json"
+        self._lock_fh: Any = None
+        self.notes: list[str] = []
+        self.manifest: dict[str, Any] = {}
+
+    # --- the transaction ------------------------------------------------------------
+
+    def open(self) -> StageCache:
+        """Lock the directory, finish an interrupted commit, tidy up; returns ``self``.
+
+        Raises
+        ------
+        InputError
+            Another run holds the directory's lock, or ``out_dir`` is not a directory.
+        """
+        out = self.out_dir
+        if out.exists() and not out.is_dir():
+            raise InputError(f"{out} is not a directory; expected a directory", source="--out")
+        out.mkdir(parents=True, exist_ok=True)
+        fh = open(out / ".lock", "a+")
         try:
-            self.manifest = json.loads(self.manifest_path.read_text())
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.close()
+            raise InputError(
+                f"another lusee run is writing into {out} (its lock {out / '.lock'} is held); "
+                "wait for it to finish or choose another --out",
+                source="--out",
+            ) from None
+        self._lock_fh = fh
+        self.dir.mkdir(exist_ok=True)
+        self.staging.mkdir(exist_ok=True)
+        if self.commit_path.exists():  # a kill during a commit: finish it
+            self._finish_commit()
+        for legacy in self.dir.glob("*.pkl"):  # pickles of older versions are never read
+            legacy.unlink()
+        for p in list(out.rglob(".*")):  # temporaries of killed runs
+            if _is_part(p.name) and p.is_file() and not p.is_symlink():
+                p.unlink()
+        try:
+            self.manifest = json.loads(self.manifest_path.read_text(encoding="utf-8"))
+            if not isinstance(self.manifest, dict):
+                raise ValueError("not a mapping")
         except (OSError, ValueError):
             self.manifest = {}
-
-    def _files(self) -> dict[str, int]:
-        """Files under the output directory (not the cache) with their mtimes [ns]."""
-        if not self.out_dir.is_dir():
-            return {}
-        return {
-            str(p.relative_to(self.out_dir)): p.stat().st_mtime_ns
-            for p in self.out_dir.rglob("*")
-            if p.is_file() and ".stages" not in p.relative_to(self.out_dir).parts
+        self.manifest = {  # entries of another format (older versions) are dropped
+            k: e
+            for k, e in self.manifest.items()
+            if isinstance(e, dict)
+            and isinstance(e.get("key"), str)
+            and isinstance(e.get("outputs"), dict)
+            and isinstance(e.get("result"), dict)
         }
+        recorded = {
+            f
+            for e in self.manifest.values()
+            if isinstance(e, dict)
+            for f in dict(e.get("outputs", {}))
+        }
+        for rel in _regular_files(self.staging):  # files no stage of the manifest wrote
+            if rel not in recorded:
+                (self.staging / rel).unlink()
+        return self
+
+    def close(self) -> None:
+        """Release the lock (idempotent)."""
+        if self._lock_fh is not None:
+            self._lock_fh.close()
+            self._lock_fh = None
+
+    def __enter__(self) -> StageCache:
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _committed(self) -> list[str]:
+        try:
+            files = json.loads(self.committed_path.read_text(encoding="utf-8"))
+            return [str(f) for f in files] if isinstance(files, list) else []
+        except (OSError, ValueError):
+            return []
+
+    def commit(self, files: Iterable[str]) -> None:
+        """Replace the visible results with ``files`` (paths relative to ``.staging``).
+
+        A journal (``.stages/commit.json``) is written first, so a kill in the
+        middle is finished by the next run before anything else.
+        """
+        files = sorted(set(files))
+        journal = {"files": files, "previous": self._committed()}
+        write_text_atomic(self.commit_path, json.dumps(journal, indent=1) + "\n")
+        self._finish_commit()
+
+    def _finish_commit(self) -> None:
+        journal = json.loads(self.commit_path.read_text(encoding="utf-8"))
+        files = [str(f) for f in journal["files"]]
+        for rel in files:
+            if not _safe_rel(rel):
+                continue
+            src, dst = self.staging / rel, self.out_dir / rel
+            if src.is_file():
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                if dst.exists() and os.path.samefile(src, dst):
+                    src.unlink()
+                else:
+                    os.replace(src, dst)
+        keep = set(files)
+        for rel in journal.get("previous", []):
+            if rel not in keep and _safe_rel(rel):
+                p = self.out_dir / rel
+                if p.is_file() and not p.is_symlink():
+                    p.unlink()
+        write_text_atomic(self.committed_path, json.dumps(files, indent=1) + "\n")
+        self.commit_path.unlink()
+        for p in sorted(self.staging.rglob("*"), reverse=True):  # leftovers of this run
+            if p.is_dir() and not p.is_symlink():
+                with contextlib.suppress(OSError):
+                    p.rmdir()
+            else:
+                p.unlink()
+
+    # --- stages ---------------------------------------------------------------------
+
+    def _verify(self, name: str, entry: dict[str, Any]) -> str | None:
+        """None when every recorded file of the stage is intact (outputs placed in
+        ``.staging``); else why not."""
+        stored = self.dir / name
+        for f, digest in dict(entry.get("result", {})).items():
+            p = stored / f
+            if not _safe_rel(f) or not p.is_file() or p.is_symlink():
+                return f"its stored result {f} is missing"
+            if file_sha256(p) != digest:
+                return f"its stored result {f} differs from what was written"
+        if not entry.get("result"):
+            return "no stored result"
+        for rel, digest in dict(entry.get("outputs", {})).items():
+            if not _safe_rel(rel):
+                return f"{rel} is outside the directory"
+            staged, visible = self.staging / rel, self.out_dir / rel
+            if staged.is_file() and not staged.is_symlink() and file_sha256(staged) == digest:
+                continue
+            if visible.is_file() and not visible.is_symlink() and file_sha256(visible) == digest:
+                _place(visible, staged)
+                continue
+            return f"{rel} is missing or differs from what was written"
+        return None
 
     def run(self, name: str, key: str, compute: Callable[[], Any]) -> Any:
-        """The stage's result: loaded when its key is unchanged and every file it wrote is
-        still there; otherwise computed (the files it writes are recorded)."""
+        """The stage's result: reused when its key is unchanged and every file recorded
+        for it is intact; otherwise computed (its outputs in ``.staging``, recorded)."""
+        from lusee.stage_store import StoreError, load_result, save_result
+
         if self.progress is not None:
             self.progress.set_postfix_str(name)
         entry = self.manifest.get(name)
-        outputs = [] if entry is None else list(entry.get("outputs", []))
-        pkl = self.dir / f"{name}.pkl"
         t0 = time.perf_counter()
-        status = "ran"
-        if (
-            entry is not None
-            and entry.get("key") == key
-            and pkl.is_file()
-            and all((self.out_dir / o).exists() for o in outputs)
-        ):
-            try:
-                with pkl.open("rb") as fh:
-                    result = pickle.load(fh)
-                self._done(name, "cached", t0, entry.get("elapsed_s", 0.0))
-                return result
-            except Exception:  # a damaged cache entry is recomputed
-                status = "recomputed (unreadable cache entry)"
-        before = self._files()
+        note = None
+        if isinstance(entry, dict) and entry.get("key") == key:
+            why = self._verify(name, entry)
+            if why is None:
+                try:
+                    result = load_result(self.dir / name)
+                    self._done(name, "cached", t0, entry.get("elapsed_s", 0.0))
+                    return result
+                except StoreError as exc:
+                    why = f"its stored result is unreadable ({exc})"
+            note = f"recomputed: {why}"
+            self.notes.append(f"stage {name} {note}")
+        if name in self.manifest:  # never leave an entry describing files being replaced
+            del self.manifest[name]
+            self._write_manifest()
+        before = _regular_files(self.staging)
         result = compute()
-        after = self._files()
+        after = _regular_files(self.staging)
         outputs = sorted(f for f, m in after.items() if before.get(f) != m)
         elapsed = time.perf_counter() - t0
-        self.dir.mkdir(parents=True, exist_ok=True)
-        with atomic_path(pkl) as tmp, tmp.open("wb") as fh:
-            pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
-        self.manifest[name] = {"key": key, "outputs": outputs, "elapsed_s": round(elapsed, 3)}
-        write_text_atomic(self.manifest_path, json.dumps(self.manifest, indent=1) + "\n")
-        self._done(name, status, t0, elapsed)
+        stored = save_result(result, self.dir / name)
+        self.manifest[name] = {
+            "key": key,
+            "outputs": {f: file_sha256(self.staging / f) for f in outputs},
+            "result": {f: file_sha256(self.dir / name / f) for f in stored},
+            "elapsed_s": round(elapsed, 3),
+        }
+        self._write_manifest()
+        self._done(name, "ran", t0, elapsed, note)
         return result
 
-    def _done(self, name: str, status: str, t0: float, first_s: float) -> None:
-        self.log.append(
-            {
-                "stage": name,
-                "status": status,
-                "seconds": round(time.perf_counter() - t0, 3),
-                "compute_seconds": round(float(first_s), 3),
-            }
-        )
+    def _write_manifest(self) -> None:
+        write_text_atomic(self.manifest_path, json.dumps(self.manifest, indent=1) + "\n")
+
+    def _done(
+        self, name: str, status: str, t0: float, first_s: float, note: str | None = None
+    ) -> None:
+        entry = {
+            "stage": name,
+            "status": status,
+            "seconds": round(time.perf_counter() - t0, 3),
+            "compute_seconds": round(float(first_s), 3),
+        }
+        if note:
+            entry["note"] = note
+        self.log.append(entry)
         if self.progress is not None:
             self.progress.update(1)
+
+
+def _safe_rel(rel: str) -> bool:
+    """A relative path inside the directory and outside its private parts."""
+    parts = Path(rel).parts
+    return (
+        bool(parts)
+        and not Path(rel).is_absolute()
+        and ".." not in parts
+        and (parts[0] not in _PRIVATE)
+    )
 
 
 # ---------------------------------------------------------------------------
@@ -639,7 +849,12 @@ def _report(summary: dict[str, Any], out: Path) -> str:
         "",
         "| stage | status | seconds |",
         "| --- | --- | --- |",
-        *(f"| {e['stage']} | {e['status']} | {e['seconds']:.2f} |" for e in s["stages"]),
+        *(
+            f"| {e['stage']} | {e['status']}"
+            + (f" ({e['note']})" if e.get("note") else "")
+            + f" | {e['seconds']:.2f} |"
+            for e in s["stages"]
+        ),
         "",
         "Files: `report.md`, `summary.json`, "
         + ", ".join(f"`{f}`" for f in s.get("files", []) if not f.startswith("figures/"))
@@ -647,6 +862,46 @@ def _report(summary: dict[str, Any], out: Path) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _run_stages(scenario, cache: StageCache) -> tuple[dict[str, Any], dict[str, str]]:
+    """Every stage through ``cache``, writing into its staging area."""
+    from lusee.chain import ModelChain
+
+    out = cache.staging
+    chain = ModelChain(scenario)
+    keys: dict[str, str] = {}
+
+    def key(name: str, *upstream: str) -> str:
+        keys[name] = stage_key(scenario, STAGES[name], [keys[u] for u in upstream], stage=name)
+        return keys[name]
+
+    r: dict[str, Any] = {}
+    # the sun first: a window outside the kernels fails before anything is written
+    r["sun"] = cache.run("sun", key("sun"), lambda: _sun(chain, out))
+    r["geometry"] = cache.run("geometry", key("geometry"), lambda: _geometry(chain, out))
+    r["shading"] = cache.run("shading", key("shading"), lambda: _shading(chain, out))
+    chain.results.shading, chain.results.shading_info = r["shading"]
+    r["power"] = cache.run("power", key("power", "shading"), lambda: _power(chain, out, "power"))
+    chain.results.power = r["power"][0]
+    r["misaligned"] = cache.run(
+        "misaligned", key("misaligned", "power"), lambda: _misaligned(chain, out)
+    )
+    r["constant_loads"] = cache.run(
+        "constant_loads", key("constant_loads", "power"), lambda: _constant_loads(chain, out)
+    )
+    r["conops"] = cache.run("conops", key("conops", "power"), lambda: _conops(chain, out))
+    r["trades"] = cache.run("trades", key("trades", "power"), lambda: _trades(chain, out))
+    r["layouts"] = cache.run("layouts", key("layouts", "power"), lambda: _layouts(chain, out))
+    upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops")
+    upstream += ("trades", "layouts")
+    skipped = cache.run("figures", key("figures", *upstream), lambda: _figures(chain, out, r))
+    r["playback"] = cache.run(
+        "playback",
+        key("playback", "conops", "shading"),
+        lambda: _playback(chain, out, r["conops"]),
+    )
+    return r, skipped
 
 
 def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[str, Any]:
@@ -658,66 +913,35 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
         ``summary`` (what ``summary.json`` holds), ``text`` (printable) and
         ``stages`` (name, ran or cached, seconds).
     """
-    from lusee.chain import ModelChain, progress_bar
+    from lusee.chain import progress_bar
     from lusee.pipeline import format_events, format_geometry
 
     t0 = time.perf_counter()
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise InputError("expected a directory", source="--out")
-    bar = progress_bar(len(STAGES) + 1, "lusee run") if progress else None
-    if bar is not None:
-        bar.unit = "stage"
-    cache = StageCache(out, progress=bar)
-    chain = ModelChain(scenario)
-    keys: dict[str, str] = {}
-
-    def key(name: str, *upstream: str) -> str:
-        keys[name] = stage_key(scenario, STAGES[name], [keys[u] for u in upstream], stage=name)
-        return keys[name]
-
-    r: dict[str, Any] = {}
-    try:
-        # the sun first: a window outside the kernels fails before anything is written
-        r["sun"] = cache.run("sun", key("sun"), lambda: _sun(chain, out))
-        r["geometry"] = cache.run("geometry", key("geometry"), lambda: _geometry(chain, out))
-        r["shading"] = cache.run("shading", key("shading"), lambda: _shading(chain, out))
-        chain.results.shading, chain.results.shading_info = r["shading"]
-        r["power"] = cache.run(
-            "power", key("power", "shading"), lambda: _power(chain, out, "power")
-        )
-        chain.results.power = r["power"][0]
-        r["misaligned"] = cache.run(
-            "misaligned", key("misaligned", "power"), lambda: _misaligned(chain, out)
-        )
-        r["constant_loads"] = cache.run(
-            "constant_loads",
-            key("constant_loads", "power"),
-            lambda: _constant_loads(chain, out),
-        )
-        r["conops"] = cache.run("conops", key("conops", "power"), lambda: _conops(chain, out))
-        r["trades"] = cache.run("trades", key("trades", "power"), lambda: _trades(chain, out))
-        r["layouts"] = cache.run("layouts", key("layouts", "power"), lambda: _layouts(chain, out))
-        upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops")
-        upstream += ("trades", "layouts")
-        skipped = cache.run("figures", key("figures", *upstream), lambda: _figures(chain, out, r))
-        r["playback"] = cache.run(
-            "playback",
-            key("playback", "conops", "shading"),
-            lambda: _playback(chain, out, r["conops"]),
-        )
-    finally:
+    with StageCache(out) as cache:
+        bar = progress_bar(len(STAGES) + 1, "lusee run") if progress else None
         if bar is not None:
-            bar.close()
-    summary = _summary(scenario, r, cache.log, skipped, t0)
-    written = {f for e in cache.manifest.values() for f in e.get("outputs", [])}
-    summary["files"] = sorted(f for f in written if (out / f).is_file())
-    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    write_text_atomic(out / "report.md", _report(summary, out))
+            bar.unit = "stage"
+        cache.progress = bar
+        try:
+            r, skipped = _run_stages(scenario, cache)
+        finally:
+            if bar is not None:
+                bar.close()
+        work = cache.staging
+        summary = _summary(scenario, r, cache.log, skipped, t0)
+        written = {f for name in STAGES for f in cache.manifest[name]["outputs"]}
+        summary["files"] = sorted(f for f in written if (work / f).is_file())
+        if cache.notes:
+            summary["notes"] = list(cache.notes)
+        write_text_atomic(work / "summary.json", json.dumps(summary, indent=2) + "\n")
+        write_text_atomic(work / "report.md", _report(summary, work))
+        cache.commit([*summary["files"], "summary.json", "report.md"])
     ran = [e["stage"] for e in cache.log if e["status"] != "cached"]
     cached = [e["stage"] for e in cache.log if e["status"] == "cached"]
     text = "\n".join(
         [
+            *(f"note: {n}" for n in cache.notes),
             format_geometry(r["geometry"]),
             "",
             format_events(r["sun"][1]),

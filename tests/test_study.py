@@ -122,7 +122,9 @@ def test_interrupted_run_resumes_after_its_last_finished_stage(tmp_path, monkeyp
     monkeypatch.setattr(study, "_conops", boom)
     with pytest.raises(KeyboardInterrupt):
         study.run_study(sc, out, progress=False)
-    assert (out / "shading.parquet").is_file() and not (out / "report.md").exists()
+    # the finished stages wait in the staging area; nothing visible was written
+    assert (out / ".staging" / "shading.parquet").is_file()
+    assert not (out / "shading.parquet").exists() and not (out / "report.md").exists()
     monkeypatch.undo()
     res = study.run_study(sc, out, progress=False)
     status = {e["stage"]: e["status"] for e in res["stages"]}
