@@ -318,6 +318,17 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--schema", action="store_true", help="print every key, unit and default")
     g.add_argument("--init", metavar="FILE", help="write a commented default scenario")
     p.set_defaults(func=_cmd_scenario)
+
+    p = sub.add_parser(
+        "cache",
+        help="the result cache: size and entries, or empty it",
+        description="Show the result cache ($LUSEE_CACHE_DIR, else $XDG_CACHE_HOME/lusee, "
+        "else ~/.cache/lusee): entries and size per kind against its cap "
+        "($LUSEE_CACHE_MAX_GB, default 4 GB; least recently used entries go first), or "
+        "remove every entry.",
+    )
+    p.add_argument("action", choices=("info", "clear"), help="info or clear")
+    p.set_defaults(func=_cmd_cache)
     return parser
 
 
@@ -634,6 +645,21 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         raise InputError("refusing to overwrite an existing file", source="--init")
     write_text_atomic(target, scenario.scenario_template())
     print(f"wrote {target}")
+    return 0
+
+
+def _cmd_cache(args: argparse.Namespace) -> int:
+    from lusee_geom import cache
+
+    if args.action == "clear":
+        n = cache.clear_cache()
+        print(f"removed {n} entries from {cache.cache_dir()}")
+        return 0
+    info = cache.cache_info()
+    print(f"result cache {info['directory']}: {info['entries']} entries, "
+          f"{info['bytes'] / 1e6:.1f} MB of {info['max_bytes'] / 1e9:g} GB")  # fmt: skip
+    for kind, k in info["kinds"].items():
+        print(f"  {kind}: {k['entries']} entries, {k['bytes'] / 1e6:.1f} MB")
     return 0
 
 

@@ -9,8 +9,15 @@ looked up again.
 
 Entries are ``.npz`` files ``<cache_dir>/<kind>/<key>.npz`` written atomically
 (temporary file beside the target, then rename), so concurrent writers and
-interrupted runs never leave a half entry under the final name. A corrupt or
-truncated entry found anyway is treated as a miss, removed, and warned about.
+interrupted runs never leave a half entry under the final name. Nothing in an
+entry can execute on load (NumPy arrays only, read with ``allow_pickle=False``),
+and every array is checked against the SHA-256 recorded when the entry was
+written. A corrupt, truncated, edited or foreign entry is treated as a miss,
+removed, and warned about.
+
+The cache is capped (least recently used entries go first) at
+``$LUSEE_CACHE_MAX_GB`` gigabytes (default :data:`DEFAULT_MAX_GB`); ``lusee
+cache info`` and ``lusee cache clear`` show and empty it.
 
 The cache directory is ``$LUSEE_CACHE_DIR`` if set, else
 ``$XDG_CACHE_HOME/lusee``, else ``~/.cache/lusee`` (:func:`cache_dir`).
@@ -25,6 +32,7 @@ import json
 import math
 import os
 import re
+import time
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -35,13 +43,21 @@ import numpy as np
 from .fileio import atomic_path
 
 __all__ = [
+    "DEFAULT_MAX_GB",
     "KEY_VERSION",
     "CacheWarning",
     "ResultCache",
     "cache_dir",
+    "cache_info",
+    "clear_cache",
     "content_key",
+    "max_cache_bytes",
+    "prune_cache",
     "source_digest",
 ]
+
+#: Default size cap of the result cache [GB] (``$LUSEE_CACHE_MAX_GB`` changes it).
+DEFAULT_MAX_GB: float = 4.0
 
 #: Version of the key derivation; bump it to invalidate every existing entry.
 KEY_VERSION: int = 1
@@ -72,6 +88,111 @@ def cache_dir() -> Path:
         d = base / "lusee"
     d.mkdir(parents=True, exist_ok=True)
     return d
+
+
+def max_cache_bytes() -> int:
+    """The cache's size cap [bytes]: ``$LUSEE_CACHE_MAX_GB`` (GB, may be fractional) or
+    :data:`DEFAULT_MAX_GB`.
+
+    Raises
+    ------
+    lusee_geom.errors.InputError
+        ``$LUSEE_CACHE_MAX_GB`` is not a non-negative number.
+    """
+    from .errors import InputError
+
+    text = os.environ.get("LUSEE_CACHE_MAX_GB", "").strip()
+    if not text:
+        return int(DEFAULT_MAX_GB * 1e9)
+    try:
+        gb = float(text)
+    except ValueError:
+        gb = -1.0
+    if not math.isfinite(gb) or gb < 0:
+        raise InputError(f"expected a size in GB >= 0, got {text!r}", source="$LUSEE_CACHE_MAX_GB")
+    return int(gb * 1e9)
+
+
+def _entries(directory: Path) -> list[tuple[float, int, Path]]:
+    """(last use, size, path) of every entry below ``directory``."""
+    out = []
+    for p in directory.glob("*/*.npz"):
+        if p.name.startswith("."):  # a writer's temporary file
+            continue
+        with contextlib.suppress(OSError):
+            st = p.stat()
+            out.append((st.st_mtime, st.st_size, p))
+    return out
+
+
+def _stale_parts(directory: Path, age_s: float = 3600.0) -> list[Path]:
+    """Temporary files of writers killed more than ``age_s`` ago."""
+    now = time.time()
+    out = []
+    for p in directory.glob("*/.*.part*"):
+        with contextlib.suppress(OSError):
+            if now - p.stat().st_mtime > age_s:
+                out.append(p)
+    return out
+
+
+def prune_cache(directory: str | os.PathLike[str] | None = None, max_bytes: int | None = None):
+    """Remove least recently used entries until the cache is at most ``max_bytes``.
+
+    Also removes temporary files of killed writers (older than an hour).
+
+    Returns
+    -------
+    int
+        Entries removed.
+    """
+    d = Path(directory) if directory is not None else cache_dir()
+    cap = max_cache_bytes() if max_bytes is None else int(max_bytes)
+    for p in _stale_parts(d):
+        with contextlib.suppress(OSError):
+            p.unlink()
+    entries = sorted(_entries(d), key=lambda e: e[0])
+    total = sum(size for _, size, _ in entries)
+    removed = 0
+    for _, size, path in entries:
+        if total <= cap:
+            break
+        with contextlib.suppress(OSError):
+            path.unlink()
+            removed += 1
+        total -= size
+    return removed
+
+
+def cache_info(directory: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+    """Directory, cap, and entries and bytes in total and per kind."""
+    d = Path(directory) if directory is not None else cache_dir()
+    kinds: dict[str, dict[str, int]] = {}
+    for _, size, path in _entries(d):
+        k = kinds.setdefault(path.parent.name, {"entries": 0, "bytes": 0})
+        k["entries"] += 1
+        k["bytes"] += size
+    return {
+        "directory": str(d),
+        "max_bytes": max_cache_bytes(),
+        "entries": sum(k["entries"] for k in kinds.values()),
+        "bytes": sum(k["bytes"] for k in kinds.values()),
+        "kinds": dict(sorted(kinds.items())),
+    }
+
+
+def clear_cache(directory: str | os.PathLike[str] | None = None) -> int:
+    """Remove every entry (and temporary file) of the cache; returns the entries removed."""
+    d = Path(directory) if directory is not None else cache_dir()
+    removed = 0
+    for _, _, path in _entries(d):
+        with contextlib.suppress(OSError):
+            path.unlink()
+            removed += 1
+    for p in _stale_parts(d, age_s=0.0):
+        with contextlib.suppress(OSError):
+            p.unlink()
+    return removed
 
 
 def _array_digest(a: np.ndarray) -> list[Any]:
@@ -246,6 +367,12 @@ class ResultCache:
             entry = json.loads(str(arrays.pop(_ENTRY)))
             if entry.get("key") != key or entry.get("kind") != kind:
                 raise ValueError(f"entry is for ({entry.get('kind')}, {entry.get('key')})")
+            digests = entry.get("sha256")
+            if not isinstance(digests, dict) or set(digests) != set(arrays):
+                raise ValueError("the entry records no SHA-256 for its arrays")
+            for name, a in arrays.items():
+                if _array_digest(a) != digests[name]:
+                    raise ValueError(f"array {name!r} differs from what was written")
         except FileNotFoundError:
             return None
         except Exception as exc:  # any damage is a miss, never an error
@@ -258,6 +385,8 @@ class ResultCache:
             with contextlib.suppress(OSError):
                 path.unlink()
             return None
+        with contextlib.suppress(OSError):  # last use, for the size cap
+            os.utime(path)
         return arrays
 
     def put(
@@ -300,9 +429,19 @@ class ResultCache:
             data[name] = a
         if not self.enabled:
             return path
-        entry = {"key": key, "kind": kind, "key_version": KEY_VERSION, "meta": dict(meta or {})}
+        entry = {
+            "key": key,
+            "kind": kind,
+            "key_version": KEY_VERSION,
+            "meta": dict(meta or {}),
+            "sha256": {name: _array_digest(a) for name, a in data.items()},
+        }
         data[_ENTRY] = np.array(json.dumps(entry, sort_keys=True, default=str))
         save = np.savez_compressed if compress else np.savez
         with atomic_path(path) as tmp, open(tmp, "wb") as f:
             save(f, **data)
+        try:
+            prune_cache(self.directory)
+        except Exception as exc:  # a cap that cannot be applied never loses the result
+            warnings.warn(f"cache not pruned: {exc}", CacheWarning, stacklevel=2)
         return path
