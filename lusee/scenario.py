@@ -1168,11 +1168,21 @@ def load_scenario(path: str | Path | None) -> Scenario:
     """
     if path is None:
         return default_scenario()
+    from lusee_geom.fileio import MAX_TOML_BYTES, check_input_file
+
     path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        raise InputError("scenario file not found", source=path)
+    check_input_file(path, "scenario", MAX_TOML_BYTES)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError("scenario file not found", source=path) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"not UTF-8 text (byte {exc.start}: {exc.reason}); expected a UTF-8 TOML file",
+            source=path,
+        ) from None
     except OSError as exc:
         raise InputError(f"cannot read scenario file: {exc.strerror}", source=path) from None
     try:

@@ -1,19 +1,91 @@
 """Atomic output: write to a temporary file beside the target, then rename.
 
 A failed or interrupted run never leaves a half-written file in place of an
-earlier result.
+earlier result. Only regular files are replaced: a directory, device, FIFO or
+socket at the target is refused (:class:`~lusee_geom.errors.InputError`), and
+a symbolic link is followed (its target is written, the link stays).
+
+Inputs are checked before they are opened (:func:`check_input_file`): only
+regular files, up to a size, so a FIFO never hangs a reader and a huge file is
+refused before it is read.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_path", "checked_suffix", "read_csv_columns", "write_table", "write_text_atomic"]
+__all__ = [
+    "MAX_CSV_BYTES",
+    "MAX_TOML_BYTES",
+    "atomic_path",
+    "check_input_file",
+    "checked_suffix",
+    "read_csv_columns",
+    "write_table",
+    "write_text_atomic",
+]
+
+#: Largest TOML input (scenario, assembly manifest) read [bytes].
+MAX_TOML_BYTES: int = 256 * 2**20
+#: Largest CSV input read [bytes] (also refused above a quarter of the memory).
+MAX_CSV_BYTES: int = 1024 * 2**20
+
+
+def _kind(mode: int) -> str:
+    for test, name in (
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def check_output_path(target: str | os.PathLike[str]) -> Path:
+    """The file to write for ``target``: its symlink target resolved, checked to be a
+    regular file or absent, in a directory (not under a file).
+
+    Raises
+    ------
+    InputError
+        ``target`` (after links) is a directory, device, FIFO or socket, or a
+        parent of it is a file.
+    """
+    from lusee_geom.errors import InputError
+
+    target = Path(target)
+    if target.is_symlink():
+        target = target.resolve()
+    try:
+        st = target.stat()
+    except FileNotFoundError:
+        st = None
+    except NotADirectoryError:
+        st = None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise InputError(
+            f"refusing to replace it: it is {_kind(st.st_mode)}; expected a regular file "
+            "or a new file name",
+            source=target,
+        )
+    for parent in target.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise InputError(
+                    f"cannot write there: {parent} is a file, not a directory",
+                    source=target,
+                )
+            break
+    return target
 
 
 @contextlib.contextmanager
@@ -23,8 +95,15 @@ def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
     The temporary file keeps the target's suffix so that writers which choose
     a format by extension (pandas, pyarrow, trimesh) behave the same.
     On an exception the temporary file is removed and ``target`` is untouched.
+    A symbolic link at ``target`` is followed: its target file is replaced.
+
+    Raises
+    ------
+    InputError
+        ``target`` is a directory, device, FIFO or socket (never replaced), or
+        lies under a file.
     """
-    target = Path(target)
+    target = check_output_path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(
         prefix=f".{target.name}.", suffix=f".part{target.suffix}", dir=target.parent
@@ -138,6 +217,7 @@ def read_text_csv(path: str | os.PathLike[str], what: str = "table"):
     from lusee_geom.errors import InputError
 
     src = str(path)
+    check_input_file(path, what)
     try:
         frame = pd.read_csv(
             path, comment="#", skip_blank_lines=True, dtype=str, keep_default_na=False
@@ -157,6 +237,43 @@ def read_text_csv(path: str | os.PathLike[str], what: str = "table"):
     except OSError:
         pass
     return frame
+
+
+def check_input_file(
+    path: str | os.PathLike[str], what: str = "input", max_bytes: int = MAX_CSV_BYTES
+) -> Path:
+    """``path`` if it is a regular file of at most ``max_bytes``; never opens it.
+
+    Raises
+    ------
+    InputError
+        Not found, not a regular file (directory, FIFO, device: never read, so
+        never a hang), or larger than ``max_bytes`` (or a quarter of the
+        machine's memory).
+    """
+    from lusee_geom.errors import InputError
+    from lusee_geom.guards import memory_bytes
+
+    p = Path(path)
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise InputError(f"cannot read the {what} file: not found", source=p) from None
+    except OSError as exc:
+        raise InputError(f"cannot read the {what} file: {exc.strerror}", source=p) from None
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(
+            f"cannot read the {what} file: it is {_kind(st.st_mode)}; expected a regular file",
+            source=p,
+        )
+    limit = min(max_bytes, memory_bytes() // 4)
+    if st.st_size > limit:
+        raise InputError(
+            f"the {what} file is {st.st_size / 2**20:.0f} MiB, larger than the "
+            f"{limit / 2**20:.0f} MiB read at most; expected a smaller file",
+            source=p,
+        )
+    return p
 
 
 def jsonable(obj: Any) -> Any:

@@ -591,9 +591,12 @@ def read_layout(path: str | os.PathLike[str]) -> Layout:
     InputError
         File missing or unreadable, malformed CSV, or an invalid layout.
     """
+    from .fileio import check_input_file
+
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise InputError("layout file not found", source=p)
+    check_input_file(p, "layout")
     try:
         with p.open(newline="", encoding="utf-8-sig") as fh:
             rows = [r for r in csv.reader(fh, skipinitialspace=True) if r]
