@@ -9,7 +9,11 @@ field and what was expected, and exit status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import math
+import os
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -581,12 +585,25 @@ def _cmd_lut(args: argparse.Namespace) -> int:
     _check_table_suffix(args.out, (".nc",))
     scenario = _scenario_from_args(args)
     sun_disk = args.sun_disk or scenario["shading.sun_disk"]
-    try:
-        az = lut.default_azimuth_grid_deg(args.az_step_deg)
-        el = lut.default_elevation_grid_deg(args.min_el_deg)
-    except (InputError, ValueError) as exc:
-        raise InputError(str(exc), source="--az-step-deg/--min-el-deg") from None
     assembly, layout = scenario.assembly(), scenario.layout()
+    try:
+        el = lut.default_elevation_grid_deg(args.min_el_deg)
+        step = float(args.az_step_deg)
+        if math.isfinite(step) and step > 0:  # refuse a grid too large before making it
+            from lusee_geom.guards import check_memory
+
+            n_az = math.ceil(360.0 / step)
+            check_memory(
+                float(n_az) * len(el) * layout.n_cells * _LUT_BYTES_PER_ENTRY,
+                f"a LUT of {n_az:,} azimuths x {len(el)} elevations x {layout.n_cells} cells",
+                "a larger --az-step-deg (or a higher --min-el-deg)",
+                source="--az-step-deg",
+            )
+        az = lut.default_azimuth_grid_deg(args.az_step_deg)
+    except ValueError as exc:  # InputError included
+        if isinstance(exc, InputError) and exc.source == "--az-step-deg":
+            raise
+        raise InputError(str(exc), source="--az-step-deg/--min-el-deg") from None
     turntable = scenario["assembly.turntable_deg"]
     bar = progress_bar(len(az) * len(el), "lut")
     try:
@@ -614,6 +631,10 @@ def _cmd_lut(args: argparse.Namespace) -> int:
                 f"max x cos {e['max_abs_x_cos']:.3f}"
             )
     return 0
+
+
+#: Memory per LUT entry (azimuth x elevation x cell) while building and writing [bytes].
+_LUT_BYTES_PER_ENTRY = 32
 
 
 def _check_table_suffix(path: str, allowed: tuple[str, ...]) -> None:
@@ -663,21 +684,109 @@ def _cmd_cache(args: argparse.Namespace) -> int:
     return 0
 
 
+_NEGATIVE = re.compile(r"^-(\d|\.\d)")
+
+
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """``--values -10,0,10`` as ``--values=-10,0,10`` (argparse would read an option)."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] == "--values" and i + 1 < len(argv) and _NEGATIVE.match(argv[i + 1]):
+            out.append(f"--values={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
+
+
+_ERRNO_HINTS: dict[int, str] = {
+    errno.EACCES: "permission denied; choose a directory you can write (--out) or fix the "
+    "permissions",
+    errno.EPERM: "operation not permitted; choose another path",
+    errno.EROFS: "read-only file system; choose another --out",
+    errno.ENOSPC: "no space left on the device; free some space or choose another --out "
+    "(earlier results are intact)",
+    errno.EDQUOT: "disk quota exceeded; free some space or choose another --out",
+    errno.EISDIR: "is a directory; expected a file",
+    errno.ENOTDIR: "a part of the path is a file, not a directory",
+    errno.ENOENT: "no such file or directory",
+    errno.ENAMETOOLONG: "file name too long",
+    errno.ELOOP: "too many levels of symbolic links",
+    errno.EMFILE: "too many open files",
+}
+
+
+def _os_error_line(exc: OSError) -> str:
+    """One line naming the path(s) and the problem of an OS error."""
+    what = _ERRNO_HINTS.get(exc.errno or -1) or (exc.strerror or str(exc) or type(exc).__name__)
+    paths = [str(p) for p in (exc.filename, exc.filename2) if p is not None]
+    where = " -> ".join(paths)
+    return f"{where}: {what}" if where else what
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's final flush of a closed pipe is quiet."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``lusee``; returns the exit status."""
+    """Entry point of ``lusee``; returns the exit status.
+
+    Bad input (:class:`InputError`) and every OS error (permissions, a full
+    disk, paths, a closed pipe, an unreachable scheduler) end as one line on
+    stderr naming the path or flag and the problem, with exit status 2.
+    """
+    from lusee.executors import TaskError
+
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    prefix = f"lusee {args.command}: error:"
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
-        print(f"lusee {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{prefix} {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"lusee {args.command}: interrupted; earlier results are intact", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        _silence_stdout()
+        print(f"{prefix} stdout: broken pipe (the reader closed it early)", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(
+            f"{prefix} out of memory; use a smaller problem (a longer --step, a shorter window "
+            "or a coarser grid)",
+            file=sys.stderr,
+        )
+        return 2
+    except OSError as exc:
+        print(f"{prefix} {_one_line(_os_error_line(exc))}", file=sys.stderr)
+        return 2
+    except TaskError as exc:
+        cause = exc.__cause__
+        if isinstance(cause, InputError):
+            print(f"{prefix} case {exc.label}: {_one_line(cause)}", file=sys.stderr)
+            return 2
+        if isinstance(cause, OSError):
+            line = _one_line(_os_error_line(cause))
+            print(f"{prefix} case {exc.label}: {line}", file=sys.stderr)
+            return 2
+        raise
 
 
 if __name__ == "__main__":  # pragma: no cover

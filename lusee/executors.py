@@ -11,8 +11,10 @@ context managers; leaving the ``with`` block shuts the workers down.
   ``spawn`` start method (safe with threads, embree and BLAS pools). ``fn``
   must be a module-level function and the items must be picklable.
 * ``dask``: a :class:`distributed.Client` connected to ``scheduler`` (an
-  address such as ``tcp://host:8786``), or, with no address, to an in-process
-  ``LocalCluster(processes=False)`` (threads in this process: no pickling, the
+  address such as ``tcp://host:8786``; an unreachable one is an
+  :class:`~lusee_geom.errors.InputError` after :data:`CONNECT_TIMEOUT_S`), or,
+  with no address, to an in-process ``LocalCluster(processes=False)`` bound to
+  127.0.0.1 with the dashboard off (threads in this process: no pickling, the
   same numbers as the other executors). ``distributed`` is imported only here.
 
 The cases of a trade are pure functions of their inputs, so the three give
@@ -35,6 +37,9 @@ __all__ = [
 ]
 
 EXECUTOR_KINDS = ("local", "dask", "serial")
+
+#: Seconds to wait for a remote Dask scheduler before giving up.
+CONNECT_TIMEOUT_S: float = 8.0
 
 
 class TaskError(RuntimeError):
@@ -150,9 +155,22 @@ class DaskExecutor(Executor):
         self.scheduler = scheduler
         self._cluster: Any = None
         if scheduler:
-            self._client: Any = Client(scheduler)
+            try:
+                self._client: Any = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
+            except (OSError, ValueError, TypeError) as exc:
+                from lusee_geom.errors import InputError
+
+                raise InputError(
+                    f"cannot reach the Dask scheduler {scheduler!r} within "
+                    f"{CONNECT_TIMEOUT_S:g} s ({type(exc).__name__}: "
+                    f"{' '.join(str(exc).split())[:200]}); expected a running scheduler "
+                    "address such as tcp://host:8786",
+                    source="--scheduler",
+                ) from None
         else:
+            # this machine only, no dashboard: nothing listens on other interfaces
             self._cluster = LocalCluster(
+                host="127.0.0.1",
                 processes=False,
                 n_workers=1,
                 threads_per_worker=workers or os.cpu_count() or 1,

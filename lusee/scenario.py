@@ -1062,6 +1062,29 @@ class Scenario:
         )
 
 
+#: Memory per time step that every command needs at least [bytes]: the time grid, the
+#: ephemeris and its intermediates, the sun track and the per-step series of the chain.
+BYTES_PER_STEP: int = 1024
+
+
+def _check_time_grid_size(
+    values: Mapping[str, Any], start: np.datetime64, stop: np.datetime64, source: str | None
+) -> None:
+    """Refuse, before anything is allocated, a window whose time grid cannot fit in memory."""
+    from lusee_geom.guards import check_memory
+    from lusee_geom.sun import parse_step
+
+    step_ns = parse_step(values["time.step"], "time.step")
+    n_steps = int((stop - start).astype(np.int64) // step_ns) + 1
+    check_memory(
+        float(n_steps) * BYTES_PER_STEP,
+        f"a time grid of {n_steps:,} steps ({values['time.start']} to {values['time.stop']} "
+        f"at {values['time.step']})",
+        "a longer --step (time.step) or a shorter window (--start/--stop)",
+        source=source or "command line",
+    )
+
+
 def _check_cross_fields(values: Mapping[str, Any], source: str | None) -> None:
     start = np.datetime64(values["time.start"], "ns")
     stop = np.datetime64(values["time.stop"], "ns")
@@ -1072,6 +1095,7 @@ def _check_cross_fields(values: Mapping[str, Any], source: str | None) -> None:
             source=source,
             field="time.stop",
         )
+    _check_time_grid_size(values, start, stop, source)
 
     def need(ok: bool, field: str, message: str) -> None:
         if not ok:

@@ -162,7 +162,7 @@ _STEP_UNITS_NS: dict[str, int] = {
     "d": 86_400_000_000_000,
     "day": 86_400_000_000_000,
 }
-_STEP_RE = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*([A-Za-z]+?)s?\s*$")
+_STEP_RE = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*([A-Za-z]+)\s*$")
 
 
 def parse_step(step: str | np.timedelta64 | _dt.timedelta, field_name: str = "step") -> int:
@@ -195,6 +195,8 @@ def parse_step(step: str | np.timedelta64 | _dt.timedelta, field_name: str = "st
     elif isinstance(step, str):
         m = _STEP_RE.match(step)
         unit = m.group(2).lower() if m else ""
+        if unit not in _STEP_UNITS_NS and unit.endswith("s"):  # plurals: "2hours", "30mins"
+            unit = unit[:-1]
         if not m or unit not in _STEP_UNITS_NS:
             raise InputError(
                 f"cannot read time step {step!r}: expected <number><unit> with unit one of "
