@@ -21,6 +21,7 @@ import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -1054,12 +1055,68 @@ class Scenario:
         from lusee_geom.layout_generators import layout_from_generator
 
         if self.values["layout.file"]:
-            return read_layout(self.resolve_path(self.values["layout.file"]))
-        return layout_from_generator(
-            self.values["layout.generator"],
-            dict(self.values["layout.params"]),
-            source=f"{self.source_label} [layout.params]",
+            path = self.resolve_path(self.values["layout.file"])
+            return check_layout_plausible(read_layout(path), str(path))
+        return check_layout_plausible(
+            layout_from_generator(
+                self.values["layout.generator"],
+                dict(self.values["layout.params"]),
+                source=f"{self.source_label} [layout.params]",
+            ),
+            f"{self.source_label} [layout.params]",
         )
+
+
+#: Plausible PV of this instrument (a payload on a lander deck, cells of a few cm):
+#: total PV area [m2] and the side of one cell [m]. Outside them a layout is refused,
+#: most often lengths in mm read as metres (or metres as mm).
+PLAUSIBLE_PV: Mapping[str, tuple[float, float]] = MappingProxyType(
+    {"total_area_m2": (1e-3, 20.0), "cell_side_m": (1e-3, 2.0)}
+)
+
+
+def check_layout_plausible(layout, source: str):  # -> Layout
+    """``layout`` when its sizes fit :data:`PLAUSIBLE_PV`; else an :class:`InputError`
+    with a hint about mm and m."""
+    total = float(np.sum(layout.area_m2))
+    lo, hi = PLAUSIBLE_PV["total_area_m2"]
+    if not lo <= total <= hi:
+        hint = "lengths in mm read as metres?" if total > hi else "lengths in m read as mm?"
+        raise InputError(
+            f"total PV area {total:,.6g} m2 is implausible for this instrument (expected "
+            f"{lo:g} to {hi:g} m2); {hint} Layout lengths are in metres",
+            source=source,
+            field="width_m/height_m",
+        )
+    side_lo, side_hi = PLAUSIBLE_PV["cell_side_m"]
+    sides = np.concatenate([layout.width_m, layout.height_m])
+    bad = np.flatnonzero((sides < side_lo) | (sides > side_hi))
+    if bad.size:
+        i = int(bad[0]) % layout.n_cells
+        side = float(sides[bad[0]])
+        raise InputError(
+            f"cell {layout.cell_id[i]!r} has a side of {side:g} m, implausible for a PV cell "
+            f"(expected {side_lo:g} to {side_hi:g} m); lengths in mm read as metres? "
+            "Layout lengths are in metres",
+            source=source,
+            field="width_m/height_m",
+        )
+    return layout
+
+
+def _check_load_names(values: Mapping[str, Any], source: str | None) -> None:
+    """A component in ``[loads]`` must be a known one or be used by a mode (a misspelt name
+    would otherwise be silently ignored)."""
+    known = {*instrument.COMPONENT_POWER_W, "heater"}
+    used = {c for name in instrument.MODE_COMPONENTS for c in dict(values[f"modes.{name}"])}
+    for comp in values["loads.component_power_W"]:
+        if comp not in known and comp not in used:
+            raise InputError(
+                f"unknown component {comp!r}; expected one of {', '.join(sorted(known))}, "
+                "or a new component that a [modes.*] table also names",
+                source=source,
+                field="loads.component_power_W",
+            )
 
 
 #: Memory per time step that every command needs at least [bytes]: the time grid, the
@@ -1096,6 +1153,7 @@ def _check_cross_fields(values: Mapping[str, Any], source: str | None) -> None:
             field="time.stop",
         )
     _check_time_grid_size(values, start, stop, source)
+    _check_load_names(values, source)
 
     def need(ok: bool, field: str, message: str) -> None:
         if not ok:
