@@ -99,9 +99,8 @@ def _scenario_from_args(args: argparse.Namespace):  # -> Scenario
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, as argparse does
-        self.print_usage(sys.stderr)
-        self.exit(2, f"{self.prog}: error: {message}\n")
+    def error(self, message: str) -> None:  # one line, exit 2
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -688,12 +687,15 @@ _NEGATIVE = re.compile(r"^-(\d|\.\d)")
 
 
 def _join_negative_values(argv: list[str]) -> list[str]:
-    """``--values -10,0,10`` as ``--values=-10,0,10`` (argparse would read an option)."""
+    """``--values -10,0,10`` as ``--values=-10,0,10`` (argparse would read an option), and
+    likewise for any ``--flag`` followed by a token starting with a minus and a digit."""
     out: list[str] = []
     i = 0
     while i < len(argv):
-        if argv[i] == "--values" and i + 1 < len(argv) and _NEGATIVE.match(argv[i + 1]):
-            out.append(f"--values={argv[i + 1]}")
+        a = argv[i]
+        flag = a.startswith("--") and "=" not in a and a != "--"
+        if flag and i + 1 < len(argv) and _NEGATIVE.match(argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
             i += 2
             continue
         out.append(argv[i])

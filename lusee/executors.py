@@ -168,13 +168,15 @@ class DaskExecutor(Executor):
                     source="--scheduler",
                 ) from None
         else:
-            # this machine only, no dashboard: nothing listens on other interfaces
+            # no dashboard, and the HTTP endpoints Dask always opens (health, info) on
+            # 127.0.0.1 only: nothing listens on other interfaces (comms are in-process)
             self._cluster = LocalCluster(
-                host="127.0.0.1",
                 processes=False,
                 n_workers=1,
                 threads_per_worker=workers or os.cpu_count() or 1,
                 dashboard_address=None,
+                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                worker_dashboard_address="127.0.0.1:0",
             )
             self._client = Client(self._cluster)
 
