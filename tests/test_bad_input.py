@@ -62,11 +62,21 @@ CASES = {
     "scenario not UTF-8": lambda d: ["geometry", "--scenario", str(d / "latin1.toml")],
     "scenario binary": lambda d: ["geometry", "--scenario", str(d / "garbage.toml")],
     "scenario missing": lambda d: ["geometry", "--scenario", str(d / "nope.toml")],
-    "misspelt load": lambda d: ["soc", "--constant-loads", "--scenario",
-                                str(d / "spectromter.toml")],  # fmt: skip
+    "misspelt load": lambda d: [
+        "soc",
+        "--constant-loads",
+        "--scenario",
+        str(d / "spectromter.toml"),
+    ],
     "layout in mm": lambda d: ["geometry", "--layout", str(d / "cells_mm.csv")],
-    "layout in mm, power": lambda d: ["power", *WINDOW, "--layout", str(d / "cells_mm.csv"),
-                                      "--out", str(d / "prev" / "p.parquet")],  # fmt: skip
+    "layout in mm, power": lambda d: [
+        "power",
+        *WINDOW,
+        "--layout",
+        str(d / "cells_mm.csv"),
+        "--out",
+        str(d / "prev" / "p.parquet"),
+    ],
     "layout FIFO": lambda d: ["geometry", "--layout", str(d / "fifo")],
     "layout directory": lambda d: ["geometry", "--layout", str(d / "a_dir")],
     "horizon FIFO": lambda d: ["sun", *WINDOW, "--horizon-csv", str(d / "fifo")],
@@ -78,8 +88,15 @@ CASES = {
     "out under a file": lambda d: ["sun", *WINDOW, "--out", str(d / "a_file" / "s.csv")],
     "run out is a file": lambda d: ["run", *WINDOW, "--out", str(d / "a_file")],
     "run out under a file": lambda d: ["run", *WINDOW, "--out", str(d / "a_file" / "o")],
-    "step 1ms over a month": lambda d: ["sun", "--start", "2026-01-01", "--stop", "2026-02-01",
-                                        "--step", "1ms"],  # fmt: skip
+    "step 1ms over a month": lambda d: [
+        "sun",
+        "--start",
+        "2026-01-01",
+        "--stop",
+        "2026-02-01",
+        "--step",
+        "1ms",
+    ],
     "run step 1us": lambda d: ["run", "--step", "1us", "--out", str(d / "prev" / "run")],
     "lut 1e-4 deg": lambda d: ["lut", "--az-step-deg", "1e-4", "--out", str(d / "x.nc")],
     "step unreadable": lambda d: ["sun", *WINDOW[:4], "--step", "1 fortnight"],
@@ -92,7 +109,7 @@ def test_bad_input_is_one_clean_line(bad, capsys, name) -> None:
     before = _snapshot(bad)
     capsys.readouterr()
     rc = main(CASES[name](bad))
-    out, err = capsys.readouterr()
+    _, err = capsys.readouterr()
     lines = err.strip().splitlines()
     assert rc == 2, (name, err)
     assert len(lines) == 1 and lines[0].startswith("lusee "), (name, err)
