@@ -586,6 +586,14 @@ class ModelChain:
             temperature_C=temp,
         )
 
+    def shadow_losses(self) -> dict[str, dict[str, Any]]:
+        """What shadows cost, per panel, per string and in total: the electrical energy
+        against the same cells fully lit (:meth:`unshaded`), and the sunlight blocked
+        (:func:`sim.shadow_loss.shadow_losses`)."""
+        from sim.shadow_loss import shadow_losses
+
+        return shadow_losses(self.shading, self.layout, self.power, self.unshaded().power)
+
     def lunar_day_energy(self) -> pd.DataFrame:
         """Energy per complete lunar day of the window, per panel and in total."""
         from sim.power import lunar_day_energy

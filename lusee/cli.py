@@ -433,7 +433,18 @@ def _cmd_power(args: argparse.Namespace) -> int:
     if args.summary:
         from lusee_geom.fileio import jsonable, write_text_atomic
 
+        losses = None
+        if result is chain.results.power and table.index_name == "time_utc":
+            losses = chain.shadow_losses()
+            e = losses["electrical_loss"]
+            print(
+                f"electrical energy lost to shadow (against the same cells unshaded): "
+                f"{e['all']:.1%} ("
+                + ", ".join(f"{k} {v:.1%}" for k, v in e["panel"].items())
+                + f"); sunlight blocked {losses['sunlight_blocked']['all']:.2%}"
+            )
         summary = {
+            "shadow_losses": losses,
             "model": result.model,
             "n_steps": len(result.index),
             "energy_Wh": energy,

@@ -453,12 +453,16 @@ def _shading(chain, out: Path):
     return table, chain.results.shading_info
 
 
-def _power(chain, out: Path, name: str):
+def _power(chain, out: Path, name: str, losses: bool = False):
     power = chain.power
     power.save(out, name, ".parquet")
     days = chain.lunar_day_energy()
     write_table(days, out / f"{name}.lunar_days.csv")
-    return power, days
+    if not losses:
+        return power, days
+    cost = chain.shadow_losses()
+    write_text_atomic(out / f"{name}.shadow_losses.json", json.dumps(cost, indent=2) + "\n")
+    return power, days, cost
 
 
 def _misaligned(chain, out: Path):
@@ -561,7 +565,7 @@ def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
     skipped: dict[str, str] = {}
     track, events = r["sun"]
     table, _ = r["shading"]
-    power, _ = r["power"]
+    power = r["power"][0]
     mis, _ = r["misaligned"]
     yaw, pitch, roll = scenario["report.misalignment_deg"]
     f.sun_track_figure(track, events, d / "sun_track.png")
@@ -637,7 +641,7 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
     geometry = r["geometry"]
     track, events = r["sun"]
     table, shading_info = r["shading"]
-    power, days = r["power"]
+    power, days, losses = r["power"]
     mis, _ = r["misaligned"]
     day = track["sun_alt_deg"].to_numpy() > 0
     step_h = parse_step(scenario["time.step"]) / 3.6e12
@@ -672,6 +676,8 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
             "method": table.metadata["method"],
             "from_cache": bool(shading_info["cache_hit"]),
             "shadow_loss_fraction": sunlight_lost_fraction(table, scenario.layout()),
+            "electrical_loss": losses["electrical_loss"],
+            "sunlight_blocked": losses["sunlight_blocked"],
         },
         "power": {
             "model": power.model,
@@ -750,11 +756,25 @@ def _report(summary: dict[str, Any], out: Path) -> str:
     s = summary
     p = s["power"]
     rows = [
-        ("PV area", ", ".join(f"{k} {v:.3f} m2" for k, v in s["pv_area_m2"].items())),
         (
-            "Shadow loss (energy-weighted)",
-            ", ".join(f"{k} {v:.2%}" for k, v in s["shading"]["shadow_loss_fraction"].items()),
+            "Electrical energy lost to shadow (against the same cells unshaded)",
+            f"{s['shading']['electrical_loss']['all']:.1%}: "
+            + ", ".join(
+                f"{k} {v:.1%}" for k, v in s["shading"]["electrical_loss"]["panel"].items()
+            ),
         ),
+        (
+            "Electrical loss per string",
+            ", ".join(
+                f"{k} {v:.1%}" for k, v in s["shading"]["electrical_loss"]["string"].items()
+            ),
+        ),
+        (
+            "Sunlight blocked by shadows (direct beam, energy-weighted)",
+            f"{s['shading']['sunlight_blocked']['all']:.2%}: "
+            + ", ".join(f"{k} {v:.2%}" for k, v in s["shading"]["shadow_loss_fraction"].items()),
+        ),
+        ("PV area", ", ".join(f"{k} {v:.3f} m2" for k, v in s["pv_area_m2"].items())),
         ("PV energy over the window", f"{p['energy_window_Wh'] / 1e3:.2f} kWh"),
         ("Peak PV power", f"{p['peak_W']:.1f} W"),
     ]
@@ -882,7 +902,9 @@ def _run_stages(scenario, cache: StageCache) -> tuple[dict[str, Any], dict[str, 
     r["geometry"] = cache.run("geometry", key("geometry"), lambda: _geometry(chain, out))
     r["shading"] = cache.run("shading", key("shading"), lambda: _shading(chain, out))
     chain.results.shading, chain.results.shading_info = r["shading"]
-    r["power"] = cache.run("power", key("power", "shading"), lambda: _power(chain, out, "power"))
+    r["power"] = cache.run(
+        "power", key("power", "shading"), lambda: _power(chain, out, "power", losses=True)
+    )
     chain.results.power = r["power"][0]
     r["misaligned"] = cache.run(
         "misaligned", key("misaligned", "power"), lambda: _misaligned(chain, out)

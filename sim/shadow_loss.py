@@ -7,6 +7,10 @@
   (``sum (1 - lit) cos_i A d / r^2 / sum cos_i A d / r^2``, ``d`` the disk
   fraction, ``r`` the sun distance [au]). This is sunlight blocked, not the
   electrical loss (a partly shaded cell in a series string costs more).
+* :func:`electrical_loss_fraction`: the electrical energy shadows cost against
+  the same cells fully lit (``1 - E / E_unshaded``): with a bypass diode per
+  cell a partly shaded cell costs its whole share of the string, so this is
+  the number that decides a layout.
 * :func:`shading_hours_per_cell`: hours each cell faces the sun and is shaded.
 """
 
@@ -26,7 +30,9 @@ if TYPE_CHECKING:
     from sim.power import PowerResult
 
 __all__ = [
+    "electrical_loss_fraction",
     "shading_hours_per_cell",
+    "shadow_losses",
     "step_h_of",
     "sunlight_lost_fraction",
     "sunlight_lost_per_cell",
@@ -214,4 +220,66 @@ def sunlight_lost_fraction(table, layout, by: str = "panel") -> dict[str, float]
     return {
         str(g): float(r.lost_Wh / r.incident_Wh) if r.incident_Wh > 0 else 0.0
         for g, r in sums.iterrows()
+    }
+
+
+def electrical_loss_fraction(power, unshaded, by: str = "panel") -> dict[str, float]:
+    """Fraction of the electrical energy shadows cost: ``1 - E / E_unshaded`` per group.
+
+    With one bypass diode per cell a partly shaded cell costs its whole share of
+    the string, so this is larger than the sunlight blocked
+    (:func:`sunlight_lost_fraction`).
+
+    Parameters
+    ----------
+    power, unshaded : sim.power.PowerResult
+        The PV power with the shading, and of the same cells fully lit
+        (``lusee.chain.ModelChain.unshaded``), on the same steps.
+    by : {"panel", "string", "all"}
+
+    Returns
+    -------
+    dict
+        Group -> loss [-] (0 for a group with no unshaded energy).
+    """
+    if by not in ("panel", "string", "all"):
+        raise InputError(f"expected panel, string or all, got {by!r}", field="by")
+    if not np.array_equal(power.index, unshaded.index):
+        raise InputError("the two power runs have different steps", field="unshaded")
+    e = power.power_W.sum(axis=0) * power.step_h  # (n_strings,)
+    e0 = unshaded.power_W.sum(axis=0) * unshaded.step_h
+    if by == "string":
+        keys = np.asarray(power.string_id).astype(str)
+    elif by == "panel":
+        keys = np.asarray(power.string_panel).astype(str)
+    else:
+        keys = np.full(e.shape, "all")
+    out = {}
+    for k in dict.fromkeys(keys.tolist()):
+        sel = keys == k
+        ref = float(e0[sel].sum())
+        out[k] = float(1.0 - e[sel].sum() / ref) if ref > 0 else 0.0
+    return out
+
+
+def shadow_losses(table, layout, power, unshaded) -> dict[str, dict[str, float]]:
+    """Both shadow-loss metrics per panel, per string and in total.
+
+    Returns
+    -------
+    dict
+        ``electrical_loss`` and ``sunlight_blocked``, each ``{"panel": {...},
+        "string": {...}, "all": float}`` [-].
+    """
+    return {
+        "electrical_loss": {
+            "panel": electrical_loss_fraction(power, unshaded, "panel"),
+            "string": electrical_loss_fraction(power, unshaded, "string"),
+            "all": electrical_loss_fraction(power, unshaded, "all")["all"],
+        },
+        "sunlight_blocked": {
+            "panel": sunlight_lost_fraction(table, layout, "panel"),
+            "string": sunlight_lost_fraction(table, layout, "string"),
+            "all": sunlight_lost_fraction(table, layout, "all")["all"],
+        },
     }

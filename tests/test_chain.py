@@ -117,3 +117,22 @@ def test_temperature_models(scenario):
     # a sun-facing panel in vacuum is far warmer at dawn than the regolith around it
     first = np.flatnonzero(day)[1]
     assert t_panel[first, east].mean() > t_reg[first] + 100.0
+
+
+def test_shadow_losses_electrical_against_sunlight(scenario):
+    chain = ModelChain(scenario)
+    losses = chain.shadow_losses()
+    e, s = losses["electrical_loss"], losses["sunlight_blocked"]
+    # with a bypass diode per cell a partly shaded cell costs its whole share: the
+    # electrical loss of the top panel exceeds the sunlight its shadows block
+    assert e["panel"]["top"] > s["panel"]["top"] > 0
+    # the total is the energy-weighted mean of the strings (one reference energy)
+    e0 = chain.unshaded().power
+    w = e0.power_W.sum(axis=0)
+    by_string = np.array([e["string"][k] for k in np.asarray(e0.string_id)])
+    assert e["all"] == pytest.approx(float((by_string * w).sum() / w.sum()), rel=1e-12)
+    # no shadow, no loss: the unshaded chain against itself
+    full = chain.unshaded()
+    from sim.shadow_loss import electrical_loss_fraction
+
+    assert electrical_loss_fraction(full.power, full.power, "all")["all"] == 0.0
