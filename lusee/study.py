@@ -691,6 +691,7 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
     }
     cl = r["constant_loads"]
     out["constant_loads"] = cl if isinstance(cl, dict) else cl.summary
+    out["margins"] = _margins(scenario, cl, power, days)
     out["conops"] = r["conops"] if isinstance(r["conops"], dict) else r["conops"].summary
     out["trades"] = {
         k: (v.summary() if hasattr(v, "summary") else v) for k, v in r["trades"].items()
@@ -708,6 +709,70 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
     out["stages"] = log
     out["elapsed_s"] = round(time.perf_counter() - t0, 3)
     return jsonable(out)
+
+
+def _margins(scenario, cl, power, days) -> dict[str, Any]:
+    """Battery and daylight margins (:mod:`sim.margins`), or why they are missing."""
+    from lusee.params import battery_parameters
+    from sim.loads import constant_loads
+    from sim.margins import battery_margins, daylight_margins
+
+    out: dict[str, Any] = {}
+    if isinstance(cl, dict):
+        out["battery"] = cl
+    else:
+        out["battery"] = battery_margins(cl, battery_parameters(scenario))
+    if len(days):
+        day_load = constant_loads(scenario["loads.margin"], scenario["loads.component_power_W"])
+        out["daylight"] = daylight_margins(
+            power, days["sunrise_utc"].iloc[0], days["sunset_utc"].iloc[0], day_load["day_load_W"]
+        )
+    else:
+        out["daylight"] = {"skipped": "no complete lunar day in the window"}
+    return out
+
+
+def _margin_rows(m: dict[str, Any]) -> list[tuple[str, str]]:
+    """Report rows of the margins."""
+    rows: list[tuple[str, str]] = []
+    b = m.get("battery", {})
+    if "night_energy_needed_Wh" in b:
+        rows += [
+            (
+                "Battery: night energy for continuous science vs usable above the floor",
+                f"{b['night_energy_needed_Wh']:.0f} Wh needed, {b['usable_energy_Wh']:.0f} Wh "
+                f"usable: {b['shortfall_Wh']:.0f} Wh short"
+                if b["shortfall_Wh"] > 0
+                else f"{b['night_energy_needed_Wh']:.0f} Wh needed, "
+                f"{b['usable_energy_Wh']:.0f} Wh usable: it fits",
+            ),
+            (
+                "Battery nameplate for continuous night science",
+                f"{b['nameplate_for_continuous_science_Wh'] / 1e3:.1f} kWh",
+            ),
+            (
+                "Constant loads over the window: unserved, spilled, hours at full charge",
+                f"{b['unserved_Wh']:.0f} Wh, {b['spilled_Wh'] / 1e3:.1f} kWh, "
+                f"{b['full_charge_h']:.0f} h",
+            ),
+        ]
+    d = m.get("daylight", {})
+    if "dawn_power_W" in d:
+        rows += [
+            (
+                "PV power after sunrise (1 / 6 / 24 h)",
+                " / ".join(_num(v, ".1f") for v in d["dawn_power_W"].values()) + " W",
+            ),
+            (
+                "PV power before sunset (1 / 6 / 24 h)",
+                " / ".join(_num(v, ".1f") for v in d["dusk_power_W"].values()) + " W",
+            ),
+            (
+                f"First hour the PV covers the day load ({d['day_load_W']:.1f} W)",
+                _num(d["first_covering_h"], ".2f") + " h after sunrise",
+            ),
+        ]
+    return rows
 
 
 def _conops_rows(c: dict[str, Any], plan: dict[str, Any]) -> list[tuple[str, str]]:
@@ -802,6 +867,7 @@ def _report(summary: dict[str, Any], out: Path) -> str:
             ),
             ("Daytime recharge to full", _num(cl.get("recharge_h"), ".1f") + " h"),
         ]
+    rows += _margin_rows(s.get("margins", {}))
     c = s["conops"]
     plan = c.get("plan") or {}
     if "skipped" in c:
