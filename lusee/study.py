@@ -778,7 +778,7 @@ def _margin_rows(m: dict[str, Any]) -> list[tuple[str, str]]:
 def _conops_rows(c: dict[str, Any], plan: dict[str, Any]) -> list[tuple[str, str]]:
     """Report rows of a ConOps summary."""
     rows = [
-        ("ConOps cycles", f"{c['cycles']} from {c['start_utc']} UTC ({c['table_source']} table)"),
+        ("ConOps cycles", f"{c['cycles']} from {c['start_utc']} ({c['table_source']} table)"),
         (
             "Night spectrometer duty (planned)",
             _num(plan.get("night_duty"), ".1%")
@@ -877,9 +877,21 @@ def _report(summary: dict[str, Any], out: Path) -> str:
     if "skipped" in s["trades"]:
         rows.append(("Trades", f"skipped: {s['trades']['skipped']}"))
     for name, t in s["trades"].items():
+        if isinstance(t, dict) and "preferred_case" in t:
+            floor = t["preferred_min_power_W"]
+            if t["preferred_case"] is None:
+                pick = f"none keeps dawn and dusk power at {floor:.1f} W or more"
+            else:
+                pick = (
+                    f"{t['preferred_case']} ({t['preferred_energy_day_Wh'] / 1e3:.2f} kWh per "
+                    f"lunar day)"
+                )
+            rows.append(
+                (f"Trade {name}: most energy with dawn and dusk power >= {floor:.1f} W", pick)
+            )
         if isinstance(t, dict) and "max_energy_case" in t:
             best = f"{t['max_energy_case']} ({t['max_energy_day_Wh'] / 1e3:.2f} kWh per lunar day)"
-            rows.append((f"Trade {name}: best case", best))
+            rows.append((f"Trade {name}: most energy (dawn and dusk ignored)", best))
     lines = [
         f"# LuSEE-Night study: {s['scenario']}",
         "",

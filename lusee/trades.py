@@ -35,7 +35,14 @@ must hold at least one complete day.
   time from noon [h], a steadier measure of where the day's power sits.
   Positive means later (toward nightfall).
 * ``window_energy_Wh``: energy over the whole window.
-* ``shadow_loss``: fraction of the direct-sun energy (``cos_i x A x disk``)
+
+The summary's ``preferred_case`` is the case with the most ``energy_day_Wh``
+among those whose ``dawn_power_W`` and ``dusk_power_W`` both reach
+``preferred_min_power_W`` (the scenario's day load at the bus: the side panels
+exist to carry the instrument through dawn and dusk); ``max_energy_case``
+ignores dawn and dusk.
+
+* ``shadow_loss``: fraction of the direct-sun energy (``cos_i x A x disk / r^2``)
   lost to shadow, all cells (``shadow_loss_top`` for the top panel); and
   ``power_shadow_loss``: ``1 - E / E_unshaded``, the electrical energy lost
   against the same run with every cell fully lit (bypass-diode effects show
@@ -170,6 +177,15 @@ class TradeResult:
             best = ok.loc[ok["energy_day_Wh"].idxmax()]
             out["max_energy_day_Wh"] = float(best["energy_day_Wh"])
             out["max_energy_case"] = str(best["label"])
+        floor = self.info.get("min_dawn_dusk_power_W")
+        if floor is not None and len(ok) and {"dawn_power_W", "dusk_power_W"} <= set(ok):
+            fit = ok[(ok["dawn_power_W"] >= floor) & (ok["dusk_power_W"] >= floor)]
+            out["preferred_min_power_W"] = float(floor)
+            out["preferred_case"] = None
+            if len(fit):
+                pick = fit.loc[fit["energy_day_Wh"].idxmax()]
+                out["preferred_case"] = str(pick["label"])
+                out["preferred_energy_day_Wh"] = float(pick["energy_day_Wh"])
         skipped = self.frame[self.frame["status"] != "ok"]
         if len(skipped):
             out["skipped"] = {str(r.label): str(r.reason) for r in skipped.itertuples()}
@@ -512,7 +528,11 @@ def _run(
     frame = _frame(rows, cases, variants)
     times = base.times()
     hours = _hours(times, days["sunrise_utc"].iloc[0])
+    from sim.loads import constant_loads
+
+    loads = constant_loads(base["loads.margin"], base["loads.component_power_W"])
     meta = {
+        "min_dawn_dusk_power_W": loads["day_load_W"],
         "step": base["time.step"],
         "executor": kind,
         "elapsed_s": round(time.perf_counter() - t0, 3),

@@ -116,6 +116,18 @@ def test_side_fraction_trade(scenario, tmp_path):
     for col in ("dawn_power_W", "dusk_power_W"):
         assert f0[col] < f5[col] < f1[col]
     _check_files(res, tmp_path)
+    # the preferred case: the most energy among the cases whose dawn and dusk power
+    # reach the day load (the side panels' reason to exist), not the most energy
+    summary = res.summary()
+    floor = summary["preferred_min_power_W"]
+    ok = res.ok()
+    fit = ok[(ok["dawn_power_W"] >= floor) & (ok["dusk_power_W"] >= floor)]
+    assert floor == pytest.approx(42.911, abs=1e-3)  # the day load at the bus
+    if len(fit):
+        assert summary["preferred_case"] == fit.loc[fit["energy_day_Wh"].idxmax(), "label"]
+    else:
+        assert summary["preferred_case"] is None
+    assert summary["max_energy_case"] == "f=0"
 
 
 def test_tilt_trade(scenario, tmp_path):
