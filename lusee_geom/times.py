@@ -40,6 +40,10 @@ def as_utc(value: Any, field: str, source: str | None = None) -> NDArray[np.date
     import pandas as pd
 
     try:
+        if isinstance(value, pd.Series | pd.Index) and not pd.api.types.is_datetime64_any_dtype(
+            value.dtype
+        ):
+            value = value.to_numpy()  # text: parsed below as ISO 8601, naming a bad row
         if isinstance(value, pd.Series | pd.Index):
             value = pd.to_datetime(value, utc=True)
             if isinstance(value, pd.Series):

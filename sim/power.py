@@ -92,6 +92,14 @@ class PVConfig:
     panel_back: dict[str, str] = field(default_factory=lambda: {"top": "enclosure"})
 
 
+#: Coldest cell temperature the electrical model is evaluated at [C]: below it (a
+#: panel facing the night sky with an insulated back cools toward 3 K, where the
+#: single-diode saturation current underflows) the cells are taken at this
+#: temperature. It matters only at the first sunlit step of a dawn: by night the
+#: cells are dark, and a sunlit panel warms past it within minutes. The
+#: low-temperature measurements of this cell class reach -180 C.
+ELECTRICAL_MODEL_MIN_C: float = -200.0
+
 #: PV temperature models of :attr:`PVConfig.temperature_model`.
 TEMPERATURE_MODELS: tuple[str, ...] = ("panel", "regolith")
 
@@ -518,6 +526,7 @@ def _electrical(irr, temp, layout, strings, derate, config: PVConfig):
 
     base = CellParameters.from_mapping(config.cell, source="[pv.cell]")
     n_t = irr.shape[0]
+    temp = np.maximum(temp, ELECTRICAL_MODEL_MIN_C)
     temp2 = np.broadcast_to(temp[:, None] if temp.ndim == 1 else temp, irr.shape)
     life = _life_factor(np.asarray(temp, dtype=float), config)
     life2 = np.broadcast_to(life[:, None] if life.ndim == 1 else life, irr.shape)
