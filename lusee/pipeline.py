@@ -114,14 +114,18 @@ def format_geometry(summary: dict[str, Any]) -> str:
         f"attitude: yaw {att['yaw_deg']:+.2f} deg, pitch {att['pitch_deg']:+.2f} deg, "
         f"roll {att['roll_deg']:+.2f} deg; turntable {att['turntable_deg']:.2f} deg",
         "",
-        f"{'part':<22} {'group':<10} {'triangles':>9} {'watertight':>10}   bbox min .. max [m]",
+        f"{'part':<22} {'group':<10} {'triangles':>9} {'watertight':>10} {'convex':>6} "
+        f"{'holes':>5}   bbox min .. max [m]",
     ]
     for p in a["parts"]:
         lo = ", ".join(f"{x:+.3f}" for x in p["bbox_min_m"])
         hi = ", ".join(f"{x:+.3f}" for x in p["bbox_max_m"])
+        holes = p.get("holes", 0)
         out.append(
             f"{p['name']:<22} {p['group']:<10} {p['n_triangles']:>9} "
-            f"{'yes' if p['watertight'] else 'NO':>10}   ({lo}) .. ({hi})"
+            f"{'yes' if p['watertight'] else 'NO':>10} {'yes' if p.get('convex') else 'no':>6} "
+            f"{holes:>5}   ({lo}) .. ({hi})"
+            + (f"  open: {p['boundary_length_m']:.3f} m of boundary" if holes else "")
         )
     out += ["", f"layout: {lay['source']}, {lay['n_cells']} cells in {lay['n_strings']} strings"]
     out.append(f"{'panel':<10} {'cells':>6} {'area_m2':>9}   strings (cells)")

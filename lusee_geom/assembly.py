@@ -692,32 +692,14 @@ class Assembly:
         return h.hexdigest()
 
     def summary(self) -> list[dict[str, Any]]:
-        """One plain (JSON-ready) dict per part.
+        """One plain (JSON-ready) record per part (:func:`lusee_geom.intake.part_summary`):
+        ``name``, ``group``, ``n_triangles``, ``watertight``, ``convex``, ``bbox_min_m``
+        and ``bbox_max_m`` (3 floats [m], body frame, turntable 0), ``extent_m``,
+        ``volume_m3`` (None when not watertight), ``holes``, ``boundary_length_m``,
+        ``units``, the intake's ``repairs``, ``source`` and more."""
+        from lusee_geom.intake import part_summary
 
-        Returns
-        -------
-        list of dict
-            ``name``, ``group``, ``n_triangles``, ``watertight``,
-            ``bbox_min_m`` and ``bbox_max_m`` (lists of 3 floats [m], body
-            frame, turntable 0), ``volume_m3`` (float [m3], None when not
-            watertight), ``source`` (str or None).
-        """
-        out = []
-        for p in self.parts:
-            lo, hi = p.mesh.bounds
-            out.append(
-                {
-                    "name": p.name,
-                    "group": p.group,
-                    "n_triangles": p.n_triangles,
-                    "watertight": p.is_watertight,
-                    "bbox_min_m": [float(x) for x in lo],
-                    "bbox_max_m": [float(x) for x in hi],
-                    "volume_m3": float(p.mesh.volume) if p.is_watertight else None,
-                    "source": None if p.source is None else str(p.source),
-                }
-            )
-        return out
+        return part_summary(self)
 
     # ---- posing
 
