@@ -21,6 +21,7 @@ True
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -593,6 +594,93 @@ class ModelChain:
         from sim.shadow_loss import shadow_losses
 
         return shadow_losses(self.shading, self.layout, self.power, self.unshaded().power)
+
+    def with_parts(self, names: Any, source: str = "part subset") -> ModelChain:
+        """The same chain with only the occluder parts ``names`` (sun shared; shading,
+        power and what follows computed again)."""
+        from lusee_geom.assembly import Assembly
+
+        keep = set(names)
+        asm = self.assembly
+        parts = [p for p in asm.parts if p.name in keep]
+        chain = ModelChain(self.scenario, use_cache=self.use_cache, progress=self.progress)
+        chain.results.sun = self.results.sun
+        chain._layout = self._layout
+        chain._assembly = Assembly(f"{asm.name} ({source})", parts, asm.source)
+        return chain
+
+    def occluder_attribution(self) -> pd.DataFrame:
+        """What each family of occluder parts costs (monopoles, deployers, turntable,
+        S-band, preamps, enclosure, user parts: the part name before its first ``_``
+        or ``/``), alone and at the margin.
+
+        For every family: the sunlight it blocks and the electrical energy it costs
+        with only that family present (``alone``), and the difference its removal
+        makes with all the others present (``marginal``), as fractions of the
+        unshaded energy, per panel and in total. Where shadows overlap, the
+        ``alone`` shares add up to more than the total and the ``marginal`` shares to
+        less; the ``overlap`` row holds ``total - sum(marginal)``. A family that is
+        the only one casts the whole loss.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per family (largest electrical cost alone first) and the rows
+            ``all`` and ``overlap``: ``family``, ``parts``, ``electrical_alone``,
+            ``electrical_marginal``, ``sunlight_alone``, ``sunlight_marginal``
+            (totals [-]), and ``electrical_alone_<panel>`` per panel.
+        """
+        from sim.shadow_loss import electrical_loss_fraction, sunlight_lost_fraction
+
+        names = [p.name for p in self.assembly.parts]
+        families: dict[str, list[str]] = {}
+        for n in names:
+            families.setdefault(re.split(r"[_/]", n, maxsplit=1)[0], []).append(n)
+        ref = self.unshaded().power
+
+        def cost(chain: ModelChain) -> tuple[float, dict[str, float], float]:
+            e = electrical_loss_fraction(chain.power, ref, "panel")
+            total = electrical_loss_fraction(chain.power, ref, "all")["all"]
+            sun = sunlight_lost_fraction(chain.shading, chain.layout, "all")["all"]
+            return total, e, sun
+
+        e_all, e_all_panel, s_all = cost(self)
+        rows = []
+        for fam, members in families.items():
+            rest = [n for n in names if n not in members]
+            e_alone, e_alone_panel, s_alone = cost(self.with_parts(members, fam))
+            if rest:
+                e_wo, _, s_wo = cost(self.with_parts(rest, f"without {fam}"))
+            else:
+                e_wo, s_wo = 0.0, 0.0
+            rows.append(
+                {
+                    "family": fam,
+                    "parts": ", ".join(members),
+                    "electrical_alone": e_alone,
+                    "electrical_marginal": e_all - e_wo,
+                    "sunlight_alone": s_alone,
+                    "sunlight_marginal": s_all - s_wo,
+                    **{f"electrical_alone_{k}": v for k, v in e_alone_panel.items()},
+                }
+            )
+        frame = pd.DataFrame(rows).sort_values("electrical_alone", ascending=False)
+        total = {
+            "family": "all",
+            "parts": ", ".join(names),
+            "electrical_alone": e_all,
+            "electrical_marginal": e_all,
+            "sunlight_alone": s_all,
+            "sunlight_marginal": s_all,
+            **{f"electrical_alone_{k}": v for k, v in e_all_panel.items()},
+        }
+        overlap = {
+            "family": "overlap",
+            "parts": "",
+            "electrical_marginal": e_all - frame["electrical_marginal"].sum(),
+            "sunlight_marginal": s_all - frame["sunlight_marginal"].sum(),
+        }
+        return pd.concat([frame, pd.DataFrame([total, overlap])], ignore_index=True)
 
     def lunar_day_energy(self) -> pd.DataFrame:
         """Energy per complete lunar day of the window, per panel and in total."""

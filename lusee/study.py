@@ -57,6 +57,7 @@ STAGES: dict[str, tuple[str, ...]] = {
     "conops": ("battery", "loads", "modes", "conops", "relay", "thermal", "data"),
     "trades": ("report.trades", "report.side_fractions", "report.tilts_deg", "report.trade_step"),
     "layouts": ("report.layout_tops",),
+    "attribution": ("report.trade_step",),
     "figures": (),
     "playback": ("report.playback",),
 }
@@ -696,6 +697,8 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
     out["trades"] = {
         k: (v.summary() if hasattr(v, "summary") else v) for k, v in r["trades"].items()
     }
+    att = r["attribution"]
+    out["attribution"] = att if isinstance(att, dict) else jsonable(att.to_dict("records"))
     out["layouts"] = {
         top: (
             v
@@ -709,6 +712,32 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
     out["stages"] = log
     out["elapsed_s"] = round(time.perf_counter() - t0, 3)
     return jsonable(out)
+
+
+def _attribution(chain, out: Path):
+    """What each family of parts costs (:meth:`lusee.chain.ModelChain.occluder_attribution`),
+    at the trades' step; written to ``attribution.csv``."""
+    step = chain.scenario["report.trade_step"]
+    frame = chain.with_overrides({"time.step": step}, "report.trade_step").occluder_attribution()
+    write_table(frame, out / "attribution.csv")
+    return frame
+
+
+def _attribution_rows(rows: Any) -> list[tuple[str, str]]:
+    """Report rows: the three costliest part families, electrical cost alone and at the
+    margin, beside the sunlight they block."""
+    if not isinstance(rows, list):
+        return [("Shadow cost by part", f"skipped: {rows.get('skipped', '')}")] if rows else []
+    fams = [r for r in rows if r["family"] not in ("all", "overlap")][:3]
+    return [
+        (
+            f"Shadow cost of the {r['family']} ({r['parts']})",
+            f"{r['electrical_alone']:.2%} of the energy alone, "
+            f"{r['electrical_marginal']:.2%} at the margin; "
+            f"blocks {r['sunlight_alone']:.2%} of the sunlight",
+        )
+        for r in fams
+    ]
 
 
 def _margins(scenario, cl, power, days) -> dict[str, Any]:
@@ -868,6 +897,7 @@ def _report(summary: dict[str, Any], out: Path) -> str:
             ("Daytime recharge to full", _num(cl.get("recharge_h"), ".1f") + " h"),
         ]
     rows += _margin_rows(s.get("margins", {}))
+    rows += _attribution_rows(s.get("attribution", {}))
     c = s["conops"]
     plan = c.get("plan") or {}
     if "skipped" in c:
@@ -993,6 +1023,9 @@ def _run_stages(scenario, cache: StageCache) -> tuple[dict[str, Any], dict[str, 
     r["conops"] = cache.run("conops", key("conops", "power"), lambda: _conops(chain, out))
     r["trades"] = cache.run("trades", key("trades", "power"), lambda: _trades(chain, out))
     r["layouts"] = cache.run("layouts", key("layouts", "power"), lambda: _layouts(chain, out))
+    r["attribution"] = cache.run(
+        "attribution", key("attribution", "power"), lambda: _attribution(chain, out)
+    )
     upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops")
     upstream += ("trades", "layouts")
     skipped = cache.run("figures", key("figures", *upstream), lambda: _figures(chain, out, r))

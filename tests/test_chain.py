@@ -136,3 +136,29 @@ def test_shadow_losses_electrical_against_sunlight(scenario):
     from sim.shadow_loss import electrical_loss_fraction
 
     assert electrical_loss_fraction(full.power, full.power, "all")["all"] == 0.0
+
+
+def test_occluder_attribution_invariants(scenario):
+    chain = ModelChain(scenario.with_overrides({"pv.temperature_model": "regolith"}))
+    f = chain.occluder_attribution().set_index("family")
+    total = chain.shadow_losses()
+    assert f.loc["all", "electrical_alone"] == pytest.approx(
+        total["electrical_loss"]["all"], abs=1e-12
+    )
+    assert f.loc["all", "sunlight_alone"] == pytest.approx(
+        total["sunlight_blocked"]["all"], abs=1e-12
+    )
+    fams = f.drop(index=["all", "overlap"])
+    # sunlight is a union of shadows: a family blocks at least as much alone as it adds
+    # to the others, the shares alone cover the total, and the margins fall short of it
+    assert (fams["sunlight_marginal"] <= fams["sunlight_alone"] + 1e-12).all()
+    assert fams["sunlight_alone"].sum() >= f.loc["all", "sunlight_alone"] - 1e-12
+    assert fams["sunlight_marginal"].sum() <= f.loc["all", "sunlight_alone"] + 1e-12
+    # the enclosure casts no shadow on the cells that sit on it
+    assert fams.loc["enclosure", "sunlight_alone"] == 0.0
+    assert fams.loc["enclosure", "electrical_alone"] == pytest.approx(0.0, abs=1e-12)
+    # the monopoles, over one top cell of two strings all day, cost the most
+    assert fams.index[0] == "monopole"
+    assert f.loc["overlap", "electrical_marginal"] == pytest.approx(
+        f.loc["all", "electrical_alone"] - fams["electrical_marginal"].sum(), abs=1e-12
+    )

@@ -72,9 +72,9 @@ def test_no_pickle_in_the_stage_cache(done) -> None:
 def test_a_forged_stage_result_is_recomputed_not_reported(done) -> None:
     sc, out = done
     peak = json.loads((out / "summary.json").read_text())["power"]["peak_W"]
-    power, days = load_result(out / ".stages" / "power")
+    power, days, losses = load_result(out / ".stages" / "power")
     forged = dataclasses.replace(power, total_power_W=np.full_like(power.total_power_W, 1e6))
-    save_result((forged, days), out / ".stages" / "power")  # manifest hashes not updated
+    save_result((forged, days, losses), out / ".stages" / "power")  # manifest not updated
     res = study.run_study(sc, out, progress=False)
     s = json.loads((out / "summary.json").read_text())
     assert s["power"]["peak_W"] == pytest.approx(peak) and s["power"]["peak_W"] < 1e4
