@@ -260,10 +260,22 @@ class ModelChain:
             progress=self.progress,
         )
 
+    def _derived(self, scenario: Any = None, results: ChainResults | None = None) -> ModelChain:
+        """A chain on the same geometry (assembly and layout as built here)."""
+        chain = ModelChain(
+            scenario if scenario is not None else self.scenario,
+            use_cache=self.use_cache,
+            progress=self.progress,
+            results=results,
+        )
+        chain._assembly, chain._layout = self._assembly, self._layout
+        return chain
+
     def with_pv(self, overrides: dict[str, Any], source: str = "pv variant") -> ModelChain:
         """A chain with other ``pv.*`` settings on this chain's sun and shading (and PV
-        temperature, unless ``pv.temperature_csv`` changes): a PV variant computes
-        only the power again.
+        temperature, unless a setting it depends on changes,
+        :func:`sim.power.temperature_inputs`): a PV variant computes only the power
+        again.
 
         Raises
         ------
@@ -273,19 +285,16 @@ class ModelChain:
         bad = [k for k in overrides if not k.startswith("pv.")]
         if bad:
             raise InputError(f"expected only pv.* keys, got {bad[0]!r}", field=bad[0])
-        chain = ModelChain(
+        from sim.power import temperature_inputs
+
+        chain = self._derived(
             self.scenario.with_overrides(overrides, source=source),
-            use_cache=self.use_cache,
-            progress=self.progress,
-            results=ChainResults(
+            ChainResults(
                 sun=self.results.sun,
                 shading=self.shading,
                 shading_info=dict(self.results.shading_info),
             ),
         )
-        chain._assembly, chain._layout = self._assembly, self._layout
-        from sim.power import temperature_inputs
-
         if temperature_inputs(chain.pv_config) == temperature_inputs(self.pv_config):
             chain.results.pv_temperature_C = self.results.pv_temperature_C
         return chain
@@ -298,10 +307,7 @@ class ModelChain:
         from sim.power import temperature_depends_on_irradiance
 
         table = self.shading
-        chain = ModelChain(
-            self.scenario,
-            use_cache=self.use_cache,
-            progress=self.progress,
+        return self._derived(
             results=ChainResults(
                 sun=self.results.sun,
                 shading=table.replace(lit_fraction=np.ones_like(table.lit_fraction)),
@@ -311,10 +317,8 @@ class ModelChain:
                     if temperature_depends_on_irradiance(self.pv_config)
                     else self.results.pv_temperature_C
                 ),
-            ),
+            )
         )
-        chain._assembly, chain._layout = self._assembly, self._layout
-        return chain
 
     # ---- geometry ----------------------------------------------------------------------
 
@@ -603,9 +607,7 @@ class ModelChain:
         keep = set(names)
         asm = self.assembly
         parts = [p for p in asm.parts if p.name in keep]
-        chain = ModelChain(self.scenario, use_cache=self.use_cache, progress=self.progress)
-        chain.results.sun = self.results.sun
-        chain._layout = self._layout
+        chain = self._derived(results=ChainResults(sun=self.results.sun))
         chain._assembly = Assembly(f"{asm.name} ({source})", parts, asm.source)
         return chain
 
