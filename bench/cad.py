@@ -13,7 +13,7 @@ non-convex parts, about N triangles), ``open-N`` (the same with 3 % of the faces
 dropped), ``bolts-500`` (500 small watertight parts) and ``bolts-one`` (the same
 triangles as one part). Each case runs in its own subprocess (peak memory is
 that process's ``ru_maxrss``) over the default scenario's lunar cycle at 15 min
-(2881 body-frame sun vectors, ``lusee_geom.pipeline.sun_input``).
+(2881 body-frame sun vectors, ``lusee.chain.ModelChain(default_scenario()).sun``).
 
 Measured per case (min / median of the repeats):
 
@@ -76,11 +76,10 @@ BRUTE_RAYS = 20_000_000
 
 
 def _sun(quick: bool) -> np.ndarray:
-    from lusee_geom.scenario import default_scenario
+    from lusee.chain import ModelChain
+    from lusee.scenario import default_scenario
 
-    from lusee_geom import pipeline
-
-    s = pipeline.sun_input(default_scenario()).sun_body
+    s = ModelChain(default_scenario()).sun.sun_body
     return s[::4] if quick else s
 
 
