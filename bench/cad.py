@@ -85,7 +85,7 @@ def _sun(quick: bool) -> np.ndarray:
 
 def _scene(case: str):
     from lusee_geom.assembly import load_assembly
-    from lusee_geom.layout import default_layout
+    from lusee_geom.layout_generators import default_layout
     from lusee_geom.shading import ShadowScene
 
     layout = default_layout()

@@ -84,7 +84,7 @@ def test_proxy_culled_masks_identical_to_brute_force_on_an_open_mesh():
 
 def test_proxy_and_exact_culling_agree_on_the_builtin_assembly():
     from lusee_geom.assembly import load_assembly
-    from lusee_geom.layout import default_layout
+    from lusee_geom.layout_generators import default_layout
 
     scene = ShadowScene.from_assembly(load_assembly("builtin:lusee_night"), default_layout())
     s = SUN[:4]
@@ -138,7 +138,7 @@ def test_sampled_within_bound_of_exact_on_the_builtin_assembly(lusee):
 @pytest.fixture(scope="module")
 def lusee():
     from lusee_geom.assembly import load_assembly
-    from lusee_geom.layout import default_layout
+    from lusee_geom.layout_generators import default_layout
 
     scene = ShadowScene.from_assembly(load_assembly("builtin:lusee_night"), default_layout())
     # directions where no sub-grid lit sliver forms (see lusee_geom.sampled: gaps
