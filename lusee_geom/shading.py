@@ -69,6 +69,7 @@ from lusee_geom.constants import SUN_ANGULAR_RADIUS_1AU_DEG
 from lusee_geom.errors import InputError
 
 __all__ = [
+    "EXACT_ENGINES",
     "METHODS",
     "RAY_LIFT_M",
     "SUN_DISK_MODELS",
@@ -93,6 +94,8 @@ AUTO_EXACT_MAX_NONCONVEX_TRIANGLES = 2000
 #: ... and when the convex parts have at most this many vertices in total.
 AUTO_EXACT_MAX_CONVEX_VERTICES = 20000
 SUN_DISK_MODELS = ("point", "disk")
+#: Engines of the ``exact`` method (``compute_shading(exact_engine=...)``).
+EXACT_ENGINES = ("auto", "silhouette", "reference")
 
 #: Ray origins are lifted off the cell surface by this much along the normal
 #: [m]: embree has no near distance, and an unlifted ray can hit the surface
@@ -278,10 +281,59 @@ class ShadowScene:
 
     @functools.cached_property
     def part_kinds(self) -> list[str]:
-        """How the exact method handles each part: ``"convex"`` (hull of its
-        vertices), ``"solid"`` (watertight, manifold3d projection; includes
-        solids closed again after intake dropped zero-area sliver faces, see
-        :func:`_closed_solid`) or ``"open"`` (one piece per triangle)."""
+        """How the exact method handles each part: ``"convex"`` (verified convex,
+        open meshes included: the silhouette of its hull,
+        :func:`lusee_geom.silhouette.convex_hull_mesh`), ``"solid"`` (closed and
+        oriented: its silhouette loops; includes solids closed again after intake
+        dropped zero-area sliver faces, see :func:`_closed_solid`), ``"filled"``
+        (open with small holes, closed by :func:`lusee_geom.silhouette.fill_holes`
+        and then a solid) or ``"open"`` (one piece per triangle, culled)."""
+        order = ("convex", "solid", "filled", "open")
+        return [
+            max((kind for kind, _ in self.part_components(k)), key=order.index)
+            for k in range(len(self.meshes))
+        ]
+
+    def part_components(self, k: int) -> list[tuple[str, trimesh.Trimesh]]:
+        """The bodies of part ``k`` as the exact method handles them: the part
+        itself when it is convex, else each connected component (by shared
+        vertices) with its kind (as :attr:`part_kinds`) and the mesh used: its
+        hull, itself, itself closed again, or itself (``"open"``)."""
+        if k not in self._route_cache:
+            from lusee_geom import silhouette
+
+            mesh = self.meshes[k]
+            hull = silhouette.convex_hull_mesh(mesh)
+            if hull is not None:
+                self._route_cache[k] = [("convex", hull)]
+            else:
+                bodies = silhouette.components(mesh)
+                single = len(bodies) == 1
+                self._route_cache[k] = [_body_route(b, convex_tested=single) for b in bodies]
+        return self._route_cache[k]
+
+    @functools.cached_property
+    def _route_cache(self) -> dict[int, list[tuple[str, trimesh.Trimesh]]]:
+        return {}
+
+    def fast_plane_geometry(self, p: int):
+        """The fast exact engine's occluders on plane ``p``
+        (:func:`lusee_geom.exact.plane_geometry`, built once)."""
+        if p not in self._fast_geometry:
+            from lusee_geom.exact import plane_geometry
+
+            self._fast_geometry[p] = plane_geometry(self, p)
+        return self._fast_geometry[p]
+
+    @functools.cached_property
+    def _fast_geometry(self) -> dict[int, Any]:
+        return {}
+
+    @functools.cached_property
+    def reference_kinds(self) -> list[str]:
+        """How the reference exact engine handles each part: ``"convex"``
+        (trimesh's test; hull of its vertices), ``"solid"`` (manifold3d
+        projection) or ``"open"`` (one piece per triangle)."""
         kinds = []
         for k in range(len(self.meshes)):
             if self.convex[k]:
@@ -318,7 +370,7 @@ class ShadowScene:
         part costs one piece per triangle and plane)."""
         if self._exact_parts is None:
             all_pieces, all_solids = [], []
-            kinds = self.part_kinds
+            kinds = self.reference_kinds
             for plane in self.planes:
                 pieces: list[_Piece] = []
                 solids: list[_SolidShadow] = []
@@ -374,6 +426,24 @@ class ShadowScene:
 #: closed again for the exact method (:func:`_closed_solid`): that is what an
 #: intake that drops zero-area sliver faces (boolean / CAD output) leaves.
 SLIVER_HOLE_AREA_M2 = 1e-12
+
+
+def _body_route(mesh: trimesh.Trimesh, convex_tested: bool) -> tuple[str, trimesh.Trimesh]:
+    """Kind and mesh of one body for the fast exact engine (see
+    :meth:`ShadowScene.part_components`)."""
+    from lusee_geom import silhouette
+
+    if not convex_tested:
+        hull = silhouette.convex_hull_mesh(mesh)
+        if hull is not None:
+            return "convex", hull
+    if silhouette.is_closed_oriented(np.asarray(mesh.faces, dtype=np.int64), len(mesh.vertices)):
+        return "solid", mesh
+    closed = _closed_solid(mesh)
+    if closed is not None:
+        return "solid", closed
+    filled = silhouette.fill_holes(mesh)
+    return ("open", mesh) if filled is None else ("filled", filled)
 
 
 def _manifold(mesh: trimesh.Trimesh):
@@ -1106,6 +1176,7 @@ def compute_shading(
     edge_tol_mm: float | None = None,
     max_depth: int | None = None,
     chunk_steps: int | None = None,
+    exact_engine: str = "auto",
 ) -> ShadingResult:
     """Lit fraction of every cell at every sun direction.
 
@@ -1145,8 +1216,18 @@ def compute_shading(
     progress : callable, optional
         Called with a step count as steps complete.
     grid_mm, edge_tol_mm, max_depth, chunk_steps : optional
-        ``sampled`` only: initial grid [mm], edge tolerance [mm], refinement
-        levels and steps per chunk (defaults in :mod:`lusee_geom.sampled`).
+        ``sampled``: initial grid [mm], edge tolerance [mm], refinement
+        levels and steps per chunk (defaults in :mod:`lusee_geom.sampled`);
+        ``chunk_steps`` also sets the fast exact engine's chunk
+        (:data:`lusee_geom.exact.EXACT_CHUNK_STEPS`).
+    exact_engine : {"auto", "silhouette", "reference"}
+        ``exact`` only: ``"silhouette"`` is the fast engine
+        (:mod:`lusee_geom.exact`: hull silhouettes for convex parts, silhouette
+        loops for closed and hole-filled parts, culled triangles for the rest);
+        ``"reference"`` the original one (hull of all vertices per convex part,
+        a manifold3d projection per solid, one piece per triangle otherwise;
+        kept as the reference of the tests); ``"auto"``: the fast engine (also
+        the faster on the built-in assembly). The engine used is in ``info``.
 
     Returns
     -------
@@ -1206,9 +1287,21 @@ def compute_shading(
         bound /= len(dirs)
         info["squares_unresolved"] = unresolved
     elif method == "exact":
+        if exact_engine not in EXACT_ENGINES:
+            raise InputError(
+                f"expected one of {', '.join(EXACT_ENGINES)}, got {exact_engine!r}",
+                field="exact_engine",
+            )
+        engine = "silhouette" if exact_engine == "auto" else exact_engine
+        info["exact_engine"] = engine
         lit = np.zeros((len(s), layout.n_cells))
         for d in dirs:
-            lit += _exact_lit(scene, d)[0]
+            if engine == "reference":
+                lit += _exact_lit(scene, d)[0]
+            else:
+                from lusee_geom.exact import EXACT_CHUNK_STEPS, exact_lit_fraction
+
+                lit += exact_lit_fraction(scene, d, chunk_steps or EXACT_CHUNK_STEPS)
             if progress is not None:
                 progress(len(s) // len(dirs))
         lit /= len(dirs)

@@ -1,0 +1,353 @@
+"""The ``exact`` method's fast engine: per-part routes, loops, one winding fill per cell.
+
+Each part takes the cheapest route that is exact for it (chosen once per
+scene, :attr:`lusee_geom.shading.ShadowScene.part_kinds`):
+
+``convex``
+    Verified convex (:func:`lusee_geom.silhouette.convex_hull_mesh`, open
+    meshes included): its hull's silhouette loop.
+``solid`` / ``filled``
+    Closed and oriented (watertight, or closed again: sliver holes,
+    :func:`lusee_geom.shading._closed_solid`, or small holes,
+    :func:`lusee_geom.silhouette.fill_holes`): silhouette loops of the closed
+    surface; multi-body parts need no split (the loops of every body add).
+``open``
+    Anything else: one piece per triangle, but only for the triangles whose
+    projected bounding box reaches the cells' bounding rectangle (a
+    vectorised test per chunk of steps, before any polygon is built).
+
+A part that crosses a cell plane is trimmed there first (manifold3d for
+closed ones, the convex clip of :func:`lusee_geom.shading._clip_convex` for
+convex ones and single triangles), exactly as the reference engine does.
+
+Per chunk of steps (:data:`EXACT_CHUNK_STEPS`, fewer when the silhouette
+candidates are many: :data:`EXACT_CHUNK_ELEMENTS`), every route yields
+oriented loops in the plane (positive winding inside); per (step, cell) the
+loops whose bounding box meets the cell are filled with
+``FillRule.Positive`` and intersected with the cell (manifold3d
+``CrossSection``). Memory per chunk is bounded; no per-triangle geometry is
+kept for the day.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from lusee_geom.shading import (
+    CLIP_HEIGHT_M,
+    COS_MIN,
+    PLANE_TOL_M,
+    ShadowScene,
+    _clip_convex,
+    _manifold,
+    _Piece,
+    _Plane,
+    _project_pieces,
+    _trim_solid,
+)
+from lusee_geom.silhouette import (
+    ClosedSurface,
+    chain_loops,
+    closed_surface,
+    is_closed_oriented,
+    silhouette_edges,
+)
+
+__all__ = ["EXACT_CHUNK_ELEMENTS", "EXACT_CHUNK_STEPS", "PlaneGeometry", "exact_lit_fraction"]
+
+#: Steps shaded together by the fast exact engine.
+EXACT_CHUNK_STEPS = 64
+#: ... and at most this many (candidate edge or triangle) x step elements per chunk
+#: (bounds the chunk's memory to a few hundred MB).
+EXACT_CHUNK_ELEMENTS = 1 << 24
+
+_TRI_EDGES = np.array([[0, 1], [1, 2], [2, 0]])
+
+
+@dataclass
+class PlaneGeometry:
+    """The occluders of one plane, by route.
+
+    Attributes
+    ----------
+    surface : ClosedSurface or None
+        All closed surfaces in front of the plane (convex hulls, solids,
+        filled and trimmed parts), merged.
+    pieces : list of _Piece
+        Convex pieces clipped by the plane (convex parts and triangles that
+        cross it).
+    tri_x2d : (n, 3, 2) float [m]
+        Open-part triangles wholly in front of the plane: in-plane coordinates.
+    tri_d : (n, 3) float [m]
+        Their vertex heights.
+    """
+
+    surface: ClosedSurface | None
+    pieces: list[_Piece]
+    tri_x2d: NDArray[np.float64]
+    tri_d: NDArray[np.float64]
+
+
+def _plane_coords(v: NDArray[np.float64], plane: _Plane):
+    rel = v - plane.origin
+    return np.stack([rel @ plane.e1, rel @ plane.e2], axis=-1), rel @ plane.normal
+
+
+def plane_geometry(scene: ShadowScene, p: int) -> PlaneGeometry:
+    """Build the routes of every part for plane ``p`` of ``scene``."""
+    plane = scene.planes[p]
+    surfaces: list[ClosedSurface] = []
+    pieces: list[_Piece] = []
+    tri_x, tri_d = [], []
+    args = (plane.origin, plane.normal, plane.e1, plane.e2)
+
+    def triangles(k: int, v: NDArray[np.float64], f: NDArray[np.int64]) -> None:
+        x2, d = _plane_coords(v[f], plane)  # (n, 3, 2), (n, 3)
+        front = (d > PLANE_TOL_M).all(axis=1) & (d.max(axis=1) > CLIP_HEIGHT_M)
+        tri_x.append(x2[front])
+        tri_d.append(d[front])
+        cross = (d > PLANE_TOL_M).any(axis=1) & ~front & (d.max(axis=1) > CLIP_HEIGHT_M)
+        for t in v[f[cross]]:
+            got = _clip_convex(t, _TRI_EDGES, plane)
+            if got is not None:
+                pieces.append(_Piece(k, *got))
+
+    for k in range(len(scene.meshes)):
+        for kind, body in scene.part_components(k):
+            v = np.asarray(body.vertices, dtype=float)
+            f = np.asarray(body.faces, dtype=np.int64)
+            if kind == "open":
+                triangles(k, v, f)
+                continue
+            d = (v - plane.origin) @ plane.normal
+            if d.max() <= CLIP_HEIGHT_M:
+                continue
+            if d.min() > CLIP_HEIGHT_M:
+                surfaces.append(closed_surface(v, f, *args))
+            elif kind == "convex":
+                got = _clip_convex(v, np.asarray(body.edges_unique), plane)
+                if got is not None:
+                    pieces.append(_Piece(k, *got))
+            else:
+                solid = _manifold(body)
+                trimmed = None if solid is None else _trim_solid(solid, plane)
+                if trimmed is not None:
+                    g = trimmed.to_mesh()
+                    tv = np.asarray(g.vert_properties[:, :3], dtype=float)
+                    tf = np.asarray(g.tri_verts, dtype=np.int64)
+                    if is_closed_oriented(tf, len(tv)):
+                        surfaces.append(closed_surface(tv, tf, *args))
+                        continue
+                if solid is None or trimmed is not None:
+                    triangles(k, v, f)  # manifold3d refused it: one piece per triangle
+    return PlaneGeometry(
+        ClosedSurface.concatenate(surfaces),
+        pieces,
+        np.concatenate(tri_x) if tri_x else np.zeros((0, 3, 2)),
+        np.concatenate(tri_d) if tri_d else np.zeros((0, 3)),
+    )
+
+
+@dataclass
+class _Loops:
+    """Oriented loops of one chunk: loop ``j`` is ``pts[ptr[j]:ptr[j + 1]]`` at ``step[j]``."""
+
+    pts: list[NDArray[np.float64]]
+    ptr: list[NDArray[np.intp]]
+    step: list[NDArray[np.intp]]
+
+    def add(self, pts: NDArray[np.float64], ptr: NDArray[np.intp], step: NDArray[np.intp]):
+        if len(step):
+            off = sum(len(x) for x in self.pts)
+            self.pts.append(pts)
+            self.ptr.append(ptr[:-1] + off)
+            self.step.append(step)
+
+
+def _surface_loops(surf: ClosedSurface, s, k1, k2, steps: NDArray[np.intp], out: _Loops) -> None:
+    """Projected silhouette loops of ``surf`` at ``steps``."""
+    t, a, b = silhouette_edges(surf, s[steps])
+    if len(t) == 0:
+        return
+    nv = surf.n_vertices
+    seq, ptr = chain_loops(t * nv + a, t * nv + b)
+    v, ts = a[seq], t[seq]
+    lengths = np.diff(ptr)
+    loop_t = ts[ptr[:-1]]
+    ok = lengths >= 3  # shorter loops enclose no area
+    if not ok.all():
+        keep = np.repeat(ok, lengths)
+        v, ts, lengths, loop_t = v[keep], ts[keep], lengths[ok], loop_t[ok]
+    ptr = np.concatenate([[0], np.cumsum(lengths)])
+    g = steps[ts]
+    pts = surf.x2d[v] - surf.d[v, None] * np.stack([k1[g], k2[g]], axis=1)
+    out.add(pts, ptr, steps[loop_t])
+
+
+def _piece_loops(pieces, plane: _Plane, s, steps: NDArray[np.intp], out: _Loops) -> None:
+    """Counter-clockwise hull loops of convex pieces at ``steps``."""
+    geoms, g_step, _ = _project_pieces(pieces, plane, s, steps)
+    if not geoms:
+        return
+    g = np.concatenate(geoms)
+    st = np.concatenate(g_step)
+    ok = (shapely.get_type_id(g) == 3) & (shapely.area(g) > 0)
+    g, st = g[ok], st[ok]
+    if len(g) == 0:
+        return
+    coords, idx = shapely.get_coordinates(shapely.get_exterior_ring(g), return_index=True)
+    count = np.bincount(idx, minlength=len(g))
+    keep = np.ones(len(coords), dtype=bool)
+    keep[np.cumsum(count) - 1] = False  # each ring's closing point
+    coords, idx = coords[keep], idx[keep]
+    n = count - 1
+    ptr = np.concatenate([[0], np.cumsum(n)])
+    start = np.repeat(ptr[:-1], n)
+    pos = np.arange(len(coords)) - start
+    nxt = start + (pos + 1) % np.repeat(n, n)
+    x, y = coords[:, 0], coords[:, 1]
+    signed = np.bincount(idx, weights=x * y[nxt] - x[nxt] * y, minlength=len(g))
+    cw = np.repeat(signed < 0, n)
+    src = np.where(cw, start + np.repeat(n, n) - 1 - pos, np.arange(len(coords)))
+    out.add(coords[src], ptr, st)
+
+
+def _triangle_loops(
+    tri_x2d, tri_d, plane: _Plane, k1, k2, steps: NDArray[np.intp], out: _Loops
+) -> None:
+    """Counter-clockwise projected triangles at ``steps``, only those whose
+    projected bounding box meets the cells' bounding rectangle."""
+    if len(tri_x2d) == 0:
+        return
+    lo_c = plane.bbox[:, :2].min(axis=0)
+    hi_c = plane.bbox[:, 2:].max(axis=0)
+    per = max(1, EXACT_CHUNK_ELEMENTS // max(1, len(steps)))
+    for a in range(0, len(tri_x2d), per):
+        x, d = tri_x2d[a : a + per], tri_d[a : a + per]
+        px = x[:, None, :, 0] - d[:, None, :] * k1[None, :, None]  # (n, T, 3)
+        py = x[:, None, :, 1] - d[:, None, :] * k2[None, :, None]
+        hit = (
+            (px.min(axis=2) < hi_c[0])
+            & (px.max(axis=2) > lo_c[0])
+            & (py.min(axis=2) < hi_c[1])
+            & (py.max(axis=2) > lo_c[1])
+        )
+        ti, si = np.nonzero(hit)
+        if ti.size == 0:
+            continue
+        q = np.stack([px[ti, si], py[ti, si]], axis=-1)  # (m, 3, 2)
+        e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+        signed = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        nz = signed != 0
+        q, si, signed = q[nz], si[nz], signed[nz]
+        q = np.where((signed < 0)[:, None, None], q[:, [0, 2, 1]], q)
+        out.add(q.reshape(-1, 2), np.arange(0, 3 * len(q) + 1, 3), steps[si])
+
+
+#: Plane coordinates are scaled by this before the winding fill [-]: manifold3d's
+#: CrossSection rounds to 1e-8 units, which becomes 1e-12 m.
+_FILL_SCALE = 1e4
+
+
+def _cell_sections(plane: _Plane) -> list:
+    import manifold3d
+
+    out = []
+    for c in plane.corners_2d * _FILL_SCALE:
+        e1, e2 = c[1] - c[0], c[2] - c[0]
+        if e1[0] * e2[1] - e1[1] * e2[0] < 0:
+            c = c[::-1]
+        out.append(manifold3d.CrossSection([c], manifold3d.FillRule.Positive))
+    return out
+
+
+def _fill_areas(loops: _Loops, plane: _Plane, cell_cs: list, first: int, shadow) -> None:
+    """Shadowed area [m2] per (step, cell of the plane) into ``shadow`` (rows are
+    steps from ``first``)."""
+    import manifold3d
+
+    if not loops.step:
+        return
+    pts = np.concatenate(loops.pts)
+    start = np.concatenate(loops.ptr)
+    step = np.concatenate(loops.step)
+    order = np.argsort(start, kind="stable")
+    start, step = start[order], step[order]
+    ptr = np.concatenate([start, [len(pts)]])
+    lo_x = np.minimum.reduceat(pts[:, 0], start)
+    lo_y = np.minimum.reduceat(pts[:, 1], start)
+    hi_x = np.maximum.reduceat(pts[:, 0], start)
+    hi_y = np.maximum.reduceat(pts[:, 1], start)
+    cb = plane.bbox
+    near = (
+        (lo_x[:, None] < cb[None, :, 2])
+        & (hi_x[:, None] > cb[None, :, 0])
+        & (lo_y[:, None] < cb[None, :, 3])
+        & (hi_y[:, None] > cb[None, :, 1])
+    )
+    li, ci = np.nonzero(near)
+    if li.size == 0:
+        return
+    k = len(plane.cells)
+    key = (step[li] - first) * k + ci
+    o = np.argsort(key, kind="stable")
+    key, li = key[o], li[o]
+    bounds = np.flatnonzero(np.diff(key)) + 1
+    scaled = pts * _FILL_SCALE
+    inv_area = 1.0 / _FILL_SCALE**2
+    for grp in np.split(np.arange(len(key)), bounds):
+        kk = int(key[grp[0]])
+        paths = [scaled[ptr[j] : ptr[j + 1]] for j in li[grp]]
+        fill = manifold3d.CrossSection(paths, manifold3d.FillRule.Positive)
+        shadow[kk // k, kk % k] = (fill ^ cell_cs[kk % k]).area() * inv_area
+
+
+def exact_lit_fraction(
+    scene: ShadowScene, s: NDArray[np.float64], chunk_steps: int = EXACT_CHUNK_STEPS
+) -> NDArray[np.float64]:
+    """Exact lit fractions by the fast engine (see the module docstring).
+
+    Parameters
+    ----------
+    scene : ShadowScene
+    s : (n_t, 3) float
+        Unit sun vectors, body frame.
+    chunk_steps : int
+        Steps per chunk (the result does not depend on it; memory does).
+
+    Returns
+    -------
+    (n_t, n_cells) float
+        Lit fractions, 0 where the sun is behind a cell.
+    """
+    layout = scene.layout
+    lit = np.zeros((len(s), layout.n_cells))
+    for p, plane in enumerate(scene.planes):
+        c = s @ plane.normal
+        on = np.flatnonzero(c > COS_MIN)
+        area = layout.area_m2[plane.cells]
+        shadow = np.zeros((len(s), len(plane.cells)))
+        if on.size:
+            geo = scene.fast_plane_geometry(p)
+            cell_cs = _cell_sections(plane)
+            n_cand = 0 if geo.surface is None else len(geo.surface.a) + len(geo.surface.normals)
+            chunk = int(max(1, min(chunk_steps, EXACT_CHUNK_ELEMENTS // max(1, n_cand))))
+            k1 = (s @ plane.e1) / np.where(c > COS_MIN, c, 1.0)
+            k2 = (s @ plane.e2) / np.where(c > COS_MIN, c, 1.0)
+            for a in range(0, len(on), chunk):
+                steps = on[a : a + chunk]
+                loops = _Loops([], [], [])
+                if geo.surface is not None:
+                    _surface_loops(geo.surface, s, k1, k2, steps, loops)
+                if geo.pieces:
+                    _piece_loops(geo.pieces, plane, s, steps, loops)
+                _triangle_loops(geo.tri_x2d, geo.tri_d, plane, k1[steps], k2[steps], steps, loops)
+                _fill_areas(loops, plane, cell_cs, 0, shadow)
+        frac = np.clip(1.0 - shadow / area[None, :], 0.0, 1.0)
+        frac[c <= COS_MIN] = 0.0
+        lit[:, plane.cells] = frac
+    return lit

@@ -1,0 +1,471 @@
+"""Exact polygon shadows from silhouette loops: cost set by the silhouette, not the triangles.
+
+The ``exact`` method of :func:`lusee_geom.shading.compute_shading` for CAD-scale
+parts. Facts it rests on:
+
+* For a closed, consistently oriented triangle surface (every directed edge
+  ``a -> b`` matched by exactly one ``b -> a``), a line crossing the surface
+  crosses it as often front-facing (``n . s > 0``) as back-facing, so a point
+  of a cell plane is shadowed iff its ray toward the sun crosses a
+  front-facing triangle. The *silhouette* (the edges between a front-facing
+  and a back-facing face, oriented as the boundary of the front faces) is a
+  set of closed loops; projected along the sun onto the plane (plane normal
+  ``n`` with ``n . s > 0``) the front faces keep their orientation, so the
+  winding number of the projected loops at a point equals the number of
+  front faces over it. The shadow is where that winding number is positive
+  (manifold3d's ``CrossSection`` with ``FillRule.Positive``). Winding numbers
+  of several parts add, and every one is >= 0, so one fill over the loops of
+  all parts is the union of their shadows. Loops whose bounding box misses a
+  cell have winding 0 on it and are left out of that cell's fill.
+* Faces in one plane (adjacent, normals within :data:`FLAT_COS_TOL`) share a
+  front/back state, so edges inside a flat region are never silhouette and
+  are dropped once, up front: on a tessellated CAD part most edges are.
+* Convex parts (:func:`convex_hull_mesh`, a verified test that also accepts
+  open meshes whose faces all lie on the hull) are replaced by their convex
+  hull (:func:`scipy.spatial.ConvexHull`): its silhouette is one loop.
+* Open parts whose holes are small (:data:`HOLE_FILL_MAX_FRACTION`) are
+  closed by fans over each boundary loop (:func:`fill_holes`), verified closed
+  and oriented. The filled part is taken as the solid (what an exporter that
+  dropped faces started from); light that would pass through two holes is
+  not modelled.
+* Parts that cross a cell plane are trimmed there by manifold3d first
+  (:func:`lusee_geom.shading._trim_solid`).
+
+Loop chaining is vectorised over a chunk of steps: successors by sorting edge
+ends against edge starts, cycles by :func:`scipy.sparse.csgraph` (connected
+components, then one depth-first traversal of a single path that runs
+through every cycle in turn, which lists each cycle in order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+from numpy.typing import NDArray
+from scipy.sparse import csgraph
+
+__all__ = [
+    "CONVEX_REL_TOL",
+    "FLAT_COS_TOL",
+    "HOLE_FILL_MAX_AREA_FRACTION",
+    "HOLE_FILL_MAX_FRACTION",
+    "OPEN_CONVEX_MAX_MISSING",
+    "ClosedSurface",
+    "chain_loops",
+    "closed_surface",
+    "components",
+    "convex_hull_mesh",
+    "fill_holes",
+    "is_closed_oriented",
+    "silhouette_edges",
+]
+
+#: A part is convex when every vertex and every face centroid lies within this
+#: fraction of its bounding-box diagonal of its convex hull's boundary [-]
+#: (1e-7: 0.1 um on a 1 m part; float32 vertex rounding is 6e-8 relative). The
+#: shadow of the hull then differs from the part's by at most this distance
+#: times the shadow's perimeter.
+CONVEX_REL_TOL = 1e-7
+
+#: An open mesh that passes the convexity test is taken as its hull only when
+#: its faces cover at least ``1 - OPEN_CONVEX_MAX_MISSING`` of the hull's area
+#: (faces dropped by an exporter; a tube without caps is not its hull).
+OPEN_CONVEX_MAX_MISSING = 0.05
+
+#: Holes are filled only when every boundary loop spans at most this fraction of
+#: the part's largest principal extent [-] ...
+HOLE_FILL_MAX_FRACTION = 0.5
+#: ... and the fans together cover at most this fraction of the part's area [-].
+HOLE_FILL_MAX_AREA_FRACTION = 0.1
+
+#: Adjacent faces whose unit normals satisfy ``1 - n0 . n1 <= FLAT_COS_TOL`` are one
+#: flat region (one front/back state) [-]: angle <= 1.4e-6 rad. A face within
+#: that angle of grazing the sun can be classed with its region instead of by
+#: its own normal, which moves the shadow by at most 1.4e-6 of its area.
+FLAT_COS_TOL = 1e-12
+
+
+# --------------------------------------------------------------------------------------
+# Part tests and repairs
+# --------------------------------------------------------------------------------------
+
+
+def _hull(points: NDArray[np.float64]):
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return ConvexHull(points)
+    except (QhullError, ValueError):
+        return None
+
+
+def convex_hull_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
+    """The convex hull of ``mesh`` as a closed outward mesh, when ``mesh`` is convex.
+
+    Convex means: every vertex and every face centroid is within
+    :data:`CONVEX_REL_TOL` times the bounding-box diagonal of the hull's
+    boundary (so every face lies on the hull), and the faces cover at least
+    ``1 - OPEN_CONVEX_MAX_MISSING`` of the hull's area (all of it, to rounding,
+    for a closed mesh).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        A part [m], watertight or not.
+
+    Returns
+    -------
+    trimesh.Trimesh or None
+        The hull (float64, faces oriented outward), or None when the test fails
+        (or the vertices are flat: no 3D hull).
+    """
+    v = np.asarray(mesh.vertices, dtype=float)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(v) < 4 or len(f) == 0:
+        return None
+    used = v[np.unique(f)]
+    hull = _hull(used)
+    if hull is None:
+        return None
+    diag = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
+    tol = CONVEX_REL_TOL * diag
+    eq = hull.equations  # (h, 4): unit outward normal, offset; inside: n.x + c <= 0
+    for pts in (used, v[f].mean(axis=1)):
+        for a in range(0, len(pts), 1 << 16):
+            dist = pts[a : a + (1 << 16)] @ eq[:, :3].T + eq[:, 3]
+            m = dist.max(axis=1)
+            if (m < -tol).any() or (m > tol).any():
+                return None
+    tri = used[hull.simplices]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    simp = hull.simplices.copy()
+    flip = np.einsum("ij,ij->i", normal, eq[:, :3]) < 0
+    simp[flip] = simp[flip][:, [0, 2, 1]]
+    out = trimesh.Trimesh(used, simp, process=False)
+    area_hull = float(out.area)
+    area_mesh = float(mesh.area)
+    if area_hull <= 0 or area_mesh < (1.0 - OPEN_CONVEX_MAX_MISSING) * area_hull:
+        return None
+    return out
+
+
+def components(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
+    """Connected components of ``mesh`` (faces sharing a vertex), each with its
+    own compact vertex array; ``[mesh]`` when there is one."""
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    nv = len(mesh.vertices)
+    e = f[:, [0, 1, 1, 2]].reshape(-1, 2)
+    g = sp.csr_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(nv, nv))
+    _, label = csgraph.connected_components(g, directed=False)
+    face_label = label[f[:, 0]]
+    if len(np.unique(face_label)) <= 1:
+        return [mesh]
+    v = np.asarray(mesh.vertices, dtype=float)
+    order = np.argsort(face_label, kind="stable")
+    bounds = np.flatnonzero(np.diff(face_label[order])) + 1
+    out = []
+    for idx in np.split(order, bounds):
+        used, inv = np.unique(f[idx], return_inverse=True)
+        out.append(trimesh.Trimesh(v[used], inv.reshape(-1, 3), process=False))
+    return out
+
+
+def _halfedges(faces: NDArray[np.int64]) -> NDArray[np.int64]:
+    """(3f, 2) directed edges of the faces, face ``i`` giving rows 3i .. 3i + 2."""
+    return faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+
+
+def is_closed_oriented(faces: NDArray[np.int64], n_vertices: int) -> bool:
+    """True when every directed edge appears once and its reverse once (closed,
+    consistently oriented, edge-manifold)."""
+    he = _halfedges(np.asarray(faces, dtype=np.int64))
+    key = he[:, 0] * n_vertices + he[:, 1]
+    ks = np.sort(key)
+    if len(ks) == 0 or (ks[1:] == ks[:-1]).any():
+        return False
+    twin = he[:, 1] * n_vertices + he[:, 0]
+    pos = np.searchsorted(ks, twin)
+    pos = np.minimum(pos, len(ks) - 1)
+    return bool((ks[pos] == twin).all())
+
+
+def fill_holes(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
+    """``mesh`` closed by a fan over every boundary loop, when its holes are small.
+
+    Boundary edges (directed edges without a reverse) are chained into loops
+    (:func:`chain_loops`; at a vertex where two holes touch, any pairing gives
+    closed loops, then split at repeated vertices into simple loops); a
+    triangular hole gets its reversed triangle, a longer loop ``l0 .. lk`` a
+    fan ``(c, l[i+1], l[i])`` around a new vertex ``c`` at its centroid (these
+    contain the reverses of its edges and add no chord that could repeat an
+    existing edge). Kept only
+    when every loop spans at most :data:`HOLE_FILL_MAX_FRACTION` of the part's
+    largest principal extent, the fans cover at most
+    :data:`HOLE_FILL_MAX_AREA_FRACTION` of its area, and the result is closed and
+    oriented
+    (:func:`is_closed_oriented`).
+
+    Returns
+    -------
+    trimesh.Trimesh or None
+        The closed mesh (``mesh`` itself when already closed), or None.
+    """
+    v = np.asarray(mesh.vertices, dtype=float)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    nv = len(v)
+    if len(f) < 4:
+        return None
+    he = _halfedges(f)
+    key = he[:, 0] * nv + he[:, 1]
+    order = np.argsort(key)
+    ks = key[order]
+    if (ks[1:] == ks[:-1]).any():
+        return None  # a directed edge twice: not orientable as given
+    twin = he[:, 1] * nv + he[:, 0]
+    pos = np.minimum(np.searchsorted(ks, twin), len(ks) - 1)
+    open_ = ks[pos] != twin
+    if not open_.any():
+        return mesh
+    a, b = he[open_, 0], he[open_, 1]
+    if not np.array_equal(np.sort(a), np.sort(b)):
+        return None
+    seq, ptr = chain_loops(a, b)
+    c = v - v.mean(axis=0)
+    _, vecs = np.linalg.eigh(c.T @ c)
+    ext = np.ptp(v @ vecs, axis=0)
+    limit = HOLE_FILL_MAX_FRACTION * float(ext.max())
+    loops = [s for i in range(len(ptr) - 1) for s in _simple_loops(a[seq[ptr[i] : ptr[i + 1]]])]
+    new_v: list[NDArray[np.float64]] = []
+    added = []
+    for loop in loops:
+        pts = v[loop]
+        if float(np.max(np.ptp(pts, axis=0))) > limit:
+            return None
+        if len(loop) == 3:
+            added.append(loop[[0, 2, 1]][None, :])
+            continue
+        centre = nv + len(new_v)  # a fan around the loop's centroid: no new chords
+        new_v.append(pts.mean(axis=0))
+        nxt = np.roll(loop, -1)
+        added.append(np.stack([np.full(len(loop), centre), nxt, loop], axis=1))
+    v2 = np.concatenate([v, np.array(new_v).reshape(-1, 3)])
+    fan = np.concatenate(added)
+    tri = v2[fan]
+    fan_area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if fan_area.sum() > HOLE_FILL_MAX_AREA_FRACTION * float(mesh.area):
+        return None
+    closed_f = np.concatenate([f, fan])
+    if not is_closed_oriented(closed_f, len(v2)):
+        return None
+    return trimesh.Trimesh(v2, closed_f, process=False)
+
+
+def _simple_loops(loop: NDArray[np.int64]) -> list[NDArray[np.int64]]:
+    """Split a closed vertex sequence at repeated vertices into simple loops of at
+    least 3 vertices (shorter pieces, back-and-forth edges, are dropped: they
+    bound no area)."""
+    if len(np.unique(loop)) == len(loop):
+        return [loop] if len(loop) >= 3 else []
+    out, stack, where = [], [], {}
+    for x in loop.tolist():
+        if x in where:
+            k = where[x]
+            piece = stack[k:]
+            for y in piece[1:]:
+                del where[y]
+            del stack[k + 1 :]
+            if len(piece) >= 3:
+                out.append(np.array(piece, dtype=np.int64))
+        else:
+            where[x] = len(stack)
+            stack.append(x)
+    if len(stack) >= 3:
+        out.append(np.array(stack, dtype=np.int64))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Loops
+# --------------------------------------------------------------------------------------
+
+
+def chain_loops(
+    start: NDArray[np.int64], end: NDArray[np.int64]
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Order directed edges ``start[i] -> end[i]`` into closed loops.
+
+    The edges must be balanced (every node starts as many edges as it ends;
+    where a node has several, any pairing is used).
+
+    Parameters
+    ----------
+    start, end : (n,) int
+        Node keys.
+
+    Returns
+    -------
+    seq : (n,) int
+        Edge indices, loop after loop, each loop in order.
+    ptr : (n_loops + 1,) int
+        Loop ``j`` is ``seq[ptr[j] : ptr[j + 1]]``.
+
+    Raises
+    ------
+    ValueError
+        Unbalanced edges.
+    """
+    n = len(start)
+    if n == 0:
+        return np.zeros(0, dtype=np.intp), np.zeros(1, dtype=np.intp)
+    order_s = np.argsort(start, kind="stable")
+    order_e = np.argsort(end, kind="stable")
+    if not np.array_equal(start[order_s], end[order_e]):
+        raise ValueError("edges do not form closed loops")
+    nxt = np.empty(n, dtype=np.intp)
+    nxt[order_e] = order_s
+    g = sp.csr_matrix((np.ones(n, dtype=np.int8), (np.arange(n), nxt)), shape=(n, n))
+    _, label = csgraph.connected_components(g, directed=True, connection="weak")
+    _, head = np.unique(label, return_index=True)
+    # one path through every loop: the last edge of loop i leads to the head of loop
+    # i + 1 instead of its own head, and a root (node n) leads to the first head;
+    # a depth-first traversal from the root then walks the loops in order
+    prev = np.empty(n, dtype=np.intp)
+    prev[nxt] = np.arange(n)
+    succ = nxt.copy()
+    succ[prev[head[:-1]]] = head[1:]
+    src = np.concatenate([np.delete(np.arange(n), prev[head[-1]]), [n]])
+    dst = np.concatenate([np.delete(succ, prev[head[-1]]), [head[0]]])
+    tree = sp.csr_matrix((np.ones(len(src), dtype=np.int8), (src, dst)), shape=(n + 1, n + 1))
+    seq = csgraph.depth_first_order(tree, n, directed=True, return_predecessors=False)[1:]
+    lab = label[seq]
+    ptr = np.concatenate([[0], np.flatnonzero(lab[1:] != lab[:-1]) + 1, [n]])
+    return seq.astype(np.intp), ptr.astype(np.intp)
+
+
+@dataclass(frozen=True)
+class ClosedSurface:
+    """A closed oriented surface (possibly several parts) reduced to its
+    candidate silhouette edges, in one plane's coordinates.
+
+    Attributes
+    ----------
+    x2d : (V, 2) float [m]
+        In-plane coordinates of the vertices.
+    d : (V,) float [m]
+        Height of each vertex above the plane.
+    normals : (G, 3) float
+        Unit normal of each flat region (body frame).
+    a, b : (E,) int
+        Candidate edges: ``a -> b`` is the directed edge of a face of region
+        ``g0``, ``b -> a`` of a face of region ``g1`` (``g0 != g1``).
+    g0, g1 : (E,) int
+    """
+
+    x2d: NDArray[np.float64]
+    d: NDArray[np.float64]
+    normals: NDArray[np.float64]
+    a: NDArray[np.int64]
+    b: NDArray[np.int64]
+    g0: NDArray[np.int64]
+    g1: NDArray[np.int64]
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.x2d)
+
+    @staticmethod
+    def concatenate(items: list[ClosedSurface]) -> ClosedSurface | None:
+        """One surface holding all of ``items`` (vertex and region ids offset)."""
+        if not items:
+            return None
+        if len(items) == 1:
+            return items[0]
+        voff = np.cumsum([0] + [it.n_vertices for it in items])
+        goff = np.cumsum([0] + [len(it.normals) for it in items])
+        return ClosedSurface(
+            np.concatenate([it.x2d for it in items]),
+            np.concatenate([it.d for it in items]),
+            np.concatenate([it.normals for it in items]),
+            np.concatenate([it.a + o for it, o in zip(items, voff, strict=False)]),
+            np.concatenate([it.b + o for it, o in zip(items, voff, strict=False)]),
+            np.concatenate([it.g0 + o for it, o in zip(items, goff, strict=False)]),
+            np.concatenate([it.g1 + o for it, o in zip(items, goff, strict=False)]),
+        )
+
+
+def closed_surface(
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    origin: NDArray[np.float64],
+    normal: NDArray[np.float64],
+    e1: NDArray[np.float64],
+    e2: NDArray[np.float64],
+) -> ClosedSurface:
+    """Prepare a closed oriented mesh (:func:`is_closed_oriented`) for one plane.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float [m]
+    faces : (F, 3) int
+    origin, normal, e1, e2 : (3,) float
+        The plane: a point [m], its unit normal (sun side) and in-plane axes.
+
+    Returns
+    -------
+    ClosedSurface
+    """
+    v = np.asarray(vertices, dtype=float)
+    f = np.asarray(faces, dtype=np.int64)
+    nv = len(v)
+    tri = v[f]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(fn, axis=1)
+    fn = np.where(norm[:, None] > 0, fn / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
+    he = _halfedges(f)
+    face_of = np.repeat(np.arange(len(f)), 3)
+    key = he[:, 0] * nv + he[:, 1]
+    order = np.argsort(key)
+    twin_key = he[:, 1] * nv + he[:, 0]
+    twin = order[np.searchsorted(key[order], twin_key)]
+    one = np.flatnonzero(he[:, 0] < he[:, 1])  # one half-edge per undirected edge
+    f0, f1 = face_of[one], face_of[twin[one]]
+    flat = np.einsum("ij,ij->i", fn[f0], fn[f1]) >= 1.0 - FLAT_COS_TOL
+    g = sp.csr_matrix(
+        (np.ones(int(flat.sum()), dtype=np.int8), (f0[flat], f1[flat])), shape=(len(f), len(f))
+    )
+    _, group = csgraph.connected_components(g, directed=False)
+    _, rep = np.unique(group, return_index=True)
+    g0, g1 = group[f0], group[f1]
+    keep = g0 != g1
+    rel = v - origin
+    return ClosedSurface(
+        np.stack([rel @ e1, rel @ e2], axis=1),
+        rel @ normal,
+        fn[rep],
+        he[one[keep], 0],
+        he[one[keep], 1],
+        g0[keep],
+        g1[keep],
+    )
+
+
+def silhouette_edges(
+    surf: ClosedSurface, s: NDArray[np.float64]
+) -> tuple[NDArray[np.intp], NDArray[np.int64], NDArray[np.int64]]:
+    """Oriented silhouette edges of ``surf`` for each sun vector of ``s`` (T, 3).
+
+    Returns
+    -------
+    step, start, end : (n,) int
+        The step (row of ``s``) of each edge and its start and end vertices,
+        oriented as the boundary of the front-facing faces.
+    """
+    front = (surf.normals @ s.T) > 0.0  # (G, T)
+    f0, f1 = front[surf.g0], front[surf.g1]
+    e, t = np.nonzero(f0 != f1)
+    fwd = f0[e, t]
+    a, b = surf.a[e], surf.b[e]
+    return t, np.where(fwd, a, b), np.where(fwd, b, a)
