@@ -16,7 +16,12 @@ layout:
     non-convex part by manifold3d (trim by the plane, an affine map that turns
     the oblique projection into an orthographic one, ``project``); a part that
     is neither is split into its triangles, each convex. The result is exact
-    up to floating point.
+    up to floating point. That is the *reference* engine
+    (``exact_engine="reference"``); the default engine (:mod:`lusee_geom.exact`,
+    :mod:`lusee_geom.silhouette`) projects only silhouette loops (of verified
+    convex hulls, closed bodies and hole-filled open bodies) into one
+    positive-winding fill per cell, and triangles only for open bodies that
+    cannot be closed, culled against the cells first.
 ``rays``
     Occlusion rays (embree through embreex by default; open3d or trimesh's
     numpy engine as options) from a regular sample grid on every cell toward
@@ -86,13 +91,21 @@ __all__ = [
 
 METHODS = ("auto", "exact", "sampled", "rays")
 
-#: ``method="auto"`` uses ``exact`` when the non-convex parts have at most this
-#: many triangles in total (open parts cost one polygon per triangle and step,
-#: watertight ones a manifold3d projection per step, both linear in triangles),
-#: and ``sampled`` otherwise.
-AUTO_EXACT_MAX_NONCONVEX_TRIANGLES = 2000
-#: ... and when the convex parts have at most this many vertices in total.
-AUTO_EXACT_MAX_CONVEX_VERTICES = 20000
+#: ``method="auto"`` compares estimated costs [s] of the fast exact engine and of
+#: ``sampled`` (calibrated on bench/cad.py here, 2 cores; see :func:`auto_method`).
+#: Exact, per sun-up step: a base, per triangle of closed (solid or filled)
+#: bodies, per triangle of open bodies (one piece each), per non-convex body.
+AUTO_EXACT_S_PER_STEP = 3e-4
+AUTO_EXACT_S_PER_CLOSED_TRIANGLE = 2e-8
+AUTO_EXACT_S_PER_OPEN_TRIANGLE = 1e-5
+AUTO_EXACT_S_PER_BODY = 4e-5
+#: ... and once: route preparation per triangle (hull test, hole fill, silhouette
+#: candidates).
+AUTO_EXACT_PREP_S_PER_TRIANGLE = 1e-5
+#: Sampled, per sun-up step: a base, per part (its proxies), per triangle (BVH depth).
+AUTO_SAMPLED_S_PER_STEP = 1e-2
+AUTO_SAMPLED_S_PER_PART = 1e-4
+AUTO_SAMPLED_S_PER_TRIANGLE = 2e-8
 SUN_DISK_MODELS = ("point", "disk")
 #: Engines of the ``exact`` method (``compute_shading(exact_engine=...)``).
 EXACT_ENGINES = ("auto", "silhouette", "reference")
@@ -439,11 +452,12 @@ def _body_route(mesh: trimesh.Trimesh, convex_tested: bool) -> tuple[str, trimes
             return "convex", hull
     if silhouette.is_closed_oriented(np.asarray(mesh.faces, dtype=np.int64), len(mesh.vertices)):
         return "solid", mesh
-    closed = _closed_solid(mesh)
-    if closed is not None:
-        return "solid", closed
     filled = silhouette.fill_holes(mesh)
-    return ("open", mesh) if filled is None else ("filled", filled)
+    if filled is None:
+        return "open", mesh
+    # holes that span no area (zero-area sliver faces dropped by an intake): a solid
+    sliver = float(filled.area) - float(mesh.area) <= SLIVER_HOLE_AREA_M2
+    return ("solid" if sliver else "filled"), filled
 
 
 def _manifold(mesh: trimesh.Trimesh):
@@ -1187,14 +1201,14 @@ def compute_shading(
     sun_body : (n_t, 3) float
         Sun directions in the lander body frame (normalised here).
     method : {"auto", "exact", "sampled", "rays"}
-        ``"exact"``: polygon projection (exact; cost linear in the triangles
-        of non-convex parts). ``"sampled"``: adaptive ray sampling converged
+        ``"exact"``: polygon projection (exact; by default the silhouette
+        engine, :mod:`lusee_geom.exact`, whose cost follows the silhouettes
+        except for open parts that cannot be closed). ``"sampled"``: adaptive ray sampling converged
         to the exact area within ``lit_error_bound``
         (:mod:`lusee_geom.sampled`; cost set by the shadow edges). ``"rays"``:
-        a fixed sample grid with per-sample masks. ``"auto"`` (default):
-        ``exact`` for few or small non-convex parts (see
-        :data:`AUTO_EXACT_MAX_NONCONVEX_TRIANGLES`), ``sampled`` otherwise;
-        the choice is in ``info``.
+        a fixed sample grid with per-sample masks. ``"auto"`` (default): the
+        cheaper of ``exact`` and ``sampled`` by estimated cost
+        (:func:`auto_method`); the choice and its reason are in ``info``.
     resolution_mm : float [mm]
         Sample spacing for ``rays``.
     sun_disk : {"point", "disk"}
@@ -1259,7 +1273,8 @@ def compute_shading(
     info: dict[str, Any] = {"requested": method}
     bound = None
     if method == "auto":
-        method, info["reason"] = auto_method(scene)
+        up = int(((s @ np.array([p.normal for p in scene.planes]).T) > COS_MIN).any(axis=1).sum())
+        method, info["reason"] = auto_method(scene, n_steps=up)
     info["path"] = method
     if method == "sampled":
         from lusee_geom import sampled
@@ -1337,26 +1352,60 @@ def compute_shading(
     )
 
 
-def auto_method(scene: ShadowScene) -> tuple[str, str]:
+def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, str]:
     """The method ``compute_shading(method="auto")`` uses for ``scene``, and why.
+
+    The cheaper by estimated cost (constants ``AUTO_*`` of this module, fitted
+    on bench/cad.py): the fast exact engine costs, per sun-up step,
+    ``AUTO_EXACT_S_PER_STEP`` plus per triangle of closed bodies, per triangle
+    of open bodies and per non-convex body (:attr:`ShadowScene.part_kinds`,
+    :meth:`ShadowScene.part_components`), plus a one-off preparation per
+    triangle; ``sampled`` a base per step plus per part and per triangle.
+
+    Parameters
+    ----------
+    scene : ShadowScene
+    n_steps : int, optional
+        Sun-up steps (default 1457, a lunar day at 15 min); sets the weight of
+        the preparation.
 
     Returns
     -------
     method : {"exact", "sampled"}
     reason : str
+        Both estimates and the counts behind them.
     """
-    nonconvex = sum(len(m.faces) for m, c in zip(scene.meshes, scene.convex, strict=True) if not c)
-    convex_v = sum(len(m.vertices) for m, c in zip(scene.meshes, scene.convex, strict=True) if c)
-    if (
-        nonconvex <= AUTO_EXACT_MAX_NONCONVEX_TRIANGLES
-        and convex_v <= AUTO_EXACT_MAX_CONVEX_VERTICES
-    ):
+    steps = 1457 if n_steps is None else max(1, int(n_steps))
+    closed_tri = open_tri = bodies = 0
+    for k in range(len(scene.meshes)):
+        for kind, body in scene.part_components(k):
+            if kind == "open":
+                open_tri += len(body.faces)
+            elif kind != "convex":
+                closed_tri += len(body.faces)
+            bodies += kind != "convex"
+    tri = scene.n_triangles
+    exact_s = tri * AUTO_EXACT_PREP_S_PER_TRIANGLE + steps * (
+        AUTO_EXACT_S_PER_STEP
+        + closed_tri * AUTO_EXACT_S_PER_CLOSED_TRIANGLE
+        + open_tri * AUTO_EXACT_S_PER_OPEN_TRIANGLE
+        + bodies * AUTO_EXACT_S_PER_BODY
+    )
+    sampled_s = steps * (
+        AUTO_SAMPLED_S_PER_STEP
+        + len(scene.meshes) * AUTO_SAMPLED_S_PER_PART
+        + tri * AUTO_SAMPLED_S_PER_TRIANGLE
+    )
+    counts = (
+        f"{closed_tri} triangles in closed bodies, {open_tri} in open ones, {bodies} "
+        f"non-convex bodies, {len(scene.meshes)} parts, {steps} sun-up steps"
+    )
+    if exact_s <= sampled_s:
         return "exact", (
-            f"{nonconvex} triangles in non-convex parts (<= "
-            f"{AUTO_EXACT_MAX_NONCONVEX_TRIANGLES}) and {convex_v} convex-part vertices "
-            f"(<= {AUTO_EXACT_MAX_CONVEX_VERTICES}): polygon projection is cheaper"
+            f"estimated exact {exact_s:.3g} s <= sampled {sampled_s:.3g} s ({counts}): "
+            "exact polygon shadows are cheaper"
         )
     return "sampled", (
-        f"{nonconvex} triangles in non-convex parts, {convex_v} convex-part vertices: "
+        f"estimated sampled {sampled_s:.3g} s < exact {exact_s:.3g} s ({counts}): "
         "adaptive sampling (cost set by the shadow edges, not the triangles)"
     )

@@ -87,6 +87,9 @@ HOLE_FILL_MAX_AREA_FRACTION = 0.1
 #: its own normal, which moves the shadow by at most 1.4e-6 of its area.
 FLAT_COS_TOL = 1e-12
 
+#: Point x hull-facet distances evaluated at once by the convexity test.
+_TEST_ELEMENTS = 1 << 22
+
 
 # --------------------------------------------------------------------------------------
 # Part tests and repairs
@@ -133,9 +136,13 @@ def convex_hull_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     diag = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
     tol = CONVEX_REL_TOL * diag
     eq = hull.equations  # (h, 4): unit outward normal, offset; inside: n.x + c <= 0
-    for pts in (used, v[f].mean(axis=1)):
-        for a in range(0, len(pts), 1 << 16):
-            dist = pts[a : a + (1 << 16)] @ eq[:, :3].T + eq[:, 3]
+    centroids = v[f].mean(axis=1)
+    rng = np.random.default_rng(0)  # a random sample first: most non-convex parts fail it
+    sample = [centroids[rng.integers(0, len(centroids), min(len(centroids), 256))]]
+    per = max(1, _TEST_ELEMENTS // len(eq))
+    for pts in (*sample, used, centroids):
+        for a in range(0, len(pts), per):
+            dist = pts[a : a + per] @ eq[:, :3].T + eq[:, 3]
             m = dist.max(axis=1)
             if (m < -tol).any() or (m > tol).any():
                 return None
