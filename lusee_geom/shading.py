@@ -1203,8 +1203,8 @@ def compute_shading(
     method : {"auto", "exact", "sampled", "rays"}
         ``"exact"``: polygon projection (exact; by default the silhouette
         engine, :mod:`lusee_geom.exact`, whose cost follows the silhouettes
-        except for open parts that cannot be closed). ``"sampled"``: adaptive ray sampling converged
-        to the exact area within ``lit_error_bound``
+        except for open parts that cannot be closed). ``"sampled"``: adaptive
+        ray sampling converged to the exact area within ``lit_error_bound``
         (:mod:`lusee_geom.sampled`; cost set by the shadow edges). ``"rays"``:
         a fixed sample grid with per-sample masks. ``"auto"`` (default): the
         cheaper of ``exact`` and ``sampled`` by estimated cost

@@ -229,3 +229,122 @@ def test_solid_missing_only_sliver_faces_is_projected_as_a_solid():
     np.testing.assert_allclose(
         compute_shading(ShadowScene([closed], lay), s, method="exact").lit_fraction, ref, atol=1e-7
     )
+
+
+# --- the silhouette engine (lusee_geom.exact, lusee_geom.silhouette) --------------------
+
+
+def _soup(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Every triangle with its own vertices: the reference engine's per-triangle
+    path (exact in double precision) for any mesh."""
+    v = np.asarray(mesh.vertices)[np.asarray(mesh.faces)].reshape(-1, 3)
+    return trimesh.Trimesh(v, np.arange(len(v)).reshape(-1, 3), process=False)
+
+
+def _cylinder(drop: float = 0.0) -> trimesh.Trimesh:
+    cyl = trimesh.creation.cylinder(radius=0.05, height=0.2, sections=64)
+    cyl.apply_translation([0.0, 0.05, 0.15])
+    keep = np.random.default_rng(0).random(len(cyl.faces)) >= drop
+    return trimesh.Trimesh(cyl.vertices, cyl.faces[keep], process=False)
+
+
+def _exact(scene, s, engine):
+    return compute_shading(scene, s, method="exact", exact_engine=engine).lit_fraction
+
+
+@pytest.mark.parametrize("drop", [0.0, 0.04])
+def test_silhouette_of_a_convex_cylinder_matches_the_reference(drop):
+    lay = _ring_layout()
+    closed = ShadowScene([_cylinder()], lay)
+    scene = ShadowScene([_cylinder(drop)], lay)
+    assert scene.part_kinds == ["convex"]  # open (faces dropped) and still its hull
+    ref = _exact(closed, SUN, "reference")
+    assert (ref < 0.999).sum() >= 5
+    np.testing.assert_allclose(_exact(scene, SUN, "silhouette"), ref, atol=1e-9)
+
+
+def test_a_tube_without_caps_is_not_taken_as_its_hull():
+    cyl = trimesh.creation.cylinder(radius=0.05, height=0.2, sections=32)
+    side = np.abs(cyl.face_normals[:, 2]) < 0.5
+    tube = trimesh.Trimesh(cyl.vertices, cyl.faces[side], process=False)
+    assert ShadowScene([tube], _ring_layout()).part_kinds != ["convex"]
+
+
+def test_silhouette_loops_of_closed_non_convex_parts_match_the_triangle_path():
+    lay = _ring_layout()
+    parts = _open_deck(drop=0.0)
+    scene = ShadowScene(parts, lay)
+    assert scene.part_kinds[:2] == ["solid", "solid"]
+    ref = _exact(ShadowScene([_soup(m) for m in parts], lay), SUN, "reference")
+    np.testing.assert_allclose(_exact(scene, SUN, "silhouette"), ref, atol=1e-9)
+
+
+def test_multi_body_part_is_split_into_its_bodies():
+    lay = _ring_layout()
+    a = box([-0.35, -0.05, 0.02], [-0.25, 0.05, 0.08])
+    b = _manifold_mesh(
+        manifold3d.Manifold.cube((0.1, 0.1, 0.06)).translate((0.2, -0.05, 0.02))
+        - manifold3d.Manifold.cube((0.04, 0.2, 0.2)).translate((0.23, -0.1, 0.05))
+    )
+    both = trimesh.util.concatenate([a, b])
+    scene = ShadowScene([both], lay)
+    kinds = [kind for kind, _ in scene.part_components(0)]
+    assert sorted(kinds) == ["convex", "solid"]
+    # the reference's manifold3d projection rounds to 1e-8 m: use its triangle path
+    ref = _exact(ShadowScene([a, _soup(b)], lay), SUN, "reference")
+    np.testing.assert_allclose(_exact(scene, SUN, "silhouette"), ref, atol=1e-9)
+
+
+def test_hole_fill_route_equals_the_solid_it_came_from():
+    lay = _ring_layout()
+    wt = _open_deck(drop=0.0)
+    scene = ShadowScene(_open_deck(), lay)
+    assert "filled" in scene.part_kinds
+    ref = _exact(ShadowScene([_soup(m) for m in wt], lay), SUN, "reference")
+    # the filled holes are planar here (a face of the original each), so the
+    # filled parts are the solids
+    np.testing.assert_allclose(_exact(scene, SUN, "silhouette"), ref, atol=1e-9)
+
+
+def test_culled_triangle_route_equals_the_full_per_triangle_path():
+    from lusee_geom.silhouette import fill_holes
+
+    lay = _ring_layout()
+    # a wavy open sheet: not convex, holes too big to fill
+    x, y = np.meshgrid(np.linspace(-0.35, 0.35, 30), np.linspace(-0.1, 0.1, 10))
+    z = 0.06 + 0.02 * np.sin(9 * x) * np.cos(7 * y)
+    v = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+    i = np.arange(29)[None, :] + 30 * np.arange(9)[:, None]
+    i = i.ravel()
+    f = np.concatenate([np.stack([i, i + 1, i + 30], 1), np.stack([i + 1, i + 31, i + 30], 1)])
+    sheet = trimesh.Trimesh(v, f, process=False)
+    assert fill_holes(sheet) is None
+    scene = ShadowScene([sheet], lay)
+    assert scene.part_kinds == ["open"]
+    ref = _exact(scene, SUN, "reference")
+    assert (ref < 0.999).sum() >= 3
+    np.testing.assert_allclose(_exact(scene, SUN, "silhouette"), ref, atol=1e-9)
+
+
+def test_exact_engine_does_not_depend_on_the_chunk_size():
+    scene = ShadowScene(_open_deck(), _ring_layout())
+    a = compute_shading(scene, SUN, method="exact", chunk_steps=1).lit_fraction
+    b = compute_shading(scene, SUN, method="exact", chunk_steps=3).lit_fraction
+    np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def test_auto_choice_follows_the_estimated_cost():
+    from lusee_geom.shading import auto_method
+
+    lay = _ring_layout()
+    few = ShadowScene(_open_deck(drop=0.0), lay)
+    assert auto_method(few, n_steps=1457)[0] == "exact"
+    # a big open mesh that cannot be closed: per-triangle exact is dear
+    x, y = np.meshgrid(np.linspace(-0.35, 0.35, 120), np.linspace(-0.1, 0.1, 60))
+    z = 0.06 + 0.02 * np.sin(9 * x) * np.cos(7 * y)
+    v = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+    i = (np.arange(119)[None, :] + 120 * np.arange(59)[:, None]).ravel()
+    f = np.concatenate([np.stack([i, i + 1, i + 120], 1), np.stack([i + 1, i + 121, i + 120], 1)])
+    sheet = ShadowScene([trimesh.Trimesh(v, f, process=False)], lay)
+    method, reason = auto_method(sheet, n_steps=1457)
+    assert method == "sampled" and "estimated" in reason
