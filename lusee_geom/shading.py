@@ -16,7 +16,12 @@ layout:
     non-convex part by manifold3d (trim by the plane, an affine map that turns
     the oblique projection into an orthographic one, ``project``); a part that
     is neither is split into its triangles, each convex. The result is exact
-    up to floating point.
+    up to floating point. That is the *reference* engine
+    (``exact_engine="reference"``); the default engine (:mod:`lusee_geom.exact`,
+    :mod:`lusee_geom.silhouette`) projects only silhouette loops (of verified
+    convex hulls, closed bodies and hole-filled open bodies) into one
+    positive-winding fill per cell, and triangles only for open bodies that
+    cannot be closed, culled against the cells first.
 ``rays``
     Occlusion rays (embree through embreex by default; open3d or trimesh's
     numpy engine as options) from a regular sample grid on every cell toward
@@ -69,6 +74,7 @@ from lusee_geom.constants import SUN_ANGULAR_RADIUS_1AU_DEG
 from lusee_geom.errors import InputError
 
 __all__ = [
+    "EXACT_ENGINES",
     "METHODS",
     "RAY_LIFT_M",
     "SUN_DISK_MODELS",
@@ -85,14 +91,24 @@ __all__ = [
 
 METHODS = ("auto", "exact", "sampled", "rays")
 
-#: ``method="auto"`` uses ``exact`` when the non-convex parts have at most this
-#: many triangles in total (open parts cost one polygon per triangle and step,
-#: watertight ones a manifold3d projection per step, both linear in triangles),
-#: and ``sampled`` otherwise.
-AUTO_EXACT_MAX_NONCONVEX_TRIANGLES = 2000
-#: ... and when the convex parts have at most this many vertices in total.
-AUTO_EXACT_MAX_CONVEX_VERTICES = 20000
+#: ``method="auto"`` compares estimated costs [s] of the fast exact engine and of
+#: ``sampled`` (calibrated on bench/cad.py here, 2 cores; see :func:`auto_method`).
+#: Exact, per sun-up step: a base, per triangle of closed (solid or filled)
+#: bodies, per triangle of open bodies (one piece each), per non-convex body.
+AUTO_EXACT_S_PER_STEP = 3e-4
+AUTO_EXACT_S_PER_CLOSED_TRIANGLE = 2e-8
+AUTO_EXACT_S_PER_OPEN_TRIANGLE = 1e-5
+AUTO_EXACT_S_PER_BODY = 4e-5
+#: ... and once: route preparation per triangle (hull test, hole fill, silhouette
+#: candidates).
+AUTO_EXACT_PREP_S_PER_TRIANGLE = 1e-5
+#: Sampled, per sun-up step: a base, per part (its proxies), per triangle (BVH depth).
+AUTO_SAMPLED_S_PER_STEP = 1e-2
+AUTO_SAMPLED_S_PER_PART = 1e-4
+AUTO_SAMPLED_S_PER_TRIANGLE = 2e-8
 SUN_DISK_MODELS = ("point", "disk")
+#: Engines of the ``exact`` method (``compute_shading(exact_engine=...)``).
+EXACT_ENGINES = ("auto", "silhouette", "reference")
 
 #: Ray origins are lifted off the cell surface by this much along the normal
 #: [m]: embree has no near distance, and an unlifted ray can hit the surface
@@ -278,10 +294,59 @@ class ShadowScene:
 
     @functools.cached_property
     def part_kinds(self) -> list[str]:
-        """How the exact method handles each part: ``"convex"`` (hull of its
-        vertices), ``"solid"`` (watertight, manifold3d projection; includes
-        solids closed again after intake dropped zero-area sliver faces, see
-        :func:`_closed_solid`) or ``"open"`` (one piece per triangle)."""
+        """How the exact method handles each part: ``"convex"`` (verified convex,
+        open meshes included: the silhouette of its hull,
+        :func:`lusee_geom.silhouette.convex_hull_mesh`), ``"solid"`` (closed and
+        oriented: its silhouette loops; includes solids closed again after intake
+        dropped zero-area sliver faces, see :func:`_closed_solid`), ``"filled"``
+        (open with small holes, closed by :func:`lusee_geom.silhouette.fill_holes`
+        and then a solid) or ``"open"`` (one piece per triangle, culled)."""
+        order = ("convex", "solid", "filled", "open")
+        return [
+            max((kind for kind, _ in self.part_components(k)), key=order.index)
+            for k in range(len(self.meshes))
+        ]
+
+    def part_components(self, k: int) -> list[tuple[str, trimesh.Trimesh]]:
+        """The bodies of part ``k`` as the exact method handles them: the part
+        itself when it is convex, else each connected component (by shared
+        vertices) with its kind (as :attr:`part_kinds`) and the mesh used: its
+        hull, itself, itself closed again, or itself (``"open"``)."""
+        if k not in self._route_cache:
+            from lusee_geom import silhouette
+
+            mesh = self.meshes[k]
+            hull = silhouette.convex_hull_mesh(mesh)
+            if hull is not None:
+                self._route_cache[k] = [("convex", hull)]
+            else:
+                bodies = silhouette.components(mesh)
+                single = len(bodies) == 1
+                self._route_cache[k] = [_body_route(b, convex_tested=single) for b in bodies]
+        return self._route_cache[k]
+
+    @functools.cached_property
+    def _route_cache(self) -> dict[int, list[tuple[str, trimesh.Trimesh]]]:
+        return {}
+
+    def fast_plane_geometry(self, p: int):
+        """The fast exact engine's occluders on plane ``p``
+        (:func:`lusee_geom.exact.plane_geometry`, built once)."""
+        if p not in self._fast_geometry:
+            from lusee_geom.exact import plane_geometry
+
+            self._fast_geometry[p] = plane_geometry(self, p)
+        return self._fast_geometry[p]
+
+    @functools.cached_property
+    def _fast_geometry(self) -> dict[int, Any]:
+        return {}
+
+    @functools.cached_property
+    def reference_kinds(self) -> list[str]:
+        """How the reference exact engine handles each part: ``"convex"``
+        (trimesh's test; hull of its vertices), ``"solid"`` (manifold3d
+        projection) or ``"open"`` (one piece per triangle)."""
         kinds = []
         for k in range(len(self.meshes)):
             if self.convex[k]:
@@ -318,7 +383,7 @@ class ShadowScene:
         part costs one piece per triangle and plane)."""
         if self._exact_parts is None:
             all_pieces, all_solids = [], []
-            kinds = self.part_kinds
+            kinds = self.reference_kinds
             for plane in self.planes:
                 pieces: list[_Piece] = []
                 solids: list[_SolidShadow] = []
@@ -374,6 +439,25 @@ class ShadowScene:
 #: closed again for the exact method (:func:`_closed_solid`): that is what an
 #: intake that drops zero-area sliver faces (boolean / CAD output) leaves.
 SLIVER_HOLE_AREA_M2 = 1e-12
+
+
+def _body_route(mesh: trimesh.Trimesh, convex_tested: bool) -> tuple[str, trimesh.Trimesh]:
+    """Kind and mesh of one body for the fast exact engine (see
+    :meth:`ShadowScene.part_components`)."""
+    from lusee_geom import silhouette
+
+    if not convex_tested:
+        hull = silhouette.convex_hull_mesh(mesh)
+        if hull is not None:
+            return "convex", hull
+    if silhouette.is_closed_oriented(np.asarray(mesh.faces, dtype=np.int64), len(mesh.vertices)):
+        return "solid", mesh
+    filled = silhouette.fill_holes(mesh)
+    if filled is None:
+        return "open", mesh
+    # holes that span no area (zero-area sliver faces dropped by an intake): a solid
+    sliver = float(filled.area) - float(mesh.area) <= SLIVER_HOLE_AREA_M2
+    return ("solid" if sliver else "filled"), filled
 
 
 def _manifold(mesh: trimesh.Trimesh):
@@ -1106,6 +1190,7 @@ def compute_shading(
     edge_tol_mm: float | None = None,
     max_depth: int | None = None,
     chunk_steps: int | None = None,
+    exact_engine: str = "auto",
 ) -> ShadingResult:
     """Lit fraction of every cell at every sun direction.
 
@@ -1116,14 +1201,14 @@ def compute_shading(
     sun_body : (n_t, 3) float
         Sun directions in the lander body frame (normalised here).
     method : {"auto", "exact", "sampled", "rays"}
-        ``"exact"``: polygon projection (exact; cost linear in the triangles
-        of non-convex parts). ``"sampled"``: adaptive ray sampling converged
-        to the exact area within ``lit_error_bound``
+        ``"exact"``: polygon projection (exact; by default the silhouette
+        engine, :mod:`lusee_geom.exact`, whose cost follows the silhouettes
+        except for open parts that cannot be closed). ``"sampled"``: adaptive
+        ray sampling converged to the exact area within ``lit_error_bound``
         (:mod:`lusee_geom.sampled`; cost set by the shadow edges). ``"rays"``:
-        a fixed sample grid with per-sample masks. ``"auto"`` (default):
-        ``exact`` for few or small non-convex parts (see
-        :data:`AUTO_EXACT_MAX_NONCONVEX_TRIANGLES`), ``sampled`` otherwise;
-        the choice is in ``info``.
+        a fixed sample grid with per-sample masks. ``"auto"`` (default): the
+        cheaper of ``exact`` and ``sampled`` by estimated cost
+        (:func:`auto_method`); the choice and its reason are in ``info``.
     resolution_mm : float [mm]
         Sample spacing for ``rays``.
     sun_disk : {"point", "disk"}
@@ -1145,8 +1230,18 @@ def compute_shading(
     progress : callable, optional
         Called with a step count as steps complete.
     grid_mm, edge_tol_mm, max_depth, chunk_steps : optional
-        ``sampled`` only: initial grid [mm], edge tolerance [mm], refinement
-        levels and steps per chunk (defaults in :mod:`lusee_geom.sampled`).
+        ``sampled``: initial grid [mm], edge tolerance [mm], refinement
+        levels and steps per chunk (defaults in :mod:`lusee_geom.sampled`);
+        ``chunk_steps`` also sets the fast exact engine's chunk
+        (:data:`lusee_geom.exact.EXACT_CHUNK_STEPS`).
+    exact_engine : {"auto", "silhouette", "reference"}
+        ``exact`` only: ``"silhouette"`` is the fast engine
+        (:mod:`lusee_geom.exact`: hull silhouettes for convex parts, silhouette
+        loops for closed and hole-filled parts, culled triangles for the rest);
+        ``"reference"`` the original one (hull of all vertices per convex part,
+        a manifold3d projection per solid, one piece per triangle otherwise;
+        kept as the reference of the tests); ``"auto"``: the fast engine (also
+        the faster on the built-in assembly). The engine used is in ``info``.
 
     Returns
     -------
@@ -1178,7 +1273,8 @@ def compute_shading(
     info: dict[str, Any] = {"requested": method}
     bound = None
     if method == "auto":
-        method, info["reason"] = auto_method(scene)
+        up = int(((s @ np.array([p.normal for p in scene.planes]).T) > COS_MIN).any(axis=1).sum())
+        method, info["reason"] = auto_method(scene, n_steps=up)
     info["path"] = method
     if method == "sampled":
         from lusee_geom import sampled
@@ -1206,9 +1302,21 @@ def compute_shading(
         bound /= len(dirs)
         info["squares_unresolved"] = unresolved
     elif method == "exact":
+        if exact_engine not in EXACT_ENGINES:
+            raise InputError(
+                f"expected one of {', '.join(EXACT_ENGINES)}, got {exact_engine!r}",
+                field="exact_engine",
+            )
+        engine = "silhouette" if exact_engine == "auto" else exact_engine
+        info["exact_engine"] = engine
         lit = np.zeros((len(s), layout.n_cells))
         for d in dirs:
-            lit += _exact_lit(scene, d)[0]
+            if engine == "reference":
+                lit += _exact_lit(scene, d)[0]
+            else:
+                from lusee_geom.exact import EXACT_CHUNK_STEPS, exact_lit_fraction
+
+                lit += exact_lit_fraction(scene, d, chunk_steps or EXACT_CHUNK_STEPS)
             if progress is not None:
                 progress(len(s) // len(dirs))
         lit /= len(dirs)
@@ -1244,26 +1352,60 @@ def compute_shading(
     )
 
 
-def auto_method(scene: ShadowScene) -> tuple[str, str]:
+def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, str]:
     """The method ``compute_shading(method="auto")`` uses for ``scene``, and why.
+
+    The cheaper by estimated cost (constants ``AUTO_*`` of this module, fitted
+    on bench/cad.py): the fast exact engine costs, per sun-up step,
+    ``AUTO_EXACT_S_PER_STEP`` plus per triangle of closed bodies, per triangle
+    of open bodies and per non-convex body (:attr:`ShadowScene.part_kinds`,
+    :meth:`ShadowScene.part_components`), plus a one-off preparation per
+    triangle; ``sampled`` a base per step plus per part and per triangle.
+
+    Parameters
+    ----------
+    scene : ShadowScene
+    n_steps : int, optional
+        Sun-up steps (default 1457, a lunar day at 15 min); sets the weight of
+        the preparation.
 
     Returns
     -------
     method : {"exact", "sampled"}
     reason : str
+        Both estimates and the counts behind them.
     """
-    nonconvex = sum(len(m.faces) for m, c in zip(scene.meshes, scene.convex, strict=True) if not c)
-    convex_v = sum(len(m.vertices) for m, c in zip(scene.meshes, scene.convex, strict=True) if c)
-    if (
-        nonconvex <= AUTO_EXACT_MAX_NONCONVEX_TRIANGLES
-        and convex_v <= AUTO_EXACT_MAX_CONVEX_VERTICES
-    ):
+    steps = 1457 if n_steps is None else max(1, int(n_steps))
+    closed_tri = open_tri = bodies = 0
+    for k in range(len(scene.meshes)):
+        for kind, body in scene.part_components(k):
+            if kind == "open":
+                open_tri += len(body.faces)
+            elif kind != "convex":
+                closed_tri += len(body.faces)
+            bodies += kind != "convex"
+    tri = scene.n_triangles
+    exact_s = tri * AUTO_EXACT_PREP_S_PER_TRIANGLE + steps * (
+        AUTO_EXACT_S_PER_STEP
+        + closed_tri * AUTO_EXACT_S_PER_CLOSED_TRIANGLE
+        + open_tri * AUTO_EXACT_S_PER_OPEN_TRIANGLE
+        + bodies * AUTO_EXACT_S_PER_BODY
+    )
+    sampled_s = steps * (
+        AUTO_SAMPLED_S_PER_STEP
+        + len(scene.meshes) * AUTO_SAMPLED_S_PER_PART
+        + tri * AUTO_SAMPLED_S_PER_TRIANGLE
+    )
+    counts = (
+        f"{closed_tri} triangles in closed bodies, {open_tri} in open ones, {bodies} "
+        f"non-convex bodies, {len(scene.meshes)} parts, {steps} sun-up steps"
+    )
+    if exact_s <= sampled_s:
         return "exact", (
-            f"{nonconvex} triangles in non-convex parts (<= "
-            f"{AUTO_EXACT_MAX_NONCONVEX_TRIANGLES}) and {convex_v} convex-part vertices "
-            f"(<= {AUTO_EXACT_MAX_CONVEX_VERTICES}): polygon projection is cheaper"
+            f"estimated exact {exact_s:.3g} s <= sampled {sampled_s:.3g} s ({counts}): "
+            "exact polygon shadows are cheaper"
         )
     return "sampled", (
-        f"{nonconvex} triangles in non-convex parts, {convex_v} convex-part vertices: "
+        f"estimated sampled {sampled_s:.3g} s < exact {exact_s:.3g} s ({counts}): "
         "adaptive sampling (cost set by the shadow edges, not the triangles)"
     )
