@@ -32,16 +32,16 @@ kept for the day.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from lusee_geom.shading import (
+from lusee_geom.shadow_geometry import (
     CLIP_HEIGHT_M,
     COS_MIN,
     PLANE_TOL_M,
-    ShadowScene,
     _clip_convex,
     _manifold,
     _Piece,
@@ -56,6 +56,9 @@ from lusee_geom.silhouette import (
     is_closed_oriented,
     silhouette_edges,
 )
+
+if TYPE_CHECKING:
+    from lusee_geom.shading import ShadowScene
 
 __all__ = ["EXACT_CHUNK_ELEMENTS", "EXACT_CHUNK_STEPS", "PlaneGeometry", "exact_lit_fraction"]
 

@@ -47,20 +47,23 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lusee_geom.errors import InputError
-from lusee_geom.shading import (
+from lusee_geom.shadow_geometry import (
     CLIP_HEIGHT_M,
     COS_MIN,
-    ShadowScene,
     _mark_candidates,
     _project_pieces,
     _rings,
     sample_grid,
 )
+
+if TYPE_CHECKING:
+    from lusee_geom.shading import ShadowScene
 
 __all__ = [
     "CHUNK_STEPS",

@@ -30,13 +30,27 @@ def _module_name(path: Path, root: Path = ROOT) -> str:
     return ".".join(parts)
 
 
-def _imports(path: Path, root: Path = ROOT) -> set[str]:
-    """Fully qualified names of the project modules ``path`` imports."""
+def _type_checking_nodes(tree: ast.AST) -> set[int]:
+    """ids of the nodes inside ``if TYPE_CHECKING:`` blocks (annotations only)."""
+    out: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            for child in node.body:
+                out.update(id(n) for n in ast.walk(child))
+    return out
+
+
+def _imports(path: Path, root: Path = ROOT, *, runtime_only: bool = False) -> set[str]:
+    """Fully qualified names of the project modules ``path`` imports (with
+    ``runtime_only``, not those under ``if TYPE_CHECKING:``)."""
     tree = ast.parse(path.read_text(), filename=str(path))
     me = _module_name(path, root)
     package = me if path.name == "__init__.py" else me.rpartition(".")[0]
+    skip = _type_checking_nodes(tree) if runtime_only else set()
     out: set[str] = set()
     for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -65,12 +79,12 @@ def _project_modules() -> dict[str, Path]:
     return mods
 
 
-def _graph() -> dict[str, set[str]]:
+def _graph(*, runtime_only: bool = False) -> dict[str, set[str]]:
     mods = _project_modules()
     graph: dict[str, set[str]] = {}
     for name, path in mods.items():
         deps = set()
-        for imp in _imports(path):
+        for imp in _imports(path, runtime_only=runtime_only):
             # resolve to the longest prefix that is a project module
             parts = imp.split(".")
             while parts and ".".join(parts) not in mods:
@@ -95,7 +109,9 @@ def test_imports_follow_the_data_flow():
 
 
 def test_no_import_cycles():
-    graph = _graph()
+    # imports for type annotations only (under TYPE_CHECKING) never run: not a cycle;
+    # they still count for the direction above
+    graph = _graph(runtime_only=True)
     state: dict[str, int] = {}
     cycles: list[list[str]] = []
 
