@@ -255,6 +255,36 @@ def _triangle_loops(
 #: CrossSection rounds to 1e-8 units, which becomes 1e-12 m.
 _FILL_SCALE = 1e4
 
+#: Shadow loops reaching farther than this from the cells [m] (the sun grazing the
+#: plane stretches a shadow by 1 / cos_incidence, up to 1e9) are clipped to a box
+#: this far around the cells first: the fill's integer coordinates overflow past
+#: about 1e10 m at :data:`_FILL_SCALE`. Clipping a loop to a convex box keeps its
+#: winding number at every point inside the box, so the shadow on the cells is
+#: unchanged.
+_FAR_M = 10.0
+
+
+def _clip_to_box(loop: NDArray[np.float64], lo: NDArray, hi: NDArray) -> NDArray[np.float64]:
+    """Sutherland-Hodgman clip of one closed loop (n, 2) to the box [lo, hi]."""
+    out = loop
+    for axis, bound, keep_below in ((0, lo[0], False), (0, hi[0], True),
+                                    (1, lo[1], False), (1, hi[1], True)):  # fmt: skip
+        if len(out) == 0:
+            break
+        nxt = np.roll(out, -1, axis=0)
+        a, b = out[:, axis] - bound, nxt[:, axis] - bound
+        if keep_below:
+            a, b = -a, -b
+        inside_a, inside_b = a >= 0, b >= 0
+        pieces = []
+        for p, q, pa, pb, ia, ib in zip(out, nxt, a, b, inside_a, inside_b, strict=True):
+            if ia:
+                pieces.append(p)
+            if ia != ib:
+                pieces.append(p + (q - p) * (pa / (pa - pb)))
+        out = np.array(pieces).reshape(-1, 2)
+    return out
+
 
 def _cell_sections(plane: _Plane) -> list:
     import manifold3d
@@ -302,9 +332,18 @@ def _fill_areas(loops: _Loops, plane: _Plane, cell_cs: list, first: int, shadow)
     bounds = np.flatnonzero(np.diff(key)) + 1
     scaled = pts * _FILL_SCALE
     inv_area = 1.0 / _FILL_SCALE**2
+    box_lo = cb[:, :2].min(axis=0) - _FAR_M
+    box_hi = cb[:, 2:].max(axis=0) + _FAR_M
+    far = (lo_x < box_lo[0]) | (lo_y < box_lo[1]) | (hi_x > box_hi[0]) | (hi_y > box_hi[1])
+
+    def path(j: int) -> NDArray[np.float64]:
+        if not far[j]:
+            return scaled[ptr[j] : ptr[j + 1]]
+        return _clip_to_box(pts[ptr[j] : ptr[j + 1]], box_lo, box_hi) * _FILL_SCALE
+
     for grp in np.split(np.arange(len(key)), bounds):
         kk = int(key[grp[0]])
-        paths = [scaled[ptr[j] : ptr[j + 1]] for j in li[grp]]
+        paths = [q for q in (path(j) for j in li[grp]) if len(q) >= 3]
         fill = manifold3d.CrossSection(paths, manifold3d.FillRule.Positive)
         shadow[kk // k, kk % k] = (fill ^ cell_cs[kk % k]).area() * inv_area
 

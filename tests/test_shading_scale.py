@@ -348,3 +348,18 @@ def test_auto_choice_follows_the_estimated_cost():
     sheet = ShadowScene([trimesh.Trimesh(v, f, process=False)], lay)
     method, reason = auto_method(sheet, n_steps=1457)
     assert method == "sampled" and "estimated" in reason
+
+
+def test_grazing_sun_far_shadows_match_the_reference_engine():
+    # the sun 1 deg up and 1e-5 deg from North: the side panels' plane is nearly
+    # edge-on, the projected loops reach ~1e6 m; clipped to a box round the cells,
+    # the fill gives the reference engine's answer (issue 16's suite found this)
+    from lusee_geom.assembly import load_assembly
+    from lusee_geom.layout_generators import default_layout
+
+    asm, lay = load_assembly("builtin:lusee_night"), default_layout()
+    scene = ShadowScene(asm.posed(), lay)
+    s = frames.vector_from_az_el(np.array([1e-5, 90.0, 0.5]), np.array([1.0, 1.0, 0.2]))
+    fast = compute_shading(scene, s, method="exact", exact_engine="silhouette").lit_fraction
+    ref = compute_shading(scene, s, method="exact", exact_engine="reference").lit_fraction
+    np.testing.assert_allclose(fast, ref, atol=1e-9)
