@@ -59,6 +59,7 @@ from .fileio import atomic_path, checked_suffix
 from .tables import (
     _CELL_COLUMNS,
     _CELL_VALUE_COLUMNS,
+    _DERIVED_CELL_COLUMNS,
     _MASKS_FORMAT,
     _MASKS_KEYS,
     _MASKS_VERSION,
@@ -226,7 +227,7 @@ def _arrow_long_table(table: ShadingTable, *, for_csv: bool) -> pa.Table:
     cols[table.index_name] = idx
     for name in _CELL_COLUMNS:
         cols[name] = pa.array(getattr(table, name).tolist(), type=pa.string()).take(cell_pos)
-    for name in _CELL_VALUE_COLUMNS:
+    for name in (*_CELL_VALUE_COLUMNS, *_DERIVED_CELL_COLUMNS):
         cols[name] = pa.array(getattr(table, name).reshape(-1))
     for name in _STEP_COLUMNS:
         # CSV: NaN (unknown sun angle) as an empty field, which every reader takes for missing

@@ -96,12 +96,26 @@ _VAR_ATTRS: dict[str, dict[str, str]] = {
     "sun_az_deg": {"units": "degree", "long_name": "sun azimuth in the lander body frame"},
     "sun_el_deg": {"units": "degree", "long_name": "sun elevation in the lander body frame"},
     "distance_au": {"units": "au", "long_name": "sun distance"},
+    "beam_fraction": {
+        "units": "1",
+        "long_name": "direct-beam fraction on the cell: disk_fraction x lit_fraction x "
+        "cos_incidence (0 whenever the sun is below the horizon or behind the cell)",
+    },
 }
+
+#: Columns written for other tools and never read back (computed from the others).
+_DERIVED_CELL_COLUMNS = ("beam_fraction",)
 
 
 def long_columns(index_name: str) -> tuple[str, ...]:
     """Columns of the long form, in order, for an index named ``index_name``."""
-    return (index_name, *_CELL_COLUMNS, *_CELL_VALUE_COLUMNS, *_STEP_COLUMNS)
+    return (
+        index_name,
+        *_CELL_COLUMNS,
+        *_CELL_VALUE_COLUMNS,
+        *_DERIVED_CELL_COLUMNS,
+        *_STEP_COLUMNS,
+    )
 
 
 def masks_path_for(path: str | os.PathLike[str]) -> Path:
@@ -568,7 +582,7 @@ class ShadingTable:
         out: dict[str, NDArray[Any]] = {self.index_name: np.repeat(self.index, n_c)}
         for name in _CELL_COLUMNS:
             out[name] = np.tile(getattr(self, name), n_t)
-        for name in _CELL_VALUE_COLUMNS:
+        for name in (*_CELL_VALUE_COLUMNS, *_DERIVED_CELL_COLUMNS):
             out[name] = getattr(self, name).reshape(-1)
         for name in _STEP_COLUMNS:
             out[name] = np.repeat(getattr(self, name), n_c)
@@ -583,13 +597,22 @@ class ShadingTable:
             Columns :func:`long_columns` ``(index_name)``: ``time_utc``
             (datetime64[ns], UTC, naive) or ``step`` (int64), ``cell_id``,
             ``panel``, ``string_id``, ``lit_fraction``, ``cos_incidence``,
-            ``disk_fraction``, ``sun_az_deg`` [deg], ``sun_el_deg`` [deg],
+            ``beam_fraction``, ``disk_fraction``, ``sun_az_deg`` [deg], ``sun_el_deg`` [deg],
             ``distance_au`` [au]; ``n_t * n_cells`` rows, row ``t * n_cells + i``
             for step ``t`` and cell ``i``.
         """
         import pandas as pd
 
         return pd.DataFrame(self._long_arrays())
+
+    @property
+    def beam_fraction(self) -> NDArray[np.float64]:
+        """(n_t, n_cells) direct-beam fraction on each cell [-]: ``disk_fraction x
+        lit_fraction x max(cos_incidence, 0)``, 0 whenever the sun is below the horizon
+        or behind the cell, so a model fed from it never gets night power. Written to
+        every table file (never read back: it is derived)."""
+        cos = np.clip(self.cos_incidence, 0.0, 1.0)
+        return np.asarray(self.disk_fraction)[:, None] * self.lit_fraction * cos
 
     def to_dataset(self) -> xr.Dataset:
         """The table as an xarray Dataset.
@@ -599,7 +622,7 @@ class ShadingTable:
         xarray.Dataset
             Dims ``(index_name, "cell")``; coordinate ``index_name`` on the
             first, ``cell_id``, ``panel``, ``string_id`` on ``"cell"``;
-            variables ``lit_fraction`` and ``cos_incidence``
+            variables ``lit_fraction``, ``cos_incidence`` and ``beam_fraction``
             ``(index_name, "cell")``, ``disk_fraction``, ``sun_az_deg``,
             ``sun_el_deg``, ``distance_au`` ``(index_name,)`` (with ``units``
             and ``long_name`` attributes); the metadata as global attributes.
@@ -608,7 +631,7 @@ class ShadingTable:
 
         idx = self.index_name
         data_vars: dict[str, Any] = {}
-        for name in _CELL_VALUE_COLUMNS:
+        for name in (*_CELL_VALUE_COLUMNS, *_DERIVED_CELL_COLUMNS):
             data_vars[name] = ((idx, "cell"), np.array(getattr(self, name)), _VAR_ATTRS[name])
         for name in _STEP_COLUMNS:
             data_vars[name] = ((idx,), np.array(getattr(self, name)), _VAR_ATTRS[name])

@@ -175,6 +175,11 @@ def test_long_frame_and_dataset_layout():
     assert df["cell_id"].tolist()[:4] == ["top-00", "top-01", "top-02", "top-00"]
     assert df["lit_fraction"].iloc[3 * 2 + 1] == table.lit_fraction[2, 1]
     assert df["disk_fraction"].iloc[3 * 2 + 1] == table.disk_fraction[2]
+    # the direct-beam fraction for other tools: zero at night and behind the cell
+    beam = df["disk_fraction"] * df["lit_fraction"] * df["cos_incidence"].clip(lower=0.0)
+    np.testing.assert_array_equal(df["beam_fraction"], beam)
+    assert (df.loc[(df["disk_fraction"] == 0) | (df["cos_incidence"] <= 0), "beam_fraction"]
+            == 0).all()  # fmt: skip
     ds = table.to_dataset()
     assert ds["lit_fraction"].dims == ("step", "cell")
     assert ds["disk_fraction"].dims == ("step",)
