@@ -165,7 +165,9 @@ class WiringOptions:
 
     def fractions(self) -> NDArray[np.float64]:
         """(n_fractions + 3,) candidate currents as fractions of a cell's photocurrent [-]."""
-        gaps = np.concatenate([np.geomspace(self.min_gap, self.knee_gap, self.n_fractions), np.array(TAIL_GAPS)])
+        gaps = np.concatenate(
+            [np.geomspace(self.min_gap, self.knee_gap, self.n_fractions), np.array(TAIL_GAPS)]
+        )
         return 1.0 - gaps
 
 
@@ -232,6 +234,25 @@ class WiringResult:
     def to_csv(self, path: Any) -> Any:
         """Write :attr:`layout` as a layout CSV (:meth:`lusee_geom.layout.Layout.to_csv`)."""
         return self.layout.to_csv(path)
+
+    def rewired_table(self, table: Any) -> Any:
+        """``table`` with the optimised ``string_id`` of its cells.
+
+        A shading table records each cell's string and
+        :meth:`~lusee_geom.tables.ShadingTable.check_matches` refuses a layout
+        that wires them otherwise: run the new layout on this table (the
+        geometry, hence the shading, is the same).
+        """
+        pos = {c: k for k, c in enumerate(self.layout.cell_id.tolist())}
+        try:
+            rows = [pos[c] for c in table.cell_id.tolist()]
+        except KeyError as exc:
+            raise InputError(
+                f"cell {exc.args[0]!r} of the table is not in the layout",
+                source=_SOURCE,
+                field="cell_id",
+            ) from None
+        return table.replace(string_id=np.asarray(self.layout.string_id)[rows])
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary (no arrays)."""
@@ -361,9 +382,7 @@ def fast_string_power_W(
     options = options or WiringOptions()
     g = np.asarray(irradiance_W_m2, dtype=float)
     if g.ndim != 2 or g.shape[1] < 1:
-        raise InputError(
-            f"expected shape (n_t, n_cells), got {g.shape}", field="irradiance_W_m2"
-        )
+        raise InputError(f"expected shape (n_t, n_cells), got {g.shape}", field="irradiance_W_m2")
     try:
         t = np.broadcast_to(np.asarray(temperature_C, dtype=float), g.shape)
     except ValueError:
@@ -715,9 +734,7 @@ def optimise_wiring(
     best: tuple[float, list[np.ndarray], tuple[int, int]] | None = None
     for k_str, length in shapes:
         inits: list[tuple[str, list[np.ndarray]]] = []
-        if (k_str, length) == (len(drawn), len(drawn[0])) and all(
-            len(d) == length for d in drawn
-        ):
+        if (k_str, length) == (len(drawn), len(drawn[0])) and all(len(d) == length for d in drawn):
             inits.append(("drawn", [d.copy() for d in drawn]))
         for name, order in orders.items():
             inits.append((name, _chunked(order, k_str, length)))
