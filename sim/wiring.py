@@ -102,12 +102,15 @@ class WiringOptions:
         clustering starts), >= 0.
     max_sweeps : int
         Sweeps over all string pairs per local search (>= 1).
-    n_kicks : int
-        Iterated local search: per start, this many perturbations of the best
-        wiring so far (``kick_swaps`` random swaps each) followed by a local
-        search, kept when they gain (>= 0).
-    kick_swaps : int
-        Random swaps per perturbation (>= 1).
+    n_anneal : int
+        Simulated-annealing runs from random starts (>= 0), each followed by a
+        local search.
+    anneal_moves : int
+        Random swaps tried per annealing run (>= 1).
+    anneal_t0, anneal_t1 : float
+        Annealing temperature at the first and the last move, as a fraction of
+        the start's energy [-] (``0 < anneal_t1 < anneal_t0``; the default 1.5e-4
+        is about 3 Wh on the default top panel).
     seed : int
         Seed of the random starts.
     rel_tol : float
@@ -121,10 +124,12 @@ class WiringOptions:
     n_fractions: int = 10
     min_gap: float = 2e-3
     knee_gap: float = 0.06
-    n_random_starts: int = 8
+    n_random_starts: int = 0
     max_sweeps: int = 30
-    n_kicks: int = 0
-    kick_swaps: int = 2
+    n_anneal: int = 5
+    anneal_moves: int = 20000
+    anneal_t0: float = 1.5e-4
+    anneal_t1: float = 5e-7
     seed: int = 0
     rel_tol: float = 1e-7
 
@@ -134,8 +139,8 @@ class WiringOptions:
             ("n_fractions", 2),
             ("n_random_starts", 0),
             ("max_sweeps", 1),
-            ("n_kicks", 0),
-            ("kick_swaps", 1),
+            ("n_anneal", 0),
+            ("anneal_moves", 1),
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < lo:
@@ -150,6 +155,17 @@ class WiringOptions:
                     source=_SOURCE,
                     field=name,
                 )
+        if not (
+            isinstance(self.anneal_t0, int | float)
+            and isinstance(self.anneal_t1, int | float)
+            and 0.0 < self.anneal_t1 < self.anneal_t0 < 1.0
+        ):
+            raise InputError(
+                f"expected 0 < anneal_t1 < anneal_t0 < 1, got {self.anneal_t1!r} and "
+                f"{self.anneal_t0!r}",
+                source=_SOURCE,
+                field="anneal_t0",
+            )
         if self.min_gap >= self.knee_gap:
             raise InputError(
                 f"expected min_gap < knee_gap, got {self.min_gap!r} >= {self.knee_gap!r}",
@@ -196,6 +212,10 @@ class WiringResult:
         ``energy_Wh - energy_drawn_Wh`` [Wh] and in per cent of the drawn.
     upper_bound_Wh : float
         Every cell at its own MPP, summed [Wh]: no wiring can exceed it.
+    per_step_sorted_Wh : float
+        A reference, not a proven bound: the energy if the wiring could change at
+        every step, the cells sorted by irradiance and cut into strings of the
+        optimum's shape [Wh].
     energy_no_bypass_Wh : dict
         ``"drawn"`` and ``"optimised"`` energy without bypass diodes [Wh].
     starts : tuple of dict
@@ -224,6 +244,7 @@ class WiringResult:
     gain_Wh: float
     gain_percent: float
     upper_bound_Wh: float
+    per_step_sorted_Wh: float
     energy_no_bypass_Wh: dict[str, float]
     starts: tuple[dict[str, Any], ...]
     n_starts_at_best: int
@@ -264,6 +285,7 @@ class WiringResult:
             "gain_Wh": self.gain_Wh,
             "gain_percent": self.gain_percent,
             "upper_bound_Wh": self.upper_bound_Wh,
+            "per_step_sorted_Wh": self.per_step_sorted_Wh,
             "energy_no_bypass_Wh": dict(self.energy_no_bypass_Wh),
             "strings": {k: list(v) for k, v in self.strings.items()},
             "n_starts": len(self.starts),
@@ -460,30 +482,49 @@ class _Search:
                 break
         return [np.sort(g) for g in groups]
 
-    def iterated(
+    def anneal(
         self,
         groups: list[np.ndarray],
-        max_sweeps: int,
-        n_kicks: int,
-        kick_swaps: int,
+        n_moves: int,
+        t0: float,
+        t1: float,
         rng: np.random.Generator,
-    ) -> tuple[list[np.ndarray], float]:
-        """Local search, then ``n_kicks`` times: ``kick_swaps`` random swaps from the
-        best so far and a local search again, kept when it gains."""
-        best = self.local_search(groups, max_sweeps)
-        e_best = self.energy(best)
-        n_s = len(best)
-        for _ in range(n_kicks if n_s > 1 else 0):
-            trial = [g.copy() for g in best]
-            for _ in range(kick_swaps):
-                s, r = rng.choice(n_s, 2, replace=False)
-                a, b = rng.integers(len(trial[s])), rng.integers(len(trial[r]))
-                trial[s][a], trial[r][b] = trial[r][b], trial[s][a]
-            trial = self.local_search(trial, max_sweeps)
-            e_trial = self.energy(trial)
-            if e_trial > e_best * (1.0 + self.rel_tol):
-                best, e_best = trial, e_trial
-        return best, e_best
+    ) -> list[np.ndarray]:
+        """Simulated annealing over random pairwise swaps (Metropolis acceptance,
+        temperature geometric from ``t0`` to ``t1`` x the start's energy); returns
+        the best wiring visited."""
+        tab = self.tab
+        groups = [np.array(g) for g in groups]
+        n_s = len(groups)
+        if n_s < 2:
+            return groups
+        w = [tab.volt[g].sum(axis=0) for g in groups]
+        e = [float(tab.string_power(g).sum()) for g in groups]
+        total = sum(e)
+        temp0, temp1 = t0 * max(total, 1e-300), t1 * max(total, 1e-300)
+        best, e_best = [g.copy() for g in groups], total
+        first = rng.integers(0, n_s, n_moves)
+        other = (first + 1 + rng.integers(0, n_s - 1, n_moves)) % n_s
+        pos = rng.random((n_moves, 2))
+        accept = rng.random(n_moves)
+        for k in range(n_moves):
+            s, r = int(first[k]), int(other[k])
+            a = int(pos[k, 0] * len(groups[s]))
+            b = int(pos[k, 1] * len(groups[r]))
+            i, j = groups[s][a], groups[r][b]
+            e_s = self._swapped(w[s], groups[s], np.array([i]), np.array([j]))[0]
+            e_r = self._swapped(w[r], groups[r], np.array([j]), np.array([i]))[0]
+            delta = e_s + e_r - e[s] - e[r]
+            temp = temp0 * (temp1 / temp0) ** (k / n_moves)
+            if delta >= 0.0 or accept[k] < math.exp(delta / temp):
+                w[s] += tab.volt[j] - tab.volt[i]
+                w[r] += tab.volt[i] - tab.volt[j]
+                groups[s][a], groups[r][b] = j, i
+                e[s], e[r] = float(e_s), float(e_r)
+                total += delta
+                if total > e_best:
+                    best, e_best = [g.copy() for g in groups], total
+        return best
 
 
 def _chunked(order: np.ndarray, n_strings: int, length: int) -> list[np.ndarray]:
@@ -688,7 +729,7 @@ def optimise_wiring(
     from lusee_geom.layout import Layout
     from sim.cell import CellParameters
     from sim.power import PVConfig
-    from sim.string import StringOptions, cell_mpp
+    from sim.string import StringOptions, cell_mpp, string_mpp
 
     t_start = time.perf_counter()
     config = config or PVConfig()
@@ -740,10 +781,14 @@ def optimise_wiring(
             inits.append((name, _chunked(order, k_str, length)))
         for r in range(options.n_random_starts):
             inits.append((f"random {r + 1}", _chunked(rng.permutation(n), k_str, length)))
-        for name, groups in inits:
-            found, _ = search.iterated(
-                groups, options.max_sweeps, options.n_kicks, options.kick_swaps, rng
+        for r in range(options.n_anneal):
+            start = _chunked(rng.permutation(n), k_str, length)
+            annealed = search.anneal(
+                start, options.anneal_moves, options.anneal_t0, options.anneal_t1, rng
             )
+            inits.append((f"anneal {r + 1}", annealed))
+        for name, groups in inits:
+            found = search.local_search(groups, options.max_sweeps)
             key = _canonical(found)
             if key not in seen:
                 seen[key] = _full_energy(cell, g, t, found, "per-cell", vf) * scale
@@ -768,6 +813,10 @@ def optimise_wiring(
     e_ref = _full_energy(cell, g[search_steps], t[search_steps], groups, "per-cell", vf)
     _, _, p_cell = cell_mpp(sdp, g, t)
     bound = float(p_cell.sum()) * scale
+    order = np.argsort(-g, axis=1, kind="stable")
+    g_sorted = np.take_along_axis(g, order, 1).reshape(g.shape[0], shape[0], shape[1])
+    t_sorted = np.take_along_axis(t, order, 1).reshape(g.shape[0], shape[0], shape[1])
+    per_step = string_mpp(sdp, g_sorted, t_sorted, bypass_vf_V=vf).power_W.sum() * scale
     no_bypass = {
         "drawn": _full_energy(cell, g, t, drawn, "none", vf) * scale,
         "optimised": _full_energy(cell, g, t, groups, "none", vf) * scale,
@@ -811,6 +860,7 @@ def optimise_wiring(
         gain_Wh=e_best - e_drawn,
         gain_percent=100.0 * (e_best - e_drawn) / e_drawn if e_drawn > 0 else math.nan,
         upper_bound_Wh=bound,
+        per_step_sorted_Wh=float(per_step),
         energy_no_bypass_Wh=no_bypass,
         starts=tuple(starts),
         n_starts_at_best=n_at_best,

@@ -68,7 +68,7 @@ def temperature(layout: Layout) -> np.ndarray:
     return 20.0 + 0.5 * pos[None, :] + np.arange(N_T)[:, None] * 0.1
 
 
-OPTIONS = WiringOptions(search_stride=1, n_random_starts=2)
+OPTIONS = WiringOptions(search_stride=1, n_random_starts=2, n_anneal=1, anneal_moves=300)
 
 
 def groups_of(result) -> set[frozenset[str]]:
@@ -126,6 +126,9 @@ def test_recovers_planted_optimum():
     assert res.energy_no_bypass_Wh["optimised"] <= res.energy_Wh
     assert res.energy_no_bypass_Wh["drawn"] <= res.energy_drawn_Wh
     assert abs(res.evaluator_error) < 1e-3
+    assert {s["name"] for s in res.starts} >= {"drawn", "by energy", "anneal 1"}
+    # the per-step rewiring reference is at least the static optimum here
+    assert res.per_step_sorted_Wh >= res.energy_Wh * (1 - 1e-9)
 
 
 def test_written_csv_reads_back_and_runs_to_the_reported_energy(tmp_path):
@@ -163,7 +166,7 @@ def test_invariant_to_permuting_the_cells():
 def test_choice_of_shapes_and_subset():
     drawn = grid_layout(SCRAMBLED)
     table = planted_table(drawn)
-    opts = WiringOptions(search_stride=1, n_random_starts=1, shapes=[(3, 4), (2, 6)])
+    opts = WiringOptions(search_stride=1, n_random_starts=1, n_anneal=0, shapes=[(3, 4), (2, 6)])
     res = optimise_wiring(table, drawn, temperature_C=temperature(drawn), options=opts)
     assert res.shape == (3, 4)  # the planted groups beat any 2 x 6
     assert {tuple(s["shape"]) for s in res.starts} == {(3, 4), (2, 6)}
