@@ -26,14 +26,15 @@ are bypassed at ``-vf``). So the MPP of any string is the maximum, over its
 member cells ``j`` and a few fractions ``f`` close to 1, of
 ``I * sum_i max(v_i(I), -vf)`` at ``I = f IL_j``. The optimiser tabulates, once,
 the voltage of every cell at every candidate current of every cell
-(``(n_t, n_cells x n_fractions, n_cells)``; the single-diode inverse by a
-monotone Newton iteration); a string's power per step is then a sum over its
-members and a maximum over its members' candidates: exact arithmetic on a
-current grid, vectorised over steps, and cheap to update when two cells swap.
-With the default 12 fractions (``1 - f`` from 1e-3 to 0.4, geometric) it is
-below :func:`sim.string.string_mpp` by at most about 0.2 % of the string's peak
-power at a step and 0.05 % in energy (``tests/test_wiring.py`` checks 1 % per step
-and 0.1 % in energy); the final energies are always those of the full model.
+(``(n_cells, n_cells x 13, n_t)``; the single-diode inverse by a monotone Newton
+iteration); a string's power per step is then a sum over its members and a
+maximum over its members' candidates: exact arithmetic on a current grid,
+vectorised over steps, and cheap to update when two cells swap. With the default
+candidates (``1 - f`` geometric from 0.002 to 0.06 in 10 values, plus
+:data:`TAIL_GAPS`) it never exceeds :func:`sim.string.string_mpp` and falls short
+of it by at most about 0.04 % of a string's power at a step and 1e-4 in energy on
+the default case (``tests/test_wiring.py`` demands 1 % per step and 0.1 % in
+energy); the reported energies are always those of the full model.
 
 The search
 ----------
@@ -41,11 +42,14 @@ Local search by pairwise swaps between strings (for every cell of one string,
 the best partner in the other, taken when it gains), to a local optimum, from
 several starts: the drawn wiring, two clustering starts (cells ordered by their
 energy, and by the time-weighted centre of their shadow, cut into consecutive
-strings) and random assignments. The search runs on every ``search_stride``-th
-lit step; the best wiring of each start is then evaluated by
-:func:`sim.string.string_mpp` on every step. The evidence of optimality is the
-agreement of the starts (how many reach the best energy) and an upper bound:
-every cell at its own MPP (no mismatch at all), summed over steps.
+strings), optionally random assignments, and simulated-annealing runs over
+random swaps from random assignments (the swap neighbourhood has many local
+optima within 0.1 % of each other; annealing crosses them). The search runs on
+every ``search_stride``-th lit step; the wiring of each start is then evaluated
+by :func:`sim.string.string_mpp` on every step. The evidence of optimality is the
+agreement of the starts (how many reach the best energy), an upper bound (every
+cell at its own MPP: no mismatch at all, summed over steps) and a reference (the
+wiring re-sorted by irradiance at every step).
 """
 
 from __future__ import annotations
@@ -115,8 +119,7 @@ class WiringOptions:
         Seed of the random starts.
     rel_tol : float
         A swap is taken when it gains more than this fraction of the energy [-]
-        (the search tables are float32: keep it above 1e-7); starts within it of
-        the best (full model) count as agreeing.
+        (the search tables are float32: keep it above 1e-7).
     """
 
     shapes: Sequence[tuple[int, int]] | None = None
@@ -222,7 +225,7 @@ class WiringResult:
         Per start: ``name``, ``shape``, ``search_Wh`` (fast evaluator on the
         search steps, scaled to the window), ``energy_Wh`` (full model).
     n_starts_at_best : int
-        Starts whose full-model energy is within ``rel_tol`` of the best.
+        Starts whose full-model energy is within 1e-6 (relative) of the best.
     evaluator_error : float
         Relative difference of the fast evaluator from the full model on the
         optimum's energy over the search steps [-].
@@ -806,8 +809,7 @@ def optimise_wiring(
     assert best is not None
     e_best, groups, shape = best
     e_drawn = _full_energy(cell, g, t, drawn, "per-cell", vf) * scale
-    tol = options.rel_tol * max(abs(e_best), 1e-300) + 1e-9
-    n_at_best = sum(1 for s in starts if s["energy_Wh"] >= e_best - max(tol, 1e-6 * e_best))
+    n_at_best = sum(1 for s in starts if s["energy_Wh"] >= e_best * (1.0 - 1e-6))
     # evaluator against the full model on the search steps, for the optimum
     e_fast = search.energy(groups)
     e_ref = _full_energy(cell, g[search_steps], t[search_steps], groups, "per-cell", vf)
