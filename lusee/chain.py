@@ -695,6 +695,27 @@ class ModelChain:
         }
         return pd.concat([frame, pd.DataFrame([total, overlap])], ignore_index=True)
 
+    def optimise_wiring(self, panel: str | None = "top", options: Any = None):
+        """The string wiring of a panel's cells that maximises the window's electrical
+        energy, on the chain's irradiance and PV temperature
+        (:func:`sim.wiring.optimise_wiring`).
+
+        Returns
+        -------
+        sim.wiring.WiringResult
+            The wiring, its energy against the drawn one, the bounds and the restarts.
+        """
+        from sim.wiring import optimise_wiring
+
+        return optimise_wiring(
+            self.shading,
+            self.layout,
+            self.pv_config,
+            temperature_C=self.pv_temperature_C,
+            panel=panel,
+            options=options,
+        )
+
     def lunar_day_energy(self) -> pd.DataFrame:
         """Energy per complete lunar day of the window, per panel and in total."""
         from sim.power import lunar_day_energy

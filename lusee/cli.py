@@ -317,6 +317,21 @@ def build_parser() -> argparse.ArgumentParser:
     add_export_parser(sub)
 
     p = sub.add_parser(
+        "wiring",
+        help="the string wiring of a panel that maximises its energy",
+        description="Search the assignment of a panel's cells to series strings (the drawn "
+        "string count and length, a bypass diode per cell) that maximises the electrical "
+        "energy over the scenario's window, from its shading and PV temperature; report "
+        "the gain over the drawn wiring, an upper bound and the restarts that agree, and "
+        "write the wiring as a layout CSV.",
+    )
+    _add_scenario(p, geometry=True, time=True)
+    p.add_argument("--panel", default="top", help="the panel to rewire (default top)")
+    p.add_argument("--out", metavar="CELLS.csv", default="wiring.csv", help="layout CSV")
+    p.add_argument("--summary", metavar="JSON", help="also write the summary as JSON")
+    p.set_defaults(func=_cmd_wiring)
+
+    p = sub.add_parser(
         "scenario",
         help="scenario reference and template",
         description="Print the scenario schema, or write a commented default scenario.",
@@ -590,6 +605,28 @@ def _cmd_playback(args: argparse.Namespace) -> int:
         spawn=args.spawn,
     )
     print(result["text"])
+    return 0
+
+
+def _cmd_wiring(args: argparse.Namespace) -> int:
+    from lusee_geom.fileio import checked_suffix, write_text_atomic
+
+    checked_suffix(args.out, (".csv",), "--out")
+    chain = _chain(args, progress=True)
+    res = chain.optimise_wiring(panel=args.panel)
+    path = res.to_csv(args.out)
+    print(
+        f"wiring of {args.panel} ({res.shape[0]} strings x {res.shape[1]} cells, a bypass "
+        f"diode per cell): {res.energy_Wh:.1f} Wh against {res.energy_drawn_Wh:.1f} Wh drawn "
+        f"({res.gain_Wh:+.1f} Wh, {res.gain_percent:+.2f} %); every cell at its own maximum "
+        f"power point {res.upper_bound_Wh:.1f} Wh; {res.n_starts_at_best} of "
+        f"{len(res.starts)} starts reached it; {res.elapsed_s:.1f} s"
+    )
+    for sid, cells in res.strings.items():
+        print(f"  {sid}: {', '.join(cells)}")
+    if args.summary:
+        write_text_atomic(args.summary, json.dumps(res.summary(), indent=2) + "\n")
+    print(f"wrote {path}" + (f" and {args.summary}" if args.summary else ""))
     return 0
 
 

@@ -194,3 +194,38 @@ def test_bad_input():
         WiringOptions(search_stride=0)
     with pytest.raises(InputError, match="min_gap"):
         WiringOptions(min_gap=0.07)
+
+
+def test_lusee_wiring_command_writes_a_layout_that_reproduces_its_energy(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from lusee.chain import ModelChain
+    from lusee.scenario import load_scenario
+    from lusee_geom.layout import read_layout
+    from sim.power import run_power
+
+    window = ["--start", "2026-01-10T18:00", "--stop", "2026-01-12T06:00", "--step", "3h"]
+    out, summary = tmp_path / "w.csv", tmp_path / "w.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "lusee", "wiring", *window, "--out", str(out),
+         "--summary", str(summary)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    s = json.loads(summary.read_text())
+    assert s["energy_Wh"] >= s["energy_drawn_Wh"] - 1e-9
+    assert s["energy_Wh"] <= s["upper_bound_Wh"] + 1e-9
+    wired = read_layout(out)
+    sc = load_scenario(None).with_overrides(
+        {"time.start": "2026-01-10T18:00", "time.stop": "2026-01-12T06:00", "time.step": "3h"}
+    )
+    chain = ModelChain(sc)
+    table = chain.shading.replace(string_id=np.asarray(wired.string_id))
+    top = np.asarray(wired.panel) == "top"
+    power = run_power(table, wired, chain.pv_config, temperature_C=chain.pv_temperature_C)
+    sel = np.isin(power.string_panel, ["top"])
+    e_top = float(power.power_W[:, sel].sum() * power.step_h)
+    assert top.sum() == 52
+    assert e_top == pytest.approx(s["energy_Wh"], rel=1e-7)
