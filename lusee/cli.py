@@ -317,6 +317,17 @@ def build_parser() -> argparse.ArgumentParser:
     add_export_parser(sub)
 
     p = sub.add_parser(
+        "layout",
+        help="write the scenario's PV layout (e.g. a built-in one) as a layout CSV",
+        description="Write the cells of the scenario's layout (its file, or the built-in "
+        "generator with its parameters) as a layout CSV to start your own from; the cell "
+        "areas and normals go to CELLS.geometry.csv beside it.",
+    )
+    _add_scenario(p, geometry=True, time=False)
+    p.add_argument("--export", metavar="CELLS.csv", required=True, help="layout CSV to write")
+    p.set_defaults(func=_cmd_layout)
+
+    p = sub.add_parser(
         "wiring",
         help="the string wiring of a panel that maximises its energy",
         description="Search the assignment of a panel's cells to series strings (the drawn "
@@ -605,6 +616,19 @@ def _cmd_playback(args: argparse.Namespace) -> int:
         spawn=args.spawn,
     )
     print(result["text"])
+    return 0
+
+
+def _cmd_layout(args: argparse.Namespace) -> int:
+    from lusee_geom.exports import write_cell_geometry
+    from lusee_geom.fileio import checked_suffix
+
+    checked_suffix(args.export, (".csv",), "--export")
+    layout = _scenario_from_args(args).layout()
+    path = layout.to_csv(args.export)
+    out = Path(args.export)
+    geometry = write_cell_geometry(layout, out.with_name(f"{out.stem}.geometry.csv"))
+    print(f"wrote {path} ({layout.n_cells} cells in {len(layout.strings)} strings) and {geometry}")
     return 0
 
 

@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -164,3 +165,17 @@ def test_unknown_option_and_no_traceback_in_subprocess(tmp_path):
     )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "x.csv" in proc.stderr
+
+
+def test_layout_export_round_trips(tmp_path):
+    from lusee_geom.layout import read_layout
+    from lusee_geom.layout_generators import default_layout
+
+    out = tmp_path / "cells.csv"
+    assert main(["layout", "--export", str(out)]) == 0
+    back = read_layout(out)
+    ref = default_layout()
+    assert back.content_hash() == ref.content_hash()
+    geom = pd.read_csv(tmp_path / "cells.geometry.csv")
+    np.testing.assert_allclose(geom["area_m2"].to_numpy(), ref.area_m2, rtol=1e-15)
+    assert main(["layout", "--export", str(tmp_path / "cells.txt")]) == 2
