@@ -450,6 +450,16 @@ class ModelChain:
                 )
         else:
             scene = ShadowScene.from_assembly(assembly, layout, turntable)
+            buried = scene.buried_cells()
+            if buried:
+                first = buried[0]
+                raise InputError(
+                    f"{len(buried)} cell(s) lie inside a solid part, e.g. {first['cell_id']} "
+                    f"under {first['part']} ({first['fraction']:.0%} of its area); move the "
+                    "cells or the part (lusee geometry lists them all)",
+                    source=sc.source_label,
+                    field="layout",
+                )
             bar = progress_bar(len(sun.index), f"shadows ({method})") if self.progress else None
             try:
                 result = compute_shading(

@@ -34,18 +34,11 @@ def format_events(frame: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def _cells_inside_parts(assembly, layout, turntable_deg: float) -> list[dict[str, str]]:
-    """Cells whose centre, lifted 1 mm off the sun side, lies inside a watertight part."""
-    meshes = assembly.posed(turntable_deg=turntable_deg)
-    probes = layout.center_m + 1e-3 * layout.normal
-    hits = []
-    for part, mesh in zip(assembly.parts, meshes, strict=True):
-        if not mesh.is_watertight:
-            continue
-        inside = mesh.contains(probes)
-        for i in np.flatnonzero(inside):
-            hits.append({"cell_id": str(layout.cell_id[i]), "part": part.name})
-    return hits
+def _cells_inside_parts(assembly, layout, turntable_deg: float) -> list[dict[str, Any]]:
+    """Cells covered by a watertight part, by area (:meth:`ShadowScene.buried_cells`)."""
+    from lusee_geom.shading import ShadowScene
+
+    return ShadowScene.from_assembly(assembly, layout, turntable_deg).buried_cells()
 
 
 def geometry_summary(scenario) -> dict[str, Any]:
@@ -74,7 +67,9 @@ def geometry_summary(scenario) -> dict[str, Any]:
     problems = []
     buried = _cells_inside_parts(assembly, layout, turntable_deg)
     if buried:
-        names = ", ".join(f"{b['cell_id']} in {b['part']}" for b in buried[:5])
+        names = ", ".join(
+            f"{b['cell_id']} in {b['part']} ({b['fraction']:.0%} of its area)" for b in buried[:5]
+        )
         more = f" (+{len(buried) - 5} more)" if len(buried) > 5 else ""
         problems.append(f"{len(buried)} cells lie inside a part: {names}{more}")
     not_watertight = [p["name"] for p in parts if not p["watertight"]]

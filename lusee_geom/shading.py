@@ -105,6 +105,14 @@ __all__ = [
 
 METHODS = ("auto", "exact", "sampled", "rays")
 
+#: Probes per side of a cell for :meth:`ShadowScene.buried_cells` (5 x 5 = 25 points).
+BURIED_SAMPLES = 5
+
+#: Lift of the buried-cell probes off the cell's sun side [m]: above the flush face
+#: a cell sits on, below any part that really covers it.
+BURIED_LIFT_M = 1e-3
+
+
 #: ``method="auto"`` compares estimated costs [s] of the fast exact engine and of
 #: ``sampled`` (calibrated on bench/cad.py here, 2 cores; see :func:`auto_method`).
 #: Exact, per sun-up step: a base, per triangle of closed (solid or filled)
@@ -373,6 +381,45 @@ class ShadowScene:
         if self._ray_mesh is None:
             self._ray_mesh = trimesh.util.concatenate(self.meshes)
         return self._ray_mesh
+
+    def buried_cells(self, samples: int = BURIED_SAMPLES) -> list[dict[str, Any]]:
+        """Cells that lie inside, or are crossed by, a watertight part, by area.
+
+        Each cell is probed at ``samples x samples`` points of a regular grid over
+        its area, lifted :data:`BURIED_LIFT_M` off its sun side; a probe inside a
+        watertight part means the part covers that share of the cell (a solid
+        cannot sit on a working cell).
+
+        Returns
+        -------
+        list of dict
+            ``cell_id``, ``part``, ``fraction`` (share of the probes inside the
+            part, in (0, 1]); empty when no cell is buried.
+        """
+        lay = self.layout
+        g = (np.arange(samples) + 0.5) / samples - 0.5  # (samples,) in (-0.5, 0.5)
+        gu, gv = np.meshgrid(g, g, indexing="ij")
+        off = gu.reshape(1, -1, 1) * (lay.width_m[:, None, None] * lay.u[:, None, :]) + gv.reshape(
+            1, -1, 1
+        ) * (lay.height_m[:, None, None] * lay.v[:, None, :])  # (n_cells, samples^2, 3)
+        probes = lay.center_m[:, None, :] + off + BURIED_LIFT_M * lay.normal[:, None, :]
+        flat = probes.reshape(-1, 3)
+        hits: list[dict[str, Any]] = []
+        for name, mesh in zip(self.part_names, self.meshes, strict=True):
+            if not mesh.is_watertight:
+                continue
+            lo, hi = mesh.bounds
+            near = np.all((flat >= lo) & (flat <= hi), axis=1)
+            if not near.any():
+                continue
+            inside = np.zeros(len(flat), dtype=bool)
+            inside[near] = mesh.contains(flat[near])
+            frac = inside.reshape(lay.n_cells, -1).mean(axis=1)
+            for i in np.flatnonzero(frac > 0):
+                hits.append(
+                    {"cell_id": str(lay.cell_id[i]), "part": name, "fraction": float(frac[i])}
+                )
+        return hits
 
 
 #: A non-watertight part whose holes together span at most this area [m2] is

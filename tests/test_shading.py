@@ -314,3 +314,31 @@ def test_a_face_cells_sit_flush_on_does_not_shade_them(lift_m):
     for method in ("exact", "rays"):
         lit = compute_shading(ShadowScene([slab], lay), s, method=method, resolution_mm=10)
         np.testing.assert_allclose(lit.lit_fraction, 1.0, atol=1e-12)
+
+
+def test_cells_buried_in_a_solid_are_found_by_area():
+    # a box over the east half of a cell: the centre is free, 2 of 5 probe columns
+    # (x = +0.01, +0.03 of a 0.1 m cell) are inside, 40 % of the area
+    lay = cells([((0.0, 0.0, 0.0), X, Y, 0.1, 0.1), ((0.5, 0.0, 0.0), X, Y, 0.1, 0.1)])
+    over = box([0.005, -0.2, -0.01], [0.2, 0.2, 0.05])
+    hits = ShadowScene([over], lay, ["bracket"]).buried_cells()
+    assert hits == [{"cell_id": "c0", "part": "bracket", "fraction": pytest.approx(0.4)}]
+    # a part standing next to the cells buries none
+    assert ShadowScene([box([1.0, 1.0, 0.0], [1.1, 1.1, 0.3])], lay).buried_cells() == []
+
+
+def test_shading_refuses_a_buried_cell():
+    from lusee.chain import ModelChain
+    from lusee.scenario import load_scenario
+    from lusee_geom.assembly import Assembly
+
+    sc = load_scenario(None).with_overrides(
+        {"time.start": "2026-01-11T00:00", "time.stop": "2026-01-11T06:00", "time.step": "3h"}
+    )
+    chain = ModelChain(sc, use_cache=False)
+    cell = chain.layout.select(panel="top")
+    c = cell.center_m[0]
+    lump = box(c - [0.01, 0.01, 0.01], c + [0.01, 0.01, 0.02])  # a 2 cm lump on one cell
+    chain._assembly = Assembly.from_meshes([("lump", "fixed", lump)])
+    with pytest.raises(InputError, match="inside a solid part"):
+        _ = chain.shading
