@@ -338,7 +338,7 @@ def test_shading_refuses_a_buried_cell():
     chain = ModelChain(sc, use_cache=False)
     cell = chain.layout.select(panel="top")
     c = cell.center_m[0]
-    lump = box(c - [0.01, 0.01, 0.01], c + [0.01, 0.01, 0.02])  # a 2 cm lump on one cell
+    lump = box(c - np.array([0.01, 0.01, 0.01]), c + np.array([0.01, 0.01, 0.02]))  # 2 cm
     chain._assembly = Assembly.from_meshes([("lump", "fixed", lump)])
     with pytest.raises(InputError, match="inside a solid part"):
         _ = chain.shading
