@@ -430,7 +430,9 @@ def _cmd_power(args: argparse.Namespace) -> int:
     if args.model:
         scenario = scenario.with_overrides({"pv.model": args.model})
     if args.shading:
-        chain = ModelChain.from_shading(scenario, read_shading_table(args.shading))
+        given = read_shading_table(args.shading)
+        _check_flags_against_table(args, scenario, given)
+        chain = ModelChain.from_shading(scenario, given)
     else:
         chain = ModelChain(scenario, use_cache=not args.no_cache, progress=True)
     table = chain.shading
@@ -480,6 +482,61 @@ def _cmd_power(args: argparse.Namespace) -> int:
         write_text_atomic(args.summary, json.dumps(summary, indent=2) + "\n")
     print(f"wrote {paths['strings']}, {paths['panels']} and {paths['cells']}")
     return 0
+
+
+def _check_flags_against_table(args: argparse.Namespace, scenario, table) -> None:
+    """Refuse flags that would describe another shading than the given table's: a
+    window, attitude, turntable angle, site, assembly or layout it was not shaded for,
+    or a shading option that cannot apply to it."""
+    meta = table.metadata
+    src = str(args.shading)
+
+    def refuse(flag: str, what: str) -> None:
+        raise InputError(
+            f"{what}; a table given with --shading keeps the sun and geometry it was "
+            "shaded with: shade again (drop --shading) or drop the flag",
+            source=src,
+            field=flag,
+        )
+
+    sun_flags = (
+        ("--sun-csv", "sun_csv"),
+        ("--method", "method"),
+        ("--resolution-mm", "resolution_mm"),
+        ("--sun-disk", "sun_disk"),
+        ("--backend", "backend"),
+        ("--site-lat-deg", "site_lat_deg"),
+        ("--site-lon-deg", "site_lon_deg"),
+        ("--horizon-csv", "horizon_csv"),
+    )
+    for flag, dest in sun_flags:
+        if getattr(args, dest, None) is not None:
+            refuse(flag, f"{flag} changes the sun or the shading")
+    for flag, dest, key in (("--yaw-deg", "yaw_deg", "yaw_deg"),
+                            ("--pitch-deg", "pitch_deg", "pitch_deg"),
+                            ("--roll-deg", "roll_deg", "roll_deg"),
+                            ("--turntable-deg", "turntable_deg", "turntable_deg")):  # fmt: skip
+        value = getattr(args, dest, None)
+        if value is not None and key in meta and abs(float(meta[key]) - value) > 1e-9:
+            refuse(flag, f"{flag} {value:g} but the table is at {key} {meta[key]}")
+    if table.index_name == "time_utc":
+        from lusee_geom.times import iso_utc_seconds, utc_scalar
+
+        span = f"{iso_utc_seconds(table.index[0])} to {iso_utc_seconds(table.index[-1])}"
+        for flag, dest, at in (("--start", "start", 0), ("--stop", "stop", -1)):
+            value = getattr(args, dest, None)
+            if value is not None and utc_scalar(value, flag) != table.index[at]:
+                refuse(flag, f"{flag} {value} but the table's steps run from {span}")
+    if args.layout is not None and meta.get("layout_hash") not in (
+        None,
+        scenario.layout().content_hash(),
+    ):
+        refuse("--layout", "--layout names other cells than the table's")
+    if args.assembly is not None and meta.get("geometry_hash") not in (
+        None,
+        scenario.assembly().content_hash(),
+    ):
+        refuse("--assembly", "--assembly names other parts than the table was shaded with")
 
 
 _TRADES = ("side-fraction", "tilt", "misalignment", "layouts", "turntable")

@@ -140,3 +140,17 @@ def test_trade_command_writes_table_figure_summary(capsys, tmp_path):
     assert json.loads((out / "turntable_summary.json").read_text())["n_cases"] == 2
     code, _, err = run_cli(capsys, "trade", "tilt", "--values", "ten", "--out", out)
     assert code == 2 and "--values" in err
+
+
+def test_power_from_a_table_refuses_flags_that_describe_another_shading(tmp_path):
+    from lusee.cli import main
+
+    table = tmp_path / "t.parquet"
+    window = ["--start", "2026-01-11T00:00", "--stop", "2026-01-11T06:00", "--step", "3h"]
+    assert main(["shadows", *window, "--out", str(table)]) == 0
+    out = str(tmp_path / "p.parquet")
+    for flags in (["--pitch-deg", "5"], ["--start", "2026-01-10T00:00"],
+                  ["--site-lat-deg", "10"], ["--method", "rays"]):  # fmt: skip
+        assert main(["power", "--shading", str(table), *flags, "--out", out]) == 2
+    # flags that agree with the table are fine
+    assert main(["power", "--shading", str(table), *window[:4], "--out", out]) == 0
