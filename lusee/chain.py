@@ -224,6 +224,7 @@ class ModelChain:
         self._assembly = None
         self._layout = None
         self._pv_config = None
+        self._families: Any = None
 
     # ---- entry points ------------------------------------------------------------------
 
@@ -656,9 +657,7 @@ class ModelChain:
         from sim.shadow_loss import electrical_loss_fraction, sunlight_lost_fraction
 
         names = [p.name for p in self.assembly.parts]
-        families: dict[str, list[str]] = {}
-        for n in names:
-            families.setdefault(re.split(r"[_/]", n, maxsplit=1)[0], []).append(n)
+        families, alone, without = self._family_chains()
         ref = self.unshaded().power
 
         def cost(chain: ModelChain) -> tuple[float, dict[str, float], float]:
@@ -670,10 +669,9 @@ class ModelChain:
         e_all, e_all_panel, s_all = cost(self)
         rows = []
         for fam, members in families.items():
-            rest = [n for n in names if n not in members]
-            e_alone, e_alone_panel, s_alone = cost(self.with_parts(members, fam))
-            if rest:
-                e_wo, _, s_wo = cost(self.with_parts(rest, f"without {fam}"))
+            e_alone, e_alone_panel, s_alone = cost(alone[fam])
+            if without[fam] is not None:
+                e_wo, _, s_wo = cost(without[fam])
             else:
                 e_wo, s_wo = 0.0, 0.0
             rows.append(
@@ -704,6 +702,104 @@ class ModelChain:
             "sunlight_marginal": s_all - frame["sunlight_marginal"].sum(),
         }
         return pd.concat([frame, pd.DataFrame([total, overlap])], ignore_index=True)
+
+    def _family_chains(self) -> tuple[dict[str, list[str]], dict[str, Any], dict[str, Any]]:
+        """The part families (name before the first ``_`` or ``/``), and for each the chain
+        with only it and the chain without it (None when it is the only family); built
+        once per chain and shared by the attribution methods."""
+        if getattr(self, "_families", None) is None:
+            names = [p.name for p in self.assembly.parts]
+            families: dict[str, list[str]] = {}
+            for n in names:
+                families.setdefault(re.split(r"[_/]", n, maxsplit=1)[0], []).append(n)
+            alone = {f: self.with_parts(m, f) for f, m in families.items()}
+            without = {
+                f: (
+                    self.with_parts([n for n in names if n not in m], f"without {f}")
+                    if len(m) < len(names)
+                    else None
+                )
+                for f, m in families.items()
+            }
+            self._families = (families, alone, without)
+        return self._families
+
+    def occluder_shares(self) -> pd.DataFrame:
+        """The sunlight each part family blocks on each cell, alone and as its share of the
+        combined shadow (:func:`sim.shadow_loss.sunlight_lost_shares`, overlaps shared by
+        :data:`sim.shadow_loss.OVERLAP_RULE`), with the turntable angle.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per cell and family: ``turntable_deg`` [deg], ``cell_id``, ``panel``,
+            ``string_id``, ``occluder``, ``incident_Wh``, ``alone_Wh``, ``share_Wh``,
+            ``combined_Wh`` [Wh].
+        """
+        from sim.shadow_loss import sunlight_lost_shares
+
+        _, alone, _ = self._family_chains()
+        cells = sunlight_lost_shares(
+            {f: c.shading for f, c in alone.items()}, self.shading, self.layout
+        )
+        cells.insert(0, "turntable_deg", float(self.scenario["assembly.turntable_deg"]))
+        return cells
+
+    def occluder_attribution_by_group(self) -> pd.DataFrame:
+        """What each part family costs per panel, per string and in total, at the
+        scenario's turntable angle.
+
+        Geometric: the sunlight it blocks alone and its share of the combined shadow
+        (:meth:`occluder_shares`; the shares of all families add up to the sunlight
+        blocked). Electrical: the energy it costs alone and at the margin (removing it
+        with all the others present), against the same cells unshaded.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``turntable_deg`` [deg], ``family``, ``level`` (``all``, ``panel`` or
+            ``string``), ``group``, ``sunlight_alone``, ``sunlight_share``,
+            ``sunlight_blocked`` (all families together), ``electrical_alone``,
+            ``electrical_marginal``, ``electrical_loss`` (all together) [-], fractions
+            of the group's unshaded sunlight / electrical energy.
+        """
+        from sim.shadow_loss import electrical_loss_fraction
+
+        families, alone, without = self._family_chains()
+        ref = self.unshaded().power
+        cells = self.occluder_shares()
+        rows = []
+        for level, key in (("all", None), ("panel", "panel"), ("string", "string_id")):
+            g = cells.assign(group="all" if key is None else cells[key])
+            sums = g.groupby(["occluder", "group"], sort=False)[
+                ["incident_Wh", "alone_Wh", "share_Wh", "combined_Wh"]
+            ].sum()
+            e_all = electrical_loss_fraction(self.power, ref, level)
+            for fam in families:
+                e_alone = electrical_loss_fraction(alone[fam].power, ref, level)
+                e_wo = (
+                    electrical_loss_fraction(without[fam].power, ref, level)
+                    if without[fam] is not None
+                    else dict.fromkeys(e_all, 0.0)
+                )
+                for grp, r in sums.loc[fam].iterrows():
+                    inc = r.incident_Wh if r.incident_Wh > 0 else np.inf
+                    rows.append(
+                        {
+                            "turntable_deg": float(self.scenario["assembly.turntable_deg"]),
+                            "family": fam,
+                            "level": level,
+                            "group": str(grp),
+                            "sunlight_alone": r.alone_Wh / inc,
+                            "sunlight_share": r.share_Wh / inc,
+                            "sunlight_blocked": r.combined_Wh / inc,
+                            "electrical_alone": e_alone.get(str(grp), 0.0),
+                            "electrical_marginal": e_all.get(str(grp), 0.0)
+                            - e_wo.get(str(grp), 0.0),
+                            "electrical_loss": e_all.get(str(grp), 0.0),
+                        }
+                    )
+        return pd.DataFrame(rows)
 
     def optimise_wiring(self, panel: str | None = "top", options: Any = None):
         """The string wiring of a panel's cells that maximises the window's electrical

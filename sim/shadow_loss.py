@@ -12,6 +12,8 @@
   cell a partly shaded cell costs its whole share of the string, so this is
   the number that decides a layout.
 * :func:`shading_hours_per_cell`: hours each cell faces the sun and is shaded.
+* :func:`sunlight_lost_shares`: the sunlight each occluder blocks on each cell,
+  alone and as its share of the combined shadow (:data:`OVERLAP_RULE`).
 """
 
 from __future__ import annotations
@@ -30,13 +32,22 @@ if TYPE_CHECKING:
     from sim.power import PowerResult
 
 __all__ = [
+    "OVERLAP_RULE",
     "electrical_loss_fraction",
     "shading_hours_per_cell",
     "shadow_losses",
     "step_h_of",
     "sunlight_lost_fraction",
     "sunlight_lost_per_cell",
+    "sunlight_lost_shares",
 ]
+
+#: How :func:`sunlight_lost_shares` shares sunlight that several occluders block at once.
+OVERLAP_RULE = (
+    "where shadows overlap, the sunlight blocked on a cell at a step is shared among the "
+    "occluders in proportion to what each blocks there alone; where they do not overlap, "
+    "each occluder's share is what it blocks alone"
+)
 
 
 def step_h_of(index: NDArray[Any], index_name: str, step_h: float | None = None) -> float:
@@ -283,3 +294,67 @@ def shadow_losses(table, layout, power, unshaded) -> dict[str, dict[str, float]]
             "all": sunlight_lost_fraction(table, layout, "all")["all"],
         },
     }
+
+
+def sunlight_lost_shares(
+    alone: dict[str, ShadingTable], combined: ShadingTable, layout: Layout
+) -> pd.DataFrame:
+    """The sunlight each occluder blocks on each cell, alone and as its share of the whole.
+
+    With ``a_k = 1 - lit_k`` the fraction of a cell that occluder ``k`` shades alone at a
+    step and ``u = 1 - lit`` the fraction all of them shade together, occluder ``k``'s share
+    is ``a_k u / sum_j a_j`` (:data:`OVERLAP_RULE`): the shares add up to ``u`` exactly;
+    where no two shadows overlap (``sum_j a_j = u``) each share is ``a_k``. Energies are
+    weighted by the unshaded direct sunlight on the cell (:func:`sunlight_lost_per_cell`).
+
+    Parameters
+    ----------
+    alone : dict of str to lusee_geom.tables.ShadingTable
+        Occluder (a part or a family of parts) -> the table with only it present.
+    combined : lusee_geom.tables.ShadingTable
+        The table with all of them present (same steps and cells).
+    layout : lusee_geom.layout.Layout
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per cell and occluder, cells in layout order: ``cell_id``, ``panel``,
+        ``string_id``, ``occluder``, ``incident_Wh`` (unshaded, [Wh]), ``alone_Wh``
+        (blocked with only it present [Wh]), ``share_Wh`` (its share of the combined
+        loss [Wh]), ``combined_Wh`` (blocked with all present [Wh]).
+
+    Raises
+    ------
+    InputError
+        No occluders, or tables whose steps or cells differ.
+    """
+    from sim.irradiance import plane_of_array_irradiance
+
+    if not alone:
+        raise InputError("expected at least one occluder", field="alone")
+    t = combined.reordered_to(layout)
+    tables = {}
+    for name, table in alone.items():
+        a = table.reordered_to(layout)
+        if a.lit_fraction.shape != t.lit_fraction.shape or not np.array_equal(a.index, t.index):
+            raise InputError(f"the table of {name!r} has other steps or cells than the "
+                             "combined table", field="alone")  # fmt: skip
+        tables[name] = a
+    dt = step_h_of(t.index, t.index_name)
+    e0 = plane_of_array_irradiance(1.0, t.cos_incidence, t.disk_fraction, t.distance_au)
+    w = e0 * np.asarray(layout.area_m2, dtype=float)[None, :] * dt  # (n_t, n_c) [Wh]
+    u = 1.0 - t.lit_fraction
+    a = {k: 1.0 - v.lit_fraction for k, v in tables.items()}
+    total = np.sum(list(a.values()), axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(total > 0, u / np.where(total > 0, total, 1.0), 0.0)
+    frames = []
+    for name, ak in a.items():
+        f = _cell_frame(layout)
+        f["occluder"] = name
+        f["incident_Wh"] = w.sum(axis=0)
+        f["alone_Wh"] = (ak * w).sum(axis=0)
+        f["share_Wh"] = (ak * scale * w).sum(axis=0)
+        f["combined_Wh"] = (u * w).sum(axis=0)
+        frames.append(f)
+    return pd.concat(frames, ignore_index=True)
