@@ -328,6 +328,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_layout)
 
     p = sub.add_parser(
+        "compare",
+        help="layouts side by side: energy, electrical and sunlight loss, dawn/dusk power",
+        description="Run each layout (a built-in name: border, stripes, none, sides, "
+        "default; or a layout CSV) on the scenario's window, assembly and attitude and "
+        "compare them per panel: energy, electrical loss to shadow against the same cells "
+        "unshaded, sunlight blocked, PV power 1, 6 and 24 h after sunrise and before sunset, "
+        "and the worst cell of each string. A layout without side panels is flagged. "
+        "Writes DIR/compare.csv, DIR/compare_strings.csv and DIR/compare.png (one colour "
+        "scale for all layouts, the occluders' outlines over the cells).",
+    )
+    p.add_argument("layouts", nargs="+", metavar="LAYOUT", help="built-in name or layout CSV")
+    _add_scenario(p, geometry=False, time=True)
+    p.add_argument("--assembly", metavar="MANIFEST", help="assembly manifest TOML or builtin:NAME")
+    p.add_argument("--turntable-deg", type=float, metavar="DEG", help="turntable angle [deg]")
+    p.add_argument("--out", metavar="DIR", default=".", help="output directory (default .)")
+    p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser(
         "wiring",
         help="the string wiring of a panel that maximises its energy",
         description="Search the assignment of a panel's cells to series strings (the drawn "
@@ -686,6 +704,24 @@ def _cmd_layout(args: argparse.Namespace) -> int:
     out = Path(args.export)
     geometry = write_cell_geometry(layout, out.with_name(f"{out.stem}.geometry.csv"))
     print(f"wrote {path} ({layout.n_cells} cells in {len(layout.strings)} strings) and {geometry}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from lusee.compare import compare_layouts
+
+    scenario = _scenario_from_args(args)
+    n = len(args.layouts)
+    done = iter(range(1, n + 1))
+
+    def note(label: str) -> None:
+        print(f"[{next(done)}/{n}] {label}", file=sys.stderr, flush=True)
+
+    res = compare_layouts(scenario, args.layouts, progress=note)
+    files = res.write(args.out)
+    print(res.window)
+    print(res.text())
+    print("wrote " + ", ".join(str(f) for f in files))
     return 0
 
 

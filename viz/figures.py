@@ -80,7 +80,11 @@ __all__ = [
     "CONOPS_MODES",
     "DPI",
     "MODE_COLOURS",
+    "caption_line",
     "check_conops_series",
+    "dominant_occluder_map",
+    "layout_comparison_figure",
+    "legend_outside",
     "conops_figure",
     "constant_load_soc_figure",
     "hours_from_sunrise",
@@ -183,6 +187,32 @@ def write_png(fig: Figure, path: str | os.PathLike[str], *, dpi: float = DPI) ->
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)
     return path
+
+
+def caption_line(fig: Figure, caption: str | None) -> None:
+    """Write the figure's caption line at its foot: the window and the model choices that
+    shape it (e.g. :func:`lusee.study.figure_caption`); nothing when ``caption`` is empty.
+
+    Constrained layout keeps room for it (``Figure.supxlabel``), so it never covers data.
+    """
+    if caption:
+        fig.supxlabel(caption, fontsize=7, color="0.3", wrap=True)
+
+
+def legend_outside(fig: Figure, *axes: Axes, fontsize: float = 8, **kwargs: Any) -> None:
+    """One legend for the labelled artists of ``axes``, outside the axes (right of them).
+
+    Repeated labels are shown once. ``kwargs`` go to ``Figure.legend`` (e.g. ``ncol``).
+    """
+    handles, labels = [], []
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    if handles:
+        kwargs.setdefault("loc", "outside right upper")
+        fig.legend(handles, labels, fontsize=fontsize, **kwargs)
 
 
 def _require_columns(frame: Any, columns: Sequence[str], source: str) -> pd.DataFrame:
@@ -1149,6 +1179,36 @@ def _panel_basis(normals: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDA
     return right, np.cross(n, right)
 
 
+def _panel_frames(layout: Layout) -> list[tuple[str, Any, Any, Any, Any]]:
+    """Per panel, West to East (by the x component of the panel's mean normal): its name,
+    cell indices, cell rectangles in its plane ``(k, 4, 2)`` [m] and its (right, up)
+    unit vectors (:func:`_panel_basis`)."""
+    panels = sorted(layout.panels, key=lambda p: float(layout.normal[layout.panel == p, 0].mean()))
+    frames = []
+    for p in panels:
+        sel = np.flatnonzero(layout.panel == p)
+        right, up = _panel_basis(layout.normal[sel])
+        corners = layout.corners_m[sel]
+        verts = np.stack([corners @ right, corners @ up], axis=-1)  # (k, 4, 2)
+        frames.append((str(p), sel, verts, right, up))
+    return frames
+
+
+def _draw_cells(ax: Axes, verts: Any, values: Any, cmap: Any, norm: Any, right: Any, up: Any) -> None:
+    """The cells of one panel as coloured rectangles on ``ax``, axes in metres."""
+    from matplotlib.collections import PolyCollection
+
+    coll = PolyCollection(verts, array=values, cmap=cmap, norm=norm, edgecolors="k",
+                          linewidths=0.4)  # fmt: skip
+    ax.add_collection(coll)
+    ax.autoscale_view()
+    ax.set_aspect("equal")
+    ax.margins(0.04)
+    ax.set_xlabel(_axis_label(right), fontsize=8)
+    ax.set_ylabel(_axis_label(up), fontsize=8)
+    ax.tick_params(labelsize=7)
+
+
 def layout_shading_map(
     table: ShadingTable,
     layout: Layout,
@@ -1186,20 +1246,11 @@ def layout_shading_map(
     """
     from matplotlib import colormaps
     from matplotlib.cm import ScalarMappable
-    from matplotlib.collections import PolyCollection
     from matplotlib.colors import Normalize
 
     hours = shading_hours_per_cell(table, layout, step_h=step_h, lit_tol=lit_tol)
     energy = sunlight_lost_per_cell(table, layout, power=power, step_h=step_h)
-    # West to East: by the x component of the panel's mean normal
-    panels = sorted(layout.panels, key=lambda p: float(layout.normal[layout.panel == p, 0].mean()))
-    frames = []
-    for p in panels:
-        sel = np.flatnonzero(layout.panel == p)
-        right, up = _panel_basis(layout.normal[sel])
-        corners = layout.corners_m[sel]
-        verts = np.stack([corners @ right, corners @ up], axis=-1)  # (k, 4, 2)
-        frames.append((p, sel, verts, right, up))
+    frames = _panel_frames(layout)
     widths = [max(float(np.ptp(v[..., 0])), 0.05) for _, _, v, _, _ in frames]
     rows = (
         (hours["shaded_h"].to_numpy(), "hours shaded while facing the sun [h]", "YlOrRd"),
@@ -1212,15 +1263,7 @@ def layout_shading_map(
         cmap = colormaps[cmap_name]
         for c, (p, sel, verts, right, up) in enumerate(frames):
             ax = axes[r, c]
-            coll = PolyCollection(verts, array=values[sel], cmap=cmap, norm=norm,
-                                  edgecolors="k", linewidths=0.4)  # fmt: skip
-            ax.add_collection(coll)
-            ax.autoscale_view()
-            ax.set_aspect("equal")
-            ax.margins(0.04)
-            ax.set_xlabel(_axis_label(right), fontsize=8)
-            ax.set_ylabel(_axis_label(up), fontsize=8)
-            ax.tick_params(labelsize=7)
+            _draw_cells(ax, verts, values[sel], cmap, norm, right, up)
             total = values[sel].sum() if r == 1 else values[sel].max()
             stat = f"{total:.1f} Wh lost" if r == 1 else f"max {total:.1f} h"
             ax.set_title(f"{p} ({len(sel)} cells): {stat}", fontsize=9)
@@ -1229,4 +1272,148 @@ def layout_shading_map(
     step = step_h_of(table.index, table.index_name, step_h)
     fig.suptitle(f"Shading per cell over {table.n_steps} steps of {step:g} h "
                  f"({table.metadata.get('method', '?')} shadows)")  # fmt: skip
+    return write_png(fig, path)
+
+
+def layout_comparison_figure(
+    layouts: Mapping[str, Layout],
+    cells: Mapping[str, pd.DataFrame],
+    path: str | os.PathLike[str],
+    *,
+    footprints: Mapping[str, Mapping[str, Sequence[tuple[str, Any]]]] | None = None,
+    flags: Mapping[str, str] | None = None,
+    caption: str | None = None,
+) -> Path:
+    """Layouts side by side: the sunlight blocked on every cell, one colour scale for all.
+
+    One row per layout, one column per panel name (West to East); each panel drawn in
+    its plane as :func:`layout_shading_map` draws it, cells coloured by the fraction of
+    their sunlight that shadows block (``lost_fraction`` of
+    :func:`sim.shadow_loss.sunlight_lost_per_cell`), the occluders' footprints on the
+    panel plane (``lusee.compare.part_footprints``) as grey outlines over them.
+
+    Parameters
+    ----------
+    layouts : mapping of str to lusee_geom.layout.Layout
+    cells : mapping of str to pandas.DataFrame
+        Layout -> per-cell ``cell_id``, ``lost_fraction`` [-].
+    path : path-like
+    footprints : mapping, optional
+        Layout -> panel -> list of ``(part name, (k, 3) [m])`` outlines on its plane.
+    flags : mapping of str to str, optional
+        Layout -> a flag shown in its row title.
+    caption : str, optional
+        :func:`caption_line`.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    frames = {name: {f[0]: f for f in _panel_frames(lay)} for name, lay in layouts.items()}
+    order: dict[str, float] = {}
+    for name, lay in layouts.items():
+        for p in lay.panels:
+            order.setdefault(str(p), float(lay.normal[lay.panel == p, 0].mean()))
+    panels = sorted(order, key=order.get)
+    values = {
+        name: cells[name].set_index("cell_id").loc[np.asarray(lay.cell_id), "lost_fraction"]
+        .to_numpy(dtype=float)
+        for name, lay in layouts.items()
+    }  # fmt: skip
+    vmax = max([float(v.max()) for v in values.values() if v.size] + [1e-9])
+    norm, cmap = Normalize(0.0, vmax), colormaps["PuRd"]
+    fig = new_figure((3.2 * len(panels) + 1.5, 2.9 * len(layouts) + 0.8))
+    axes = fig.subplots(len(layouts), len(panels), squeeze=False)
+    for r, name in enumerate(layouts):
+        for c, p in enumerate(panels):
+            ax = axes[r, c]
+            if p not in frames[name]:
+                ax.set_axis_off()
+                ax.set_title(f"{name}: no {p} panel", fontsize=9)
+                continue
+            _, sel, verts, right, up = frames[name][p]
+            _draw_cells(ax, verts, values[name][sel], cmap, norm, right, up)
+            x0, x1 = ax.get_xlim()
+            y0, y1 = ax.get_ylim()
+            for _part, ring in (footprints or {}).get(name, {}).get(p, []):
+                xy = np.stack([ring @ right, ring @ up], axis=-1)
+                xy = np.vstack([xy, xy[:1]])
+                ax.plot(xy[:, 0], xy[:, 1], color="0.35", lw=0.7, ls="--")
+            ax.set_xlim(x0, x1)
+            ax.set_ylim(y0, y1)
+            mean = float(values[name][sel].mean()) if sel.size else 0.0
+            flag = " (flagged)" if flags and name in flags and c == 0 else ""
+            ax.set_title(f"{name}{flag}: {p}, mean {mean:.1%}", fontsize=9)
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=axes.ravel().tolist(),
+                 label="sunlight blocked per cell [-] (one scale for all layouts)",
+                 shrink=0.8)  # fmt: skip
+    fig.suptitle("Layouts compared: sunlight blocked per cell; dashed: occluders projected "
+                 "on each panel plane", fontsize=10)  # fmt: skip
+    notes = "; ".join(f"{k}: {v}" for k, v in (flags or {}).items())
+    caption_line(fig, "; ".join(x for x in (caption, notes) if x))
+    return write_png(fig, path)
+
+
+def dominant_occluder_map(
+    layout: Layout,
+    shares: pd.DataFrame,
+    path: str | os.PathLike[str],
+    *,
+    caption: str | None = None,
+) -> Path:
+    """The cells of each panel coloured by the occluder that blocks the most of their
+    sunlight (its share, ``lusee.chain.ModelChain.occluder_shares``); unshaded cells grey.
+
+    Parameters
+    ----------
+    layout : lusee_geom.layout.Layout
+    shares : pandas.DataFrame
+        Per cell and occluder: ``cell_id``, ``occluder``, ``share_Wh`` [Wh],
+        ``incident_Wh`` [Wh].
+    path : path-like
+    caption : str, optional
+        :func:`caption_line`.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from matplotlib.collections import PolyCollection
+    from matplotlib.patches import Patch
+
+    _require_columns(shares, ("cell_id", "occluder", "share_Wh", "incident_Wh"), "shares")
+    wide = shares.pivot_table(index="cell_id", columns="occluder", values="share_Wh",
+                              aggfunc="sum").reindex(np.asarray(layout.cell_id))  # fmt: skip
+    wide = wide.fillna(0.0)
+    top = wide.idxmax(axis=1).where(wide.max(axis=1) > 0, "")
+    frac = wide.max(axis=1) / (
+        shares.groupby("cell_id")["incident_Wh"].first().reindex(wide.index).replace(0, np.inf)
+    )
+    names = [o for o in wide.columns if (top == o).any()]
+    colours = dict(zip(names, _qualitative(len(names))[: len(names)], strict=True))
+    frames = _panel_frames(layout)
+    widths = [max(float(np.ptp(v[..., 0])), 0.05) for _, _, v, _, _ in frames]
+    fig = new_figure((3.0 + 3.6 * sum(widths) / max(widths), 4.2))
+    axes = fig.subplots(1, len(frames), squeeze=False, width_ratios=widths)[0]
+    for ax, (p, sel, verts, right, up) in zip(axes, frames, strict=True):
+        face = [colours.get(top.iloc[i], "0.9") for i in sel]
+        ax.add_collection(PolyCollection(verts, facecolors=face, edgecolors="k", linewidths=0.4))
+        ax.autoscale_view()
+        ax.set_aspect("equal")
+        ax.margins(0.04)
+        ax.set_xlabel(_axis_label(right), fontsize=8)
+        ax.set_ylabel(_axis_label(up), fontsize=8)
+        ax.tick_params(labelsize=7)
+        worst = float(frac.iloc[sel].max()) if sel.size else 0.0
+        ax.set_title(f"{p}: largest single share {worst:.1%}", fontsize=9)
+    handles = [Patch(facecolor=colours[n], edgecolor="k", label=n) for n in names]
+    handles.append(Patch(facecolor="0.9", edgecolor="k", label="not shaded"))
+    fig.legend(handles=handles, loc="outside right upper", fontsize=8,
+               title="shades it most")  # fmt: skip
+    fig.suptitle("The part that blocks the most sunlight on each cell", fontsize=10)
+    caption_line(fig, caption)
     return write_png(fig, path)
