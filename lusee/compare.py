@@ -221,15 +221,6 @@ class LayoutComparison:
         return "\n".join(lines)
 
 
-def _window(scenario) -> str:
-    sc = scenario
-    return (
-        f"window {sc['time.start']} to {sc['time.stop']} UTC at {sc['time.step']}; "
-        f"{sc['shading.method']} shadows, {sc['shading.sun_disk']} sun; "
-        f"turntable {sc['assembly.turntable_deg']:g} deg"
-    )
-
-
 def _day(chain) -> tuple[Any, Any]:
     """The first sunrise of the window and the sunset after it (a time past the window's
     end when the window stops before it: dusk power is then n/a), or (None, None)."""
@@ -239,7 +230,7 @@ def _day(chain) -> tuple[Any, Any]:
         return None, None
     rise = rises.iloc[0]
     sets = ev.loc[(ev["event"] == "sunset") & (ev["time_utc"] > rise), "time_utc"]
-    stop = np.datetime64(chain.scenario["time.stop"], "ns") + np.timedelta64(1, "D")
+    stop = np.datetime64(chain.scenario["time.stop"], "ns") + np.timedelta64(60, "D")
     return rise, (sets.iloc[0] if len(sets) else stop)
 
 
@@ -273,6 +264,7 @@ def compare_layouts(
         No layouts, a bad layout name or file, two layouts with the same label.
     """
     from lusee.chain import ModelChain
+    from lusee.params import model_choices_caption
     from sim.margins import DAYLIGHT_MARK_H, daylight_margins
     from sim.shadow_loss import sunlight_lost_per_cell
 
@@ -358,5 +350,5 @@ def compare_layouts(
         layouts=layouts,
         footprints=feet,
         flags=flags,
-        window=_window(scenario),
+        window=model_choices_caption(scenario),
     )

@@ -28,6 +28,7 @@ __all__ = [
     "data_rates",
     "enclosure_thermal",
     "mode_set",
+    "model_choices_caption",
     "planner_settings",
     "pv_config",
     "relay_settings",
@@ -138,3 +139,22 @@ def relay_settings(scenario) -> dict[str, Any]:
         "step": scenario["relay.scan_step"],
         "rotation": scenario["relay.rotation"],
     }
+
+
+def model_choices_caption(scenario, step: str | None = None) -> str:
+    """One line naming the window and the model choices that shape a figure or table
+    (the caption line of :func:`viz.figures.caption_line`).
+
+    Parameters
+    ----------
+    scenario : lusee.scenario.Scenario
+    step : str, optional
+        The step actually used, when coarser than the scenario's (e.g. the trades').
+    """
+    sc = scenario
+    return (
+        f"window {sc['time.start']} to {sc['time.stop']} UTC at {step or sc['time.step']}; "
+        f"{sc['shading.method']} shadows, {sc['shading.sun_disk']} sun; "
+        f"PV {sc['pv.model']} model ({sc['pv.life']}), {sc['pv.temperature_model']} "
+        f"temperature, MPP {sc['pv.mpp']}; turntable {sc['assembly.turntable_deg']:g} deg"
+    )

@@ -119,6 +119,11 @@ def _tops_list(x: Any) -> str | None:
     return None if ok else f"a list of top patterns: {', '.join(names)}"
 
 
+def _csv_list(x: Any) -> str | None:
+    ok = all(isinstance(v, str) and v.lower().endswith(".csv") for v in x)
+    return None if ok else "a list of layout CSV paths (ending in .csv)"
+
+
 def _hours_list(x: Any) -> str | None:
     return None if all(_number(v) and v >= 0.0 for v in x) else "a list of hours >= 0"
 
@@ -950,6 +955,15 @@ SCHEMA: tuple[Key, ...] = (
         "lusee run: top-face patterns whose per-cell shading maps and energies are compared "
         "(with the default generator; a layout file gets its own map only).",
         _tops_list,
+    ),
+    Key(
+        "report.layout_files",
+        list,
+        [],
+        "",
+        "lusee run: layout CSVs (paths relative to the scenario file) compared beside the "
+        "report.layout_tops patterns in the report's layout section.",
+        _csv_list,
     ),
     Key(
         "report.playback",

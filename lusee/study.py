@@ -56,7 +56,7 @@ STAGES: dict[str, tuple[str, ...]] = {
     "constant_loads": ("battery", "loads", "conops.soc_floor"),
     "conops": ("battery", "loads", "modes", "conops", "relay", "thermal", "data"),
     "trades": ("report.trades", "report.side_fractions", "report.tilts_deg", "report.trade_step"),
-    "layouts": ("report.layout_tops",),
+    "layouts": ("report.layout_tops", "report.layout_files"),
     "attribution": ("report.trade_step",),
     "figures": (),
     "playback": ("report.playback",),
@@ -72,6 +72,9 @@ _PATH_KEYS = (
     "relay.pass_file",
     "layout.file",
 )
+
+#: Keys whose value is a list of paths (their file contents enter the stage keys too).
+_PATH_LIST_KEYS = ("report.layout_files",)
 
 
 def _file_digest(path: Path) -> str:
@@ -116,6 +119,8 @@ def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), *
             values[path] = value
             if path in _PATH_KEYS and value:
                 values[f"{path}#sha256"] = _file_digest(scenario.resolve_path(value))
+            if path in _PATH_LIST_KEYS:
+                values[f"{path}#sha256"] = [_file_digest(scenario.resolve_path(v)) for v in value]
             if path == "assembly.manifest" and not str(value).startswith("builtin:"):
                 values[f"{path}#content"] = scenario.assembly().content_hash()
     return content_key(
@@ -519,25 +524,109 @@ def _trades(chain, out: Path):
     return res
 
 
-def _layouts(chain, out: Path) -> dict[str, Any]:
-    """The scenario's layout with each of ``report.layout_tops``: tables, power, losses."""
-    from sim.shadow_loss import sunlight_lost_fraction
-
-    scenario = chain.scenario
-    if scenario["layout.file"] or scenario["layout.generator"] != "default":
-        return {"skipped": "the scenario names its own layout (layout.file or a generator)"}
-    res = {}
+def _layout_specs(scenario) -> tuple[list[str], list[str]]:
+    """Layouts of the report's comparison and their labels: the scenario's own when it
+    names one (a file or another generator), each of ``report.layout_tops``, each of
+    ``report.layout_files``."""
+    specs, labels = [], []
+    if scenario["layout.file"]:
+        path = scenario.resolve_path(scenario["layout.file"])
+        specs.append(str(path))
+        labels.append(f"scenario ({path.stem})")
+    elif scenario["layout.generator"] != "default":
+        specs.append(scenario["layout.generator"])
+        labels.append(f"scenario ({scenario['layout.generator']})")
     for top in scenario["report.layout_tops"]:
-        params = {**scenario["layout.params"], "top": top}
-        c = chain.with_overrides({"layout.params": params}, source="report.layout_tops")
-        res[top] = {
-            "table": c.shading,
-            "layout": c.layout,
-            "power": c.power,
-            "energy_window_Wh": float(c.power.total_power_W.sum() * c.power.step_h),
-            "shadow_loss_fraction": sunlight_lost_fraction(c.shading, c.layout),
+        specs.append(top)
+        labels.append(top)
+    for f in scenario["report.layout_files"]:
+        path = scenario.resolve_path(f)
+        if not path.is_file():
+            raise InputError(f"layout file {path} does not exist; expected a layout CSV",
+                             source=scenario.source_label, field="report.layout_files")  # fmt: skip
+        specs.append(str(path))
+        labels.append(path.stem if path.stem not in labels else str(path))
+    return specs, labels
+
+
+def _layouts(chain, out: Path) -> dict[str, Any]:
+    """The layouts compared (:func:`lusee.compare.compare_layouts`): ``compare.csv`` and
+    ``compare_strings.csv``; the figure is drawn with the others."""
+    import dataclasses
+
+    from lusee.compare import compare_layouts
+
+    specs, labels = _layout_specs(chain.scenario)
+    if not specs:
+        return {"skipped": "no layouts to compare (report.layout_tops and report.layout_files "
+                "are empty)"}  # fmt: skip
+    res = compare_layouts(chain.scenario, specs, labels=labels)
+    write_table(res.table, out / "compare.csv")
+    write_table(res.strings, out / "compare_strings.csv")
+    return {"comparison": {f.name: getattr(res, f.name) for f in dataclasses.fields(res)}}
+
+
+def _layout_summary(r: dict[str, Any]) -> dict[str, Any]:
+    """summary.json's ``layouts``: per layout its energy, per panel its sunlight blocked
+    (``shadow_loss_fraction``) and electrical loss, dawn/dusk power and flag."""
+    if "comparison" not in r:
+        return r
+    c = r["comparison"]
+    out: dict[str, Any] = {}
+    for name, g in c["table"].groupby("layout", sort=False):
+        panels = g[g["panel"] != "all"].set_index("panel")
+        whole = g[g["panel"] == "all"].iloc[0]
+        out[str(name)] = {
+            "energy_window_Wh": float(whole["energy_Wh"]),
+            "electrical_loss_all": float(whole["electrical_loss"]),
+            "sunlight_blocked_all": float(whole["sunlight_blocked"]),
+            "shadow_loss_fraction": panels["sunlight_blocked"].to_dict(),
+            "electrical_loss": panels["electrical_loss"].to_dict(),
+            **{k: whole[k] for k in whole.index if k.startswith(("dawn_", "dusk_"))},
+            "flag": c["flags"].get(name, ""),
         }
-    return res
+    return out
+
+
+def _layout_section(summary: dict[str, Any], out: Path) -> list[str]:
+    """The report's layout section: the comparison table, flags and the figure."""
+    lay = {k: v for k, v in summary["layouts"].items() if k != "skipped"}
+    if not lay:
+        skipped = summary["layouts"].get("skipped")
+        return ["## Layouts", "", f"Skipped ({skipped}).", ""] if skipped else []
+    lines = [
+        "## Layouts",
+        "",
+        "The scenario's window, assembly and attitude with each layout (its own, "
+        "`report.layout_tops` and `report.layout_files`; `lusee compare` does the same "
+        "from the command line). Electrical loss against the same cells unshaded; PV "
+        "power 1 / 6 / 24 h after sunrise and before sunset.",
+        "",
+        "| layout | energy over the window | electrical loss | sunlight blocked | "
+        "dawn power | dusk power | per panel: electrical loss (sunlight blocked) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, v in lay.items():
+        dawn = " / ".join(_num(v.get(f"dawn_{h}h_W"), ".1f") for h in ("1", "6", "24"))
+        dusk = " / ".join(_num(v.get(f"dusk_{h}h_W"), ".1f") for h in ("1", "6", "24"))
+        panels = ", ".join(
+            f"{p} {v['electrical_loss'][p]:.1%} ({x:.2%})"
+            for p, x in v["shadow_loss_fraction"].items()
+        )
+        mark = " (flagged)" if v.get("flag") else ""
+        lines.append(
+            f"| {name}{mark} | {v['energy_window_Wh'] / 1e3:.2f} kWh | "
+            f"{v['electrical_loss_all']:.1%} | {v['sunlight_blocked_all']:.2%} | {dawn} W | "
+            f"{dusk} W | {panels} |"
+        )
+    lines.append("")
+    lines += [f"**{name}**: {v['flag']}." for name, v in lay.items() if v.get("flag")]
+    lines += [
+        "",
+        "The worst cell of each string is in `compare_strings.csv`.",
+        "",
+    ]
+    return lines
 
 
 #: Figure file -> caption, in report order.
@@ -552,7 +641,31 @@ FIGURES: dict[str, str] = {
     "trade_side_fraction.png": "Side-panel fraction trade",
     "trade_tilt.png": "Side-panel tilt trade",
     "conops.png": "ConOps: SOC, power draw, data volume, enclosure temperature",
+    "occluders.png": "The part family that blocks the most sunlight on each cell",
+    "layout_compare.png": "Layouts compared: sunlight blocked per cell on one colour scale, "
+    "the occluders' outlines projected on each panel",
 }
+
+
+def _extra_figures(chain, d: Path, r: dict[str, Any], skipped: dict[str, str]) -> None:
+    """The attribution map and the layout comparison (issue 14)."""
+    from lusee.compare import LayoutComparison
+    from lusee.params import model_choices_caption
+    from viz import figures as f
+
+    att = r.get("attribution")
+    if isinstance(att, dict) and "cells" in att:
+        f.dominant_occluder_map(chain.layout, att["cells"], d / "occluders.png",
+                                caption=model_choices_caption(chain.scenario,
+                                                              chain.scenario["report.trade_step"]))  # fmt: skip
+    else:
+        skipped["occluders.png"] = (att or {}).get("skipped", "no attribution")
+    lay = r["layouts"]
+    if "comparison" in lay:
+        LayoutComparison(**lay["comparison"]).figure(d / "layout_compare.png")
+    else:
+        skipped["layout_compare.png"] = lay.get("skipped", "no layouts")
+
 
 
 def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
@@ -597,11 +710,7 @@ def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
             f.trade_figure(r["trades"][name], d / f"trade_{name}.png")
         else:
             skipped[f"trade_{name}.png"] = r["trades"]["skipped"]
-    for top, v in r["layouts"].items():
-        if top != "skipped":
-            f.layout_shading_map(
-                v["table"], v["layout"], d / f"layout_shading_{top}.png", power=v["power"]
-            )
+    _extra_figures(chain, d, r, skipped)
     if isinstance(r["conops"], dict):
         skipped["conops.png"] = r["conops"]["skipped"]
     else:
@@ -698,15 +807,13 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
         k: (v.summary() if hasattr(v, "summary") else v) for k, v in r["trades"].items()
     }
     att = r["attribution"]
-    out["attribution"] = att if isinstance(att, dict) else jsonable(att.to_dict("records"))
-    out["layouts"] = {
-        top: (
-            v
-            if top == "skipped"
-            else {k: v[k] for k in ("energy_window_Wh", "shadow_loss_fraction")}
-        )
-        for top, v in r["layouts"].items()
-    }
+    out["attribution"] = (
+        jsonable(att["families"].to_dict("records")) if "families" in att else att
+    )
+    if "groups" in att:
+        out["attribution_by_group"] = jsonable(att["groups"].to_dict("records"))
+        out["attribution_step"] = scenario["report.trade_step"]
+    out["layouts"] = _layout_summary(r["layouts"])
     out["playback"] = {k: v for k, v in r["playback"].items() if k != "text"}
     out["figures_skipped"] = skipped
     out["stages"] = log
@@ -718,9 +825,54 @@ def _attribution(chain, out: Path):
     """What each family of parts costs (:meth:`lusee.chain.ModelChain.occluder_attribution`),
     at the trades' step; written to ``attribution.csv``."""
     step = chain.scenario["report.trade_step"]
-    frame = chain.with_overrides({"time.step": step}, "report.trade_step").occluder_attribution()
+    coarse = chain.with_overrides({"time.step": step}, "report.trade_step")
+    frame = coarse.occluder_attribution()
     write_table(frame, out / "attribution.csv")
-    return frame
+    groups = coarse.occluder_attribution_by_group()
+    write_table(groups, out / "attribution_groups.csv")
+    cells = coarse.occluder_shares()
+    write_table(cells, out / "attribution_cells.csv")
+    return {"families": frame, "groups": groups, "cells": cells}
+
+
+def _attribution_section(s: dict[str, Any]) -> list[str]:
+    """The report's attribution section: per part family and panel, the sunlight it blocks
+    (alone, and its share of the whole) and the electrical energy it costs (alone, and at
+    the margin), with how overlaps are shared."""
+    from sim.shadow_loss import OVERLAP_RULE
+
+    rows = s.get("attribution_by_group")
+    if not rows:
+        return []
+    angles = sorted({r["turntable_deg"] for r in rows})
+    lines = [
+        "## Shadow cost by part",
+        "",
+        f"Per part family and panel at turntable {', '.join(f'{a:g}' for a in angles)} deg "
+        f"(the scenario's angle), at `report.trade_step` ({s.get('attribution_step', '')}): "
+        "sunlight blocked and electrical energy lost, as fractions of the panel's unshaded "
+        "sunlight and electrical energy. Sunlight: "
+        f"{OVERLAP_RULE}, so the shares add up to the sunlight blocked. Electrical: alone "
+        "(only that family present) and at the margin (what removing it with all the "
+        "others present gains); where shadows overlap, the costs alone add up to more than "
+        "the whole and the margins to less. Per string: `attribution_groups.csv`; per "
+        "cell: `attribution_cells.csv`.",
+        "",
+        "| turntable | family | panel | sunlight blocked alone | share of sunlight blocked "
+        "| electrical alone | electrical at the margin |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        if r["level"] not in ("all", "panel") or (
+            r["sunlight_alone"] == 0 and abs(r["electrical_alone"]) < 1e-6
+        ):
+            continue
+        lines.append(
+            f"| {r['turntable_deg']:g} deg | {r['family']} | {r['group']} | "
+            f"{r['sunlight_alone']:.2%} | {r['sunlight_share']:.2%} | "
+            f"{r['electrical_alone']:.2%} | {r['electrical_marginal']:.2%} |"
+        )
+    return [*lines, ""]
 
 
 def _attribution_rows(rows: Any) -> list[tuple[str, str]]:
@@ -936,6 +1088,7 @@ def _report(summary: dict[str, Any], out: Path) -> str:
         "| --- | --- |",
         *(f"| {a} | {b} |" for a, b in rows),
         "",
+        *_attribution_section(s),
         "## Figures",
         "",
     ]
@@ -944,24 +1097,7 @@ def _report(summary: dict[str, Any], out: Path) -> str:
             lines += [f"*{caption}: skipped ({s['figures_skipped'][name]}).*", ""]
         elif (out / "figures" / name).exists():
             lines += [f"![{caption}](figures/{name})", "", f"*{caption}.*", ""]
-    lay = {k: v for k, v in s["layouts"].items() if k != "skipped"}
-    if lay:
-        lines += [
-            "## Layouts",
-            "",
-            "The scenario's layout with each top-face pattern (`report.layout_tops`):",
-            "",
-            "| top | PV energy over the window | shadow loss per panel |",
-            "| --- | --- | --- |",
-        ]
-        for top, v in lay.items():
-            loss = ", ".join(f"{k} {x:.2%}" for k, x in v["shadow_loss_fraction"].items())
-            lines.append(f"| {top} | {v['energy_window_Wh'] / 1e3:.2f} kWh | {loss} |")
-        lines.append("")
-        for top in lay:
-            if (out / "figures" / f"layout_shading_{top}.png").exists():
-                name = f"figures/layout_shading_{top}.png"
-                lines += [f"![{top} layout: hours shaded and energy lost per cell]({name})", ""]
+    lines += _layout_section(s, out)
     pb = s["playback"]
     lines += ["## Playback", ""]
     if "skipped" in pb:
@@ -1027,7 +1163,7 @@ def _run_stages(scenario, cache: StageCache) -> tuple[dict[str, Any], dict[str, 
         "attribution", key("attribution", "power"), lambda: _attribution(chain, out)
     )
     upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops")
-    upstream += ("trades", "layouts")
+    upstream += ("trades", "layouts", "attribution")
     skipped = cache.run("figures", key("figures", *upstream), lambda: _figures(chain, out, r))
     r["playback"] = cache.run(
         "playback",
@@ -1094,7 +1230,7 @@ def _report_text(s: dict[str, Any]) -> str:
     """The report's summary table as plain text."""
     md = _report(s, Path("."))
     start = md.index("| quantity | value |")
-    end = md.index("## Figures")
+    end = md.index("\n## ", start)
     rows = [r.strip("| ").split(" | ") for r in md[start:end].strip().splitlines()[2:]]
     width = max(len(a) for a, _ in rows)
     return "\n".join(f"{a:<{width}}  {b}" for a, b in rows)

@@ -50,7 +50,7 @@ def test_run_writes_report_summary_figures_and_playback(first_run) -> None:
         assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     report = (out / "report.md").read_text()
     links = re.findall(r"\]\((figures/[^)]+)\)", report)
-    assert len(links) == len(study.FIGURES) + 2  # and a map per top pattern
+    assert len(links) == len(study.FIGURES)
     assert all((out / link).is_file() for link in links)
     assert not list(out.rglob("*.part*"))
     rerun = shutil.which("rerun")
@@ -79,8 +79,11 @@ def test_summary_agrees_with_the_stage_outputs(first_run) -> None:
         < lay["border"]["shadow_loss_fraction"]["top"]
     )
     assert lay["border"]["energy_window_Wh"] == pytest.approx(s["power"]["energy_window_Wh"])
-    for top in ("border", "stripes"):
-        assert (out / "figures" / f"layout_shading_{top}.png").is_file()
+    # the comparison table holds the same numbers, the layout without sides is none here
+    table = pd.read_csv(out / "compare.csv")
+    whole = table[table["panel"] == "all"].set_index("layout")
+    assert whole.loc["border", "energy_Wh"] == pytest.approx(lay["border"]["energy_window_Wh"])
+    assert not any(v["flag"] for v in lay.values())
     sc = load_scenario(scenario_file)
     assert s["conops"]["dawn_soc"][0] >= sc["conops.soc_floor"] + sc["conops.dawn_margin"]
 
