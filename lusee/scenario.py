@@ -47,6 +47,7 @@ __all__ = [
     "SCHEMA",
     "Key",
     "Scenario",
+    "default_origins",
     "default_scenario",
     "load_scenario",
     "scenario_template",
@@ -55,9 +56,20 @@ __all__ = [
 ]
 
 
+#: Where each model default the schema reads comes from, in the order read:
+#: ``(value, "module.Model.name")`` (:func:`default_origins`).
+_DEFAULT_READS: list[tuple[Any, str]] = []
+
+
 def _default(model: Any, name: str) -> Any:
     """The default of field or parameter ``name`` of a model (a dataclass or a function):
     each default lives with its model, and the schema reads it from there."""
+    value = _default_value(model, name)
+    _DEFAULT_READS.append((value, f"{model.__module__}.{model.__qualname__}.{name}"))
+    return value
+
+
+def _default_value(model: Any, name: str) -> Any:
     if dataclasses.is_dataclass(model):
         f = {f.name: f for f in dataclasses.fields(model)}[name]
         if f.default is not dataclasses.MISSING:
@@ -975,6 +987,35 @@ SCHEMA: tuple[Key, ...] = (
 )
 
 _BY_PATH: dict[str, Key] = {k.path: k for k in SCHEMA}
+
+
+def _same_sequence(a: Any, b: Any) -> bool:
+    return isinstance(a, list | tuple) and isinstance(b, list | tuple) and list(a) == list(b)
+
+
+def default_origins() -> dict[str, str]:
+    """Key path -> the model field or parameter its default is read from
+    (``"sim.battery.BatteryParameters.capacity_Wh"``); keys whose default is written in
+    the schema itself are absent.
+
+    The schema reads each model default once, in key order, as its key's default: the
+    reads are matched to the keys in order by identity of the value read.
+    """
+    out: dict[str, str] = {}
+    keys = list(SCHEMA)
+    at = 0
+    for value, origin in _DEFAULT_READS:
+        for j in range(at, len(keys)):
+            d = keys[j].default
+            if d is value or _same_sequence(d, value):
+                out[keys[j].path] = origin
+                at = j + 1
+                break
+            if isinstance(value, tuple) and any(d is v for v in value):  # one element read
+                out[keys[j].path] = f"{origin}[{[v is d for v in value].index(True)}]"
+                at = j + 1
+                break
+    return out
 _SECTIONS: dict[str, list[Key]] = {}
 for _k in SCHEMA:
     _SECTIONS.setdefault(_k.section, []).append(_k)

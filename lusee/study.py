@@ -1124,6 +1124,7 @@ def _report(summary: dict[str, Any], out: Path) -> str:
         + ", ".join(f"`{f}`" for f in s.get("files", []) if not f.startswith("figures/"))
         + ", and the figures in `figures/`.",
         "",
+        *_assumptions_section(s),
     ]
     return "\n".join(lines)
 
@@ -1203,9 +1204,11 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
         summary["files"] = sorted(f for f in written if (work / f).is_file())
         if cache.notes:
             summary["notes"] = list(cache.notes)
+        assumed = _assumptions(scenario, work)
+        summary["assumptions"] = assumed
         write_text_atomic(work / "summary.json", json.dumps(summary, indent=2) + "\n")
         write_text_atomic(work / "report.md", _report(summary, work))
-        cache.commit([*summary["files"], "summary.json", "report.md"])
+        cache.commit([*summary["files"], "summary.json", "report.md", *assumed["files"]])
     ran = [e["stage"] for e in cache.log if e["status"] != "cached"]
     cached = [e["stage"] for e in cache.log if e["status"] == "cached"]
     text = "\n".join(
@@ -1224,6 +1227,51 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
         ]
     )
     return {"summary": summary, "text": text, "stages": cache.log}
+
+
+def _assumptions(scenario, work: Path) -> dict[str, Any]:
+    """``assumptions.csv`` and ``.json`` (:mod:`lusee.assumptions`) in the staging area;
+    the table's rows and files for the summary."""
+    from lusee.assumptions import assumptions_table, write_assumptions
+
+    table = assumptions_table(scenario)
+    files = write_assumptions(table, work)
+    return {
+        "files": [f.name for f in files],
+        "rows": jsonable(table.to_dict("records")),
+    }
+
+
+def _assumptions_section(s: dict[str, Any]) -> list[str]:
+    """The report's assumptions: every value and model choice with its source, and the
+    inputs with their SHA-256 (``assumptions.csv``)."""
+    a = s.get("assumptions")
+    if not a:
+        return []
+
+    def cell(x: Any) -> str:
+        return str(x).replace("|", "\\|")
+
+    lines = [
+        "## Assumptions",
+        "",
+        "Every value and model choice the numbers depend on (`assumptions.csv`, "
+        "`assumptions.json`): its source (the scenario, an override, or the default) and, "
+        "for a default, the model field or constant it comes from; then the layout, the "
+        "assembly and every input file with its SHA-256.",
+        "",
+        "| category | name | value | unit | source | origin |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in a["rows"]:
+        value = cell(r["value"])
+        if len(value) > 70:
+            value = value[:67] + "..."
+        lines.append(
+            f"| {r['category']} | `{r['name']}` | {value} | {cell(r['unit'])} | "
+            f"{cell(r['source'])} | {cell(r['origin'])} |"
+        )
+    return [*lines, ""]
 
 
 def _report_text(s: dict[str, Any]) -> str:
