@@ -114,8 +114,8 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
     -------
     pandas.DataFrame
         Columns :data:`COLUMNS`; ``category`` is the scenario section, ``constant``,
-        ``layout``, ``assembly``, ``part`` or ``file``; for files ``value`` is the
-        SHA-256 of the content.
+        or ``input:layout``, ``input:assembly``, ``input:part``, ``input:file``; for
+        inputs ``value`` is the SHA-256 of the content.
     """
     from lusee.scenario import SCHEMA, default_origins
 
@@ -165,7 +165,7 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
     layout = layout if layout is not None else scenario.layout()
     rows.append(
         {
-            "category": "layout",
+            "category": "input:layout",
             "name": str(getattr(layout, "source", "") or "layout"),
             "value": layout.content_hash(),
             "unit": "sha256",
@@ -178,7 +178,7 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
     assembly = assembly if assembly is not None else scenario.assembly()
     rows.append(
         {
-            "category": "assembly",
+            "category": "input:assembly",
             "name": assembly.name,
             "value": assembly.content_hash(),
             "unit": "sha256",
@@ -190,7 +190,7 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
     if assembly.source is not None and Path(assembly.source).is_file():
         rows.append(
             {
-                "category": "file",
+                "category": "input:file",
                 "name": str(assembly.source),
                 "value": _sha256(Path(assembly.source)),
                 "unit": "sha256",
@@ -203,7 +203,7 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
         src = Path(part.source) if part.source else None
         rows.append(
             {
-                "category": "part",
+                "category": "input:part",
                 "name": part.name,
                 "value": _sha256(src) if src else "",
                 "unit": "sha256" if src else "",
@@ -221,7 +221,7 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
             p = scenario.resolve_path(str(text))
             rows.append(
                 {
-                    "category": "file",
+                    "category": "input:file",
                     "name": str(p),
                     "value": _sha256(p),
                     "unit": "sha256",
@@ -233,7 +233,7 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
     if scenario.source is not None:
         rows.append(
             {
-                "category": "file",
+                "category": "input:file",
                 "name": str(scenario.source),
                 "value": _sha256(Path(scenario.source)),
                 "unit": "sha256",

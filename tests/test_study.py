@@ -174,3 +174,68 @@ def test_stage_keys_follow_the_source_code(monkeypatch) -> None:
     k1 = study.stage_key(sc, ("pv",))
     monkeypatch.setattr(study, "source_digest", lambda: "edited")
     assert study.stage_key(sc, ("pv",)) != k1
+
+
+def _report_row(report: str, start: str) -> str:
+    """The value column of the report's summary row whose quantity starts with ``start``."""
+    rows = [r for r in report.splitlines() if r.startswith(f"| {start}")]
+    assert len(rows) == 1, start
+    return rows[0].rsplit(" | ", 1)[1].rstrip(" |")
+
+
+def _percents(text: str) -> list[float]:
+    return [float(x) / 100 for x in re.findall(r"(-?\d+\.\d+)%", text)]
+
+
+def test_report_numbers_equal_the_tables_they_come_from(first_run) -> None:
+    """The headline loss, battery shortfall, top parts and layouts as printed in
+    report.md, parsed back and compared with the CSV / JSON files of the run."""
+    _, out = first_run
+    report = (out / "report.md").read_text()
+    s = json.loads((out / "summary.json").read_text())
+    losses = json.loads((out / "power.shadow_losses.json").read_text())
+    # headline: electrical loss in total and per panel (printed to 0.1 %)
+    head = _percents(_report_row(report, "Electrical energy lost to shadow"))
+    e = losses["electrical_loss"]
+    assert head == pytest.approx([e["all"], *e["panel"].values()], abs=0.0005 + 1e-12)
+    per_string = _percents(_report_row(report, "Electrical loss per string"))
+    assert per_string == pytest.approx(list(e["string"].values()), abs=0.0005 + 1e-12)
+    blocked = _percents(_report_row(report, "Sunlight blocked by shadows"))
+    b = losses["sunlight_blocked"]
+    assert blocked == pytest.approx([b["all"], *b["panel"].values()], abs=0.00005 + 1e-12)
+    # battery shortfall: needed - usable of the constant-load analysis
+    text = _report_row(report, "Battery: night energy")
+    needed, usable, short = (float(x) for x in re.findall(r"(\d+) Wh", text))
+    cl = s["constant_loads"]
+    assert needed == pytest.approx(cl["night_energy_needed_Wh"], abs=0.5)
+    assert usable == pytest.approx(cl["usable_energy_Wh"], abs=0.5)
+    assert short == pytest.approx(cl["night_energy_needed_Wh"] - cl["usable_energy_Wh"], abs=1)
+    # the three costliest part families, in the order and with the costs of attribution.csv
+    att = pd.read_csv(out / "attribution.csv")
+    fams = att[~att["family"].isin(["all", "overlap"])].head(3)
+    printed = re.findall(r"^\| Shadow cost of the (\w+) \(.*\) \| (.*) \|$", report, re.M)
+    assert [f for f, _ in printed] == fams["family"].tolist()
+    for (_, text), row in zip(printed, fams.itertuples(), strict=True):
+        alone, marginal, sun = _percents(text)
+        assert alone == pytest.approx(row.electrical_alone, abs=0.00005 + 1e-12)
+        assert marginal == pytest.approx(row.electrical_marginal, abs=0.00005 + 1e-12)
+        assert sun == pytest.approx(row.sunlight_alone, abs=0.00005 + 1e-12)
+    # the layouts table against compare.csv
+    table = pd.read_csv(out / "compare.csv")
+    whole = table[table["panel"] == "all"].set_index("layout")
+    rows = re.findall(r"^\| (\w+) \| ([\d.]+) kWh \| ([\d.]+)% \| ([\d.]+)% \|", report, re.M)
+    assert {r[0] for r in rows} == set(whole.index)
+    for name, kwh, elec, sun in rows:
+        assert float(kwh) == pytest.approx(whole.loc[name, "energy_Wh"] / 1e3, abs=0.005)
+        assert float(elec) / 100 == pytest.approx(whole.loc[name, "electrical_loss"], abs=5e-4)
+        assert float(sun) / 100 == pytest.approx(whole.loc[name, "sunlight_blocked"], abs=5e-5)
+    # the assumptions written beside the report hold every scenario key once
+    assumed = pd.read_csv(out / "assumptions.csv")
+    from lusee.scenario import SCHEMA
+
+    scenario_rows = ~assumed["category"].str.startswith("input:") & (
+        assumed["category"] != "constant"
+    )
+    keys = assumed.loc[scenario_rows, "name"]
+    assert sorted(keys) == sorted(k.path for k in SCHEMA)
+    assert "## Assumptions" in report and "## Shadow cost by part" in report
