@@ -80,7 +80,9 @@ def layout_overrides(scenario: Any, spec: str) -> tuple[str, dict[str, Any]]:
         }
     path = Path(spec)
     if path.suffix.lower() != ".csv" or not path.is_file():
-        names = ", ".join([*TOP_PATTERNS, NO_TOP, *(g for g in GENERATORS if g not in TOP_PATTERNS)])
+        names = ", ".join(
+            [*TOP_PATTERNS, NO_TOP, *(g for g in GENERATORS if g not in TOP_PATTERNS)]
+        )
         raise InputError(
             f"{spec!r} is neither a built-in layout ({names}) nor an existing layout CSV",
             source="LAYOUT",

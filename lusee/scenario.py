@@ -1016,6 +1016,8 @@ def default_origins() -> dict[str, str]:
                 at = j + 1
                 break
     return out
+
+
 _SECTIONS: dict[str, list[Key]] = {}
 for _k in SCHEMA:
     _SECTIONS.setdefault(_k.section, []).append(_k)

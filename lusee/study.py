@@ -542,8 +542,11 @@ def _layout_specs(scenario) -> tuple[list[str], list[str]]:
     for f in scenario["report.layout_files"]:
         path = scenario.resolve_path(f)
         if not path.is_file():
-            raise InputError(f"layout file {path} does not exist; expected a layout CSV",
-                             source=scenario.source_label, field="report.layout_files")  # fmt: skip
+            raise InputError(
+                f"layout file {path} does not exist; expected a layout CSV",
+                source=scenario.source_label,
+                field="report.layout_files",
+            )
         specs.append(str(path))
         labels.append(path.stem if path.stem not in labels else str(path))
     return specs, labels
@@ -655,9 +658,8 @@ def _extra_figures(chain, d: Path, r: dict[str, Any], skipped: dict[str, str]) -
 
     att = r.get("attribution")
     if isinstance(att, dict) and "cells" in att:
-        f.dominant_occluder_map(chain.layout, att["cells"], d / "occluders.png",
-                                caption=model_choices_caption(chain.scenario,
-                                                              chain.scenario["report.trade_step"]))  # fmt: skip
+        caption = model_choices_caption(chain.scenario, chain.scenario["report.trade_step"])
+        f.dominant_occluder_map(chain.layout, att["cells"], d / "occluders.png", caption=caption)
     else:
         skipped["occluders.png"] = (att or {}).get("skipped", "no attribution")
     lay = r["layouts"]
@@ -665,7 +667,6 @@ def _extra_figures(chain, d: Path, r: dict[str, Any], skipped: dict[str, str]) -
         LayoutComparison(**lay["comparison"]).figure(d / "layout_compare.png")
     else:
         skipped["layout_compare.png"] = lay.get("skipped", "no layouts")
-
 
 
 def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
@@ -807,9 +808,7 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
         k: (v.summary() if hasattr(v, "summary") else v) for k, v in r["trades"].items()
     }
     att = r["attribution"]
-    out["attribution"] = (
-        jsonable(att["families"].to_dict("records")) if "families" in att else att
-    )
+    out["attribution"] = jsonable(att["families"].to_dict("records")) if "families" in att else att
     if "groups" in att:
         out["attribution_by_group"] = jsonable(att["groups"].to_dict("records"))
         out["attribution_step"] = scenario["report.trade_step"]

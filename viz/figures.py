@@ -82,13 +82,13 @@ __all__ = [
     "MODE_COLOURS",
     "caption_line",
     "check_conops_series",
-    "dominant_occluder_map",
-    "layout_comparison_figure",
-    "legend_outside",
     "conops_figure",
     "constant_load_soc_figure",
+    "dominant_occluder_map",
     "hours_from_sunrise",
+    "layout_comparison_figure",
     "layout_shading_map",
+    "legend_outside",
     "new_figure",
     "panel_energy_table",
     "panel_power_figure",
@@ -1194,7 +1194,9 @@ def _panel_frames(layout: Layout) -> list[tuple[str, Any, Any, Any, Any]]:
     return frames
 
 
-def _draw_cells(ax: Axes, verts: Any, values: Any, cmap: Any, norm: Any, right: Any, up: Any) -> None:
+def _draw_cells(
+    ax: Axes, verts: Any, values: Any, cmap: Any, norm: Any, right: Any, up: Any
+) -> None:
     """The cells of one panel as coloured rectangles on ``ax``, axes in metres."""
     from matplotlib.collections import PolyCollection
 
@@ -1315,7 +1317,7 @@ def layout_comparison_figure(
 
     frames = {name: {f[0]: f for f in _panel_frames(lay)} for name, lay in layouts.items()}
     order: dict[str, float] = {}
-    for name, lay in layouts.items():
+    for lay in layouts.values():
         for p in lay.panels:
             order.setdefault(str(p), float(lay.normal[lay.panel == p, 0].mean()))
     panels = sorted(order, key=order.get)
