@@ -671,10 +671,11 @@ def _extra_figures(chain, d: Path, r: dict[str, Any], skipped: dict[str, str]) -
 
 def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
     """Draw every figure whose inputs exist; returns file -> reason for those skipped."""
+    from lusee.params import model_choices_caption
     from viz import figures as f
 
     scenario = chain.scenario
-
+    cap = model_choices_caption(scenario)
     d = out / "figures"
     d.mkdir(parents=True, exist_ok=True)
     skipped: dict[str, str] = {}
@@ -683,9 +684,13 @@ def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
     power = r["power"][0]
     mis, _ = r["misaligned"]
     yaw, pitch, roll = scenario["report.misalignment_deg"]
-    f.sun_track_figure(track, events, d / "sun_track.png")
+    f.sun_track_figure(track, events, d / "sun_track.png", caption=cap)
     f.surface_temperature_figure(
-        scenario.times(), scenario.site(), d / "surface_temperature.png", life=scenario["pv.life"]
+        scenario.times(),
+        scenario.site(),
+        d / "surface_temperature.png",
+        life=scenario["pv.life"],
+        caption=cap,
     )
     f.panel_power_figure(
         power,
@@ -693,22 +698,26 @@ def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
         misaligned=mis,
         labels=("aligned", f"yaw {yaw:+g}, pitch {pitch:+g}, roll {roll:+g} deg"),
         events=events,
+        caption=cap,
     )
-    f.layout_shading_map(table, chain.layout, d / "layout_shading.png", power=power)
+    f.layout_shading_map(table, chain.layout, d / "layout_shading.png", power=power, caption=cap)
     from sim.loads import constant_loads
 
     loads = constant_loads(scenario["loads.margin"], scenario["loads.component_power_W"])
-    f.power_consumption_figure(d / "power_consumption.png", loads)
+    f.power_consumption_figure(d / "power_consumption.png", loads, caption=cap)
     cl = r["constant_loads"]
     if isinstance(cl, dict):
         skipped["constant_load_soc.png"] = skipped["runtime.png"] = cl["skipped"]
     else:
         floor = scenario["conops.soc_floor"]
-        f.constant_load_soc_figure(cl, d / "constant_load_soc.png", conops_floor_soc=floor)
-        f.runtime_figure(cl, d / "runtime.png", conops_floor_soc=floor)
+        f.constant_load_soc_figure(
+            cl, d / "constant_load_soc.png", conops_floor_soc=floor, caption=cap
+        )
+        f.runtime_figure(cl, d / "runtime.png", conops_floor_soc=floor, caption=cap)
     for name in ("side_fraction", "tilt"):
         if name in r["trades"]:
-            f.trade_figure(r["trades"][name], d / f"trade_{name}.png")
+            trade_cap = model_choices_caption(scenario, scenario["report.trade_step"])
+            f.trade_figure(r["trades"][name], d / f"trade_{name}.png", caption=trade_cap)
         else:
             skipped[f"trade_{name}.png"] = r["trades"]["skipped"]
     _extra_figures(chain, d, r, skipped)
@@ -720,6 +729,7 @@ def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
             d / "conops.png",
             soc_floor=scenario["conops.soc_floor"],
             ssd_capacity_GB=scenario["data.capacity_GB"],
+            caption=cap,
         )
     return skipped
 

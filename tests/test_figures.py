@@ -401,3 +401,51 @@ def test_layout_shading_map(scenario, table, power, tmp_path):
         masks=None,
     )
     assert_png(figures.layout_shading_map(sub, top_only, tmp_path / "top.png"))
+
+
+def _drawn(monkeypatch) -> list:
+    """Capture every figure :func:`figures.write_png` writes."""
+    seen = []
+    real = figures.write_png
+
+    def keep(fig, path, **kw):
+        seen.append(fig)
+        return real(fig, path, **kw)
+
+    monkeypatch.setattr(figures, "write_png", keep)
+    return seen
+
+
+def _overlaps(a, b) -> bool:
+    return a.x0 < b.x1 - 1 and b.x0 < a.x1 - 1 and a.y0 < b.y1 - 1 and b.y0 < a.y1 - 1
+
+
+def test_figures_state_their_caption_and_keep_legends_off_the_data(
+    scenario, power, misaligned, constant_run, monkeypatch, tmp_path
+):
+    seen = _drawn(monkeypatch)
+    cap = "window A to B at 2h; exact shadows"
+    track = pd.DataFrame(
+        {
+            "time_utc": pd.date_range("2026-01-10", periods=48, freq="1h"),
+            "sun_az_deg": np.linspace(80, 100, 48),
+            "sun_alt_deg": np.linspace(-5, 20, 48),
+        }
+    )
+    figures.sun_track_figure(track, pd.DataFrame(columns=["event", "time_utc",
+                             "sun_az_deg"]), tmp_path / "a.png", caption=cap)  # fmt: skip
+    figures.panel_power_figure(power, tmp_path / "b.png", misaligned=misaligned, caption=cap)
+    figures.constant_load_soc_figure(constant_run, tmp_path / "c.png", caption=cap)
+    figures.runtime_figure(constant_run, tmp_path / "d.png", caption=cap)
+    figures.conops_figure(conops_series(), tmp_path / "e.png", caption=cap)
+    figures.power_consumption_figure(tmp_path / "f.png", caption=cap)
+    assert len(seen) == 6
+    for fig in seen:
+        assert fig._supxlabel is not None and fig._supxlabel.get_text() == cap
+        renderer = fig.canvas.get_renderer()
+        fig.draw_without_rendering()
+        boxes = [ax.get_window_extent(renderer) for ax in fig.axes]
+        assert all(ax.get_legend() is None for ax in fig.axes)  # no legend inside an axes
+        for leg in fig.legends:
+            box = leg.get_window_extent(renderer)
+            assert not any(_overlaps(box, b) for b in boxes), fig.axes[0].get_title()

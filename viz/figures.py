@@ -315,7 +315,11 @@ def _event_lines(ax: Axes, events: pd.DataFrame | None, ref: np.datetime64) -> N
 
 
 def sun_track_figure(
-    track: pd.DataFrame, events: pd.DataFrame, path: str | os.PathLike[str]
+    track: pd.DataFrame,
+    events: pd.DataFrame,
+    path: str | os.PathLike[str],
+    *,
+    caption: str | None = None,
 ) -> Path:
     """The sun's track in the sky and its altitude against hours from sunrise.
 
@@ -334,6 +338,8 @@ def sun_track_figure(
         ``sun_az_deg``); may be empty.
     path : path-like
         PNG file.
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -373,8 +379,9 @@ def sun_track_figure(
     ax_alt.set_ylabel("solar altitude [deg]")
     ax_alt.set_title("Solar altitude", fontsize=10)
     ax_alt.grid(alpha=0.3)
-    ax_alt.legend(loc="lower center", fontsize=8)
+    legend_outside(fig, ax_alt)
     fig.suptitle("LuSEE-Night site: sun over the window")
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -447,6 +454,7 @@ def surface_temperature_figure(
     efficiency: EfficiencyTable | None = None,
     life: str = "bol",
     temperature_table: TemperatureTable | None = None,
+    caption: str | None = None,
 ) -> Path:
     """Lunar surface temperature [K] and PV thermal efficiency factor vs hours from sunrise.
 
@@ -455,7 +463,7 @@ def surface_temperature_figure(
     :mod:`sim.temperature`, or ``temperature_table``) and the resulting PV
     thermal efficiency factor (dashed red, right axis; 1 at 28 C). Night is
     shaded. Parameters as :func:`surface_temperature_frame`, plus ``path``
-    (PNG file).
+    (PNG file), and ``caption``: the window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -478,11 +486,10 @@ def surface_temperature_figure(
              label=f"PV thermal efficiency factor ({life.upper()}, 1 at 28 °C)")  # fmt: skip
     ax2.axhline(1.0, color="tab:red", lw=0.5, alpha=0.5)
     ax2.set_ylabel("PV thermal efficiency factor [-]", color="tab:red")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=8)
+    legend_outside(fig, ax, ax2)
     ax.set_title(f"Surface temperature and PV efficiency (hour 0 = {frame.attrs['sunrise_utc']}"
                  " UTC)", fontsize=10)  # fmt: skip
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -531,6 +538,7 @@ def panel_power_figure(
     misaligned: PowerResult | None = None,
     labels: tuple[str, str] = ("aligned", "misaligned"),
     events: pd.DataFrame | None = None,
+    caption: str | None = None,
 ) -> Path:
     """East, West, Top and total PV power [W] against time, optionally misaligned (dashed).
 
@@ -548,6 +556,8 @@ def panel_power_figure(
     events : pandas.DataFrame, optional
         :meth:`lusee.chain.ModelChain.sun_events`: draws the time axis as
         hours from the first sunrise (else UTC dates).
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -574,13 +584,14 @@ def panel_power_figure(
         ax.set_xlabel(xlabel)
     ax.set_ylabel("PV power at the bus [W]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=2 if misaligned is not None else 1, loc="upper right")
+    legend_outside(fig, ax)
     total = energy.loc["total", "energy_Wh"]
     title = f"PV power per panel ({power.model} model): {labels[0]} {total / 1e3:.2f} kWh"
     if misaligned is not None:
         title += (f", {labels[1]} {energy.loc['total', 'misaligned_energy_Wh'] / 1e3:.2f} kWh "
                   f"({100 * energy.loc['total', 'change']:+.1f} %)")  # fmt: skip
     ax.set_title(title, fontsize=10)
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -630,6 +641,7 @@ def power_consumption_figure(
     loads: Mapping[str, float] | None = None,
     *,
     series: pd.DataFrame | None = None,
+    caption: str | None = None,
 ) -> Path:
     """The instrument's power consumption: stacked component loads, night and day.
 
@@ -646,6 +658,8 @@ def power_consumption_figure(
     series : pandas.DataFrame, optional
         With columns ``time_utc`` and ``load_W``, e.g.
         :attr:`sim.constant_loads.ConstantLoadRun.series`.
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -678,7 +692,7 @@ def power_consumption_figure(
     share = table.loc["margin", "night_W"] / (table.loc["total", "night_W"]
                                               - table.loc["margin", "night_W"])  # fmt: skip
     ax.set_title(f"Constant loads per component ({100 * share:.0f} % margin)", fontsize=10)
-    ax.legend(fontsize=8, loc="upper left")
+    legend_outside(fig, ax)
     ax.grid(axis="y", alpha=0.3)
     if series is not None:
         _require_columns(series, ("time_utc", "load_W"), "load series")
@@ -693,9 +707,10 @@ def power_consumption_figure(
         ax2.set_ylabel("load at the bus [W]")
         ax2.set_ylim(0, 1.15 * max(float(series["load_W"].max()), table.loc["total"].max()))
         ax2.set_title("Load over the window", fontsize=10)
-        ax2.legend(fontsize=8)
+        legend_outside(fig, ax2, loc="outside right lower")
         ax2.grid(alpha=0.3)
     fig.suptitle("LuSEE-Night power consumption")
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -731,6 +746,7 @@ def constant_load_soc_figure(
     bus_floor_soc: float = BUS_FLOOR_SOC,
     bus_floor_V: float = BUS_FLOOR_V,
     conops_floor_soc: float = CONOPS_FLOOR_SOC,
+    caption: str | None = None,
 ) -> Path:
     """Battery SOC [%] and bus voltage [V] over the window with constant loads.
 
@@ -748,6 +764,8 @@ def constant_load_soc_figure(
         PNG file.
     bus_floor_soc, bus_floor_V, conops_floor_soc : float
         The floors drawn [-], [V], [-].
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -772,9 +790,6 @@ def constant_load_soc_figure(
     axv.plot(t, s["bus_voltage_V"], color="tab:green", lw=1.0, alpha=0.8, label="bus voltage")
     axv.axhline(bus_floor_V, color="tab:green", ls=":", lw=1, label=f"{bus_floor_V:g} V")
     axv.set_ylabel("bus voltage [V]", color="tab:green")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = axv.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="lower left")
     summ = run.summary
     title = "Battery SOC with constant loads"
     if summ.get("runtime_h_to_min_soc") is not None and summ.get("night_length_h") is not None:
@@ -788,8 +803,9 @@ def constant_load_soc_figure(
     axp.step(t, load, where="post", color="k", lw=1.2, label="load (10 % margin)")
     axp.set_ylabel("power [W]")
     axp.grid(alpha=0.3)
-    axp.legend(fontsize=8, loc="upper right")
+    legend_outside(fig, ax, axv, axp)
     _date_axis(axp)
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -799,6 +815,7 @@ def runtime_figure(
     *,
     bus_floor_soc: float = BUS_FLOOR_SOC,
     conops_floor_soc: float = CONOPS_FLOOR_SOC,
+    caption: str | None = None,
 ) -> Path:
     """Night runtime [h] against the minimum SOC, and bus voltage [V] against SOC.
 
@@ -814,6 +831,8 @@ def runtime_figure(
         ``bus_voltage_V``, ``ocv_V`` [V]) and ``summary["night_length_h"]``.
     path : path-like
         PNG file.
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -842,10 +861,9 @@ def runtime_figure(
              label="bus voltage at that SOC (loaded)")  # fmt: skip
     ax2.plot(x, c["ocv_V"], "--", color="tab:green", lw=1, label="open-circuit voltage")
     ax2.set_ylabel("battery bus voltage [V]", color="tab:green")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="lower left")
+    legend_outside(fig, ax, ax2)
     ax.set_title("Night runtime against the minimum SOC", fontsize=10)
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -865,9 +883,7 @@ def _plot_sweep(res: Any, ax) -> None:
     ax2.plot(x, ok["dawn_power_W"], "s--", color="tab:orange", label="dawn (first 24 h)")
     ax2.plot(x, ok["dusk_power_W"], "^--", color="tab:purple", label="dusk (last 24 h)")
     ax2.set_ylabel("mean power [W]")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, loc="best", fontsize=8)
+    legend_outside(ax.figure, ax, ax2)
     sk = res.frame[res.frame["status"] != "ok"]
     if len(sk):
         ax.set_title(f"{len(sk)} case(s) skipped (do not fit)", fontsize=9)
@@ -887,7 +903,7 @@ def _plot_layouts(res: Any, ax) -> None:
     )
     ax2.plot(pos, 100 * ok["shadow_loss"], "x", color="k", label="direct sun shadowed")
     ax2.set_ylabel("loss [%]")
-    ax2.legend(fontsize=8)
+    legend_outside(ax.figure, ax, ax2)
 
 
 def _plot_misalignment(res: Any, ax) -> None:
@@ -901,7 +917,7 @@ def _plot_misalignment(res: Any, ax) -> None:
     ax.set_ylabel("energy decrement vs aligned [%]")
     worst = 100 * res.info.get("worst_decrement", 0.0)
     ax.set_title(f"worst {res.info.get('worst_case', '')}: {worst:.2f} %", fontsize=9)
-    ax.legend(fontsize=7, ncol=2)
+    legend_outside(ax.figure, ax, fontsize=7)
     ax.grid(alpha=0.3)
 
 
@@ -926,11 +942,11 @@ def _plot_series(res: Any, ax) -> None:
     ax.set_xlabel("time since sunrise [h]")
     ax.set_ylabel("total PV power [W]")
     if len(res.series) <= 12:
-        ax.legend(fontsize=7)
+        legend_outside(ax.figure, ax, fontsize=7)
     ax.grid(alpha=0.3)
 
 
-def trade_figure(result: Any, path: str | os.PathLike[str]) -> Path:
+def trade_figure(result: Any, path: str | os.PathLike[str], *, caption: str | None = None) -> Path:
     """A trade study's figure: the metric against the swept parameter, and the power.
 
     Parameters
@@ -940,6 +956,8 @@ def trade_figure(result: Any, path: str | os.PathLike[str]) -> Path:
         ``frame``, ``hours_h``, ``series``, ``info``, ``x``).
     path : path-like
         PNG file.
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -951,6 +969,7 @@ def trade_figure(result: Any, path: str | os.PathLike[str]) -> Path:
     _PLOTTERS.get(result.name, _plot_sweep)(result, ax1)
     _plot_series(result, ax2)
     fig.suptitle(f"LuSEE-Night trade: {result.name.replace('_', ' ')}")
+    caption_line(fig, caption)
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
@@ -1038,6 +1057,7 @@ def conops_figure(
     *,
     soc_floor: float = CONOPS_FLOOR_SOC,
     ssd_capacity_GB: float | None = 32.0,
+    caption: str | None = None,
 ) -> Path:
     """The paper's four ConOps panels: SOC, power draw, data volume, enclosure temperature.
 
@@ -1059,6 +1079,8 @@ def conops_figure(
         The SOC floor drawn in panel a.
     ssd_capacity_GB : float or None [GB]
         SSD capacity line in panel c (None: none).
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -1096,9 +1118,6 @@ def conops_figure(
         lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
         axv.set_ylim(lo - 0.05 * max(hi - lo, 1.0), hi + 0.15 * max(hi - lo, 1.0))
     axv.set_ylabel("bus voltage [V]", color="tab:green")
-    h1, l1 = ax_soc.get_legend_handles_labels()
-    h2, l2 = axv.get_legend_handles_labels()
-    ax_soc.legend(h1 + h2, l1 + l2, fontsize=7, loc="lower left")
     ax_soc.set_title("a) battery state of charge", fontsize=10)
 
     ax_pow.step(t, s["load_W"], where="post", color="k", lw=1.1, label="instrument load")
@@ -1106,7 +1125,6 @@ def conops_figure(
     top = max(float(s["load_W"].max()), float(s["pv_power_W"].max()), 1.0)
     ax_pow.set_ylim(0, 1.15 * top)
     ax_pow.set_ylabel("power [W]")
-    ax_pow.legend(fontsize=7, loc="center right")
     ax_pow.set_title("b) power draw", fontsize=10)
 
     ax_data.plot(t, s["stored_GB"], color="tab:brown", lw=1.3, label="stored data")
@@ -1121,7 +1139,6 @@ def conops_figure(
     top = max(float(s["stored_GB"].max()), ssd_capacity_GB or 0.0, 1e-3)
     ax_data.set_ylim(-0.05 * top, 1.15 * top)
     ax_data.set_ylabel("data stored [GB]")
-    ax_data.legend(fontsize=7, loc="center right")
     ax_data.set_title("c) data storage volume", fontsize=10)
 
     temp = s["enclosure_temperature_C"]
@@ -1130,7 +1147,7 @@ def conops_figure(
     pad = max(hi - lo, 1.0)
     ax_temp.set_ylim(lo - 0.1 * pad, hi + 0.2 * pad)
     ax_temp.set_ylabel("enclosure temperature [°C]")
-    ax_temp.legend(fontsize=7, loc="center right")
+    legend_outside(fig, ax_soc, axv, ax_pow, ax_data, ax_temp, fontsize=7)
     ax_temp.set_title("d) enclosure internal temperature", fontsize=10)
 
     for ax in (ax_soc, ax_pow, ax_data, ax_temp):
@@ -1146,6 +1163,7 @@ def conops_figure(
     safe = int(np.isin(modes, _SAFE_MODES).sum())
     fig.suptitle(f"LuSEE-Night ConOps over {hours:.0f} h"
                  + (f" ({safe} step(s) in safe modes)" if safe else ""))  # fmt: skip
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -1219,6 +1237,7 @@ def layout_shading_map(
     power: PowerResult | None = None,
     step_h: float | None = None,
     lit_tol: float = 0.0,
+    caption: str | None = None,
 ) -> Path:
     """Map of the layout in its panel planes: hours shaded and sunlight lost per cell.
 
@@ -1241,6 +1260,8 @@ def layout_shading_map(
     step_h : float, optional [h]
     lit_tol : float [-]
         Passed to :func:`shading_hours_per_cell`.
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -1274,6 +1295,7 @@ def layout_shading_map(
     step = step_h_of(table.index, table.index_name, step_h)
     fig.suptitle(f"Shading per cell over {table.n_steps} steps of {step:g} h "
                  f"({table.metadata.get('method', '?')} shadows)")  # fmt: skip
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
