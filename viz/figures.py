@@ -883,7 +883,7 @@ def _plot_sweep(res: Any, ax) -> None:
     ax2.plot(x, ok["dawn_power_W"], "s--", color="tab:orange", label="dawn (first 24 h)")
     ax2.plot(x, ok["dusk_power_W"], "^--", color="tab:purple", label="dusk (last 24 h)")
     ax2.set_ylabel("mean power [W]")
-    legend_outside(ax.figure, ax, ax2)
+    legend_outside(ax.figure, ax, ax2, loc="outside left upper")
     sk = res.frame[res.frame["status"] != "ok"]
     if len(sk):
         ax.set_title(f"{len(sk)} case(s) skipped (do not fit)", fontsize=9)
@@ -903,7 +903,7 @@ def _plot_layouts(res: Any, ax) -> None:
     )
     ax2.plot(pos, 100 * ok["shadow_loss"], "x", color="k", label="direct sun shadowed")
     ax2.set_ylabel("loss [%]")
-    legend_outside(ax.figure, ax, ax2)
+    legend_outside(ax.figure, ax, ax2, loc="outside left upper")
 
 
 def _plot_misalignment(res: Any, ax) -> None:
@@ -917,7 +917,7 @@ def _plot_misalignment(res: Any, ax) -> None:
     ax.set_ylabel("energy decrement vs aligned [%]")
     worst = 100 * res.info.get("worst_decrement", 0.0)
     ax.set_title(f"worst {res.info.get('worst_case', '')}: {worst:.2f} %", fontsize=9)
-    legend_outside(ax.figure, ax, fontsize=7)
+    legend_outside(ax.figure, ax, fontsize=7, loc="outside left upper")
     ax.grid(alpha=0.3)
 
 
@@ -1157,8 +1157,8 @@ def conops_figure(
         _date_axis(ax)
     handles = [Patch(color=colours[m], label=m) for m in present]
     handles.append(Patch(color=_NIGHT_COLOUR, label="night"))
-    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8,
-               title="mode (band along the top of each panel)", title_fontsize=8)  # fmt: skip
+    fig.legend(handles=handles, loc="outside right lower", fontsize=8,
+               title="mode (band along\nthe top of each panel)", title_fontsize=8)  # fmt: skip
     hours = step_h_of(t, "time_utc", None) * len(t)
     safe = int(np.isin(modes, _SAFE_MODES).sum())
     fig.suptitle(f"LuSEE-Night ConOps over {hours:.0f} h"
