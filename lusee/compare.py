@@ -242,6 +242,7 @@ def compare_layouts(
     *,
     progress: Callable[[str], None] | None = None,
     labels: Sequence[str] | None = None,
+    base: Any = None,
 ) -> LayoutComparison:
     """Run each layout through the model chain and compare them (module docstring).
 
@@ -255,6 +256,9 @@ def compare_layouts(
         Called with each layout's label before it runs.
     labels : sequence of str, optional
         Labels to use instead of the names derived from ``specs``.
+    base : lusee.chain.ModelChain, optional
+        A chain already run on ``scenario``: a layout that leaves its scenario unchanged
+        reuses it (its shading and power) instead of running again.
 
     Returns
     -------
@@ -283,7 +287,9 @@ def compare_layouts(
     for label, overrides in resolved:
         if progress is not None:
             progress(label)
-        chain = ModelChain(scenario.with_overrides(overrides, source=f"layout {label}"))
+        variant = scenario.with_overrides(overrides, source=f"layout {label}")
+        same = base is not None and dict(variant.values) == dict(base.scenario.values)
+        chain = base if same else ModelChain(variant)
         layout, power = chain.layout, chain.power
         losses = chain.shadow_losses()
         per_cell = sunlight_lost_per_cell(chain.shading, layout)

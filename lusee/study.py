@@ -563,7 +563,7 @@ def _layouts(chain, out: Path) -> dict[str, Any]:
     if not specs:
         return {"skipped": "no layouts to compare (report.layout_tops and report.layout_files "
                 "are empty)"}  # fmt: skip
-    res = compare_layouts(chain.scenario, specs, labels=labels)
+    res = compare_layouts(chain.scenario, specs, labels=labels, base=chain)
     write_table(res.table, out / "compare.csv")
     write_table(res.strings, out / "compare_strings.csv")
     return {"comparison": {f.name: getattr(res, f.name) for f in dataclasses.fields(res)}}
