@@ -80,11 +80,15 @@ __all__ = [
     "CONOPS_MODES",
     "DPI",
     "MODE_COLOURS",
+    "caption_line",
     "check_conops_series",
     "conops_figure",
     "constant_load_soc_figure",
+    "dominant_occluder_map",
     "hours_from_sunrise",
+    "layout_comparison_figure",
     "layout_shading_map",
+    "legend_outside",
     "new_figure",
     "panel_energy_table",
     "panel_power_figure",
@@ -183,6 +187,32 @@ def write_png(fig: Figure, path: str | os.PathLike[str], *, dpi: float = DPI) ->
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)
     return path
+
+
+def caption_line(fig: Figure, caption: str | None) -> None:
+    """Write the figure's caption line at its foot: the window and the model choices that
+    shape it (e.g. :func:`lusee.study.figure_caption`); nothing when ``caption`` is empty.
+
+    Constrained layout keeps room for it (``Figure.supxlabel``), so it never covers data.
+    """
+    if caption:
+        fig.supxlabel(caption, fontsize=7, color="0.3", wrap=True)
+
+
+def legend_outside(fig: Figure, *axes: Axes, fontsize: float = 8, **kwargs: Any) -> None:
+    """One legend for the labelled artists of ``axes``, outside the axes (right of them).
+
+    Repeated labels are shown once. ``kwargs`` go to ``Figure.legend`` (e.g. ``ncol``).
+    """
+    handles, labels = [], []
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    if handles:
+        kwargs.setdefault("loc", "outside right upper")
+        fig.legend(handles, labels, fontsize=fontsize, **kwargs)
 
 
 def _require_columns(frame: Any, columns: Sequence[str], source: str) -> pd.DataFrame:
@@ -285,7 +315,11 @@ def _event_lines(ax: Axes, events: pd.DataFrame | None, ref: np.datetime64) -> N
 
 
 def sun_track_figure(
-    track: pd.DataFrame, events: pd.DataFrame, path: str | os.PathLike[str]
+    track: pd.DataFrame,
+    events: pd.DataFrame,
+    path: str | os.PathLike[str],
+    *,
+    caption: str | None = None,
 ) -> Path:
     """The sun's track in the sky and its altitude against hours from sunrise.
 
@@ -304,6 +338,8 @@ def sun_track_figure(
         ``sun_az_deg``); may be empty.
     path : path-like
         PNG file.
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -343,8 +379,9 @@ def sun_track_figure(
     ax_alt.set_ylabel("solar altitude [deg]")
     ax_alt.set_title("Solar altitude", fontsize=10)
     ax_alt.grid(alpha=0.3)
-    ax_alt.legend(loc="lower center", fontsize=8)
+    legend_outside(fig, ax_alt)
     fig.suptitle("LuSEE-Night site: sun over the window")
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -417,6 +454,7 @@ def surface_temperature_figure(
     efficiency: EfficiencyTable | None = None,
     life: str = "bol",
     temperature_table: TemperatureTable | None = None,
+    caption: str | None = None,
 ) -> Path:
     """Lunar surface temperature [K] and PV thermal efficiency factor vs hours from sunrise.
 
@@ -425,7 +463,7 @@ def surface_temperature_figure(
     :mod:`sim.temperature`, or ``temperature_table``) and the resulting PV
     thermal efficiency factor (dashed red, right axis; 1 at 28 C). Night is
     shaded. Parameters as :func:`surface_temperature_frame`, plus ``path``
-    (PNG file).
+    (PNG file), and ``caption``: the window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -448,11 +486,10 @@ def surface_temperature_figure(
              label=f"PV thermal efficiency factor ({life.upper()}, 1 at 28 °C)")  # fmt: skip
     ax2.axhline(1.0, color="tab:red", lw=0.5, alpha=0.5)
     ax2.set_ylabel("PV thermal efficiency factor [-]", color="tab:red")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=8)
+    legend_outside(fig, ax, ax2)
     ax.set_title(f"Surface temperature and PV efficiency (hour 0 = {frame.attrs['sunrise_utc']}"
                  " UTC)", fontsize=10)  # fmt: skip
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -501,6 +538,7 @@ def panel_power_figure(
     misaligned: PowerResult | None = None,
     labels: tuple[str, str] = ("aligned", "misaligned"),
     events: pd.DataFrame | None = None,
+    caption: str | None = None,
 ) -> Path:
     """East, West, Top and total PV power [W] against time, optionally misaligned (dashed).
 
@@ -518,6 +556,8 @@ def panel_power_figure(
     events : pandas.DataFrame, optional
         :meth:`lusee.chain.ModelChain.sun_events`: draws the time axis as
         hours from the first sunrise (else UTC dates).
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -544,13 +584,14 @@ def panel_power_figure(
         ax.set_xlabel(xlabel)
     ax.set_ylabel("PV power at the bus [W]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=2 if misaligned is not None else 1, loc="upper right")
+    legend_outside(fig, ax)
     total = energy.loc["total", "energy_Wh"]
     title = f"PV power per panel ({power.model} model): {labels[0]} {total / 1e3:.2f} kWh"
     if misaligned is not None:
         title += (f", {labels[1]} {energy.loc['total', 'misaligned_energy_Wh'] / 1e3:.2f} kWh "
                   f"({100 * energy.loc['total', 'change']:+.1f} %)")  # fmt: skip
     ax.set_title(title, fontsize=10)
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -600,6 +641,7 @@ def power_consumption_figure(
     loads: Mapping[str, float] | None = None,
     *,
     series: pd.DataFrame | None = None,
+    caption: str | None = None,
 ) -> Path:
     """The instrument's power consumption: stacked component loads, night and day.
 
@@ -616,6 +658,8 @@ def power_consumption_figure(
     series : pandas.DataFrame, optional
         With columns ``time_utc`` and ``load_W``, e.g.
         :attr:`sim.constant_loads.ConstantLoadRun.series`.
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -648,7 +692,7 @@ def power_consumption_figure(
     share = table.loc["margin", "night_W"] / (table.loc["total", "night_W"]
                                               - table.loc["margin", "night_W"])  # fmt: skip
     ax.set_title(f"Constant loads per component ({100 * share:.0f} % margin)", fontsize=10)
-    ax.legend(fontsize=8, loc="upper left")
+    legend_outside(fig, ax)
     ax.grid(axis="y", alpha=0.3)
     if series is not None:
         _require_columns(series, ("time_utc", "load_W"), "load series")
@@ -663,9 +707,10 @@ def power_consumption_figure(
         ax2.set_ylabel("load at the bus [W]")
         ax2.set_ylim(0, 1.15 * max(float(series["load_W"].max()), table.loc["total"].max()))
         ax2.set_title("Load over the window", fontsize=10)
-        ax2.legend(fontsize=8)
+        legend_outside(fig, ax2, loc="outside right lower")
         ax2.grid(alpha=0.3)
     fig.suptitle("LuSEE-Night power consumption")
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -701,6 +746,7 @@ def constant_load_soc_figure(
     bus_floor_soc: float = BUS_FLOOR_SOC,
     bus_floor_V: float = BUS_FLOOR_V,
     conops_floor_soc: float = CONOPS_FLOOR_SOC,
+    caption: str | None = None,
 ) -> Path:
     """Battery SOC [%] and bus voltage [V] over the window with constant loads.
 
@@ -718,6 +764,8 @@ def constant_load_soc_figure(
         PNG file.
     bus_floor_soc, bus_floor_V, conops_floor_soc : float
         The floors drawn [-], [V], [-].
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -742,9 +790,6 @@ def constant_load_soc_figure(
     axv.plot(t, s["bus_voltage_V"], color="tab:green", lw=1.0, alpha=0.8, label="bus voltage")
     axv.axhline(bus_floor_V, color="tab:green", ls=":", lw=1, label=f"{bus_floor_V:g} V")
     axv.set_ylabel("bus voltage [V]", color="tab:green")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = axv.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="lower left")
     summ = run.summary
     title = "Battery SOC with constant loads"
     if summ.get("runtime_h_to_min_soc") is not None and summ.get("night_length_h") is not None:
@@ -758,8 +803,9 @@ def constant_load_soc_figure(
     axp.step(t, load, where="post", color="k", lw=1.2, label="load (10 % margin)")
     axp.set_ylabel("power [W]")
     axp.grid(alpha=0.3)
-    axp.legend(fontsize=8, loc="upper right")
+    legend_outside(fig, ax, axv, axp)
     _date_axis(axp)
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -769,6 +815,7 @@ def runtime_figure(
     *,
     bus_floor_soc: float = BUS_FLOOR_SOC,
     conops_floor_soc: float = CONOPS_FLOOR_SOC,
+    caption: str | None = None,
 ) -> Path:
     """Night runtime [h] against the minimum SOC, and bus voltage [V] against SOC.
 
@@ -784,6 +831,8 @@ def runtime_figure(
         ``bus_voltage_V``, ``ocv_V`` [V]) and ``summary["night_length_h"]``.
     path : path-like
         PNG file.
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -812,10 +861,9 @@ def runtime_figure(
              label="bus voltage at that SOC (loaded)")  # fmt: skip
     ax2.plot(x, c["ocv_V"], "--", color="tab:green", lw=1, label="open-circuit voltage")
     ax2.set_ylabel("battery bus voltage [V]", color="tab:green")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="lower left")
+    legend_outside(fig, ax, ax2)
     ax.set_title("Night runtime against the minimum SOC", fontsize=10)
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -835,9 +883,7 @@ def _plot_sweep(res: Any, ax) -> None:
     ax2.plot(x, ok["dawn_power_W"], "s--", color="tab:orange", label="dawn (first 24 h)")
     ax2.plot(x, ok["dusk_power_W"], "^--", color="tab:purple", label="dusk (last 24 h)")
     ax2.set_ylabel("mean power [W]")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, loc="best", fontsize=8)
+    legend_outside(ax.figure, ax, ax2, loc="outside left upper")
     sk = res.frame[res.frame["status"] != "ok"]
     if len(sk):
         ax.set_title(f"{len(sk)} case(s) skipped (do not fit)", fontsize=9)
@@ -857,7 +903,7 @@ def _plot_layouts(res: Any, ax) -> None:
     )
     ax2.plot(pos, 100 * ok["shadow_loss"], "x", color="k", label="direct sun shadowed")
     ax2.set_ylabel("loss [%]")
-    ax2.legend(fontsize=8)
+    legend_outside(ax.figure, ax, ax2, loc="outside left upper")
 
 
 def _plot_misalignment(res: Any, ax) -> None:
@@ -871,7 +917,7 @@ def _plot_misalignment(res: Any, ax) -> None:
     ax.set_ylabel("energy decrement vs aligned [%]")
     worst = 100 * res.info.get("worst_decrement", 0.0)
     ax.set_title(f"worst {res.info.get('worst_case', '')}: {worst:.2f} %", fontsize=9)
-    ax.legend(fontsize=7, ncol=2)
+    legend_outside(ax.figure, ax, fontsize=7, loc="outside left upper")
     ax.grid(alpha=0.3)
 
 
@@ -896,11 +942,11 @@ def _plot_series(res: Any, ax) -> None:
     ax.set_xlabel("time since sunrise [h]")
     ax.set_ylabel("total PV power [W]")
     if len(res.series) <= 12:
-        ax.legend(fontsize=7)
+        legend_outside(ax.figure, ax, fontsize=7)
     ax.grid(alpha=0.3)
 
 
-def trade_figure(result: Any, path: str | os.PathLike[str]) -> Path:
+def trade_figure(result: Any, path: str | os.PathLike[str], *, caption: str | None = None) -> Path:
     """A trade study's figure: the metric against the swept parameter, and the power.
 
     Parameters
@@ -910,6 +956,8 @@ def trade_figure(result: Any, path: str | os.PathLike[str]) -> Path:
         ``frame``, ``hours_h``, ``series``, ``info``, ``x``).
     path : path-like
         PNG file.
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -921,6 +969,7 @@ def trade_figure(result: Any, path: str | os.PathLike[str]) -> Path:
     _PLOTTERS.get(result.name, _plot_sweep)(result, ax1)
     _plot_series(result, ax2)
     fig.suptitle(f"LuSEE-Night trade: {result.name.replace('_', ' ')}")
+    caption_line(fig, caption)
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
@@ -1008,6 +1057,7 @@ def conops_figure(
     *,
     soc_floor: float = CONOPS_FLOOR_SOC,
     ssd_capacity_GB: float | None = 32.0,
+    caption: str | None = None,
 ) -> Path:
     """The paper's four ConOps panels: SOC, power draw, data volume, enclosure temperature.
 
@@ -1029,6 +1079,8 @@ def conops_figure(
         The SOC floor drawn in panel a.
     ssd_capacity_GB : float or None [GB]
         SSD capacity line in panel c (None: none).
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -1066,9 +1118,6 @@ def conops_figure(
         lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
         axv.set_ylim(lo - 0.05 * max(hi - lo, 1.0), hi + 0.15 * max(hi - lo, 1.0))
     axv.set_ylabel("bus voltage [V]", color="tab:green")
-    h1, l1 = ax_soc.get_legend_handles_labels()
-    h2, l2 = axv.get_legend_handles_labels()
-    ax_soc.legend(h1 + h2, l1 + l2, fontsize=7, loc="lower left")
     ax_soc.set_title("a) battery state of charge", fontsize=10)
 
     ax_pow.step(t, s["load_W"], where="post", color="k", lw=1.1, label="instrument load")
@@ -1076,7 +1125,6 @@ def conops_figure(
     top = max(float(s["load_W"].max()), float(s["pv_power_W"].max()), 1.0)
     ax_pow.set_ylim(0, 1.15 * top)
     ax_pow.set_ylabel("power [W]")
-    ax_pow.legend(fontsize=7, loc="center right")
     ax_pow.set_title("b) power draw", fontsize=10)
 
     ax_data.plot(t, s["stored_GB"], color="tab:brown", lw=1.3, label="stored data")
@@ -1091,7 +1139,6 @@ def conops_figure(
     top = max(float(s["stored_GB"].max()), ssd_capacity_GB or 0.0, 1e-3)
     ax_data.set_ylim(-0.05 * top, 1.15 * top)
     ax_data.set_ylabel("data stored [GB]")
-    ax_data.legend(fontsize=7, loc="center right")
     ax_data.set_title("c) data storage volume", fontsize=10)
 
     temp = s["enclosure_temperature_C"]
@@ -1100,7 +1147,7 @@ def conops_figure(
     pad = max(hi - lo, 1.0)
     ax_temp.set_ylim(lo - 0.1 * pad, hi + 0.2 * pad)
     ax_temp.set_ylabel("enclosure temperature [°C]")
-    ax_temp.legend(fontsize=7, loc="center right")
+    legend_outside(fig, ax_soc, axv, ax_pow, ax_data, ax_temp, fontsize=7)
     ax_temp.set_title("d) enclosure internal temperature", fontsize=10)
 
     for ax in (ax_soc, ax_pow, ax_data, ax_temp):
@@ -1110,12 +1157,13 @@ def conops_figure(
         _date_axis(ax)
     handles = [Patch(color=colours[m], label=m) for m in present]
     handles.append(Patch(color=_NIGHT_COLOUR, label="night"))
-    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8,
-               title="mode (band along the top of each panel)", title_fontsize=8)  # fmt: skip
+    fig.legend(handles=handles, loc="outside right lower", fontsize=8,
+               title="mode (band along\nthe top of each panel)", title_fontsize=8)  # fmt: skip
     hours = step_h_of(t, "time_utc", None) * len(t)
     safe = int(np.isin(modes, _SAFE_MODES).sum())
     fig.suptitle(f"LuSEE-Night ConOps over {hours:.0f} h"
                  + (f" ({safe} step(s) in safe modes)" if safe else ""))  # fmt: skip
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -1149,6 +1197,38 @@ def _panel_basis(normals: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDA
     return right, np.cross(n, right)
 
 
+def _panel_frames(layout: Layout) -> list[tuple[str, Any, Any, Any, Any]]:
+    """Per panel, West to East (by the x component of the panel's mean normal): its name,
+    cell indices, cell rectangles in its plane ``(k, 4, 2)`` [m] and its (right, up)
+    unit vectors (:func:`_panel_basis`)."""
+    panels = sorted(layout.panels, key=lambda p: float(layout.normal[layout.panel == p, 0].mean()))
+    frames = []
+    for p in panels:
+        sel = np.flatnonzero(layout.panel == p)
+        right, up = _panel_basis(layout.normal[sel])
+        corners = layout.corners_m[sel]
+        verts = np.stack([corners @ right, corners @ up], axis=-1)  # (k, 4, 2)
+        frames.append((str(p), sel, verts, right, up))
+    return frames
+
+
+def _draw_cells(
+    ax: Axes, verts: Any, values: Any, cmap: Any, norm: Any, right: Any, up: Any
+) -> None:
+    """The cells of one panel as coloured rectangles on ``ax``, axes in metres."""
+    from matplotlib.collections import PolyCollection
+
+    coll = PolyCollection(verts, array=values, cmap=cmap, norm=norm, edgecolors="k",
+                          linewidths=0.4)  # fmt: skip
+    ax.add_collection(coll)
+    ax.autoscale_view()
+    ax.set_aspect("equal")
+    ax.margins(0.04)
+    ax.set_xlabel(_axis_label(right), fontsize=8)
+    ax.set_ylabel(_axis_label(up), fontsize=8)
+    ax.tick_params(labelsize=7)
+
+
 def layout_shading_map(
     table: ShadingTable,
     layout: Layout,
@@ -1157,6 +1237,7 @@ def layout_shading_map(
     power: PowerResult | None = None,
     step_h: float | None = None,
     lit_tol: float = 0.0,
+    caption: str | None = None,
 ) -> Path:
     """Map of the layout in its panel planes: hours shaded and sunlight lost per cell.
 
@@ -1179,6 +1260,8 @@ def layout_shading_map(
     step_h : float, optional [h]
     lit_tol : float [-]
         Passed to :func:`shading_hours_per_cell`.
+    caption : str, optional
+        The window and model choices (:func:`caption_line`).
 
     Returns
     -------
@@ -1186,20 +1269,11 @@ def layout_shading_map(
     """
     from matplotlib import colormaps
     from matplotlib.cm import ScalarMappable
-    from matplotlib.collections import PolyCollection
     from matplotlib.colors import Normalize
 
     hours = shading_hours_per_cell(table, layout, step_h=step_h, lit_tol=lit_tol)
     energy = sunlight_lost_per_cell(table, layout, power=power, step_h=step_h)
-    # West to East: by the x component of the panel's mean normal
-    panels = sorted(layout.panels, key=lambda p: float(layout.normal[layout.panel == p, 0].mean()))
-    frames = []
-    for p in panels:
-        sel = np.flatnonzero(layout.panel == p)
-        right, up = _panel_basis(layout.normal[sel])
-        corners = layout.corners_m[sel]
-        verts = np.stack([corners @ right, corners @ up], axis=-1)  # (k, 4, 2)
-        frames.append((p, sel, verts, right, up))
+    frames = _panel_frames(layout)
     widths = [max(float(np.ptp(v[..., 0])), 0.05) for _, _, v, _, _ in frames]
     rows = (
         (hours["shaded_h"].to_numpy(), "hours shaded while facing the sun [h]", "YlOrRd"),
@@ -1212,15 +1286,7 @@ def layout_shading_map(
         cmap = colormaps[cmap_name]
         for c, (p, sel, verts, right, up) in enumerate(frames):
             ax = axes[r, c]
-            coll = PolyCollection(verts, array=values[sel], cmap=cmap, norm=norm,
-                                  edgecolors="k", linewidths=0.4)  # fmt: skip
-            ax.add_collection(coll)
-            ax.autoscale_view()
-            ax.set_aspect("equal")
-            ax.margins(0.04)
-            ax.set_xlabel(_axis_label(right), fontsize=8)
-            ax.set_ylabel(_axis_label(up), fontsize=8)
-            ax.tick_params(labelsize=7)
+            _draw_cells(ax, verts, values[sel], cmap, norm, right, up)
             total = values[sel].sum() if r == 1 else values[sel].max()
             stat = f"{total:.1f} Wh lost" if r == 1 else f"max {total:.1f} h"
             ax.set_title(f"{p} ({len(sel)} cells): {stat}", fontsize=9)
@@ -1229,4 +1295,149 @@ def layout_shading_map(
     step = step_h_of(table.index, table.index_name, step_h)
     fig.suptitle(f"Shading per cell over {table.n_steps} steps of {step:g} h "
                  f"({table.metadata.get('method', '?')} shadows)")  # fmt: skip
+    caption_line(fig, caption)
+    return write_png(fig, path)
+
+
+def layout_comparison_figure(
+    layouts: Mapping[str, Layout],
+    cells: Mapping[str, pd.DataFrame],
+    path: str | os.PathLike[str],
+    *,
+    footprints: Mapping[str, Mapping[str, Sequence[tuple[str, Any]]]] | None = None,
+    flags: Mapping[str, str] | None = None,
+    caption: str | None = None,
+) -> Path:
+    """Layouts side by side: the sunlight blocked on every cell, one colour scale for all.
+
+    One row per layout, one column per panel name (West to East); each panel drawn in
+    its plane as :func:`layout_shading_map` draws it, cells coloured by the fraction of
+    their sunlight that shadows block (``lost_fraction`` of
+    :func:`sim.shadow_loss.sunlight_lost_per_cell`), the occluders' footprints on the
+    panel plane (``lusee.compare.part_footprints``) as grey outlines over them.
+
+    Parameters
+    ----------
+    layouts : mapping of str to lusee_geom.layout.Layout
+    cells : mapping of str to pandas.DataFrame
+        Layout -> per-cell ``cell_id``, ``lost_fraction`` [-].
+    path : path-like
+    footprints : mapping, optional
+        Layout -> panel -> list of ``(part name, (k, 3) [m])`` outlines on its plane.
+    flags : mapping of str to str, optional
+        Layout -> a flag shown in its row title.
+    caption : str, optional
+        :func:`caption_line`.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    frames = {name: {f[0]: f for f in _panel_frames(lay)} for name, lay in layouts.items()}
+    order: dict[str, float] = {}
+    for lay in layouts.values():
+        for p in lay.panels:
+            order.setdefault(str(p), float(lay.normal[lay.panel == p, 0].mean()))
+    panels = sorted(order, key=order.get)
+    values = {
+        name: cells[name].set_index("cell_id").loc[np.asarray(lay.cell_id), "lost_fraction"]
+        .to_numpy(dtype=float)
+        for name, lay in layouts.items()
+    }  # fmt: skip
+    vmax = max([float(v.max()) for v in values.values() if v.size] + [1e-9])
+    norm, cmap = Normalize(0.0, vmax), colormaps["PuRd"]
+    fig = new_figure((3.2 * len(panels) + 1.5, 2.9 * len(layouts) + 0.8))
+    axes = fig.subplots(len(layouts), len(panels), squeeze=False)
+    for r, name in enumerate(layouts):
+        for c, p in enumerate(panels):
+            ax = axes[r, c]
+            if p not in frames[name]:
+                ax.set_axis_off()
+                ax.set_title(f"{name}: no {p} panel", fontsize=9)
+                continue
+            _, sel, verts, right, up = frames[name][p]
+            _draw_cells(ax, verts, values[name][sel], cmap, norm, right, up)
+            x0, x1 = ax.get_xlim()
+            y0, y1 = ax.get_ylim()
+            for _part, ring in (footprints or {}).get(name, {}).get(p, []):
+                xy = np.stack([ring @ right, ring @ up], axis=-1)
+                xy = np.vstack([xy, xy[:1]])
+                ax.plot(xy[:, 0], xy[:, 1], color="0.35", lw=0.7, ls="--")
+            ax.set_xlim(x0, x1)
+            ax.set_ylim(y0, y1)
+            mean = float(values[name][sel].mean()) if sel.size else 0.0
+            flag = " (flagged)" if flags and name in flags and c == 0 else ""
+            ax.set_title(f"{name}{flag}: {p}, mean {mean:.1%}", fontsize=9)
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=axes.ravel().tolist(),
+                 label="sunlight blocked per cell [-] (one scale for all layouts)",
+                 shrink=0.8)  # fmt: skip
+    fig.suptitle("Layouts compared: sunlight blocked per cell; dashed: occluders projected "
+                 "on each panel plane", fontsize=10)  # fmt: skip
+    notes = "; ".join(f"{k}: {v}" for k, v in (flags or {}).items())
+    caption_line(fig, "; ".join(x for x in (caption, notes) if x))
+    return write_png(fig, path)
+
+
+def dominant_occluder_map(
+    layout: Layout,
+    shares: pd.DataFrame,
+    path: str | os.PathLike[str],
+    *,
+    caption: str | None = None,
+) -> Path:
+    """The cells of each panel coloured by the occluder that blocks the most of their
+    sunlight (its share, ``lusee.chain.ModelChain.occluder_shares``); unshaded cells grey.
+
+    Parameters
+    ----------
+    layout : lusee_geom.layout.Layout
+    shares : pandas.DataFrame
+        Per cell and occluder: ``cell_id``, ``occluder``, ``share_Wh`` [Wh],
+        ``incident_Wh`` [Wh].
+    path : path-like
+    caption : str, optional
+        :func:`caption_line`.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from matplotlib.collections import PolyCollection
+    from matplotlib.patches import Patch
+
+    _require_columns(shares, ("cell_id", "occluder", "share_Wh", "incident_Wh"), "shares")
+    wide = shares.pivot_table(index="cell_id", columns="occluder", values="share_Wh",
+                              aggfunc="sum").reindex(np.asarray(layout.cell_id))  # fmt: skip
+    wide = wide.fillna(0.0)
+    top = wide.idxmax(axis=1).where(wide.max(axis=1) > 0, "")
+    frac = wide.max(axis=1) / (
+        shares.groupby("cell_id")["incident_Wh"].first().reindex(wide.index).replace(0, np.inf)
+    )
+    names = [o for o in wide.columns if (top == o).any()]
+    colours = dict(zip(names, _qualitative(len(names))[: len(names)], strict=True))
+    frames = _panel_frames(layout)
+    widths = [max(float(np.ptp(v[..., 0])), 0.05) for _, _, v, _, _ in frames]
+    fig = new_figure((3.0 + 3.6 * sum(widths) / max(widths), 4.2))
+    axes = fig.subplots(1, len(frames), squeeze=False, width_ratios=widths)[0]
+    for ax, (p, sel, verts, right, up) in zip(axes, frames, strict=True):
+        face = [colours.get(top.iloc[i], "0.9") for i in sel]
+        ax.add_collection(PolyCollection(verts, facecolors=face, edgecolors="k", linewidths=0.4))
+        ax.autoscale_view()
+        ax.set_aspect("equal")
+        ax.margins(0.04)
+        ax.set_xlabel(_axis_label(right), fontsize=8)
+        ax.set_ylabel(_axis_label(up), fontsize=8)
+        ax.tick_params(labelsize=7)
+        worst = float(frac.iloc[sel].max()) if sel.size else 0.0
+        ax.set_title(f"{p}: largest single share {worst:.1%}", fontsize=9)
+    handles = [Patch(facecolor=colours[n], edgecolor="k", label=n) for n in names]
+    handles.append(Patch(facecolor="0.9", edgecolor="k", label="not shaded"))
+    fig.legend(handles=handles, loc="outside right upper", fontsize=8,
+               title="shades it most")  # fmt: skip
+    fig.suptitle("The part that blocks the most sunlight on each cell", fontsize=10)
+    caption_line(fig, caption)
     return write_png(fig, path)
