@@ -109,7 +109,7 @@ def test_recording_verifies_with_geometry_series_and_timelines(tmp_path, exact):
         b = c.to_record_batch()
         if "ViewBlueprint:class_identifier" in b.schema.names:
             views.update(v[0] for v in b.column("ViewBlueprint:class_identifier").to_pylist())
-    assert views == {"3D", "TimeSeries", "StateTimeline"}
+    assert views == {"3D", "2D", "TimeSeries", "StateTimeline"}
     found = chunks(out)
 
     # static geometry, logged once, never on a timeline

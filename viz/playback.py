@@ -71,7 +71,7 @@ import shutil
 import subprocess
 import time
 import uuid
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -132,6 +132,8 @@ SERIES_GROUPS: tuple[str, ...] = (
 CELL_LIFT_M: float = 5e-4
 OUTLINE_LIFT_M: float = 1.0e-3
 MASK_LIFT_M: float = 1.5e-3
+#: Half-width of the shadow outlines [m].
+OUTLINE_RADIUS_M: float = 0.004
 #: Sun arrow length [m]; the light bundle starts this far out [m].
 SUN_ARROW_M: float = 1.6
 LIGHT_DISTANCE_M: float = 2.2
@@ -140,7 +142,7 @@ _NIGHT_RGBA = 0x2A2D3AFF
 _SUN_UP_RGBA = 0xFFC400FF
 _SUN_DOWN_RGBA = 0x7A7A7AFF
 _LIGHT_RGBA = 0xFFE08080
-_OUTLINE_RGBA = 0x111111FF
+_OUTLINE_RGBA = 0x00E5FFFF  # cyan: stands out on violet and on yellow
 _EDGE_RGBA = 0x9AA0B4FF
 # lit-fraction colormap: shaded (0) dark violet ... fully lit (1) warm yellow
 _CMAP_STOPS = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
@@ -665,51 +667,211 @@ def _state_changes(values: NDArray[Any]) -> NDArray[np.intp]:
 
 
 # =============================================================== blueprint
-def _blueprint(groups: Iterable[str], *, has_time: bool, ground_z_m: float) -> rrb.Blueprint:
-    """3D view (left) beside the plots (right): series groups, then the shading."""
+#: The two 3D cameras (ENU, metres from the lander's body origin): no single
+#: eye sees both side faces of the box, so one looks from the south-east (East
+#: panel and top), one from the south-west (West panel and top).
+EYES_3D: dict[str, dict[str, tuple[float, float, float]]] = {
+    "from the south-east (East panel, top)": {
+        "position": (2.0, -1.6, 1.5),
+        "look_target": (0.0, 0.0, -0.15),
+    },
+    "from the south-west (West panel, top)": {
+        "position": (-2.0, -1.6, 1.5),
+        "look_target": (0.0, 0.0, -0.15),
+    },
+}
+#: Entity of the lit-fraction colour bar (a static image with its labels).
+LEGEND_ENTITY: str = "legend/lit_fraction"
+
+
+def _whole_window(timelines: Iterable[str]) -> list[rrb.VisibleTimeRange]:
+    """Visible time ranges from the first to the last logged time on every timeline."""
+    import rerun.blueprint as rrb
+
+    every = rrb.TimeRangeBoundary.infinite()
+    return [rrb.VisibleTimeRange(tl, start=every, end=every) for tl in timelines]
+
+
+def _whole_axis() -> rrb.TimeAxis:
+    """A time axis spanning the whole recording (not the default minute around the cursor)."""
+    import rerun.blueprint as rrb
+    from rerun.encodings import TimeRange
+
+    every = rrb.TimeRangeBoundary.infinite()
+    return rrb.TimeAxis(view_range=TimeRange(start=every, end=every))
+
+
+def legend_room(
+    values: Sequence[ArrayLike],
+) -> tuple[str, tuple[float, float] | None]:
+    """Where a plot's legend goes and the y range that keeps it off the data.
+
+    rerun 0.41 draws a plot's legend inside the plot, in a corner. The legend
+    goes to the top corner (left or right) over the lower data in that
+    sixth of the plot, and the y range gets headroom above the data for it
+    (:data:`LEGEND_ROW_FRACTION` of the data span per legend row).
+
+    Parameters
+    ----------
+    values : sequence of (n,) float
+        The plot's series in time order (NaN allowed), one a legend row.
+
+    Returns
+    -------
+    corner : str
+        ``"LeftTop"`` or ``"RightTop"``.
+    y_range : (float, float) or None
+        ``(low, high)`` in the plot's units; None when no value is finite.
+    """
+    arrays = [np.asarray(v, dtype=float).reshape(-1) for v in values]
+    finite = [a[np.isfinite(a)] for a in arrays]
+    if not arrays or not any(f.size for f in finite):
+        return "LeftTop", None
+    lo = min(float(f.min()) for f in finite if f.size)
+    hi = max(float(f.max()) for f in finite if f.size)
+    span = hi - lo if hi > lo else max(abs(hi), 1.0)
+
+    def top(part: slice) -> float:
+        peaks = [np.nanmax(a[part]) for a in arrays if np.isfinite(a[part]).any()]
+        return max(peaks) if peaks else -math.inf
+
+    edge = [max(1, len(a) // 6) for a in arrays]
+    left = max(top(slice(0, e)) for e in edge)
+    right = max(top(slice(len(a) - e, None)) for a, e in zip(arrays, edge, strict=True))
+    corner = "RightTop" if right < left else "LeftTop"
+    rows = len(arrays)
+    room = min(LEGEND_ROW_FRACTION * rows, LEGEND_MAX_FRACTION) * span
+    return corner, (lo - 0.04 * span, hi + room)
+
+
+#: Headroom above a plot's data per legend row, and at most [fraction of the data span].
+LEGEND_ROW_FRACTION: float = 0.35
+LEGEND_MAX_FRACTION: float = 1.6
+
+
+def _blueprint(
+    plots: dict[str, list[NDArray[np.float64]]],
+    *,
+    timelines: Sequence[str],
+    ground_z_m: float,
+) -> rrb.Blueprint:
+    """Two 3D views and the colour bar (left) beside the plots (right).
+
+    ``plots`` maps each plot's origin (``series/<group>``, ``shading``,
+    ``shading/sun_el_deg``) to its series. Every plot and state lane shows the
+    whole recording on every timeline (infinite visible time ranges and time
+    axis), its legend in a top corner with room kept free above the data
+    (:func:`legend_room`). The blueprint and selection panels start
+    collapsed, the time panel open.
+    """
     import rerun as rr
     import rerun.blueprint as rrb
 
-    present = [g for g in SERIES_GROUPS if g in set(groups)]
+    groups = {o.split("/", 1)[1] for o in plots if o.startswith("series/")}
+    present = [g for g in SERIES_GROUPS if g in groups]
     main = {"power", "power_parts", "soc", "data", "temperature", "state"}
+    ranges = _whole_window(timelines)
+    axis = _whole_axis()
+
+    def plot(origin: str, name: str, **kw: Any) -> Any:
+        corner, y_range = legend_room(plots.get(origin, []))
+        return rrb.TimeSeriesView(
+            origin=origin,
+            name=name,
+            time_ranges=ranges,
+            axis_x=axis,
+            axis_y=None if y_range is None else rrb.ScalarAxis(range=y_range),
+            plot_legend=rrb.PlotLegend(corner=getattr(rrb.components.Corner2D, corner)),
+            **kw,
+        )
 
     def view(group: str) -> Any:
         origin = f"series/{group}"
         name = _GROUP_TITLES[group]
         if group == "state":
-            return rrb.StateTimelineView(origin=origin, name=name)
-        return rrb.TimeSeriesView(origin=origin, name=name)
+            return rrb.StateTimelineView(
+                origin=origin, name=name, time_ranges=ranges, time_view=axis
+            )
+        return plot(origin, name)
 
-    shading = rrb.TimeSeriesView(
-        origin="shading",
+    shading = plot(
+        "shading",
+        "lit / disk fraction [-]",
         contents=["+ $origin/lit_fraction/**", "+ $origin/disk_fraction"],
-        name="lit / disk fraction [-]",
     )
-    sun_el = rrb.TimeSeriesView(origin="shading/sun_el_deg", name="sun elevation [deg]")
+    sun_el = plot("shading/sun_el_deg", "sun elevation [deg]")
     rows = [view(g) for g in present if g in main and not g.startswith("power")]
     power = [view(g) for g in ("power", "power_parts") if g in present]
     if power:
         rows.insert(0, power[0] if len(power) == 1 else rrb.Tabs(*power))
     rows.append(rrb.Tabs(shading, sun_el, *[view(g) for g in present if g not in main]))
-    spatial = rrb.Spatial3DView(
-        origin="world",
-        name="instrument (ENU; body frame under world/lander)",
-        eye_controls=rrb.EyeControls3D(
-            position=[2.4, -3.2, 1.9], look_target=[0.0, 0.0, -0.2], eye_up=[0.0, 0.0, 1.0]
-        ),
-        line_grid=rrb.LineGrid3D(
-            visible=True, spacing=0.5, plane=rr.components.Plane3D([0.0, 0.0, 1.0], ground_z_m)
+    grid = rrb.LineGrid3D(
+        visible=True, spacing=0.5, plane=rr.components.Plane3D([0.0, 0.0, 1.0], ground_z_m)
+    )
+    spatial = [
+        rrb.Spatial3DView(
+            origin="world",
+            name=name,
+            eye_controls=rrb.EyeControls3D(eye_up=[0.0, 0.0, 1.0], **eye),
+            line_grid=grid,
+        )
+        for name, eye in EYES_3D.items()
+    ]
+    colorbar = rrb.Spatial2DView(
+        origin=LEGEND_ENTITY,
+        name="cell colour: lit fraction [-]",
+        visual_bounds=rrb.VisualBounds2D(
+            x_range=[-12.0, _COLORBAR_PX[0] * 1.3], y_range=[-2.0, _COLORBAR_PX[1] * 2.2]
         ),
     )
     panel = (
-        rrb.TimePanel(timeline="time", playback_speed=PLAYBACK_SPEED, expanded=True)
-        if has_time
-        else rrb.TimePanel(timeline="step", fps=4.0, expanded=True)
+        rrb.TimePanel(timeline="time", playback_speed=PLAYBACK_SPEED, state="collapsed")
+        if "time" in timelines
+        else rrb.TimePanel(timeline="step", fps=4.0, state="collapsed")
     )
+    left = rrb.Vertical(rrb.Horizontal(*spatial), colorbar, row_shares=[6, 1], name="instrument")
     return rrb.Blueprint(
-        rrb.Horizontal(spatial, rrb.Vertical(*rows, name="time series"), column_shares=[3, 2]),
+        rrb.Horizontal(left, rrb.Vertical(*rows, name="time series"), column_shares=[1, 1]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
         panel,
-        collapse_panels=False,
+    )
+
+
+#: Colour bar image size [px] (width, height).
+_COLORBAR_PX: tuple[int, int] = (256, 16)
+
+
+def _log_colorbar(rec: rr.RecordingStream) -> None:
+    """The lit-fraction colour bar (static): 0 shaded ... 1 lit, and the night colour."""
+    import rerun as rr
+
+    width, height = _COLORBAR_PX
+    lit = np.linspace(0.0, 1.0, width)[None, :]
+    packed = lit_colors(lit, np.ones_like(lit), np.ones(1))[0]
+    rgb = np.stack([(packed >> s) & 0xFF for s in (24, 16, 8)], axis=-1).astype(np.uint8)
+    image = np.repeat(rgb[None, :, :], height, axis=0)
+    swatch = width // 8
+    night = np.full((height, swatch, 3), [(_NIGHT_RGBA >> s) & 0xFF for s in (24, 16, 8)])
+    rec.log(f"{LEGEND_ENTITY}/bar", rr.Image(image), static=True)
+    rec.log(
+        f"{LEGEND_ENTITY}/night",
+        rr.Image(night.astype(np.uint8)),
+        rr.Transform3D(translation=[width + swatch, 0.0, 0.0]),
+        static=True,
+    )
+    ticks = [0.0, 0.25, 0.5, 0.75, 1.0]
+    rec.log(
+        f"{LEGEND_ENTITY}/ticks",
+        rr.Points2D(
+            [[t * (width - 1), height + 1.0] for t in ticks]
+            + [[width + 1.5 * swatch, height + 1.0]],
+            radii=0.5,
+            labels=["0 shaded", "0.25", "0.5", "0.75", "1 lit", "no sun"],
+            show_labels=True,
+            colors=0xFFFFFFFF,
+        ),
+        static=True,
     )
 
 
@@ -885,9 +1047,10 @@ def record_playback(
         series_rows = (s_times, s_steps, sunrise)
         series_cols = _series_columns(frame)
 
+    table_series = _table_series(table, layout)
     blueprint = _blueprint(
-        [g for _, g, _ in series_cols],
-        has_time=has_time,
+        _plot_values(table_series, series_cols),
+        timelines=[c.timeline_name() for c in indexes],
         ground_z_m=float(assembly.bounds_m[0, 2]),
     )
     stages = 5 + int(outlines) + int(masks is not None)
@@ -904,12 +1067,13 @@ def record_playback(
                     f"{table.n_steps} steps x {table.n_cells} cells"
                 )
                 _log_geometry(rec, assembly, layout, table, turntable_deg)
+                _log_colorbar(rec)
                 bar.update()
                 _log_steps(
                     rec, assembly, layout, table, masks, indexes, turntable_deg,
                     outlines=outlines, max_mask_points=int(max_mask_points), bar=bar,
                 )  # fmt: skip
-                _log_table_series(rec, table, layout, indexes)
+                _log_table_series(rec, table_series, indexes)
                 bar.update()
                 _log_series(rec, series_cols, series_rows)
                 bar.update()
@@ -1021,7 +1185,7 @@ def _log_steps(
         )
         rec.log(
             "world/lander/shadows",
-            rr.LineStrips3D.from_fields(radii=0.0015, colors=_OUTLINE_RGBA),
+            rr.LineStrips3D.from_fields(radii=OUTLINE_RADIUS_M, colors=_OUTLINE_RGBA),
             static=True,
         )
         rec.send_columns(
@@ -1089,14 +1253,13 @@ def _light_bundle(
     )
 
 
-def _log_table_series(
-    rec: rr.RecordingStream,
-    table: ShadingTable,
-    layout: Layout,
-    indexes: list[rr.TimeColumn],
-) -> None:
+def _table_series(
+    table: ShadingTable, layout: Layout
+) -> list[tuple[str, str, int, NDArray[np.float64]]]:
+    """(entity, name, colour, values) of the series drawn from the shading table."""
     area = np.asarray(layout.area_m2)
     facing = table.cos_incidence > 0.0
+    out = []
     for j, panel in enumerate(layout.panels):
         sel = np.asarray(layout.panel) == panel
         w = area[sel][None, :] * facing[:, sel]
@@ -1107,30 +1270,42 @@ def _log_table_series(
             out=np.full(table.n_steps, np.nan),
             where=total > 0,
         )
-        _send_scalars(
-            rec,
-            f"shading/lit_fraction/{_entity_part(panel)}",
-            indexes,
-            lit,
-            name=f"lit fraction {panel}",
-            color=_SERIES_RGB[j % len(_SERIES_RGB)],
+        out.append(
+            (
+                f"shading/lit_fraction/{_entity_part(panel)}",
+                f"lit fraction {panel}",
+                _SERIES_RGB[j % len(_SERIES_RGB)],
+                lit,
+            )
         )
-    _send_scalars(
-        rec,
-        "shading/disk_fraction",
-        indexes,
-        np.asarray(table.disk_fraction),
-        name="disk fraction",
-        color=0x7F7F7FFF,
-    )
-    _send_scalars(
-        rec,
-        "shading/sun_el_deg",
-        indexes,
-        np.asarray(table.sun_el_deg),
-        name="sun elevation [deg]",
-        color=0xBCBD22FF,
-    )
+    out.append(("shading/disk_fraction", "disk fraction", 0x7F7F7FFF, table.disk_fraction))
+    out.append(("shading/sun_el_deg", "sun elevation [deg]", 0xBCBD22FF, table.sun_el_deg))
+    return [(e, n, c, np.asarray(v, dtype=float)) for e, n, c, v in out]
+
+
+def _plot_values(
+    table_series: list[tuple[str, str, int, NDArray[np.float64]]],
+    series_cols: list[tuple[str, str, NDArray[Any]]],
+) -> dict[str, list[NDArray[np.float64]]]:
+    """Plot origin -> the series it shows (for :func:`legend_room`)."""
+    plots: dict[str, list[NDArray[np.float64]]] = {}
+    for entity, _, _, values in table_series:
+        origin = entity if entity == "shading/sun_el_deg" else "shading"
+        plots.setdefault(origin, []).append(values)
+    for _, group, values in series_cols:
+        plots.setdefault(f"series/{group}", [])
+        if group != "state":
+            plots[f"series/{group}"].append(np.asarray(values, dtype=float))
+    return plots
+
+
+def _log_table_series(
+    rec: rr.RecordingStream,
+    series: list[tuple[str, str, int, NDArray[np.float64]]],
+    indexes: list[rr.TimeColumn],
+) -> None:
+    for entity, name, color, values in series:
+        _send_scalars(rec, entity, indexes, values, name=name, color=color)
 
 
 def _log_series(

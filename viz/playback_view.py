@@ -1,0 +1,283 @@
+"""Look at a playback without a screen: a headless rerun viewer, its screenshots, the web viewer.
+
+rerun-sdk 0.41's viewer runs offscreen (``rerun --headless``, an
+``egui_kittest`` harness) and answers :class:`rerun.experimental.ViewerClient`
+over gRPC: :func:`screenshot_playback` opens a recording in it and saves PNG
+screenshots of the whole viewer as it opens and of its 3D view at chosen
+times. It needs a Vulkan adapter: without a GPU, Mesa's software one
+(lavapipe, Debian/Ubuntu package ``mesa-vulkan-drivers``; the GL fallback
+cannot draw rerun's views). :func:`serve_web` serves a recording to a web
+browser (``rerun --serve-web``).
+
+The screenshots are what rerun draws, nothing redrawn: every pixel comes from
+the viewer.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import socket
+import subprocess
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lusee_geom.errors import InputError
+
+__all__ = [
+    "SCREENSHOT_SIZE",
+    "headless_viewer",
+    "screenshot_playback",
+    "serve_web",
+]
+
+#: Size of the headless viewer's window [logical px] (``width``, ``height``).
+SCREENSHOT_SIZE: tuple[int, int] = (1600, 900)
+#: How long the viewer may take to start and to load a recording [s].
+_START_TIMEOUT_S = 30.0
+_LOAD_TIMEOUT_S = 120.0
+_HINT = (
+    "the headless rerun viewer needs a Vulkan adapter; without a GPU install Mesa's "
+    "software one (apt-get install mesa-vulkan-drivers)"
+)
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _rerun_exe() -> str:
+    exe = shutil.which("rerun")
+    if exe is None:
+        raise InputError(
+            "the rerun viewer is not on PATH: expected the rerun-sdk package's `rerun`",
+            source="rerun",
+        )
+    return exe
+
+
+@contextlib.contextmanager
+def headless_viewer(size: tuple[int, int] = SCREENSHOT_SIZE) -> Iterator[Any]:
+    """A headless rerun viewer of our own, ended when the block ends.
+
+    Parameters
+    ----------
+    size : (int, int) [px]
+        Window width and height.
+
+    Yields
+    ------
+    rerun.experimental.ViewerClient
+        Connected to the viewer (on a free local port).
+
+    Raises
+    ------
+    InputError
+        No ``rerun`` on PATH, or the viewer exits or does not answer within
+        30 s (with its last log lines and what to install).
+    """
+    from rerun.experimental import ViewerClient
+
+    width, height = (int(v) for v in size)
+    port = _free_port()
+    env = dict(os.environ)
+    env.setdefault("XDG_RUNTIME_DIR", tempfile.gettempdir())
+    log = tempfile.TemporaryFile()  # the viewer's stderr (a pipe nobody reads could fill)
+    proc = subprocess.Popen(
+        [
+            _rerun_exe(),
+            "--headless",
+            "--hide-welcome-screen",
+            "--port",
+            str(port),
+            "--window-size",
+            f"{width}x{height}",
+        ],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=log,
+        env=env,
+    )
+    try:
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        client = None
+        deadline = time.monotonic() + _START_TIMEOUT_S
+        while True:
+            if proc.poll() is not None:
+                log.seek(0)
+                err = log.read().decode(errors="replace").splitlines()
+                why = " | ".join(line.strip() for line in err if "panicked" in line)
+                raise InputError(
+                    f"the headless rerun viewer exited ({why or f'code {proc.returncode}'}): "
+                    + _HINT,
+                    source="rerun --headless",
+                )
+            try:
+                client = client or ViewerClient.connect(url)
+                client.get_state()
+                break
+            except ConnectionError:
+                if time.monotonic() > deadline:
+                    raise InputError(
+                        f"the headless rerun viewer did not answer in {_START_TIMEOUT_S:g} s: "
+                        + _HINT,
+                        source="rerun --headless",
+                    ) from None
+                time.sleep(0.2)
+        yield client
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # pragma: no cover - a stuck viewer
+            proc.kill()
+            proc.wait()
+        log.close()
+
+
+def _wait_loaded(client: Any, timeout_s: float = _LOAD_TIMEOUT_S) -> Any:
+    """The viewer state once nothing is loading and every view has been laid out."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        state = client.get_state()
+        ready = not state.loading and state.views and any(r.timelines for r in state.recordings)
+        if ready:
+            return state
+        if time.monotonic() > deadline:
+            raise InputError(
+                f"the headless rerun viewer did not load the recording in {timeout_s:g} s",
+                source="rerun --headless",
+            )
+        time.sleep(0.2)
+
+
+def _write_png(path: Path, png: bytes) -> Path:
+    from lusee_geom.fileio import atomic_path
+
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(png)
+    return path
+
+
+def screenshot_playback(
+    rrd_path: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    *,
+    times_utc: Sequence[Any] = (),
+    size: tuple[int, int] = SCREENSHOT_SIZE,
+    stem: str = "playback",
+    settle_s: float = 1.0,
+) -> dict[str, Any]:
+    """Screenshots of a playback recording, drawn by a headless rerun viewer.
+
+    Parameters
+    ----------
+    rrd_path : str or path-like
+        A recording of :func:`viz.playback.record_playback`.
+    out_dir : str or path-like
+        Folder of the PNG files (made if missing).
+    times_utc : sequence of str, numpy.datetime64 or datetime
+        Times of the 3D-view screenshots (UTC, on the ``time`` timeline); the
+        3D view is also shot as it opens.
+    size : (int, int) [px]
+        Viewer window width and height.
+    stem : str
+        File names: ``STEM.open.png`` (the whole viewer as it opens, paused),
+        ``STEM.3d.png`` (its 3D view then), ``STEM.3d.<k>.png`` (the 3D view at
+        ``times_utc[k]``).
+    settle_s : float [s]
+        Wait after each time change before the screenshot (the software
+        rasteriser draws a few frames).
+
+    Returns
+    -------
+    dict
+        ``open`` (Path), ``view_3d`` (Path), ``views_3d`` (list of Path, one a
+        time), ``times_utc`` (ISO strings), ``views`` (names of the viewer's
+        views, in order), ``size`` (``(width, height)`` [px]), ``renderer``
+        (the viewer's graphics adapter, from its log).
+
+    Raises
+    ------
+    InputError
+        A missing recording; a viewer that cannot start or draw here (see
+        :func:`headless_viewer`).
+    """
+    from lusee_geom.times import iso_utc_seconds, utc_scalar
+
+    rrd = Path(rrd_path)
+    if not rrd.is_file():
+        raise InputError(f"{rrd} does not exist: expected a .rrd recording", source=str(rrd))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stamps = [utc_scalar(t, "times_utc") for t in times_utc]
+    with headless_viewer(size) as client:
+        client.open(str(rrd.resolve()))
+        state = _wait_loaded(client)
+        view_3d = next((v for v in state.views if v.view_class == "3D"), None)
+        if view_3d is None:
+            raise InputError("the recording's blueprint has no 3D view", source=str(rrd))
+        client.set_time(play_state="paused")
+        time.sleep(settle_s)
+        opened = _write_png(out / f"{stem}.open.png", client.take_screenshot())
+        first = _write_png(out / f"{stem}.3d.png", client.take_screenshot(view_3d.view_id))
+        shots = []
+        for k, t in enumerate(stamps):
+            client.set_time("time", timestamp=np.datetime64(t, "ns"), play_state="paused")
+            time.sleep(settle_s)
+            png = client.take_screenshot(view_3d.view_id)
+            shots.append(_write_png(out / f"{stem}.3d.{k}.png", png))
+        renderer = next(
+            (e.message for e in client.get_logs() if "wgpu adapter" in e.message), "unknown"
+        )
+    return {
+        "open": opened,
+        "view_3d": first,
+        "views_3d": shots,
+        "times_utc": [iso_utc_seconds(t) for t in stamps],
+        "views": [v.name for v in state.views],
+        "size": (int(size[0]), int(size[1])),
+        "renderer": renderer,
+    }
+
+
+def serve_web(
+    rrd_path: str | os.PathLike[str], *, web_port: int = 9090, grpc_port: int = 9876
+) -> subprocess.Popen[bytes]:
+    """Serve a recording to web browsers: ``rerun --serve-web`` on it, in the background.
+
+    Parameters
+    ----------
+    rrd_path : str or path-like
+    web_port, grpc_port : int
+        HTTP port of the web viewer, gRPC port of the data.
+
+    Returns
+    -------
+    subprocess.Popen
+        The server; open ``http://localhost:WEB_PORT`` (the web viewer is
+        served with the data's address). End it with ``terminate()``.
+    """
+    rrd = Path(rrd_path)
+    if not rrd.is_file():
+        raise InputError(f"{rrd} does not exist: expected a .rrd recording", source=str(rrd))
+    return subprocess.Popen(
+        [
+            _rerun_exe(),
+            "--serve-web",
+            "--web-viewer-port",
+            str(int(web_port)),
+            "--port",
+            str(int(grpc_port)),
+            str(rrd),
+        ],
+        stdin=subprocess.DEVNULL,
+    )
