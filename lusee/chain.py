@@ -1020,7 +1020,7 @@ class ModelChain:
         self,
         out_path: str | Path,
         *,
-        lunar_day: bool = True,
+        days: int | None = None,
         power: bool = True,
         series: pd.DataFrame | None = None,
         outlines: bool = True,
@@ -1032,9 +1032,10 @@ class ModelChain:
         ----------
         out_path : str or path
             ``.rrd`` file.
-        lunar_day : bool
-            Cut the window to its first lunar day (:func:`lunar_day_window`), on a
-            chain of its own; False when the user chose the window.
+        days : int, optional
+            Cut the window to its first ``days`` lunar days (:func:`lunar_day_window`),
+            on a chain of its own; default the whole window. Series rows outside the
+            recorded window are left out, so the plots and the 3D cover the same time.
         power : bool
             Add the PV power per panel and in total (time-indexed tables only).
         series : pandas.DataFrame, optional
@@ -1050,8 +1051,10 @@ class ModelChain:
         from viz.playback import write_playback
 
         chain = self
-        if lunar_day and not self.scenario["shading.sun_csv"]:
-            chain = self.with_overrides(lunar_day_window(self.scenario), source="lunar day")
+        if days is not None and not self.scenario["shading.sun_csv"]:
+            chain = self.with_overrides(
+                lunar_day_window(self.scenario, days=days), source="--days"
+            )
         table = chain.shading
         return write_playback(
             out_path,
@@ -1091,18 +1094,20 @@ class ModelChain:
         return self.results
 
 
-def lunar_day_window(scenario: Any, margin_h: float = 1.0) -> dict[str, str]:
-    """Scenario overrides that cut its window to the first lunar day in it.
+def lunar_day_window(scenario: Any, margin_h: float = 1.0, days: int = 1) -> dict[str, str]:
+    """Scenario overrides that cut its window to the first ``days`` lunar days in it.
 
     From ``margin_h`` before the first sunrise in the window to ``margin_h``
-    after the sunset that follows it, clipped to the window; if the window has
-    no sunrise it starts at the window start, if no sunset after it it ends
-    at the window stop.
+    after the ``days``-th sunset that follows it, clipped to the window; if the
+    window has no sunrise it starts at the window start, if fewer sunsets follow
+    it ends at the window stop.
 
     Parameters
     ----------
     scenario : lusee.scenario.Scenario
     margin_h : float [h]
+    days : int
+        Number of lunar days (>= 1).
 
     Returns
     -------
@@ -1111,6 +1116,10 @@ def lunar_day_window(scenario: Any, margin_h: float = 1.0) -> dict[str, str]:
     """
     from lusee_geom.sun import sun_events
 
+    if isinstance(days, bool) or not isinstance(days, int | np.integer) or days < 1:
+        raise InputError(
+            f"expected a whole number of lunar days >= 1, got {days!r}", field="--days"
+        )
     t0 = np.datetime64(scenario["time.start"], "ns")
     t1 = np.datetime64(scenario["time.stop"], "ns")
     margin = np.timedelta64(round(margin_h * 3600e9), "ns")
@@ -1119,7 +1128,7 @@ def lunar_day_window(scenario: Any, margin_h: float = 1.0) -> dict[str, str]:
     sets = events.loc[events["event"] == "sunset", "time_utc"].to_numpy(dtype="M8[ns]")
     start = max(t0, rises[0] - margin) if rises.size else t0
     after = sets[sets > (rises[0] if rises.size else t0)]
-    stop = min(t1, after[0] + margin) if after.size else t1
+    stop = min(t1, after[days - 1] + margin) if after.size >= days else t1
     if stop <= start:
         start, stop = t0, t1
     return {

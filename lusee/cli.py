@@ -276,21 +276,32 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "playback",
-        help="3D playback in rerun: shadows moving over the lunar day, power, SOC, modes",
-        description="Write a rerun recording (.rrd) of one lunar day (or the window given "
-        "with --start/--stop): the part meshes, the cells coloured by lit fraction, the sun, "
+        help="3D playback in rerun: shadows moving over the window, power, SOC, modes",
+        description="Write a rerun recording (.rrd) of the scenario's window (or the window "
+        "given with --start/--stop, or its first lunar days with --days): the part meshes, "
+        "the cells coloured by lit fraction, the sun, "
         "the exact shadow outlines, the ray-traced masks (with --method rays), and beside "
         "them PV power per panel and in total and the ConOps run's SOC, mode, data volume "
         "and enclosure temperature (one cycle from the first sunrise; --no-conops leaves "
-        "them out). --spawn opens the viewer when a display "
-        "is available; otherwise the file is saved.",
+        "them out). --spawn opens the viewer when a display is available; otherwise the "
+        "file is saved. --serve-web serves it to a browser, --screenshots DIR saves what a "
+        "headless rerun viewer shows on open (see docs/playback.md).",
     )
     _add_scenario(p, geometry=True, time=True)
     _add_shading(p)
     p.add_argument("--no-conops", action="store_true",
                    help="leave out the ConOps series (SOC, mode, data, temperature)")  # fmt: skip
     p.add_argument("--no-outlines", action="store_true", help="skip the shadow outlines")
+    p.add_argument("--days", type=int, metavar="N",
+                   help="only the first N lunar days of the window (from 1 h before the first "
+                   "sunrise to 1 h after the N-th sunset); default the whole window")  # fmt: skip
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer if possible")
+    p.add_argument("--serve-web", action="store_true",
+                   help="then serve the recording to a web browser (rerun --serve-web; "
+                   "Ctrl-C ends it)")  # fmt: skip
+    p.add_argument("--screenshots", metavar="DIR",
+                   help="then save PNG screenshots of a headless rerun viewer on the recording "
+                   "(needs a Vulkan adapter: mesa-vulkan-drivers without a GPU)")  # fmt: skip
     p.add_argument("--out", metavar="RUN.rrd", default="playback.rrd", help="recording file")
     p.set_defaults(func=_cmd_playback)
 
@@ -677,20 +688,39 @@ def _cmd_playback(args: argparse.Namespace) -> int:
     series = None
     if not args.no_conops:
         try:
-            series = chain.conops(cycles=1).series
+            series = chain.conops(cycles=args.days or 1).series
         except InputError as exc:
             if exc.field != "shading.sun_csv":
                 raise
             print(f"lusee playback: no ConOps series: {exc}", file=sys.stderr)
-    window_given = args.start is not None or args.stop is not None
     result = chain.playback(
         args.out,
-        lunar_day=not window_given,
+        days=args.days,
         series=series,
         outlines=not args.no_outlines,
         spawn=args.spawn,
     )
     print(result["text"])
+    if args.screenshots:
+        from viz.playback_view import screenshot_playback
+
+        shots = screenshot_playback(
+            result["path"], args.screenshots, times_utc=result["screenshot_times"]
+        )
+        print(
+            f"wrote {shots['open']}, {shots['view_3d']} and {len(shots['views_3d'])} more 3D "
+            f"views to {args.screenshots} (drawn by rerun on {shots['renderer']})"
+        )
+    if args.serve_web:
+        from viz.playback_view import serve_web
+
+        server = serve_web(result["path"])
+        print("serving the web viewer at http://localhost:9090 (Ctrl-C ends it)")
+        try:
+            server.wait()
+        except KeyboardInterrupt:
+            server.terminate()
+            server.wait()
     return 0
 
 

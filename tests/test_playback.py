@@ -16,6 +16,7 @@ from rerun.chunk import RrdReader  # noqa: E402
 from lusee.chain import ModelChain, lunar_day_window  # noqa: E402
 from lusee.scenario import load_scenario  # noqa: E402
 from lusee_geom.errors import InputError  # noqa: E402
+from lusee_geom.frames import vector_from_az_el  # noqa: E402
 from viz import playback  # noqa: E402
 from viz.playback import (  # noqa: E402
     default_sunrise,
@@ -228,7 +229,7 @@ def test_run_playback_on_a_short_window_adds_pv_power(tmp_path, scenario, exact,
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     out = tmp_path / "job.rrd"
     conops = conops_frame(exact[2])
-    result = ModelChain(scenario).playback(out, lunar_day=False, series=conops, spawn=True)
+    result = ModelChain(scenario).playback(out, series=conops, spawn=True)
     assert result["path"] == out and result["n_steps"] == 9 and not result["spawned"]
     verify(out)
     found = chunks(out)
@@ -348,3 +349,194 @@ def test_cli_playback_with_conops_series(tmp_path, capsys):
     assert temporal(found, soc[0])
     rc = main([*args, "--step", "1h", "--no-conops", "--out", str(tmp_path / "run.mp4")])
     assert rc == 2 and "--out" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------ readable on open
+def blueprint_views(path):
+    """view entity -> {component column: values} of the recording's default blueprint."""
+    reader = RrdReader(path)
+    views = defaultdict(dict)
+    for c in reader.stream(store=reader.blueprints()[0]):
+        if not c.entity_path.startswith("/view/"):
+            continue
+        view = "/".join(c.entity_path.split("/")[:3])
+        b = c.to_record_batch()
+        for name in b.schema.names:
+            if ":" in name:
+                views[view][name] = b.column(name).to_pylist()[-1]
+    return views
+
+
+def times_of(batches):
+    t = np.concatenate([b.column("time").to_numpy() for b in batches])
+    return t.astype("datetime64[ns]")
+
+
+def test_blueprint_shows_the_whole_window_and_the_3d_spans_it(tmp_path, exact):
+    from rerun.blueprint.components import Corner2D
+
+    assembly, layout, table = exact
+    out = tmp_path / "run.rrd"
+    record_playback(out, assembly=assembly, layout=layout, table=table, series=conops_frame(table))
+    views = blueprint_views(out)
+    kinds = {v: c["ViewBlueprint:class_identifier"][0] for v, c in views.items()}
+    plots = [v for v, k in kinds.items() if k in ("TimeSeries", "StateTimeline")]
+    assert len(plots) >= 6
+    for v in plots:
+        # unbounded (infinite) on both ends of every timeline: the whole window,
+        # not rerun's default of a minute or so around the cursor
+        ranges = views[v]["VisibleTimeRanges:ranges"]
+        assert {r["timeline"] for r in ranges} == {"time", "hours_from_sunrise"}, v
+        assert all(r["range"] == {"start": None, "end": None} for r in ranges), v
+        assert views[v]["TimeAxis:view_range"] == [{"start": None, "end": None}], v
+    # legends in a top corner with room above the data
+    for v in (v for v, k in kinds.items() if k == "TimeSeries"):
+        corner = views[v]["PlotLegend:corner"][0]
+        assert corner in (Corner2D.LeftTop.value, Corner2D.RightTop.value), v
+    # two 3D eyes: one east of the lander (sees the East panel), one west of it
+    eyes = [views[v]["EyeControls3D:position"][0] for v, k in kinds.items() if k == "3D"]
+    assert sorted(np.sign(e[0]) for e in eyes) == [-1.0, 1.0]
+    assert all(e[2] > 0.5 for e in eyes), "both look down on the top panel"
+    assert "2D" in kinds.values(), "the lit-fraction colour bar"
+
+    found = chunks(out)
+    for entity in ("/world/lander/cells", "/world/lander/sun", "/series/soc/soc"):
+        t = times_of(temporal(found, entity))
+        assert t.min() == table.index[0] and t.max() == table.index[-1], entity
+    bar = [b for s, _, b in found["/legend/lit_fraction/bar"] if s]
+    assert bar, "colour bar logged as a static image"
+
+
+def test_legend_room_keeps_the_legend_above_the_data():
+    rising = np.linspace(0.0, 10.0, 60)
+    corner, (lo, hi) = playback.legend_room([rising, rising / 2])
+    assert corner == "LeftTop"  # the data are low on the left
+    assert lo < 0.0 and hi == pytest.approx(10.0 + 2 * playback.LEGEND_ROW_FRACTION * 10.0)
+    corner, _ = playback.legend_room([rising[::-1]])
+    assert corner == "RightTop"
+    assert playback.legend_room([np.full(5, np.nan)]) == ("LeftTop", None)
+
+
+def test_write_playback_leaves_out_series_rows_outside_the_window(tmp_path, exact):
+    assembly, layout, table = exact
+    frame = conops_frame(table)
+    later = frame.tail(2).assign(time_utc=table.index[-1] + np.timedelta64(3, "h"))
+    out = tmp_path / "run.rrd"
+    res = playback.write_playback(
+        out, assembly=assembly, layout=layout, table=table,
+        series=pd.concat([frame, later], ignore_index=True), outlines=False, progress=False,
+    )  # fmt: skip
+    t = times_of(temporal(chunks(out), "/series/soc/soc"))
+    assert t.max() == table.index[-1] and len(t) == table.n_steps
+    assert res["screenshot_times"] == playback.screenshot_times(table)
+
+
+def test_days_cuts_the_window_to_whole_lunar_days():
+    sc = load_scenario(None).with_overrides(
+        {"time.start": "2026-01-10T18:00", "time.stop": "2026-03-20T00:00", "time.step": "6h"}
+    )
+    events = ModelChain(sc).sun_events()
+    rises = events[events.event == "sunrise"].time_utc
+    sets = events[events.event == "sunset"].time_utc
+    w = lunar_day_window(sc, days=2)
+    second = pd.Timedelta("1s")
+    assert abs(pd.Timestamp(w["time.start"]) - (rises.iloc[0] - pd.Timedelta("1h"))) < second
+    assert abs(pd.Timestamp(w["time.stop"]) - (sets.iloc[1] + pd.Timedelta("1h"))) < second
+    # more days than the window holds: up to the window's end
+    assert lunar_day_window(sc, days=9)["time.stop"].startswith("2026-03-20T00:00")
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(InputError) as err:
+            lunar_day_window(sc, days=bad)
+        assert err.value.field == "--days"
+
+
+def test_screenshot_times_bracket_the_day(exact):
+    _, _, table = exact
+    got = playback.screenshot_times(table, elevation_deg=0.0)
+    el = np.asarray(table.sun_el_deg)
+    assert got and all(el[np.searchsorted(table.index, t)] > 0.0 for t in got)
+    assert got[0] == table.index[int(np.flatnonzero(el > 0.0)[0])]
+    assert playback.screenshot_times(table, elevation_deg=80.0) == []
+
+
+# ------------------------------------------------------------ headless screenshots
+LIT_RGB = (252, 225, 56)  # lit_colors(1)
+OUTLINE_RGB = (0x00, 0xE5, 0xFF)
+
+
+def pixels_near(image, rgb, tol=30.0):
+    a = np.asarray(image.convert("RGB"), dtype=float)
+    return int((np.linalg.norm(a - np.array(rgb, dtype=float), axis=-1) < tol).sum())
+
+
+def test_headless_screenshots_show_the_recording_as_rerun_draws_it(tmp_path, exact):
+    from PIL import Image
+
+    from viz.playback_view import screenshot_playback
+
+    assembly, layout, table = exact
+    out = tmp_path / "run.rrd"
+    record_playback(out, assembly=assembly, layout=layout, table=table, series=conops_frame(table))
+    # the sun-up step with the most shadow outlines, and a step with fully lit cells
+    sun = vector_from_az_el(table.sun_az_deg, table.sun_el_deg)
+    _, counts = shadow_outlines(assembly, layout, sun, active=table.disk_fraction > 0)
+    shadowed = int(np.argmax(counts))
+    assert counts[shadowed] > 0 and (table.lit_fraction[shadowed] == 1.0).any()
+    shots = screenshot_playback(out, tmp_path / "shots", times_utc=[table.index[shadowed]])
+
+    opened = Image.open(shots["open"])
+    assert opened.size == shots["size"] == (1600, 900)
+    assert shots["views"].count("from the south-east (East panel, top)") == 1
+    view_night = Image.open(shots["view_3d"])  # opens on the first step: before sunrise
+    view_day = Image.open(shots["views_3d"][0])
+    assert shots["n_views_3d"] == 2 and view_day.size == view_night.size
+    half = view_day.width // 2
+    east, west = (
+        view_day.crop((0, 0, half, view_day.height)),
+        view_day.crop((half, 0, view_day.width, view_day.height)),
+    )
+    # not blank: many distinct colours in both
+    assert len(np.unique(np.asarray(view_day.convert("RGB")).reshape(-1, 3), axis=0)) > 200
+    # lit cells drawn yellow by day, none at night (only the colour bar is yellow on open)
+    assert pixels_near(view_day, LIT_RGB) > 300
+    assert pixels_near(east, LIT_RGB) > 100 and pixels_near(west, LIT_RGB) > 100
+    assert pixels_near(view_night, LIT_RGB) < 20
+    assert pixels_near(opened, LIT_RGB) > 100, "the colour bar's lit end"
+    # the cyan shadow outlines show by day
+    assert pixels_near(view_day, OUTLINE_RGB, tol=60.0) > 20
+    assert pixels_near(view_night, OUTLINE_RGB, tol=60.0) < 5
+    assert shots["renderer"] != "an unknown adapter"
+
+
+def test_serve_web_serves_the_web_viewer(tmp_path, exact):
+    import socket
+    import time
+    import urllib.request
+
+    from viz.playback_view import serve_web
+
+    assembly, layout, table = exact
+    out = tmp_path / "run.rrd"
+    record_playback(out, assembly=assembly, layout=layout, table=table, outlines=False)
+    ports = []
+    for _ in range(2):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    server = serve_web(out, web_port=ports[0], grpc_port=ports[1])
+    try:
+        page = ""
+        for _ in range(100):
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{ports[0]}", timeout=2) as r:
+                    page = r.read().decode(errors="replace")
+                break
+            except OSError:
+                assert server.poll() is None, "rerun --serve-web exited"
+                time.sleep(0.2)
+        assert "<html" in page.lower() and "rerun" in page.lower()
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+    with pytest.raises(InputError):
+        serve_web(tmp_path / "missing.rrd")

@@ -99,6 +99,7 @@ __all__ = [
     "default_sunrise",
     "lit_colors",
     "record_playback",
+    "screenshot_times",
     "series_group",
     "shadow_outlines",
     "viewer_available",
@@ -1391,7 +1392,8 @@ def write_playback(
     dict
         ``path`` (Path), ``n_steps``, ``n_cells``, ``start_utc``, ``stop_utc``,
         ``method``, ``from_cache`` (shading), ``spawned`` (a viewer was
-        started), ``elapsed_s``, ``text`` (one printable line).
+        started), ``elapsed_s``, ``screenshot_times`` (:func:`screenshot_times`),
+        ``text`` (one printable line).
     """
     import pandas as pd
 
@@ -1407,6 +1409,8 @@ def write_playback(
         merged = frames[0]
     elif len(frames) == 2:
         merged = _merge_series(frames[0], frames[1], table)
+    if merged is not None:
+        merged = _within_window(merged, table)
     record_playback(
         path,
         assembly=assembly,
@@ -1441,8 +1445,51 @@ def write_playback(
         "from_cache": from_cache,
         "spawned": spawned,
         "elapsed_s": round(elapsed, 3),
+        "screenshot_times": screenshot_times(table),
         "text": text,
     }
+
+
+def _within_window(frame: pd.DataFrame, table: ShadingTable) -> pd.DataFrame:
+    """The series rows inside the table's time window (all rows for a step-indexed table)."""
+    if table.index_name != "time_utc" or len(frame) == 0:
+        return frame
+    times, _ = _series_rows(frame, table)
+    if times is None:
+        return frame
+    t = np.asarray(times, dtype="datetime64[ns]")
+    keep = (t >= table.index[0]) & (t <= table.index[-1])
+    return frame if keep.all() else frame.iloc[np.flatnonzero(keep)]
+
+
+def screenshot_times(table: ShadingTable, elevation_deg: float = 10.0) -> list[np.datetime64]:
+    """Three telling moments of the first lunar day for 3D screenshots.
+
+    The first steps on which the body-frame sun elevation rises above and
+    sets below ``elevation_deg`` (long shadows) and the step of highest sun
+    between them. Empty for a step-indexed table or a sun that never gets
+    that high.
+
+    Parameters
+    ----------
+    table : lusee_geom.tables.ShadingTable
+    elevation_deg : float [deg]
+
+    Returns
+    -------
+    list of numpy.datetime64[ns]
+        UTC, in time order.
+    """
+    if table.index_name != "time_utc":
+        return []
+    high = np.nan_to_num(np.asarray(table.sun_el_deg, dtype=float), nan=-90.0) > elevation_deg
+    if not high.any():
+        return []
+    rise = int(np.flatnonzero(high)[0])
+    low = np.flatnonzero(~high[rise:])
+    end = rise + int(low[0]) - 1 if low.size else table.n_steps - 1
+    noon = rise + int(np.argmax(np.asarray(table.sun_el_deg)[rise : end + 1]))
+    return [table.index[i] for i in sorted({rise, noon, end})]
 
 
 def _merge_series(a: pd.DataFrame, b: pd.DataFrame, table: ShadingTable) -> pd.DataFrame:

@@ -159,6 +159,40 @@ def _wait_loaded(client: Any, timeout_s: float = _LOAD_TIMEOUT_S) -> Any:
         time.sleep(0.2)
 
 
+def _side_by_side(client: Any, views: Sequence[Any]) -> bytes:
+    """One PNG of the given views' screenshots, left to right."""
+    import io
+
+    from PIL import Image
+
+    shots = [Image.open(io.BytesIO(client.take_screenshot(v.view_id))) for v in views]
+    if len(shots) == 1:
+        buf = io.BytesIO()
+        shots[0].save(buf, format="PNG")
+        return buf.getvalue()
+    width = sum(s.width for s in shots)
+    height = max(s.height for s in shots)
+    canvas = Image.new("RGB", (width, height))
+    x = 0
+    for s in shots:
+        canvas.paste(s.convert("RGB"), (x, 0))
+        x += s.width
+    buf = io.BytesIO()
+    canvas.save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def _renderer(client: Any) -> str:
+    """The viewer's graphics adapter as its log names it, e.g. ``Vulkan llvmpipe (...)``."""
+    import re
+
+    for entry in client.get_logs():
+        m = re.search(r"backend: (\w+).*?name: \"([^\"]+)\"", entry.message)
+        if "wgpu adapter" in entry.message and m:
+            return f"{m.group(1)} {m.group(2)}"
+    return "an unknown adapter"
+
+
 def _write_png(path: Path, png: bytes) -> Path:
     from lusee_geom.fileio import atomic_path
 
@@ -191,8 +225,8 @@ def screenshot_playback(
         Viewer window width and height.
     stem : str
         File names: ``STEM.open.png`` (the whole viewer as it opens, paused),
-        ``STEM.3d.png`` (its 3D view then), ``STEM.3d.<k>.png`` (the 3D view at
-        ``times_utc[k]``).
+        ``STEM.3d.png`` (its 3D views then, side by side), ``STEM.3d.<k>.png``
+        (the 3D views at ``times_utc[k]``).
     settle_s : float [s]
         Wait after each time change before the screenshot (the software
         rasteriser draws a few frames).
@@ -201,9 +235,10 @@ def screenshot_playback(
     -------
     dict
         ``open`` (Path), ``view_3d`` (Path), ``views_3d`` (list of Path, one a
-        time), ``times_utc`` (ISO strings), ``views`` (names of the viewer's
-        views, in order), ``size`` (``(width, height)`` [px]), ``renderer``
-        (the viewer's graphics adapter, from its log).
+        time), ``n_views_3d`` (3D views side by side in each), ``times_utc``
+        (ISO strings), ``views`` (names of the viewer's views, in order),
+        ``size`` (``(width, height)`` [px]), ``renderer`` (the viewer's graphics
+        adapter, from its log).
 
     Raises
     ------
@@ -222,27 +257,25 @@ def screenshot_playback(
     with headless_viewer(size) as client:
         client.open(str(rrd.resolve()))
         state = _wait_loaded(client)
-        view_3d = next((v for v in state.views if v.view_class == "3D"), None)
-        if view_3d is None:
+        views_3d = [v for v in state.views if v.view_class == "3D"]
+        if not views_3d:
             raise InputError("the recording's blueprint has no 3D view", source=str(rrd))
         client.set_time(play_state="paused")
         time.sleep(settle_s)
         opened = _write_png(out / f"{stem}.open.png", client.take_screenshot())
-        first = _write_png(out / f"{stem}.3d.png", client.take_screenshot(view_3d.view_id))
+        first = _write_png(out / f"{stem}.3d.png", _side_by_side(client, views_3d))
         shots = []
         for k, t in enumerate(stamps):
             client.set_time("time", timestamp=np.datetime64(t, "ns"), play_state="paused")
             time.sleep(settle_s)
-            png = client.take_screenshot(view_3d.view_id)
-            shots.append(_write_png(out / f"{stem}.3d.{k}.png", png))
-        renderer = next(
-            (e.message for e in client.get_logs() if "wgpu adapter" in e.message), "unknown"
-        )
+            shots.append(_write_png(out / f"{stem}.3d.{k}.png", _side_by_side(client, views_3d)))
+        renderer = _renderer(client)
     return {
         "open": opened,
         "view_3d": first,
         "views_3d": shots,
         "times_utc": [iso_utc_seconds(t) for t in stamps],
+        "n_views_3d": len(views_3d),
         "views": [v.name for v in state.views],
         "size": (int(size[0]), int(size[1])),
         "renderer": renderer,
