@@ -712,15 +712,16 @@ def _cmd_playback(args: argparse.Namespace) -> int:
             f"views to {args.screenshots} (drawn by rerun on {shots['renderer']})"
         )
     if args.serve_web:
-        from viz.playback_view import serve_web
+        from viz.playback_view import serve_web, stop_server
 
         server = serve_web(result["path"])
         print("serving the web viewer at http://localhost:9090 (Ctrl-C ends it)")
         try:
             server.wait()
         except KeyboardInterrupt:
-            server.terminate()
-            server.wait()
+            pass
+        finally:
+            stop_server(server)
     return 0
 
 

@@ -740,6 +740,11 @@ def _playback(chain, out: Path, conops) -> dict[str, Any]:
     series = None if isinstance(conops, dict) else conops.series
     res = chain.playback(out / "playback.rrd", series=series)
     res.pop("path", None)
+    from viz.playback_view import report_screenshots
+
+    res["screenshots"] = report_screenshots(
+        out / "playback.rrd", out / "figures", res["screenshot_times"]
+    )
     return res
 
 
@@ -1113,9 +1118,12 @@ def _report(summary: dict[str, Any], out: Path) -> str:
         lines.append(f"Skipped ({pb['skipped']}).")
     else:
         lines.append(
-            "`playback.rrd`: open with `rerun playback.rrd` (3D view of the shadows over the "
-            "first lunar day beside power, SOC, mode, data and temperature)."
+            "`playback.rrd`: open with `rerun playback.rrd` (3D views of the shadows over the "
+            "window beside power, SOC, mode, data and temperature; docs/playback.md)."
         )
+        from viz.playback_view import report_lines
+
+        lines += report_lines(pb.get("screenshots"))
     lines += [
         "",
         "## Stages",

@@ -17,6 +17,7 @@ from lusee.chain import ModelChain, lunar_day_window  # noqa: E402
 from lusee.scenario import load_scenario  # noqa: E402
 from lusee_geom.errors import InputError  # noqa: E402
 from lusee_geom.frames import vector_from_az_el  # noqa: E402
+from lusee_geom.times import iso_utc_seconds  # noqa: E402
 from viz import playback  # noqa: E402
 from viz.playback import (  # noqa: E402
     default_sunrise,
@@ -428,7 +429,9 @@ def test_write_playback_leaves_out_series_rows_outside_the_window(tmp_path, exac
     )  # fmt: skip
     t = times_of(temporal(chunks(out), "/series/soc/soc"))
     assert t.max() == table.index[-1] and len(t) == table.n_steps
-    assert res["screenshot_times"] == playback.screenshot_times(table)
+    assert res["screenshot_times"] == [
+        iso_utc_seconds(t) for t in playback.screenshot_times(table)
+    ]
 
 
 def test_days_cuts_the_window_to_whole_lunar_days():
@@ -513,7 +516,7 @@ def test_serve_web_serves_the_web_viewer(tmp_path, exact):
     import time
     import urllib.request
 
-    from viz.playback_view import serve_web
+    from viz.playback_view import serve_web, stop_server
 
     assembly, layout, table = exact
     out = tmp_path / "run.rrd"
@@ -536,7 +539,7 @@ def test_serve_web_serves_the_web_viewer(tmp_path, exact):
                 time.sleep(0.2)
         assert "<html" in page.lower() and "rerun" in page.lower()
     finally:
-        server.terminate()
-        server.wait(timeout=10)
+        stop_server(server)
+    assert server.poll() is not None
     with pytest.raises(InputError):
         serve_web(tmp_path / "missing.rrd")

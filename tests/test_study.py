@@ -50,7 +50,10 @@ def test_run_writes_report_summary_figures_and_playback(first_run) -> None:
         assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     report = (out / "report.md").read_text()
     links = re.findall(r"\]\((figures/[^)]+)\)", report)
-    assert len(links) == len(study.FIGURES)
+    shots = json.loads((out / "summary.json").read_text())["playback"]["screenshots"]
+    assert "files" in shots, shots  # the headless rerun viewer drew the playback
+    # and the playback's screenshots
+    assert len(links) == len(study.FIGURES) + len(shots["files"])
     assert all((out / link).is_file() for link in links)
     assert not list(out.rglob("*.part*"))
     rerun = shutil.which("rerun")

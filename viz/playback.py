@@ -79,7 +79,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
-from lusee_geom.times import utc_scalar, utc_vector
+from lusee_geom.times import iso_utc_seconds, utc_scalar, utc_vector
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -1392,7 +1392,7 @@ def write_playback(
     dict
         ``path`` (Path), ``n_steps``, ``n_cells``, ``start_utc``, ``stop_utc``,
         ``method``, ``from_cache`` (shading), ``spawned`` (a viewer was
-        started), ``elapsed_s``, ``screenshot_times`` (:func:`screenshot_times`),
+        started), ``elapsed_s``, ``screenshot_times`` (:func:`screenshot_times`, ISO UTC),
         ``text`` (one printable line).
     """
     import pandas as pd
@@ -1445,7 +1445,7 @@ def write_playback(
         "from_cache": from_cache,
         "spawned": spawned,
         "elapsed_s": round(elapsed, 3),
-        "screenshot_times": screenshot_times(table),
+        "screenshot_times": [iso_utc_seconds(t) for t in screenshot_times(table)],
         "text": text,
     }
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import tempfile
@@ -33,8 +34,11 @@ from lusee_geom.errors import InputError
 __all__ = [
     "SCREENSHOT_SIZE",
     "headless_viewer",
+    "report_lines",
+    "report_screenshots",
     "screenshot_playback",
     "serve_web",
+    "stop_server",
 ]
 
 #: Size of the headless viewer's window [logical px] (``width``, ``height``).
@@ -55,6 +59,15 @@ def _free_port() -> int:
 
 
 def _rerun_exe() -> str:
+    """The viewer binary itself (not a wrapper script that would outlive ``terminate``)."""
+    try:
+        import rerun_cli
+
+        binary = Path(rerun_cli.__file__).with_name("rerun")
+        if binary.is_file() and os.access(binary, os.X_OK):
+            return str(binary)
+    except ImportError:  # pragma: no cover - rerun-sdk ships rerun_cli
+        pass
     exe = shutil.which("rerun")
     if exe is None:
         raise InputError(
@@ -105,6 +118,7 @@ def headless_viewer(size: tuple[int, int] = SCREENSHOT_SIZE) -> Iterator[Any]:
         stdout=subprocess.DEVNULL,
         stderr=log,
         env=env,
+        start_new_session=True,  # its own process group: ended with everything it starts
     )
     try:
         url = f"rerun+http://127.0.0.1:{port}/proxy"
@@ -134,13 +148,20 @@ def headless_viewer(size: tuple[int, int] = SCREENSHOT_SIZE) -> Iterator[Any]:
                 time.sleep(0.2)
         yield client
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:  # pragma: no cover - a stuck viewer
-            proc.kill()
-            proc.wait()
+        _end(proc)
         log.close()
+
+
+def _end(proc: subprocess.Popen[bytes]) -> None:
+    """End a viewer or server started here, and its process group."""
+    for sig, wait_s in ((signal.SIGTERM, 10.0), (signal.SIGKILL, 10.0)):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
+        try:
+            proc.wait(timeout=wait_s)
+            return
+        except subprocess.TimeoutExpired:  # pragma: no cover - a stuck viewer
+            continue
 
 
 def _wait_loaded(client: Any, timeout_s: float = _LOAD_TIMEOUT_S) -> Any:
@@ -282,6 +303,81 @@ def screenshot_playback(
     }
 
 
+def stop_server(server: subprocess.Popen[bytes]) -> None:
+    """End a :func:`serve_web` server (its whole process group)."""
+    _end(server)
+
+
+def report_screenshots(
+    rrd_path: str | os.PathLike[str],
+    figures_dir: str | os.PathLike[str],
+    times_utc: Sequence[Any] = (),
+) -> dict[str, Any]:
+    """The study's playback figures: :func:`screenshot_playback`, or why there are none.
+
+    Parameters
+    ----------
+    rrd_path : str or path-like
+    figures_dir : str or path-like
+        Folder of the PNG files (``playback.open.png``, ``playback.3d.png``,
+        ``playback.3d.<k>.png``).
+    times_utc : sequence
+        Times of the 3D screenshots (e.g. ``write_playback(...)["screenshot_times"]``).
+
+    Returns
+    -------
+    dict
+        ``files`` (names relative to ``figures_dir``: the viewer on open, then
+        the 3D views on open and at each time), ``times_utc``, ``renderer``;
+        or ``skipped`` (the reason) when the headless viewer cannot start or
+        draw here.
+    """
+    try:
+        shots = screenshot_playback(rrd_path, figures_dir, times_utc=times_utc)
+    except (InputError, ConnectionError, OSError) as exc:
+        return {"skipped": str(exc)}
+    files = [shots["open"], shots["view_3d"], *shots["views_3d"]]
+    return {
+        "files": [Path(f).name for f in files],
+        "times_utc": shots["times_utc"],
+        "renderer": shots["renderer"],
+    }
+
+
+def report_lines(shots: dict[str, Any] | None, figures: str = "figures") -> list[str]:
+    """Markdown lines embedding :func:`report_screenshots`' figures (or saying why none).
+
+    Parameters
+    ----------
+    shots : dict or None
+        :func:`report_screenshots`' result; None gives no lines.
+    figures : str
+        The figures folder relative to the report.
+
+    Returns
+    -------
+    list of str
+    """
+    if not shots:
+        return []
+    if "skipped" in shots:
+        return ["", f"No screenshots of the playback: {shots['skipped']}."]
+    files = shots["files"]
+    lines = [
+        "",
+        f"Drawn by a headless rerun viewer (`rerun --headless`, {shots['renderer']}), "
+        "as the recording opens and at telling moments of the first lunar day:",
+        "",
+        f"![the playback as it opens: the whole window in every plot]({figures}/{files[0]})",
+        "",
+        f"![its 3D views as it opens (East panel and top; West panel and top)]"
+        f"({figures}/{files[1]})",
+    ]
+    for name, t in zip(files[2:], shots["times_utc"], strict=True):
+        lines += ["", f"![the 3D views at {t}]({figures}/{name})"]
+    return lines
+
+
 def serve_web(
     rrd_path: str | os.PathLike[str], *, web_port: int = 9090, grpc_port: int = 9876
 ) -> subprocess.Popen[bytes]:
@@ -296,8 +392,9 @@ def serve_web(
     Returns
     -------
     subprocess.Popen
-        The server; open ``http://localhost:WEB_PORT`` (the web viewer is
-        served with the data's address). End it with ``terminate()``.
+        The server (in a process group of its own); open
+        ``http://localhost:WEB_PORT`` (the web viewer is served with the
+        data's address). End it with :func:`stop_server`.
     """
     rrd = Path(rrd_path)
     if not rrd.is_file():
@@ -313,4 +410,5 @@ def serve_web(
             str(rrd),
         ],
         stdin=subprocess.DEVNULL,
+        start_new_session=True,
     )
