@@ -36,6 +36,9 @@ Entity tree (3D, lander body frame B under an ENU root; metres):
     Ray-traced mask samples (when masks exist), subsampled to at most
     ``max_mask_points`` points: positions static, ``class_ids`` per step
     (0 no sun, 1 lit, 2 shaded; static ``AnnotationContext``).
+``legend/lit_fraction``
+    The lit-fraction colour bar (static ``Image`` s and labelled points, in a
+    2D view of its own): 0 shaded to 1 lit, and the no-sun colour.
 
 Time series (``Scalars`` sent with ``send_columns``):
 
@@ -57,9 +60,13 @@ Timelines: ``time`` (UTC timestamps) and ``hours_from_sunrise`` (a duration
 from the sunrise, see :func:`record_playback`) for a time-indexed table;
 ``step`` (a sequence) for a step-indexed (sun-CSV) one.
 
-The default blueprint shows the 3D view beside the time-series plots (power,
-SOC, data, temperature, mode, then tabs for the rest) and plays a lunar day
-in about a minute.
+The default blueprint (:func:`_blueprint`) reads on open: two 3D views
+(:data:`EYES_3D`: the East panel and top, the West panel and top) over the
+colour bar, beside the time-series plots (power, SOC, data, temperature, mode,
+then tabs for the rest), every plot over the whole window (unbounded visible
+time ranges and time axis) with its legend kept off the data
+(:func:`legend_room`); it plays a lunar day in about a minute. Headless
+screenshots and the web viewer: :mod:`viz.playback_view`; docs/playback.md.
 """
 
 from __future__ import annotations
@@ -93,10 +100,13 @@ if TYPE_CHECKING:
 
 __all__ = [
     "APPLICATION_ID",
+    "EYES_3D",
+    "LEGEND_ENTITY",
     "MAX_MASK_POINTS",
     "PLAYBACK_SPEED",
     "SERIES_GROUPS",
     "default_sunrise",
+    "legend_room",
     "lit_colors",
     "record_playback",
     "screenshot_times",
