@@ -684,6 +684,9 @@ def _cmd_conops(args: argparse.Namespace) -> int:
 
 
 def _cmd_playback(args: argparse.Namespace) -> int:
+    if args.days is not None and args.days < 1:
+        raise InputError(f"expected a whole number of lunar days >= 1, got {args.days}",
+                         field="--days")  # fmt: skip
     chain = _chain(args, progress=True)
     series = None
     if not args.no_conops:

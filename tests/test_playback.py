@@ -350,6 +350,27 @@ def test_cli_playback_with_conops_series(tmp_path, capsys):
     assert temporal(found, soc[0])
     rc = main([*args, "--step", "1h", "--no-conops", "--out", str(tmp_path / "run.mp4")])
     assert rc == 2 and "--out" in capsys.readouterr().err
+    rc = main([*args, "--days", "0", "--out", str(out)])
+    assert rc == 2 and "--days" in capsys.readouterr().err
+
+
+def test_cli_playback_screenshots_and_days(tmp_path, capsys):
+    from lusee.cli import main
+
+    out = tmp_path / "day.rrd"
+    args = ["playback", "--start", "2026-01-10T19:00", "--stop", "2026-01-28T00:00"]
+    rc = main([*args, "--step", "12h", "--days", "1", "--no-conops", "--no-outlines",
+               "--out", str(out), "--screenshots", str(tmp_path / "shots")])  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    printed = capsys.readouterr().out
+    assert "drawn by rerun on" in printed
+    names = sorted(p.name for p in (tmp_path / "shots").iterdir())
+    assert "playback.open.png" in names and "playback.3d.png" in names
+    assert len(names) == 2 + 3  # and the morning, noon and evening of the day
+    # the first lunar day only: from 1 h before the first sunrise to 1 h after its sunset
+    t = times_of(temporal(chunks(out), "/world/lander/cells"))
+    assert pd.Timestamp(t.min()) >= pd.Timestamp("2026-01-10T19:00")
+    assert pd.Timestamp(t.max()) < pd.Timestamp("2026-01-26T00:00")
 
 
 # ------------------------------------------------------------ readable on open
