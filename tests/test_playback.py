@@ -564,3 +564,23 @@ def test_serve_web_serves_the_web_viewer(tmp_path, exact):
     assert server.poll() is not None
     with pytest.raises(InputError):
         serve_web(tmp_path / "missing.rrd")
+
+
+def test_screenshots_without_a_vulkan_adapter_say_what_to_install(tmp_path, exact, monkeypatch):
+    from viz.playback_view import report_lines, report_screenshots, screenshot_playback
+
+    assembly, layout, table = exact
+    out = tmp_path / "run.rrd"
+    record_playback(out, assembly=assembly, layout=layout, table=table, outlines=False)
+    # no Vulkan driver, and only Vulkan allowed: no graphics adapter on any machine
+    monkeypatch.setenv("VK_ICD_FILENAMES", str(tmp_path / "no_driver.json"))
+    monkeypatch.setenv("WGPU_BACKEND", "vulkan")
+    with pytest.raises(InputError) as err:
+        screenshot_playback(out, tmp_path / "shots")
+    assert "mesa-vulkan-drivers" in str(err.value) and "exited" in str(err.value)
+    got = report_screenshots(out, tmp_path / "shots")
+    assert "mesa-vulkan-drivers" in got["skipped"]
+    assert "No screenshots of the playback" in "\n".join(report_lines(got))
+    assert not list((tmp_path / "shots").glob("*.png"))
+    with pytest.raises(InputError):
+        screenshot_playback(tmp_path / "missing.rrd", tmp_path / "shots")

@@ -120,20 +120,23 @@ def headless_viewer(size: tuple[int, int] = SCREENSHOT_SIZE) -> Iterator[Any]:
         env=env,
         start_new_session=True,  # its own process group: ended with everything it starts
     )
+
+    def exited() -> InputError:
+        log.seek(0)
+        err = log.read().decode(errors="replace").splitlines()
+        why = " | ".join(line.strip() for line in err if "panicked" in line)
+        return InputError(
+            f"the headless rerun viewer exited ({why or f'code {proc.returncode}'}): " + _HINT,
+            source="rerun --headless",
+        )
+
     try:
         url = f"rerun+http://127.0.0.1:{port}/proxy"
         client = None
         deadline = time.monotonic() + _START_TIMEOUT_S
         while True:
             if proc.poll() is not None:
-                log.seek(0)
-                err = log.read().decode(errors="replace").splitlines()
-                why = " | ".join(line.strip() for line in err if "panicked" in line)
-                raise InputError(
-                    f"the headless rerun viewer exited ({why or f'code {proc.returncode}'}): "
-                    + _HINT,
-                    source="rerun --headless",
-                )
+                raise exited()
             try:
                 client = client or ViewerClient.connect(url)
                 client.get_state()
@@ -146,7 +149,17 @@ def headless_viewer(size: tuple[int, int] = SCREENSHOT_SIZE) -> Iterator[Any]:
                         source="rerun --headless",
                     ) from None
                 time.sleep(0.2)
-        yield client
+        try:
+            yield client
+        except ConnectionError as exc:
+            # it answered, then went away: most often it could not draw (no Vulkan adapter)
+            for _ in range(50):
+                if proc.poll() is not None:
+                    raise exited() from exc
+                time.sleep(0.1)
+            raise InputError(
+                f"the headless rerun viewer stopped answering ({exc})", source="rerun --headless"
+            ) from exc
     finally:
         _end(proc)
         log.close()
