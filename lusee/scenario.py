@@ -982,7 +982,7 @@ SCHEMA: tuple[Key, ...] = (
         bool,
         True,
         "",
-        "lusee run: write the rerun recording of the first lunar day.",
+        "lusee run: write the rerun recording of the window, with headless screenshots.",
     ),
 )
 
