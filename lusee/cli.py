@@ -715,10 +715,10 @@ def _cmd_playback(args: argparse.Namespace) -> int:
             f"views to {args.screenshots} (drawn by rerun on {shots['renderer']})"
         )
     if args.serve_web:
-        from viz.playback_view import serve_web, stop_server
+        from viz.playback_view import serve_web, stop_server, web_url
 
         server = serve_web(result["path"])
-        print("serving the web viewer at http://localhost:9090 (Ctrl-C ends it)")
+        print(f"serving the recording: open {web_url()} in a browser (Ctrl-C ends it)")
         try:
             server.wait()
         except KeyboardInterrupt:

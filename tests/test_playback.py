@@ -537,7 +537,7 @@ def test_serve_web_serves_the_web_viewer(tmp_path, exact):
     import time
     import urllib.request
 
-    from viz.playback_view import serve_web, stop_server
+    from viz.playback_view import serve_web, stop_server, web_url
 
     assembly, layout, table = exact
     out = tmp_path / "run.rrd"
@@ -552,13 +552,16 @@ def test_serve_web_serves_the_web_viewer(tmp_path, exact):
         page = ""
         for _ in range(100):
             try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{ports[0]}", timeout=2) as r:
+                with urllib.request.urlopen(web_url(*ports), timeout=2) as r:
                     page = r.read().decode(errors="replace")
                 break
             except OSError:
                 assert server.poll() is None, "rerun --serve-web exited"
                 time.sleep(0.2)
         assert "<html" in page.lower() and "rerun" in page.lower()
+        # and the recording's data behind it, on the gRPC port the URL names
+        with socket.create_connection(("127.0.0.1", ports[1]), timeout=5):
+            pass
     finally:
         stop_server(server)
     assert server.poll() is not None

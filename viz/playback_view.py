@@ -39,6 +39,7 @@ __all__ = [
     "screenshot_playback",
     "serve_web",
     "stop_server",
+    "web_url",
 ]
 
 #: Size of the headless viewer's window [logical px] (``width``, ``height``).
@@ -316,6 +317,14 @@ def screenshot_playback(
     }
 
 
+def web_url(web_port: int = 9090, grpc_port: int = 9876) -> str:
+    """The address to open in a browser for :func:`serve_web` on these ports."""
+    from urllib.parse import quote
+
+    data = quote(f"rerun+http://localhost:{int(grpc_port)}/proxy", safe="")
+    return f"http://localhost:{int(web_port)}?url={data}"
+
+
 def stop_server(server: subprocess.Popen[bytes]) -> None:
     """End a :func:`serve_web` server (its whole process group)."""
     _end(server)
@@ -405,9 +414,9 @@ def serve_web(
     Returns
     -------
     subprocess.Popen
-        The server (in a process group of its own); open
-        ``http://localhost:WEB_PORT`` (the web viewer is served with the
-        data's address). End it with :func:`stop_server`.
+        The server (in a process group of its own); open :func:`web_url` in a
+        browser (the web viewer, told where the data are). End it with
+        :func:`stop_server`.
     """
     rrd = Path(rrd_path)
     if not rrd.is_file():
