@@ -742,13 +742,14 @@ def legend_room(
     hi = max(float(f.max()) for f in finite if f.size)
     span = hi - lo if hi > lo else max(abs(hi), 1.0)
 
-    def top(part: slice) -> float:
-        peaks = [np.nanmax(a[part]) for a in arrays if np.isfinite(a[part]).any()]
-        return max(peaks) if peaks else -math.inf
+    def edge_peak(a: NDArray[np.float64], first: bool) -> float:
+        n = max(1, len(a) // 6)
+        part = a[:n] if first else a[-n:]
+        part = part[np.isfinite(part)]
+        return float(part.max()) if part.size else -math.inf
 
-    edge = [max(1, len(a) // 6) for a in arrays]
-    left = max(top(slice(0, e)) for e in edge)
-    right = max(top(slice(len(a) - e, None)) for a, e in zip(arrays, edge, strict=True))
+    left = max(edge_peak(a, True) for a in arrays)
+    right = max(edge_peak(a, False) for a in arrays)
     corner = "RightTop" if right < left else "LeftTop"
     rows = len(arrays)
     room = min(LEGEND_ROW_FRACTION * rows, LEGEND_MAX_FRACTION) * span
