@@ -21,6 +21,7 @@ True
 
 from __future__ import annotations
 
+import logging
 import re
 import time
 from dataclasses import dataclass, field
@@ -41,6 +42,8 @@ __all__ = [
     "progress_bar",
     "read_sun_csv",
 ]
+
+_log = logging.getLogger(__name__)
 
 
 # --------------------------------------------------------------------------------------
@@ -107,11 +110,12 @@ def read_sun_csv(path) -> SunInput:
     )
 
 
-def progress_bar(total: int, desc: str):
-    """A progress bar on stderr (silent when stderr is not a terminal)."""
-    from tqdm.auto import tqdm
+def progress_bar(total: int, desc: str, unit: str = "step"):
+    """Progress on stderr: a bar on a terminal, log lines otherwise
+    (:func:`lusee.console.progress_bar`)."""
+    from lusee.console import progress_bar as _bar
 
-    return tqdm(total=total, desc=desc, unit="step", disable=None, leave=False)
+    return _bar(total, desc, unit)
 
 
 # --------------------------------------------------------------------------------------
@@ -437,6 +441,10 @@ class ModelChain:
         )
         cache = ResultCache()
         hit = cache.get(key, "shading") if self.use_cache else None
+        if hit is not None:
+            _log.info(
+                "shadows: %d steps from the result cache %s", len(sun.index), cache.directory
+            )
         info = {"cache_hit": hit is not None, "rays_traced": 0, "rays_brute_force": 0}
         if hit is not None:
             lit, cos_inc = hit["lit_fraction"], hit["cos_incidence"]

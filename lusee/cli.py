@@ -11,10 +11,12 @@ from __future__ import annotations
 import argparse
 import errno
 import json
+import logging
 import math
 import os
 import re
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -23,6 +25,9 @@ from lusee_geom import __version__
 from lusee_geom.errors import InputError
 
 __all__ = ["build_parser", "main"]
+
+#: When the command line started (its printed totals include the imports after it) [s].
+_STARTED = time.perf_counter()
 
 # flag dest -> scenario key
 _SCENARIO_FLAGS: dict[str, str] = {
@@ -48,7 +53,7 @@ _SCENARIO_FLAGS: dict[str, str] = {
 
 def _add_scenario(p: argparse.ArgumentParser, *, geometry: bool, time: bool) -> None:
     g = p.add_argument_group("scenario (flags override the scenario file)")
-    g.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: built-in)")
+    g.add_argument("-s", "--scenario", metavar="FILE", help="scenario TOML (default: built-in)")
     if time:
         g.add_argument("--start", metavar="UTC", help="window start, e.g. 2026-01-01T00:00")
         g.add_argument("--stop", metavar="UTC", help="window end")
@@ -71,14 +76,37 @@ def _add_scenario(p: argparse.ArgumentParser, *, geometry: bool, time: bool) -> 
         g.add_argument("--roll-deg", type=float, metavar="DEG", help="lander roll [deg]")
 
 
+#: Choices of the flags that set a scenario key with choices (the scenario schema's own,
+#: ``lusee.scenario.SCHEMA``; repeated here so that building the parser imports nothing
+#: heavy; tests/test_cli_habits.py checks they agree).
+CHOICES: dict[str, tuple[str, ...]] = {
+    "method": ("auto", "exact", "sampled", "rays"),
+    "sun_disk": ("point", "disk"),
+    "backend": ("auto", "embreex", "open3d", "triangle"),
+    "model": ("electrical", "simple"),
+}
+
+
 def _add_shading(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("shading (flags override the scenario file)")
     g.add_argument("--sun-csv", metavar="FILE", help="body-frame sun az_deg,el_deg per step")
-    g.add_argument("--method", help="exact (default) or rays")
+    g.add_argument("-m", "--method", choices=CHOICES["method"],
+                   help="shadow method (scenario default: auto)")  # fmt: skip
     g.add_argument("--resolution-mm", type=float, metavar="R", help="rays sample spacing [mm]")
-    g.add_argument("--sun-disk", help="point (default) or disk (penumbra)")
-    g.add_argument("--backend", help="ray backend: auto, embreex, open3d, triangle")
-    g.add_argument("--no-cache", action="store_true", help="recompute, ignore the cache")
+    g.add_argument("--sun-disk", choices=CHOICES["sun_disk"],
+                   help="point (default) or disk (penumbra)")  # fmt: skip
+    g.add_argument("--backend", choices=CHOICES["backend"], help="ray backend (default auto)")
+    g.add_argument("--no-cache", action="store_true", help="recompute, ignore the result cache")
+
+
+def _add_verbosity(p: argparse.ArgumentParser) -> None:
+    """``-q``/``-v`` on a parser (before or after the subcommand: the defaults are
+    suppressed, so a subcommand's parser never resets what the top level set)."""
+    g = p.add_argument_group("output")
+    g.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                   help="warnings and errors only, no progress")  # fmt: skip
+    g.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                   help="debug log lines too (each with its module)")  # fmt: skip
 
 
 def _scenario_from_args(args: argparse.Namespace):  # -> Scenario
@@ -99,7 +127,8 @@ def _scenario_from_args(args: argparse.Namespace):  # -> Scenario
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2
+    def error(self, message: str) -> None:  # this (sub)command's usage, one error line, exit 2
+        self.print_usage(sys.stderr)
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
@@ -110,6 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="LuSEE-Night solar shadowing and power toolkit.",
     )
     parser.add_argument("--version", action="version", version=f"lusee {__version__}")
+    _add_verbosity(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     p = sub.add_parser(
@@ -124,7 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
         "whose inputs changed, and an interrupted run resumes.",
     )
     _add_scenario(p, geometry=True, time=True)
-    p.add_argument("--out", metavar="DIR", default="lusee-out", help="output directory")
+    _add_shading(p)
+    p.add_argument("-o", "--out", metavar="DIR", default="lusee-out", help="output directory")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser(
@@ -135,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_scenario(p, geometry=False, time=True)
     p.add_argument("--events", action="store_true", help="list events instead of the track")
-    p.add_argument("--out", metavar="FILE", help=".csv or .parquet (default: print)")
+    p.add_argument("-o", "--out", metavar="FILE", help=".csv or .parquet (default: print)")
     p.set_defaults(func=_cmd_sun)
 
     p = sub.add_parser(
@@ -156,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_scenario(p, geometry=True, time=True)
     _add_shading(p)
-    p.add_argument("--out", metavar="TABLE", default="shading.parquet",
+    p.add_argument("-o", "--out", metavar="TABLE", default="shading.parquet",
                    help=".parquet, .csv or .nc (default shading.parquet)")  # fmt: skip
     p.set_defaults(func=_cmd_shadows)
 
@@ -172,12 +203,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario(p, geometry=True, time=True)
     _add_shading(p)
     p.add_argument("--shading", metavar="TABLE", help="a shading table written earlier")
-    p.add_argument("--model", help="electrical (default) or simple")
+    p.add_argument("--model", choices=CHOICES["model"], help="PV model (default electrical)")
     p.add_argument("--irradiance-W-m2", type=float, metavar="X",
                    help="fixed irradiance [W/m2] instead of the ephemeris")  # fmt: skip
     p.add_argument("--temperature-C", type=float, metavar="T",
                    help="fixed PV temperature [C] instead of the surface model")  # fmt: skip
-    p.add_argument("--out", metavar="POWER", default="power.parquet", help=".parquet or .csv")
+    p.add_argument(
+        "-o", "--out", metavar="POWER", default="power.parquet", help=".parquet or .csv"
+    )
     p.add_argument("--summary", metavar="JSON", help="also write energy per lunar day as JSON")
     p.set_defaults(func=_cmd_power)
 
@@ -199,10 +232,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--layout-files",
-        metavar="CSV",
-        nargs="*",
+        metavar="CSV[,CSV...]",
+        action="append",
         default=[],
-        help="layouts trade: user layout CSVs beside border and stripes",
+        help="layouts trade: user layout CSVs beside the built-in patterns (comma-separated, "
+        "or the flag repeated)",
     )
     p.add_argument(
         "--shade-via",
@@ -218,8 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--executor", choices=("local", "dask", "serial"), default="local")
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address")
-    p.add_argument("--workers", type=int, metavar="N", help="worker processes or threads")
-    p.add_argument("--out", metavar="DIR", default="trades", help="output directory")
+    p.add_argument("-j", "--workers", type=int, metavar="N",
+                   help="worker processes or threads")  # fmt: skip
+    p.add_argument("-o", "--out", metavar="DIR", default="trades", help="output directory")
     p.set_defaults(func=_cmd_trade)  # fmt: skip
 
     p = sub.add_parser(
@@ -250,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="H",
         help="night length [h] (default: from the ephemeris)",
     )
-    p.add_argument("--out", metavar="SOC", default="soc.parquet", help=".parquet or .csv")
+    p.add_argument("-o", "--out", metavar="SOC", default="soc.parquet", help=".parquet or .csv")
     p.add_argument("--summary", metavar="JSON", help="also write the summary as JSON")
     p.set_defaults(func=_cmd_soc)  # fmt: skip
 
@@ -269,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cycles", type=int, metavar="N", help="lunar cycles (default conops.cycles)")
     p.add_argument("--table", metavar="CONOPS.csv", help="ConOps table (default: the planner's)")
     p.add_argument("--pass-file", metavar="CSV", help="relay passes start_utc,end_utc")
-    p.add_argument("--out", metavar="TIMESERIES", default="conops.parquet",
+    p.add_argument("-o", "--out", metavar="TIMESERIES", default="conops.parquet",
                    help=".parquet or .csv (default conops.parquet)")  # fmt: skip
     p.add_argument("--summary", metavar="JSON", help="also write the summary as JSON")
     p.set_defaults(func=_cmd_conops)
@@ -302,7 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--screenshots", metavar="DIR",
                    help="then save PNG screenshots of a headless rerun viewer on the recording "
                    "(needs a Vulkan adapter: mesa-vulkan-drivers without a GPU)")  # fmt: skip
-    p.add_argument("--out", metavar="RUN.rrd", default="playback.rrd", help="recording file")
+    p.add_argument("-o", "--out", metavar="RUN.rrd", default="playback.rrd", help="recording file")
     p.set_defaults(func=_cmd_playback)
 
     p = sub.add_parser(
@@ -317,10 +352,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="azimuth step [deg] (default 2)")  # fmt: skip
     p.add_argument("--min-el-deg", type=float, default=-20.0, metavar="DEG",
                    help="lowest elevation [deg] (default -20)")  # fmt: skip
-    p.add_argument("--sun-disk", help="point (default) or disk")
+    p.add_argument("--sun-disk", choices=CHOICES["sun_disk"], help="point (default) or disk")
     p.add_argument("--error-samples", type=int, default=2000, metavar="N",
                    help="random directions for the error report (0: skip)")  # fmt: skip
-    p.add_argument("--out", metavar="LUT.nc", default="lut.nc", help="NetCDF output")
+    p.add_argument("-o", "--out", metavar="LUT.nc", default="lut.nc", help="NetCDF output")
     p.set_defaults(func=_cmd_lut)
 
     from lusee.export_cli import add_export_parser
@@ -367,7 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_scenario(p, geometry=True, time=True)
     p.add_argument("--panel", default="top", help="the panel to rewire (default top)")
-    p.add_argument("--out", metavar="CELLS.csv", default="wiring.csv", help="layout CSV")
+    p.add_argument("-o", "--out", metavar="CELLS.csv", default="wiring.csv", help="layout CSV")
     p.add_argument("--summary", metavar="JSON", help="also write the summary as JSON")
     p.set_defaults(func=_cmd_wiring)
 
@@ -391,6 +426,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("action", choices=("info", "clear"), help="info or clear")
     p.set_defaults(func=_cmd_cache)
+    for p in sub.choices.values():
+        _add_verbosity(p)
     return parser
 
 
@@ -611,7 +648,7 @@ def _cmd_trade(args: argparse.Namespace) -> int:
             from lusee_geom.layout_generators import TOP_PATTERNS
 
             layouts: dict[str, Any] = {name: name for name in TOP_PATTERNS}
-            for path in args.layout_files:
+            for path in (p for item in args.layout_files for p in item.split(",") if p):
                 if not Path(path).is_file():
                     raise InputError("layout file not found", source=path)
                 layouts[Path(path).stem] = str(Path(path).resolve())
@@ -852,7 +889,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from lusee.study import run_study
 
     scenario = _scenario_from_args(args)
-    result = run_study(scenario, Path(args.out), progress=True)
+    result = run_study(
+        scenario, Path(args.out), progress=True, started=_STARTED, use_cache=not args.no_cache
+    )
     print(result["text"])
     return 0
 
@@ -952,15 +991,62 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Bad input (:class:`InputError`) and every OS error (permissions, a full
     disk, paths, a closed pipe, an unreachable scheduler) end as one line on
-    stderr naming the path or flag and the problem, with exit status 2.
+    stderr naming the path or flag and the problem, with exit status 2. A
+    usage error (an unknown option, a value not among the choices) prints the
+    subcommand's usage and one error line, exit status 2. ``-q`` and ``-v``
+    (before or after the subcommand) set the log level
+    (:func:`lusee.console.configure_logging`); ``lusee`` alone prints the help.
     """
-    from lusee.executors import TaskError
+    from lusee.console import configure_logging, reset_logging
 
     parser = build_parser()
-    args = parser.parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    tokens = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
+    args, extra = parser.parse_known_args(tokens)
     if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
+        if extra:
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
+        parser.print_help()  # `lusee` alone: what it can do
+        return 0
+    if extra:  # the subcommand's usage, not the top level's
+        _subparser(parser, args.command).error(f"unrecognized arguments: {' '.join(extra)}")
+    verbosity = -1 if getattr(args, "quiet", False) else int(getattr(args, "verbose", 0) or 0)
+    configure_logging(verbosity, prefix=f"lusee {args.command}")
+    try:
+        with _tqdm_safe_logging():
+            return _dispatch(args)
+    finally:
+        reset_logging()
+
+
+def _subparser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
+    """The parser of subcommand ``command``."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[command]
+    raise KeyError(command)  # pragma: no cover
+
+
+def _tqdm_safe_logging():
+    """On a terminal, log lines that do not tear the progress bars."""
+    import contextlib
+
+    try:
+        interactive = sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        interactive = False
+    if not interactive:
+        return contextlib.nullcontext()
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    from lusee.console import LOGGERS
+
+    return logging_redirect_tqdm([logging.getLogger(n) for n in LOGGERS])
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the subcommand; bad input and OS errors as one line on stderr, exit 2."""
+    from lusee.executors import TaskError
+
     prefix = f"lusee {args.command}: error:"
     try:
         return int(args.func(args) or 0)

@@ -46,7 +46,7 @@ def add_export_parser(subparsers: Any) -> argparse.ArgumentParser:
         "for pvlib a .csv or .parquet file, with OUT_STEM.cells.csv beside it).",
     )
     p.add_argument("tool", choices=_TOOLS, help="target tool: %(choices)s")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: built-in)")
+    p.add_argument("-s", "--scenario", metavar="FILE", help="scenario TOML (default: built-in)")
     p.add_argument(
         "--shading",
         metavar="TABLE",

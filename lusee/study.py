@@ -29,6 +29,7 @@ import contextlib
 import fcntl
 import hashlib
 import json
+import logging
 import math
 import os
 import shutil
@@ -44,6 +45,8 @@ from lusee_geom.errors import InputError
 from lusee_geom.fileio import atomic_path, jsonable, write_table, write_text_atomic
 
 __all__ = ["STAGES", "StageCache", "run_study", "stage_key"]
+
+_log = logging.getLogger(__name__)
 
 
 #: Scenario sections each stage depends on (besides the stages it uses).
@@ -194,6 +197,8 @@ class StageCache:
     out_dir: Path
     progress: Any = None
     log: list[dict[str, Any]] = field(default_factory=list)
+    #: False: recompute every stage (``lusee run --no-cache``), recording the new results.
+    reuse: bool = True
 
     def __post_init__(self) -> None:
         self.out_dir = Path(self.out_dir)
@@ -359,7 +364,7 @@ class StageCache:
         entry = self.manifest.get(name)
         t0 = time.perf_counter()
         note = None
-        if isinstance(entry, dict) and entry.get("key") == key:
+        if self.reuse and isinstance(entry, dict) and entry.get("key") == key:
             why = self._verify(name, entry)
             if why is None:
                 try:
@@ -404,6 +409,9 @@ class StageCache:
         if note:
             entry["note"] = note
         self.log.append(entry)
+        _log.debug(
+            "stage %s %s in %.3f s%s", name, status, entry["seconds"], f" ({note})" if note else ""
+        )
         if self.progress is not None:
             self.progress.update(1)
 
@@ -1151,7 +1159,7 @@ def _run_stages(scenario, cache: StageCache) -> tuple[dict[str, Any], dict[str, 
     from lusee.chain import ModelChain
 
     out = cache.staging
-    chain = ModelChain(scenario)
+    chain = ModelChain(scenario, use_cache=cache.reuse)
     keys: dict[str, str] = {}
 
     def key(name: str, *upstream: str) -> str:
@@ -1191,8 +1199,31 @@ def _run_stages(scenario, cache: StageCache) -> tuple[dict[str, Any], dict[str, 
     return r, skipped
 
 
-def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[str, Any]:
+def run_study(
+    scenario,
+    out_dir: str | Path,
+    *,
+    progress: bool = True,
+    started: float | None = None,
+    use_cache: bool = True,
+) -> dict[str, Any]:
     """Run every stage on a scenario into ``out_dir`` (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : lusee.scenario.Scenario
+        What to run.
+    out_dir : str or pathlib.Path
+        The output directory (and its stage cache).
+    progress : bool
+        Report progress on stderr (:func:`lusee.console.progress_bar`).
+    started : float, optional
+        ``time.perf_counter()`` when the caller started, so the reported
+        ``elapsed_s`` includes what came before (the command line passes its own
+        start: imports and the scenario's loading count). Default: now.
+    use_cache : bool
+        False: recompute every stage and the shading (neither the stage cache in
+        ``out_dir`` nor the result cache is read; both are written).
 
     Returns
     -------
@@ -1203,12 +1234,10 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
     from lusee.chain import progress_bar
     from lusee.pipeline import format_events, format_geometry
 
-    t0 = time.perf_counter()
+    t0 = time.perf_counter() if started is None else float(started)
     out = Path(out_dir)
-    with StageCache(out) as cache:
-        bar = progress_bar(len(STAGES) + 1, "lusee run") if progress else None
-        if bar is not None:
-            bar.unit = "stage"
+    with StageCache(out, reuse=use_cache) as cache:
+        bar = progress_bar(len(STAGES), "lusee run", unit="stage") if progress else None
         cache.progress = bar
         try:
             r, skipped = _run_stages(scenario, cache)

@@ -23,11 +23,17 @@ from typing import Any
 __all__ = [
     "MAX_CSV_BYTES",
     "MAX_TOML_BYTES",
+    "NETCDF_CONVENTIONS",
+    "arrow_floats_as_text",
     "atomic_path",
     "check_input_file",
     "checked_suffix",
     "csv_text_times",
+    "netcdf_attribute",
+    "netcdf_metadata",
+    "prepare_netcdf",
     "read_csv_columns",
+    "write_netcdf",
     "write_table",
     "write_text_atomic",
 ]
@@ -199,6 +205,25 @@ def write_table(
                 table = table.replace_schema_metadata(merged)
             pq.write_table(table, tmp)
     return target
+
+
+def arrow_floats_as_text(tbl):
+    """``tbl`` (a pyarrow Table) with every floating-point column as text that reads
+    back as floats: the shortest decimal that round-trips (``0.30000000000000004``
+    stays, ``0.1`` stays ``0.1``), and a whole number with ``.0`` (pyarrow's CSV
+    writer alone writes ``0.0`` as ``0``, which polars then infers as an integer).
+    Missing values stay missing (an empty field)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    cols = []
+    for col in tbl.columns:
+        if pa.types.is_floating(col.type):
+            text = pc.cast(col, pa.string())
+            whole = pc.match_substring_regex(text, r"^-?[0-9]+$")
+            col = pc.if_else(whole, pc.binary_join_element_wise(text, ".0", ""), text)
+        cols.append(col)
+    return pa.table(cols, names=tbl.column_names)
 
 
 def csv_text_times(frame):
@@ -390,3 +415,123 @@ def read_csv_columns(
     if not len(frame):
         raise InputError(f"the {what} file has no rows", source=src, field=next(iter(columns)))
     return out
+
+
+#: The CF version every NetCDF file of the toolkit declares (global ``Conventions``).
+NETCDF_CONVENTIONS = "CF-1.10"
+
+_TIME_UNITS = (("seconds", 10**9), ("milliseconds", 10**6), ("microseconds", 10**3))
+
+
+def netcdf_attribute(value: Any) -> Any:
+    """A metadata value as a typed NetCDF attribute: text that is exactly an integer or
+    a finite float's shortest form (``"45"``, ``"0.25"``) as that number, else the text.
+    ``str()`` of the attribute read back gives the text again."""
+    import math
+    import re
+
+    if not isinstance(value, str):
+        return value
+    if re.fullmatch(r"-?(0|[1-9][0-9]*)", value) and abs(int(value)) < 2**63:
+        return int(value)
+    try:
+        number = float(value)
+    except ValueError:
+        return value
+    return number if math.isfinite(number) and repr(number) == value else value
+
+
+#: Global attributes :func:`prepare_netcdf` adds (not part of a table's metadata).
+_NETCDF_OWN_ATTRS = ("Conventions", "title", "source")
+
+
+def netcdf_metadata(attrs: Any) -> dict[str, str]:
+    """A NetCDF file's global attributes back as the text metadata they were written
+    from: the attributes :func:`prepare_netcdf` adds left out, numbers as their text."""
+    import json
+
+    import numpy as np
+
+    out: dict[str, str] = {}
+    for k, v in dict(attrs).items():
+        if str(k) in _NETCDF_OWN_ATTRS:
+            continue
+        if isinstance(v, np.ndarray):
+            v = json.dumps(v.tolist())
+        elif isinstance(v, np.generic):
+            v = v.item()
+        out[str(k)] = v if isinstance(v, str) else str(v)
+    return out
+
+
+def prepare_netcdf(ds, *, title: str, compress: bool = True):
+    """``ds`` (an xarray Dataset) ready for a CF-1.10 NetCDF-4 file, and its encoding.
+
+    Global attributes: ``Conventions`` (:data:`NETCDF_CONVENTIONS`), ``title``,
+    ``source`` (the toolkit and its version), then the dataset's own attributes,
+    typed (:func:`netcdf_attribute`). Datetime coordinates get CF time encoding
+    (``seconds since 1970-01-01T00:00:00Z`` or finer when needed, the
+    ``standard`` calendar, int64) and ``standard_name = "time"``; numeric
+    variables of one dimension or more are deflated (zlib level 4, shuffle),
+    which is lossless.
+
+    Returns
+    -------
+    (xarray.Dataset, dict)
+        The dataset (a shallow copy) and the ``encoding`` for ``to_netcdf``.
+    """
+    import numpy as np
+
+    from lusee_geom import __version__
+
+    ds = ds.copy()
+    attrs = {
+        "Conventions": NETCDF_CONVENTIONS,
+        "title": title,
+        "source": f"lusee-geom {__version__}",
+    }
+    attrs.update({str(k): netcdf_attribute(v) for k, v in ds.attrs.items()})
+    ds.attrs = attrs
+    encoding: dict[str, dict[str, Any]] = {}
+    for name, var in ds.variables.items():
+        if var.dtype.kind == "M":
+            ns = np.asarray(var.values).astype("datetime64[ns]").view("int64")
+            units, div = "nanoseconds", 1
+            for u, d in _TIME_UNITS:
+                if np.all(ns % d == 0):
+                    units, div = u, d
+                    break
+            del div
+            encoding[name] = {
+                "units": f"{units} since 1970-01-01T00:00:00Z",
+                "calendar": "standard",
+                "dtype": "int64",
+            }
+            var.attrs.setdefault("standard_name", "time")
+            var.attrs.setdefault("axis", "T")
+        elif compress and var.dtype.kind in "fiu" and var.ndim >= 1 and var.size > 1:
+            encoding[name] = {"zlib": True, "complevel": 4, "shuffle": True}
+    return ds, encoding
+
+
+def write_netcdf(ds, target: str | os.PathLike[str], *, title: str) -> Path:
+    """Write ``ds`` (an xarray Dataset) as CF-1.10 NetCDF-4 (HDF5), compressed, atomically
+    (:func:`prepare_netcdf` says what is added).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+    target : path
+        The file (conventionally ``.nc``).
+    title : str
+        The global ``title`` attribute.
+
+    Returns
+    -------
+    pathlib.Path
+        ``target``.
+    """
+    out, encoding = prepare_netcdf(ds, title=title)
+    with atomic_path(target) as tmp:
+        out.to_netcdf(tmp, engine="h5netcdf", encoding=encoding)
+    return Path(target)

@@ -122,7 +122,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.constants import SUN_ANGULAR_RADIUS_1AU_DEG
 from lusee_geom.errors import InputError
-from lusee_geom.fileio import atomic_path
+from lusee_geom.fileio import netcdf_metadata
 from lusee_geom.frames import az_el_from_vector, vector_from_az_el
 from lusee_geom.shading import (
     COS_MIN,
@@ -487,15 +487,41 @@ class ShadingLUT:
         """The table as an :class:`xarray.Dataset` (dims ``az``, ``el``, ``cell``, ``xyz``)."""
         import xarray as xr
 
+        az = np.asarray(self.az_deg, dtype=float)
+        el = np.asarray(self.el_deg, dtype=float)
+        az_attrs = {"units": "degree", "long_name": "sun azimuth in the lander body frame "
+                    "(from +y North toward +x East)"}  # fmt: skip
+        el_attrs = {"units": "degree", "long_name": "sun elevation above the body x-y plane"}
         return xr.Dataset(
             data_vars={
-                "lit_fraction": (("az", "el", "cell"), np.asarray(self.lit_fraction)),
-                "normal": (("cell", "xyz"), np.asarray(self.normal)),
+                "lit_fraction": (
+                    ("az", "el", "cell"),
+                    np.asarray(self.lit_fraction),
+                    {"units": "1", "long_name": "lit fraction of the cell area"},
+                ),
+                "normal": (
+                    ("cell", "xyz"),
+                    np.asarray(self.normal),
+                    {"units": "1", "long_name": "cell unit normal in the lander body frame"},
+                ),
             },
             coords={
-                "az_deg": ("az", np.asarray(self.az_deg)),
-                "el_deg": ("el", np.asarray(self.el_deg)),
-                "cell_id": ("cell", np.asarray(self.cell_id).astype(object)),
+                # CF coordinate variables (named as their dimensions) and, for
+                # readers of earlier files, the same values as az_deg / el_deg
+                "az": ("az", az, az_attrs),
+                "el": ("el", el, el_attrs),
+                "az_deg": ("az", az, az_attrs),
+                "el_deg": ("el", el, el_attrs),
+                "cell_id": (
+                    "cell",
+                    np.asarray(self.cell_id).astype(object),
+                    {"long_name": "PV cell id"},
+                ),
+                "xyz": (
+                    "xyz",
+                    np.array(["x", "y", "z"], dtype=object),
+                    {"long_name": "body-frame axis"},
+                ),
             },
             attrs=dict(self.metadata),
         )
@@ -503,9 +529,12 @@ class ShadingLUT:
     def to_netcdf(self, path: str | os.PathLike[str]) -> Path:
         """Write the table to a NetCDF-4 (HDF5) file, atomically.
 
-        Variables ``lit_fraction (az, el, cell)`` (float64, deflated),
-        ``normal (cell, xyz)``, coordinates ``az_deg (az)``, ``el_deg (el)``
-        [deg] and ``cell_id (cell)``; global attributes = :attr:`metadata`.
+        CF-1.10 (:func:`lusee_geom.fileio.write_netcdf`): variables
+        ``lit_fraction (az, el, cell)`` (float64, deflated) and ``normal (cell,
+        xyz)``, coordinate variables ``az (az)`` and ``el (el)`` [degree] (also
+        as ``az_deg``, ``el_deg``), ``cell_id (cell)`` and ``xyz``; global
+        attributes ``Conventions``, ``title``, ``source`` and :attr:`metadata`
+        (numbers typed).
 
         Parameters
         ----------
@@ -517,12 +546,10 @@ class ShadingLUT:
         -------
         Path
         """
-        ds = self.to_dataset()
+        from lusee_geom.fileio import write_netcdf
+
         # lossless deflate: the table is mostly exact 0s and 1s (about 8x smaller)
-        encoding = {"lit_fraction": {"zlib": True, "complevel": 4, "shuffle": True}}
-        with atomic_path(path) as tmp:
-            ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding)
-        return Path(path)
+        return write_netcdf(self.to_dataset(), path, title="LuSEE-Night shading lookup table")
 
     @classmethod
     def from_netcdf(cls, path: str | os.PathLike[str]) -> ShadingLUT:
@@ -589,7 +616,7 @@ class ShadingLUT:
                 cell_id=np.asarray(ds["cell_id"].values).astype(str),
                 normal=np.asarray(ds["normal"].values, dtype=float),
                 lit_fraction=lit,
-                metadata={str(k): str(v) for k, v in ds.attrs.items()},
+                metadata=netcdf_metadata(ds.attrs),
             )
         except InputError as exc:
             raise InputError(exc.message, source=path, field=exc.field) from None

@@ -55,7 +55,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
-from .fileio import atomic_path, checked_suffix
+from .fileio import (
+    arrow_floats_as_text,
+    atomic_path,
+    checked_suffix,
+    netcdf_metadata,
+    prepare_netcdf,
+)
 from .tables import (
     _CELL_COLUMNS,
     _CELL_VALUE_COLUMNS,
@@ -253,7 +259,7 @@ def _write_csv(tbl: pa.Table, tmp: Path, table: ShadingTable) -> None:
     with open(tmp, "wb") as f:
         f.write((",".join(tbl.column_names) + "\n").encode())
         pacsv.write_csv(
-            tbl,
+            arrow_floats_as_text(tbl),
             f,
             pacsv.WriteOptions(
                 include_header=False, quoting_style="needed" if needs_quotes else "none"
@@ -316,7 +322,8 @@ def write_shading_table(table: ShadingTable, path: str | os.PathLike[str]) -> Pa
         else:
             ds = table.to_dataset()
             ds.attrs = meta
-            ds.to_netcdf(tmp, engine="h5netcdf")
+            ds, encoding = prepare_netcdf(ds, title="LuSEE-Night shading table")
+            ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding)
     return path
 
 
@@ -745,16 +752,6 @@ def _read_csv(path: Path) -> tuple[ShadingTable, dict[str, str]]:
     return _LongReader(path, tbl).read(meta)
 
 
-def _attr_str(value: Any) -> str:
-    if isinstance(value, str):
-        return value
-    if isinstance(value, np.ndarray):
-        return json.dumps(value.tolist())
-    if isinstance(value, np.generic):
-        return str(value.item())
-    return str(value)
-
-
 def _read_nc(path: Path) -> tuple[ShadingTable, dict[str, str]]:
     import xarray as xr
 
@@ -884,7 +881,7 @@ def _read_nc(path: Path) -> tuple[ShadingTable, dict[str, str]]:
                 field=name,
             )
         out[name] = a
-    meta = {str(k): _attr_str(v) for k, v in ds.attrs.items()}
+    meta = netcdf_metadata(ds.attrs)
     masks_meta = {k: meta.pop(k) for k in RESERVED_METADATA_KEYS if k in meta}
     table = ShadingTable(
         index_name=idx,

@@ -103,6 +103,18 @@ _VAR_ATTRS: dict[str, dict[str, str]] = {
     },
 }
 
+#: Attributes of the index coordinate (CF: ``long_name``; the time's units are its encoding).
+_INDEX_ATTRS: dict[str, dict[str, str]] = {
+    "time_utc": {"long_name": "time (UTC)"},
+    "step": {"units": "1", "long_name": "step number (body-frame sun directions given)"},
+}
+#: Attributes of the per-cell text coordinates.
+_CELL_ATTRS: dict[str, dict[str, str]] = {
+    "cell_id": {"long_name": "PV cell id", "cf_role": "timeseries_id"},
+    "panel": {"long_name": "panel of the cell"},
+    "string_id": {"long_name": "series string of the cell"},
+}
+
 #: Columns written for other tools and never read back (computed from the others).
 _DERIVED_CELL_COLUMNS = ("beam_fraction",)
 
@@ -635,9 +647,9 @@ class ShadingTable:
             data_vars[name] = ((idx, "cell"), np.array(getattr(self, name)), _VAR_ATTRS[name])
         for name in _STEP_COLUMNS:
             data_vars[name] = ((idx,), np.array(getattr(self, name)), _VAR_ATTRS[name])
-        coords: dict[str, Any] = {idx: np.array(self.index)}
+        coords: dict[str, Any] = {idx: ((idx,), np.array(self.index), _INDEX_ATTRS[idx])}
         for name in _CELL_COLUMNS:
-            coords[name] = ("cell", np.array(getattr(self, name)))
+            coords[name] = ("cell", np.array(getattr(self, name)), _CELL_ATTRS[name])
         return xr.Dataset(data_vars, coords=coords, attrs=dict(self.metadata))
 
     # ------------------------------------------------------------ layout

@@ -362,7 +362,13 @@ def test_netcdf_round_trip_exact(default_lut, tmp_path):
     np.testing.assert_array_equal(back.lit_fraction_at(s), default_lut.lit_fraction_at(s))
     with xr.open_dataset(path, engine="h5netcdf") as ds:
         assert ds["lit_fraction"].dims == ("az", "el", "cell")
-        assert ds.attrs["turntable_deg"] == "0.0"
+        # CF-1.10 (issue 15): typed attributes, coordinate variables with units
+        assert ds.attrs["turntable_deg"] == 0.0 and ds.attrs["Conventions"] == "CF-1.10"
+        assert ds["az"].attrs["units"] == "degree" and ds["el"].attrs["units"] == "degree"
+        np.testing.assert_array_equal(ds["az"].values, default_lut.az_deg)
+        assert ds["lit_fraction"].encoding.get("zlib") or ds["lit_fraction"].encoding.get(
+            "compression"
+        )
 
 
 def test_bad_files_raise_input_error(coarse_lut, tmp_path):
