@@ -409,10 +409,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "scenario",
         help="scenario reference and template",
-        description="Print the scenario schema, or write a commented default scenario.",
+        description="Print the scenario schema (Markdown, or JSON Schema for editors), or "
+        "write a commented default scenario.",
     )
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--schema", action="store_true", help="print every key, unit and default")
+    g.add_argument("--json-schema", action="store_true",
+                   help="print the schema as JSON Schema (draft 2020-12) for editors")  # fmt: skip
     g.add_argument("--init", metavar="FILE", help="write a commented default scenario")
     p.set_defaults(func=_cmd_scenario)
 
@@ -901,6 +904,9 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 
     if args.schema:
         print(scenario.schema_markdown(), end="")
+        return 0
+    if args.json_schema:
+        print(json.dumps(scenario.json_schema(), indent=2))
         return 0
     from lusee_geom.fileio import write_text_atomic
 

@@ -149,12 +149,21 @@ class LogProgress:
         if not due:
             return
         self._last = now
+        elapsed = now - self._t0
+        if self.unit == "stage":
+            name = f" {self.postfix}" if self.postfix else ""
+            self._log.info("stage %d/%d%s done, %.1f s", self.n, self.total, name, elapsed)
+            return
         pct = 100.0 * self.n / self.total if self.total else 100.0
-        what = f" ({self.postfix})" if self.postfix and self.unit == "stage" else ""
         self._log.info(
-            "%s: %d/%d %ss%s, %.0f %%, %.1f s",
-            self.desc, self.n, self.total, self.unit, what, pct, now - self._t0,
-        )  # fmt: skip
+            "%s: %d/%d %ss (%.0f %%), %.1f s",
+            self.desc,
+            self.n,
+            self.total,
+            self.unit,
+            pct,
+            elapsed,
+        )
 
     def close(self) -> None:
         """Nothing to clear (log lines stay)."""

@@ -47,7 +47,10 @@ def geometry_summary(scenario) -> dict[str, Any]:
     Returns
     -------
     dict
-        JSON-serialisable; ``layout.valid`` is False when a check failed.
+        JSON-serialisable; ``layout.valid`` is False when a check failed;
+        ``layout.cells`` lists every cell's ``cell_id``, ``panel``,
+        ``string_id``, ``area_m2`` [m2], body-frame unit ``normal`` and
+        ``center_m`` [m].
     """
     assembly = scenario.assembly()
     layout = scenario.layout()
@@ -94,8 +97,28 @@ def geometry_summary(scenario) -> dict[str, Any]:
             "panels": panels,
             "valid": not problems,
             "problems": problems,
+            "cells": _cell_records(layout),
         },
     }
+
+
+def _cell_records(layout) -> list[dict[str, Any]]:
+    """Each cell's id, panel, string, area [m2], body-frame unit normal and centre [m]
+    (:func:`lusee_geom.exports.cell_geometry_frame`), for area weighting without the API."""
+    from lusee_geom.exports import cell_geometry_frame
+
+    frame = cell_geometry_frame(layout)
+    return [
+        {
+            "cell_id": r.cell_id,
+            "panel": r.panel,
+            "string_id": r.string_id,
+            "area_m2": float(r.area_m2),
+            "normal": [float(r.normal_x), float(r.normal_y), float(r.normal_z)],
+            "center_m": [float(r.center_x_m), float(r.center_y_m), float(r.center_z_m)],
+        }
+        for r in frame.itertuples(index=False)
+    ]
 
 
 def format_geometry(summary: dict[str, Any]) -> str:

@@ -44,11 +44,13 @@ from sim.string import StringOptions
 from sim.thermal import DataRates, EnclosureThermal
 
 __all__ = [
+    "JSON_SCHEMA_DIALECT",
     "SCHEMA",
     "Key",
     "Scenario",
     "default_origins",
     "default_scenario",
+    "json_schema",
     "load_scenario",
     "scenario_template",
     "schema_default",
@@ -86,6 +88,7 @@ def _range(lo: float, hi: float) -> Callable[[Any], str | None]:
     def check(x: Any) -> str | None:
         return None if (math.isfinite(x) and lo <= x <= hi) else f"a number in [{lo}, {hi}]"
 
+    check.bounds = (lo, hi)  # type: ignore[attr-defined]  # read by json_schema()
     return check
 
 
@@ -1413,6 +1416,93 @@ def schema_markdown() -> str:
         default = _toml_value(k.default)
         lines.append(f"| `{k.path}` | {tname} | {k.unit} | `{default}` | {doc} |")
     return "\n".join(lines) + "\n"
+
+
+#: JSON Schema dialect of :func:`json_schema`.
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+
+
+def _json_key(k: Key) -> dict[str, Any]:
+    """One key of :data:`SCHEMA` as a JSON Schema (draft 2020-12) fragment."""
+    number: dict[str, Any] = {"type": "number"}
+    fraction = {"type": "number", "minimum": 0.0, "maximum": 1.0}
+    name = getattr(k.check, "__name__", "")
+    if k.type == (int, float):
+        out: dict[str, Any] = dict(number)
+    elif k.type is int:
+        out = {"type": "integer"}
+    elif k.type is bool:
+        out = {"type": "boolean"}
+    elif k.type is str:
+        out = {"type": "string"}
+    elif k.type == (int, float, dict):  # a fraction, or a table of panel = fraction
+        out = {"anyOf": [fraction, {"type": "object", "additionalProperties": fraction}]}
+    elif k.type is dict:
+        values = {
+            "_back_table": {"enum": list(BACK_SIDES)},
+            "_power_table": {"type": "number", "minimum": 0.0},
+            "_fraction_table": fraction,
+        }.get(name)
+        out = {"type": "object"}
+        if values is not None:
+            out["additionalProperties"] = values
+    elif k.type is list:
+        items = {
+            "_number_list": number,
+            "_attitude_list": number,
+            "_hours_list": {"type": "number", "minimum": 0.0},
+            "_tops_list": {"enum": [*TOP_PATTERNS, NO_TOP]},
+        }.get(name, {})
+        out = {"type": "array", "items": items}
+        if name == "_number_list":
+            out["minItems"] = 1
+        if name == "_attitude_list":
+            out.update(minItems=3, maxItems=3)
+    else:  # pragma: no cover - every type of SCHEMA is above
+        raise TypeError(f"{k.path}: no JSON Schema type for {k.type}")
+    bounds = getattr(k.check, "bounds", None)
+    if bounds is not None:
+        out.update(minimum=bounds[0], maximum=bounds[1])
+    if k.choices is not None:
+        out["enum"] = list(k.choices)
+    if name == "_iso_time":
+        out["format"] = "date-time"  # an annotation: the loader also takes "2026-01-01T00:00"
+    unit = f" [{k.unit}]" if k.unit else ""
+    out["description"] = k.doc + unit
+    out["default"] = k.default
+    return out
+
+
+def json_schema() -> dict[str, Any]:
+    """The scenario schema as a JSON Schema (draft 2020-12), from :data:`SCHEMA`.
+
+    The same keys, types, units (in each ``description``), defaults, ranges and
+    choices as :func:`schema_markdown` and the loader; an editor given it (for
+    TOML, e.g. Taplo or Even Better TOML) validates and completes scenario files.
+    Free-form checks (times, steps, cross-field rules) stay the loader's.
+
+    Returns
+    -------
+    dict
+        The schema, ready for ``json.dumps``.
+    """
+    root: dict[str, Any] = {
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "LuSEE-Night scenario",
+        "description": "A scenario TOML of the LuSEE-Night shadowing and power toolkit "
+        "(`lusee scenario --init` writes one; `lusee scenario --schema` documents it).",
+        "type": "object",
+        "properties": {},
+        "additionalProperties": False,
+    }
+    for k in SCHEMA:
+        node = root
+        for part in k.section.split("."):
+            node = node["properties"].setdefault(
+                part, {"type": "object", "properties": {}, "additionalProperties": False}
+            )
+        node["properties"][k.name] = _json_key(k)
+    return root
 
 
 def scenario_template() -> str:

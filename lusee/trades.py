@@ -580,7 +580,7 @@ def _layout_params(scenario) -> dict[str, Any]:
 
 def side_fraction_trade(
     scenario,
-    fractions: Iterable[float] = tuple(np.linspace(0.0, 1.0, 11)),
+    fractions: Iterable[float] = tuple(i / 10 for i in range(11)),  # 0.3, not 0.30000000000000004
     executor=None,
     *,
     step: str | None = DEFAULT_STEP,

@@ -186,16 +186,12 @@ class ConOpsTable:
         return f
 
     def write(self, path: str | Path) -> Path:
-        """Write the table as CSV, atomically."""
+        """Write the table as CSV, atomically: a header and rows only (no comment lines),
+        so that any CSV reader takes it with its defaults (docs/conops.md has the format)."""
         from lusee_geom.fileio import checked_suffix, write_text_atomic
 
         checked_suffix(path, (".csv",), source=str(path))
-        text = (
-            "# LuSEE-Night ConOps table: mode by hours from sunrise (day) or sunset (night).\n"
-            "# cycles: all, or first (the first lunar cycle only); end_h: a number or 'end'.\n"
-            + self.to_frame().to_csv(index=False)
-        )
-        write_text_atomic(path, text)
+        write_text_atomic(path, self.to_frame().to_csv(index=False))
         return Path(path)
 
 

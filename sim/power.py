@@ -609,12 +609,15 @@ def lunar_day_energy(result: PowerResult, site=None) -> pd.DataFrame:
     -------
     pandas.DataFrame
         ``sunrise_utc``, ``sunset_utc``, ``daylight_h``, ``energy_<panel>_Wh``,
-        ``energy_total_Wh``, ``peak_power_W``; empty for a step-indexed result.
+        ``energy_total_Wh``, ``peak_power_W``; no rows (the columns only) for a
+        step-indexed result or a window without a whole lunar day.
     """
     from lusee_geom.sun import DEFAULT_SITE, lunar_days
 
+    columns = ["sunrise_utc", "sunset_utc", "daylight_h"]
+    columns += [f"energy_{p}_Wh" for p in result.panels] + ["energy_total_Wh", "peak_power_W"]
     if result.index_name != "time_utc" or len(result.index) < 2:
-        return pd.DataFrame()
+        return pd.DataFrame(columns=columns)  # a header for every reader, no rows
     t = result.index.astype("datetime64[ns]")
     days = lunar_days(t[0], t[-1], site or DEFAULT_SITE)
     margin = np.timedelta64(int(DAY_MARGIN_H * 3600), "s")
@@ -633,4 +636,4 @@ def lunar_day_energy(result: PowerResult, site=None) -> pd.DataFrame:
         row["energy_total_Wh"] = float(result.total_power_W[sel].sum() * result.step_h)
         row["peak_power_W"] = float(result.total_power_W[sel].max()) if sel.any() else 0.0
         rows.append(row)
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=columns)
