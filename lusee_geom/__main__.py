@@ -27,8 +27,7 @@ def report() -> str:
         lines.append(f"  {dist:<14} {version}")
     lines += ["", "ray backends:"]
     for b in ray_backends():
-        state = f"available ({b.version})" if b.available else "unavailable"
-        lines.append(f"  {b.name:<9} {state:<22} {b.detail}")
+        lines.append(f"  {b.name:<9} {b.state:<22} {b.detail}")
     lines += ["", "ephemeris kernels (shipped in packages, no download):"]
     try:
         from lusee_geom import kernels

@@ -147,9 +147,11 @@ def make_occlusion_tracer(
         )
     try:
         fn = {"embreex": _embreex, "open3d": _open3d, "triangle": _triangle}[name](mesh)
-    except ImportError as exc:
+    except (ImportError, OSError) as exc:  # OSError: a shared library missing (libusb)
+        from lusee_geom.backends import unusable_reason
+
         raise InputError(
-            f"ray backend {name!r} is not available: {exc}", field="backend"
+            f"ray backend {name!r} is not available: {unusable_reason(exc)}", field="backend"
         ) from None
     # open3d threads itself; trimesh's rtree index is not thread-safe (segfaults)
     n_threads = _threads(threads) if name == "embreex" else 1

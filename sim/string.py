@@ -39,9 +39,12 @@ import math
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
+
+if TYPE_CHECKING:  # NamedTuple fields: a module name any reader (pdoc, get_type_hints) imports
+    import numpy
 
 from lusee_geom.errors import InputError
 from sim.cell import (
@@ -134,9 +137,9 @@ class IVCurve(NamedTuple):
         String power [W].
     """
 
-    current_A: np.ndarray
-    voltage_V: np.ndarray
-    power_W: np.ndarray
+    current_A: numpy.ndarray
+    voltage_V: numpy.ndarray
+    power_W: numpy.ndarray
 
 
 class OperatingPoint(NamedTuple):
@@ -152,9 +155,9 @@ class OperatingPoint(NamedTuple):
         String power [W] (0 at night).
     """
 
-    current_A: np.ndarray
-    voltage_V: np.ndarray
-    power_W: np.ndarray
+    current_A: numpy.ndarray
+    voltage_V: numpy.ndarray
+    power_W: numpy.ndarray
 
 
 # --------------------------------------------------------------------------- helpers
