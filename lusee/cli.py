@@ -482,7 +482,7 @@ def _cmd_shadows(args: argparse.Namespace) -> int:
     chain = _chain(args, use_cache=not args.no_cache, progress=True)
     _check_table_suffix(args.out, (".parquet", ".csv", ".nc"))
     table = chain.shading
-    written = write_shading_table(table, args.out)
+    written = write_shading_table(table, args.out, layout=chain.layout)
     print(pipeline.format_shading(table, chain.results.shading_info))
     print(f"wrote {written}" + (" and its masks" if table.masks is not None else ""))
     return 0

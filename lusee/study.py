@@ -463,7 +463,7 @@ def _shading(chain, out: Path):
     from lusee_geom.table_io import write_shading_table
 
     table = chain.shading
-    write_shading_table(table, out / "shading.parquet")
+    write_shading_table(table, out / "shading.parquet", layout=chain.layout)
     return table, chain.results.shading_info
 
 

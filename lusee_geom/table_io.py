@@ -88,7 +88,13 @@ if TYPE_CHECKING:
     import pyarrow as pa
 
 
-__all__ = ["read_masks", "read_shading_table", "write_masks", "write_shading_table"]
+__all__ = [
+    "CELL_GEOMETRY_COLUMNS",
+    "read_masks",
+    "read_shading_table",
+    "write_masks",
+    "write_shading_table",
+]
 
 
 def _save_masks_npz(masks: CellMasks, tmp: Path) -> None:
@@ -215,7 +221,38 @@ def _suffix_or_error(path: Path, source: str | os.PathLike[str]) -> str:
     return checked_suffix(path, TABLE_SUFFIXES, source)
 
 
-def _arrow_long_table(table: ShadingTable, *, for_csv: bool) -> pa.Table:
+#: Per-cell geometry columns written beside a table when its layout is given (for area
+#: weighting in other tools; never read back: the layout is the source).
+CELL_GEOMETRY_COLUMNS = ("area_m2", "normal_x", "normal_y", "normal_z")
+
+_CELL_GEOMETRY_ATTRS = {
+    "area_m2": {"units": "m2", "long_name": "cell area"},
+    "normal_x": {"units": "1", "long_name": "cell unit normal, body-frame x (East)"},
+    "normal_y": {"units": "1", "long_name": "cell unit normal, body-frame y (North)"},
+    "normal_z": {"units": "1", "long_name": "cell unit normal, body-frame z (up)"},
+}
+
+
+def _cell_geometry(table: ShadingTable, layout: Any) -> dict[str, NDArray[np.float64]]:
+    """The layout's area and unit normal of each of the table's cells, in table order."""
+    table.check_matches(layout)
+    pos = {str(c): i for i, c in enumerate(layout.cell_id.tolist())}
+    order = np.array([pos[str(c)] for c in table.cell_id.tolist()], dtype=np.intp)
+    normal = np.asarray(layout.normal, dtype=np.float64)[order]
+    return {
+        "area_m2": np.asarray(layout.area_m2, dtype=np.float64)[order],
+        "normal_x": normal[:, 0],
+        "normal_y": normal[:, 1],
+        "normal_z": normal[:, 2],
+    }
+
+
+def _arrow_long_table(
+    table: ShadingTable,
+    *,
+    for_csv: bool,
+    geometry: Mapping[str, NDArray[np.float64]] | None = None,
+) -> pa.Table:
     import pyarrow as pa
 
     n_t, n_c = table.n_steps, table.n_cells
@@ -238,6 +275,8 @@ def _arrow_long_table(table: ShadingTable, *, for_csv: bool) -> pa.Table:
     for name in _STEP_COLUMNS:
         # CSV: NaN (unknown sun angle) as an empty field, which every reader takes for missing
         cols[name] = pa.array(np.repeat(getattr(table, name), n_c), from_pandas=for_csv)
+    for name, values in (geometry or {}).items():
+        cols[name] = pa.array(np.tile(values, n_t))
     return pa.table(cols)
 
 
@@ -267,7 +306,9 @@ def _write_csv(tbl: pa.Table, tmp: Path, table: ShadingTable) -> None:
         )
 
 
-def write_shading_table(table: ShadingTable, path: str | os.PathLike[str]) -> Path:
+def write_shading_table(
+    table: ShadingTable, path: str | os.PathLike[str], *, layout: Any = None
+) -> Path:
     """Write a shading table (and its masks) by the file extension, atomically.
 
     Parameters
@@ -277,6 +318,12 @@ def write_shading_table(table: ShadingTable, path: str | os.PathLike[str]) -> Pa
         ``.parquet``, ``.csv`` or ``.nc`` (see the module docstring for the
         layout of each). Masks, if any, go to :func:`masks_path_for` ``(path)``;
         a CSV's metadata to :func:`meta_path_for` ``(path)``.
+    layout : lusee_geom.layout.Layout, optional
+        The table's layout: each cell's area ``area_m2`` [m2] and body-frame
+        unit normal ``normal_x``, ``normal_y``, ``normal_z`` are written beside
+        it (:data:`CELL_GEOMETRY_COLUMNS`; columns of the long form, ``(cell,)``
+        variables in NetCDF), so other tools can weight by area. Never read
+        back. The table's cells must match it.
 
     Returns
     -------
@@ -296,6 +343,7 @@ def write_shading_table(table: ShadingTable, path: str | os.PathLike[str]) -> Pa
     """
     path = Path(path)
     suffix = _suffix_or_error(path, "--out")
+    geometry = _cell_geometry(table, layout) if layout is not None else None
     meta = dict(table.metadata)
     masks_path = None
     if table.masks is not None:
@@ -310,7 +358,7 @@ def write_shading_table(table: ShadingTable, path: str | os.PathLike[str]) -> Pa
         if suffix == ".parquet":
             import pyarrow.parquet as pq
 
-            tbl = _arrow_long_table(table, for_csv=False)
+            tbl = _arrow_long_table(table, for_csv=False, geometry=geometry)
             tbl = tbl.replace_schema_metadata(
                 {PARQUET_METADATA_KEY: json.dumps(meta, sort_keys=True).encode("utf-8")}
             )
@@ -318,9 +366,11 @@ def write_shading_table(table: ShadingTable, path: str | os.PathLike[str]) -> Pa
         elif suffix == ".csv":
             meta_tmp = stack.enter_context(atomic_path(meta_path_for(path)))
             meta_tmp.write_text(_meta_json(meta), encoding="utf-8")
-            _write_csv(_arrow_long_table(table, for_csv=True), tmp, table)
+            _write_csv(_arrow_long_table(table, for_csv=True, geometry=geometry), tmp, table)
         else:
             ds = table.to_dataset()
+            for name, values in (geometry or {}).items():
+                ds[name] = ("cell", values, _CELL_GEOMETRY_ATTRS[name])
             ds.attrs = meta
             ds, encoding = prepare_netcdf(ds, title="LuSEE-Night shading table")
             ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding)

@@ -176,6 +176,32 @@ def test_geometry_json_has_cell_areas_and_normals(outputs) -> None:
     assert top and all(c["normal"][2] == pytest.approx(1.0) for c in top)
 
 
+def test_shading_tables_carry_cell_areas_and_normals(outputs) -> None:
+    g = json.loads((outputs["dir"] / "run" / "geometry.json").read_text())
+    want = {c["cell_id"]: (c["area_m2"], *c["normal"]) for c in g["layout"]["cells"]}
+    d = outputs["dir"]
+    frames = {
+        "run parquet": pd.read_parquet(d / "run" / "shading.parquet"),
+        "csv": pd.read_csv(d / "shadows" / "shading.csv"),
+        "parquet": pd.read_parquet(d / "shadows" / "shading.parquet"),
+    }
+    with xr.open_dataset(d / "shadows" / "shading.nc") as ds:
+        assert ds["area_m2"].dims == ("cell",) and ds["area_m2"].attrs["units"] == "m2"
+        frames["nc"] = ds[["area_m2", "normal_x", "normal_y", "normal_z"]].to_dataframe()
+        frames["nc"]["cell_id"] = ds["cell_id"].values
+    for name, f in frames.items():
+        cols = ["area_m2", "normal_x", "normal_y", "normal_z"]
+        got = f.drop_duplicates("cell_id").set_index("cell_id")[cols]
+        assert len(got) == len(want), name
+        for cid, row in got.iterrows():
+            assert tuple(row) == pytest.approx(want[cid], abs=1e-15), (name, cid)
+    # area weighting outside the API: the shaded area at one step
+    f = frames["parquet"]
+    step = f[f["time_utc"] == f["time_utc"].iloc[len(f) // 2]]
+    shaded = float(((1.0 - step["lit_fraction"]) * step["area_m2"]).sum())
+    assert 0.0 <= shaded <= g["layout"]["total_area_m2"]
+
+
 def test_piped_run_logs_every_stage_once(outputs) -> None:
     lines = [ln for ln in outputs["run_log"].splitlines() if " stage " in ln]
     assert lines, outputs["run_log"]
