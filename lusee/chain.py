@@ -486,6 +486,10 @@ class ModelChain:
                     bar.close()
             lit, cos_inc, masks = result.lit_fraction, result.cos_incidence, result.masks
             used = result.method
+            _log.debug(
+                "shadows: %d steps x %d cells by %s (%s)",
+                len(sun.index), layout.n_cells, used, result.info.get("reason", "requested"),
+            )  # fmt: skip
             info["rays_traced"] = result.rays_traced
             info["rays_brute_force"] = result.rays_brute_force
             info["method_reason"] = result.info.get("reason", "")

@@ -194,3 +194,22 @@ def test_backend_installed_but_unusable_says_why(monkeypatch) -> None:
     backends_part = report().split("ray backends:", 1)[1]
     line = next(ln for ln in backends_part.splitlines() if ln.strip().startswith("open3d "))
     assert "installed but unusable" in line and "libusb" in line
+
+
+def test_no_cache_recomputes_every_stage(tmp_path) -> None:
+    """``lusee run --no-cache``: StageCache(reuse=False) runs a stage whose key is unchanged."""
+    from lusee.study import StageCache
+
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return {"value": 1.5}
+
+    for reuse, expect in ((True, "ran"), (True, "cached"), (False, "ran")):
+        with StageCache(tmp_path / "out", reuse=reuse) as cache:
+            assert cache.run("x", "key-1", compute) == {"value": 1.5}
+            assert cache.log[-1]["status"] == expect
+    assert len(calls) == 2
+    args = build_parser().parse_args(["run", "--no-cache"])
+    assert args.no_cache and args.func is cli._cmd_run
