@@ -86,9 +86,7 @@ def test_rerun_comes_from_cache_and_a_change_is_never_stale(capsys, tmp_path):
 @pytest.mark.parametrize(
     ("argv", "expect"),
     [
-        (["--method", "magic"], ["shading.method", "exact"]),
         (["--method", "rays", "--resolution-mm", "0"], ["shading.resolution_mm"]),
-        (["--sun-disk", "square"], ["shading.sun_disk"]),
         (["--sun-csv", "{tmp}/nosuch.csv"], ["nosuch.csv", "not found"]),
         (["--sun-csv", "{tmp}/cols.csv"], ["cols.csv", "el_deg", "missing column"]),
         (["--sun-csv", "{tmp}/range.csv"], ["range.csv", "el_deg", "row 2"]),
@@ -109,6 +107,25 @@ def test_bad_input(capsys, tmp_path, argv, expect):
     for text in expect:
         assert text in err
     assert not (tmp_path / "t.parquet").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "expect"),
+    [(["--method", "magic"], ["-m/--method", "'exact'"]),
+     (["--sun-disk", "square"], ["--sun-disk", "'point'"])],
+)  # fmt: skip
+def test_a_value_not_among_the_choices_is_a_usage_error(capsys, tmp_path, argv, expect):
+    """Choices listed by the parser (issue 15): the subcommand's usage, one error line."""
+    out = tmp_path / "t.parquet"
+    with pytest.raises(SystemExit) as exc:
+        main(["shadows", *WINDOW, *argv, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.startswith("usage: lusee shadows")
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("lusee shadows: error: argument") and "invalid choice" in last
+    for text in expect:
+        assert text in last
+    assert not out.exists()
 
 
 def test_lut_command_writes_a_table_and_reports_its_error(capsys, tmp_path):

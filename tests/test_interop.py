@@ -17,17 +17,7 @@ import pytest
 import xarray as xr
 
 from lusee.cli import main
-
-TINY = """
-[time]
-start = "2026-01-10T18:00"
-stop = "2026-01-12T18:00"
-step = "2h"
-[report]
-trades = false
-playback = false
-layout_tops = ["border"]
-"""
+from tests.test_run_transaction import TINY  # two days at 2 h, no trades, no playback
 
 #: Files whose layout is another tool's (PVsyst's ``;`` table under ``#`` comments,
 #: SAM's header-less azimuth-by-altitude matrix): read with that layout below.
