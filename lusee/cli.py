@@ -16,18 +16,20 @@ import math
 import os
 import re
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from lusee.console import process_started
 from lusee_geom import __version__
 from lusee_geom.errors import InputError
 
 __all__ = ["build_parser", "main"]
 
-#: When the command line started (its printed totals include the imports after it) [s].
-_STARTED = time.perf_counter()
+#: When this process started (``time.perf_counter()``): printed totals count from here,
+#: the interpreter's start-up and every import included [s].
+_STARTED = process_started()
+
 
 # flag dest -> scenario key
 _SCENARIO_FLAGS: dict[str, str] = {

@@ -25,6 +25,7 @@ __all__ = [
     "PROGRESS_LOG_INTERVAL_S",
     "LogProgress",
     "configure_logging",
+    "process_started",
     "progress_bar",
     "progress_enabled",
     "reset_logging",
@@ -98,6 +99,23 @@ def reset_logging() -> None:
         logging.captureWarnings(False)
     _state["handler"] = None
     _state["progress"] = True
+
+
+def process_started() -> float:
+    """``time.perf_counter()`` at the start of this process (interpreter start-up and
+    every import included), so printed totals are what the user waited; on systems
+    without ``/proc`` (or if it cannot be read), now."""
+    import os
+
+    now = time.perf_counter()
+    try:
+        with open(f"/proc/{os.getpid()}/stat", encoding="ascii") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        start_s = int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22: start after boot
+        age_s = time.clock_gettime(time.CLOCK_BOOTTIME) - start_s
+    except (OSError, ValueError, IndexError, AttributeError):
+        return now
+    return now - age_s if 0.0 <= age_s < 86400.0 else now
 
 
 def progress_enabled() -> bool:

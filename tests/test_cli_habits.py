@@ -213,3 +213,14 @@ def test_no_cache_recomputes_every_stage(tmp_path) -> None:
     assert len(calls) == 2
     args = build_parser().parse_args(["run", "--no-cache"])
     assert args.no_cache and args.func is cli._cmd_run
+
+
+_IMPORTED = __import__("time").perf_counter()
+
+
+def test_totals_count_from_the_process_start() -> None:
+    """The interpreter's start-up and the imports before this module count (issue 15)."""
+    started = console.process_started()
+    assert started < _IMPORTED  # the process started before this test module was imported
+    assert cli._STARTED <= _IMPORTED
+    assert abs(started - cli._STARTED) < 0.05  # one start, to the clock tick
