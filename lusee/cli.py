@@ -390,7 +390,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario(p, geometry=False, time=True)
     p.add_argument("--assembly", metavar="MANIFEST", help="assembly manifest TOML or builtin:NAME")
     p.add_argument("--turntable-deg", type=float, metavar="DEG", help="turntable angle [deg]")
-    p.add_argument("--out", metavar="DIR", default=".", help="output directory (default .)")
+    p.add_argument("-o", "--out", metavar="DIR", default=".",
+                   help="output directory (default .)")  # fmt: skip
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(
@@ -790,8 +791,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     n = len(args.layouts)
     done = iter(range(1, n + 1))
 
-    def note(label: str) -> None:
-        print(f"[{next(done)}/{n}] {label}", file=sys.stderr, flush=True)
+    def note(label: str) -> None:  # a progress line (silenced by -q)
+        logging.getLogger("lusee.progress").info("[%d/%d] %s", next(done), n, label)
 
     res = compare_layouts(scenario, args.layouts, progress=note)
     files = res.write(args.out)

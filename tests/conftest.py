@@ -12,6 +12,8 @@ draws new examples on every run and keeps the failures it finds in
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 
 import pytest
@@ -28,3 +30,33 @@ def _private_cache(tmp_path_factory):
     mp.setenv("LUSEE_CACHE_DIR", str(tmp_path_factory.mktemp("lusee-cache")))
     yield
     mp.undo()
+
+
+#: The smallest complete study: two days at 2 h steps, no trades and no playback.
+TINY_STUDY = """
+[time]
+start = "2026-01-10T18:00"
+stop = "2026-01-12T18:00"
+step = "2h"
+[report]
+trades = false
+playback = false
+layout_tops = ["border"]
+"""
+
+
+@pytest.fixture(scope="session")
+def tiny_study(tmp_path_factory):
+    """One ``lusee run`` of :data:`TINY_STUDY` through the command line, shared by the
+    tests that read it or copy it (never change it in place): ``scenario`` (the TOML
+    file), ``run`` (the run directory) and ``stderr`` (what the run logged, piped)."""
+    from lusee.cli import main
+
+    d = tmp_path_factory.mktemp("tiny-study")
+    scenario = d / "tiny.toml"
+    scenario.write_text(TINY_STUDY)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = main(["run", "-s", str(scenario), "-o", str(d / "run")])
+    assert rc == 0, err.getvalue()
+    return {"scenario": scenario, "run": d / "run", "stderr": err.getvalue()}

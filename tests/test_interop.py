@@ -7,6 +7,7 @@ import contextlib
 import io
 import json
 import math
+import shutil
 from pathlib import Path
 
 import duckdb
@@ -17,7 +18,6 @@ import pytest
 import xarray as xr
 
 from lusee.cli import main
-from tests.test_run_transaction import TINY  # two days at 2 h, no trades, no playback
 
 #: Files whose layout is another tool's (PVsyst's ``;`` table under ``#`` comments,
 #: SAM's header-less azimuth-by-altitude matrix): read with that layout below.
@@ -34,11 +34,11 @@ def _cli(*argv: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def outputs(tmp_path_factory) -> dict[str, object]:
+def outputs(tiny_study, tmp_path_factory) -> dict[str, object]:
+    """conftest's one ``lusee run`` (piped), then shadows, lut and the exports beside it."""
     d = tmp_path_factory.mktemp("interop")
-    sc = d / "tiny.toml"
-    sc.write_text(TINY)
-    run_log = _cli("run", "-s", str(sc), "-o", str(d / "run"))
+    sc = tiny_study["scenario"]
+    shutil.copytree(tiny_study["run"], d / "run", ignore=shutil.ignore_patterns(".*"))
     for ext in ("csv", "nc", "parquet"):
         _cli("shadows", "-s", str(sc), "-o", str(d / "shadows" / f"shading.{ext}"), "-q")
     lut = d / "lut.nc"
@@ -51,7 +51,7 @@ def outputs(tmp_path_factory) -> dict[str, object]:
     files = sorted(
         p for p in d.rglob("*") if p.is_file() and not {".stages", ".staging"} & set(p.parts)
     )
-    return {"dir": d, "files": files, "run_log": run_log}
+    return {"dir": d, "files": files, "run_log": tiny_study["stderr"]}
 
 
 def _of(outputs, *suffixes: str) -> list[Path]:
@@ -81,7 +81,8 @@ def test_csv_read_by_pandas_polars_duckdb_with_defaults(outputs) -> None:
         assert pdf.shape == plf.shape == ddf.shape, path.name
         assert list(pdf.columns) == plf.columns == list(ddf.columns), path.name
         for col in pdf.columns:
-            if pd.api.types.is_float_dtype(pdf[col]):
+            # a float column (an all-empty one has no type in a CSV: any reader's guess)
+            if pd.api.types.is_float_dtype(pdf[col]) and pdf[col].notna().any():
                 assert plf[col].dtype.is_float(), f"{path.name}:{col} read as {plf[col].dtype}"
                 assert pd.api.types.is_float_dtype(ddf[col]), f"{path.name}:{col} in DuckDB"
                 np.testing.assert_array_equal(plf[col].to_numpy(), pdf[col].to_numpy())

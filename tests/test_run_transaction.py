@@ -15,17 +15,6 @@ from lusee.cli import main
 from lusee.scenario import load_scenario
 from lusee.stage_store import StoreError, load_result, save_result
 
-TINY = """
-[time]
-start = "2026-01-10T18:00"
-stop = "2026-01-12T18:00"
-step = "2h"
-[report]
-trades = false
-playback = false
-layout_tops = ["border"]
-"""
-
 
 def _visible(out: Path) -> dict[str, bytes]:
     """Every visible result file of a run directory with its bytes."""
@@ -37,18 +26,13 @@ def _visible(out: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    d = tmp_path_factory.mktemp("txn")
-    sc_file = d / "tiny.toml"
-    sc_file.write_text(TINY)
-    return load_scenario(sc_file)
+def tiny(tiny_study):
+    return load_scenario(tiny_study["scenario"])  # conftest's TINY_STUDY
 
 
 @pytest.fixture(scope="module")
-def complete(tiny, tmp_path_factory):
-    out = tmp_path_factory.mktemp("complete") / "out"
-    study.run_study(tiny, out, progress=False)
-    return out
+def complete(tiny_study):
+    return tiny_study["run"]  # one complete run, shared (tests copy it: `done`)
 
 
 @pytest.fixture()
