@@ -1,7 +1,14 @@
 """Pluggable executors for trade studies: serial, local processes, or Dask.
 
 Every executor has one method, ``map(fn, items) -> list``: it applies ``fn``
-to every item and returns the results in the order of ``items``. A failure
+to every item and returns the results in the order of ``items``. With
+``broadcast=obj`` every call is ``fn(item, obj)``, and ``obj`` (e.g. a
+lookup table of 10 MB) travels to each worker once, not with every task:
+Dask scatters it to every worker (``Client.scatter(broadcast=True)``), the
+local pool hands it to each worker process once through the pool's
+initializer (a new pool per broadcast object), the serial executor passes
+it as is. ``progress`` (a callable) is called with 1 as each task finishes.
+A failure
 is re-raised as :class:`TaskError`, which names the failing item (its
 ``label`` if it has one) and chains the original exception. Executors are
 context managers; leaving the ``with`` block shuts the workers down.
@@ -67,7 +74,16 @@ class Executor:
 
     kind = "base"
 
-    def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+    def map(
+        self,
+        fn: Callable[..., Any],
+        items: Iterable[Any],
+        *,
+        broadcast: Any = None,
+        progress: Callable[[int], Any] | None = None,
+    ) -> list[Any]:
+        """``[fn(item) for item in items]`` (``fn(item, broadcast)`` with ``broadcast``),
+        in item order; a failure is a :class:`TaskError` naming the item."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -88,17 +104,29 @@ class SerialExecutor(Executor):
 
     kind = "serial"
 
-    def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+    def map(
+        self,
+        fn: Callable[..., Any],
+        items: Iterable[Any],
+        *,
+        broadcast: Any = None,
+        progress: Callable[[int], Any] | None = None,
+    ) -> list[Any]:
+        extra = () if broadcast is None else (broadcast,)
         out = []
         for i, item in enumerate(items):
             try:
-                out.append(fn(item))
+                out.append(fn(item, *extra))
             except Exception as exc:
                 raise TaskError(i, item, exc) from exc
+            if progress is not None:
+                progress(1)
         return out
 
 
-def _results(items: list[Any], futures: list[Any]) -> list[Any]:
+def _results(
+    items: list[Any], futures: list[Any], progress: Callable[[int], Any] | None = None
+) -> list[Any]:
     """The futures' results in item order; the first failure as a :class:`TaskError`."""
     out = []
     for i, (item, fut) in enumerate(zip(items, futures, strict=True)):
@@ -106,7 +134,22 @@ def _results(items: list[Any], futures: list[Any]) -> list[Any]:
             out.append(fut.result())
         except Exception as exc:
             raise TaskError(i, item, exc) from exc
+        if progress is not None:
+            progress(1)
     return out
+
+
+#: The object a local worker process received once (:class:`LocalExecutor`).
+_WORKER_BROADCAST: Any = None
+
+
+def _set_worker_broadcast(obj: Any) -> None:
+    global _WORKER_BROADCAST
+    _WORKER_BROADCAST = obj
+
+
+def _call_with_broadcast(fn: Callable[..., Any], item: Any) -> Any:
+    return fn(item, _WORKER_BROADCAST)
 
 
 class LocalExecutor(Executor):
@@ -119,23 +162,47 @@ class LocalExecutor(Executor):
         from concurrent.futures import ProcessPoolExecutor
 
         self.workers = workers or os.cpu_count() or 1
-        self._pool: Any = ProcessPoolExecutor(
-            max_workers=self.workers, mp_context=multiprocessing.get_context("spawn")
+        self._new_pool = lambda *init: ProcessPoolExecutor(
+            max_workers=self.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_set_worker_broadcast if init else None,
+            initargs=init,
         )
+        self._pool: Any = self._new_pool()
+        self._closed = False
 
-    def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
-        if self._pool is None:
+    def map(
+        self,
+        fn: Callable[..., Any],
+        items: Iterable[Any],
+        *,
+        broadcast: Any = None,
+        progress: Callable[[int], Any] | None = None,
+    ) -> list[Any]:
+        if self._closed:
             raise RuntimeError("executor is closed")
         items = list(items)
-        futures = [self._pool.submit(fn, item) for item in items]
+        pool = self._pool
+        if broadcast is not None:
+            # a pool of its own, whose workers receive the object once at start-up
+            pool = self._new_pool(broadcast)
         try:
-            return _results(items, futures)
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
+            if broadcast is None:
+                futures = [pool.submit(fn, item) for item in items]
+            else:
+                futures = [pool.submit(_call_with_broadcast, fn, item) for item in items]
+            try:
+                return _results(items, futures, progress)
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+        finally:
+            if pool is not self._pool:
+                pool.shutdown(wait=True, cancel_futures=True)
 
     def close(self) -> None:
+        self._closed = True
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
@@ -185,7 +252,14 @@ class DaskExecutor(Executor):
         """The :class:`distributed.Client`."""
         return self._client
 
-    def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+    def map(
+        self,
+        fn: Callable[..., Any],
+        items: Iterable[Any],
+        *,
+        broadcast: Any = None,
+        progress: Callable[[int], Any] | None = None,
+    ) -> list[Any]:
         if self._client is None:
             raise RuntimeError("executor is closed")
         items = list(items)
@@ -193,16 +267,20 @@ class DaskExecutor(Executor):
             return []
         import warnings
 
+        extra: list[Any] = []
+        if broadcast is not None:
+            # one copy on every worker; the tasks name it by its future
+            extra = [self._client.scatter(broadcast, broadcast=True, hash=False)]
         # pure=False: never merge equal-looking tasks; every item is run once, by position.
-        # Trade tasks carry their inputs (a LUT sweep's table is about 10 MB): in the
-        # in-process cluster nothing is copied, so the large-graph warning is noise.
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Sending large graph")
-            futures = self._client.map(fn, items, pure=False)
+            futures = self._client.map(fn, items, *[[e] * len(items) for e in extra], pure=False)
         try:
-            return _results(items, futures)
+            return _results(items, futures, progress)
         finally:
             self._client.cancel(futures)
+            if extra:
+                self._client.cancel(extra)
 
     def close(self) -> None:
         if self._client is not None:

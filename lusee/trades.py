@@ -346,13 +346,29 @@ class _LutChunk:
     label: str
     scenario: Any
     days: pd.DataFrame
-    lut: Any
+    lut: Any  # None when the executor sends the table to each worker once
     index: np.ndarray
     sun_enu: np.ndarray
     disk_fraction: np.ndarray
     distance_au: np.ndarray
     temperature_C: np.ndarray | None
     attitudes: tuple[tuple[float, float, float], ...]
+    surface_temperature_K: np.ndarray | None = None
+
+
+def _lut_lit_cos(lut, layout, sun_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lit fraction (interpolated in ``lut``) and exact ``cos_incidence`` for body-frame
+    sun directions ``(n, 3)`` (normalised here): ``cos = max(0, n . s)``, 0 at or below
+    ``COS_MIN`` as in the exact engine, and no light on a cell the sun is behind."""
+    from lusee_geom.shading import COS_MIN
+
+    if not np.array_equal(np.asarray(lut.cell_id), np.asarray(layout.cell_id)):
+        raise InputError("the lookup table was built for another layout", field="lut")
+    s = sun_body / np.linalg.norm(sun_body, axis=1, keepdims=True)
+    lit = lut.lit_fraction_at(s)
+    cos = s @ np.asarray(layout.normal).T
+    cos = np.where(cos > COS_MIN, np.minimum(cos, 1.0), 0.0)
+    return np.where(cos > 0, lit, 0.0), cos
 
 
 def lut_shading_table(lut, layout, index, sun_enu, disk_fraction, distance_au, attitude):
@@ -364,18 +380,12 @@ def lut_shading_table(lut, layout, index, sun_enu, disk_fraction, distance_au, a
     ephemeris's. ``attitude`` is ``(yaw_deg, pitch_deg, roll_deg)``.
     """
     from lusee_geom.frames import az_el_from_vector, body_from_enu
-    from lusee_geom.shading import COS_MIN
     from lusee_geom.tables import ShadingTable
 
     yaw, pitch, roll = attitude
     s = body_from_enu(sun_enu, yaw, pitch, roll)
     s = s / np.linalg.norm(s, axis=1, keepdims=True)
-    if not np.array_equal(np.asarray(lut.cell_id), np.asarray(layout.cell_id)):
-        raise InputError("the lookup table was built for another layout", field="lut")
-    lit = lut.lit_fraction_at(s)
-    cos = s @ np.asarray(layout.normal).T
-    cos = np.where(cos > COS_MIN, np.minimum(cos, 1.0), 0.0)
-    lit = np.where(cos > 0, lit, 0.0)
+    lit, cos = _lut_lit_cos(lut, layout, s)
     az, el = az_el_from_vector(s)
     return ShadingTable(
         index_name="time_utc",
@@ -398,14 +408,23 @@ def lut_shading_table(lut, layout, index, sun_enu, disk_fraction, distance_au, a
     )
 
 
-def _run_lut_chunk(chunk: _LutChunk) -> list[tuple[dict[str, Any], np.ndarray]]:
+def _worker_stamp(lut) -> list[Any]:
+    """Which process ran a task and which copy of the table it used (transfer counting)."""
+    import os
+
+    return [os.getpid(), id(lut)]
+
+
+def _run_lut_chunk(chunk: _LutChunk, lut=None) -> dict[str, Any]:
+    """The reference path: one :class:`~lusee.chain.ModelChain` per attitude."""
     from lusee.chain import ModelChain
 
+    lut = chunk.lut if lut is None else lut
     layout = chunk.scenario.layout()
     out = []
     for yaw, pitch, roll in chunk.attitudes:
         table = lut_shading_table(
-            chunk.lut,
+            lut,
             layout,
             chunk.index,
             chunk.sun_enu,
@@ -426,7 +445,119 @@ def _run_lut_chunk(chunk: _LutChunk) -> list[tuple[dict[str, Any], np.ndarray]]:
         chain = ModelChain.from_shading(tilted, table, layout=layout)
         chain.results.pv_temperature_C = chunk.temperature_C  # None: per attitude
         out.extend(_power_rows(chain, case))
-    return out
+    return {"rows": out, "worker": _worker_stamp(lut)}
+
+
+def _stacked_shadow_losses(lit, cos, beam, area_m2, top) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sim.shadow_loss.sunlight_lost_fraction` (all cells, top cells) of every
+    attitude at once: ``lit, cos`` (B, n_day, n_cells), ``beam`` (n_day,) the unshaded
+    normal-incidence irradiance ``S (1 au / r)^2 x disk``."""
+    e0 = beam[None, :, None] * np.clip(cos, 0.0, 1.0) * area_m2  # (B, n_day, n_cells)
+    incident = e0.sum(axis=1)  # (B, n_cells)
+    lost = ((1.0 - lit) * e0).sum(axis=1)
+
+    def frac(sel):
+        inc, lo = incident[:, sel].sum(axis=1), lost[:, sel].sum(axis=1)
+        return np.where(inc > 0, lo / np.where(inc > 0, inc, 1.0), 0.0)
+
+    return frac(slice(None)), frac(top) if top.any() else np.zeros(len(lit))
+
+
+def _run_lut_batch(chunk: _LutChunk, lut=None) -> dict[str, Any]:
+    """Every attitude of ``chunk`` through the model chain's models at once.
+
+    The same models as :func:`_run_lut_chunk` (LUT lit fraction and exact
+    incidence, :func:`sim.power.cell_irradiance_W_m2`, the panel energy balance
+    :func:`sim.panel_thermal.cell_temperature_C`, :func:`sim.power.run_power`
+    with its string MPP), evaluated for all attitudes in one call each: the
+    sun-up steps of every attitude are stacked into one step-indexed table, the
+    panels of every attitude into one temperature run (panel ``p`` of attitude
+    ``k`` is the node ``p#k``; the integrator's substep count is then the
+    largest over the batch, a difference of at most a few mK), and night steps
+    (no sun above the horizon: no power) are not evaluated.
+    """
+    from lusee.params import pv_config
+    from lusee_geom.frames import az_el_from_vector, body_from_enu, enu_from_body
+    from lusee_geom.tables import ShadingTable
+    from sim.panel_thermal import cell_temperature_C
+    from sim.power import beam_irradiance_W_m2, cell_irradiance_W_m2, run_power
+    from sim.shadow_loss import step_h_of
+
+    lut = chunk.lut if lut is None else lut
+    level = chunk.scenario
+    layout = level.layout()
+    config = pv_config(level)
+    atts = chunk.attitudes
+    n_b, n_t, n_c = len(atts), len(chunk.index), layout.n_cells
+    day = np.asarray(chunk.disk_fraction) > 0.0
+    n_d = int(day.sum())
+    sun_day = np.asarray(chunk.sun_enu)[day]
+    s = np.stack([body_from_enu(sun_day, *a) for a in atts])  # (B, n_day, 3)
+    s = s / np.linalg.norm(s, axis=2, keepdims=True)
+    lit, cos = _lut_lit_cos(lut, layout, s.reshape(-1, 3))
+    az, el = az_el_from_vector(s.reshape(-1, 3))
+    table = ShadingTable(
+        index_name="step",
+        index=np.arange(n_b * n_d),
+        cell_id=np.asarray(layout.cell_id),
+        panel=np.asarray(layout.panel),
+        string_id=np.asarray(layout.string_id),
+        lit_fraction=lit,
+        cos_incidence=cos,
+        disk_fraction=np.tile(np.asarray(chunk.disk_fraction)[day], n_b),
+        sun_az_deg=az,
+        sun_el_deg=el,
+        distance_au=np.tile(np.asarray(chunk.distance_au)[day], n_b),
+        metadata={"method": "lut"},
+    )
+    irr = cell_irradiance_W_m2(table, config)  # (B n_day, n_cells)
+    if chunk.temperature_C is None:
+        # the panel energy balance of every attitude in one run: node p#k
+        full = np.zeros((n_t, n_b, n_c))
+        full[day] = irr.reshape(n_b, n_d, n_c).transpose(1, 0, 2)
+        names = np.asarray(layout.panel).astype(str)
+        elev = []
+        for a in atts:
+            normal_enu = np.asarray(layout.normal) @ enu_from_body(*a).T
+            elev.append(np.degrees(np.arcsin(np.clip(normal_enu[:, 2], -1, 1))))
+        temp_all = cell_temperature_C(
+            chunk.index,
+            full.reshape(n_t, n_b * n_c),
+            np.concatenate([np.char.add(names, f"#{k}") for k in range(n_b)]),
+            np.concatenate(elev),
+            chunk.surface_temperature_K,
+            area_m2=np.tile(np.asarray(layout.area_m2), n_b),
+            back={f"{p}#{k}": v for k in range(n_b) for p, v in config.panel_back.items()},
+        )
+        temp = temp_all.reshape(n_t, n_b, n_c)[day].transpose(1, 0, 2).reshape(-1, n_c)
+    else:
+        t0 = np.asarray(chunk.temperature_C, dtype=float)
+        t0 = np.broadcast_to(t0[:, None] if t0.ndim == 1 else t0, (n_t, n_c))[day]
+        temp = np.tile(t0, (n_b, 1))
+    res = run_power(table, layout, config, temperature_C=temp)
+    power = np.zeros((n_b, n_t))
+    power[:, day] = res.total_power_W.reshape(n_b, n_d)
+    step_h = step_h_of(chunk.index, "time_utc")
+    loss, loss_top = _stacked_shadow_losses(
+        lit.reshape(n_b, n_d, n_c),
+        cos.reshape(n_b, n_d, n_c),
+        beam_irradiance_W_m2(table)[:n_d],
+        np.asarray(layout.area_m2),
+        np.asarray(layout.panel) == "top",
+    )
+    out = []
+    for k, (yaw, pitch, roll) in enumerate(atts):
+        row = {
+            "yaw_deg": yaw,
+            "pitch_deg": pitch,
+            "roll_deg": roll,
+            **day_metrics(chunk.index, power[k], step_h, chunk.days),
+            "shadow_loss": float(loss[k]),
+            "shadow_loss_top": float(loss_top[k]),
+            "label": _att_label(yaw, pitch, roll),
+        }
+        out.append((row, power[k]))
+    return {"rows": out, "worker": _worker_stamp(lut)}
 
 
 def _att_label(yaw: float, pitch: float, roll: float) -> str:
@@ -740,6 +871,9 @@ def misalignment_trade(
     step: str | None = DEFAULT_STEP,
     chunks: int | None = None,
     keep_series: bool = False,
+    engine: str = "batched",
+    batch_size: int | None = None,
+    progress: bool = False,
     out_dir: str | Path | None = None,
 ) -> TradeResult:
     """Lander misalignment: energy decrement against the aligned lander, over a yaw x pitch x
@@ -755,10 +889,22 @@ def misalignment_trade(
         (see the module docstring); ``"exact"``: exact shadows per attitude.
     lut : ShadingLUT, optional
         A prebuilt table for the scenario's layout and turntable angle
-        (``method="lut"``); built here otherwise.
+        (``method="lut"``); otherwise read from the result cache or built and
+        stored there (:func:`lusee_geom.lut.cached_lut_for_assembly`; the
+        summary says which, ``lut_cache_hit``).
+    engine : {"batched", "per-attitude"}
+        ``"batched"`` (default): blocks of ``batch_size`` attitudes (default
+        :data:`BATCH_ATTITUDES`) in grid order, each through the chain's
+        models in one call per model (see :func:`_run_lut_batch`); the
+        numbers do not depend on the executor or its workers, and agree with
+        ``"per-attitude"`` (one :class:`~lusee.chain.ModelChain` per attitude,
+        the reference) to about 1e-7 in energy (the panel temperature
+        integrator's substeps are shared within a block).
     chunks : int, optional
-        Tasks the LUT sweep is split into (default about 4 per worker, at
-        most one per attitude).
+        ``"per-attitude"`` only: tasks the sweep is split into (default about
+        4 per worker, at most one per attitude).
+    progress : bool
+        A progress bar over the tasks on stderr.
     keep_series : bool
         Keep the power series of every case (default: aligned and worst only).
 
@@ -799,16 +945,41 @@ def misalignment_trade(
         res = _run("misalignment", cases, scenario, executor, step=step)
         res.info["method"] = "exact"
     else:
-        res = _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks)
+        res = _misalignment_lut(
+            scenario, grid, absolute, executor, lut, step, chunks, engine, progress, batch_size
+        )
     res.info["elapsed_s"] = round(time.perf_counter() - t0, 3)
     _add_decrement(res, keep_series)
     return _finish(res, out_dir)
 
 
-def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> TradeResult:
-    from lusee.chain import ModelChain
-    from lusee_geom.lut import build_lut_for_assembly
+#: Engines of the LUT misalignment sweep (see :func:`misalignment_trade`).
+LUT_ENGINES = ("batched", "per-attitude")
 
+#: Attitudes per task of the batched engine (bounds memory: about 10 MB per attitude
+#: at a 15 min step).
+BATCH_ATTITUDES = 24
+
+
+def _misalignment_lut(
+    scenario,
+    grid,
+    absolute,
+    executor,
+    lut,
+    step,
+    chunks,
+    engine="batched",
+    progress=None,
+    batch_size=None,
+) -> TradeResult:
+    from lusee.chain import ModelChain
+    from lusee_geom.lut import cached_lut_for_assembly
+
+    if engine not in LUT_ENGINES:
+        raise InputError(
+            f"expected one of {', '.join(LUT_ENGINES)}, got {engine!r}", field="engine"
+        )
     base = _base(scenario, step)
     days = _lunar_days(base)
     if base["shading.sun_csv"]:
@@ -821,10 +992,10 @@ def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> 
         {"attitude.yaw_deg": 0.0, "attitude.pitch_deg": 0.0, "attitude.roll_deg": 0.0}, "trade"
     )
     layout = level.layout()
-    t_lut = 0.0
+    t_lut, lut_hit = 0.0, None
     if lut is None:
         t = time.perf_counter()
-        lut = build_lut_for_assembly(
+        lut, lut_hit = cached_lut_for_assembly(
             level.assembly(),
             layout,
             level["assembly.turntable_deg"],
@@ -832,38 +1003,64 @@ def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> 
         )
         t_lut = time.perf_counter() - t
     from sim.power import temperature_depends_on_irradiance
+    from sim.temperature import surface_temperature_K
 
     chain = ModelChain(level)
     pos = chain.sun.position
     # one PV temperature for every attitude, unless it follows each attitude's irradiance
-    temperature_C = (
-        None if temperature_depends_on_irradiance(chain.pv_config) else chain.pv_temperature_C
-    )
+    per_attitude_t = temperature_depends_on_irradiance(chain.pv_config)
+    temperature_C = None if per_attitude_t else chain.pv_temperature_C
+    surface_K = surface_temperature_K(pos, level.site()) if per_attitude_t else None
+    run = _run_lut_batch if engine == "batched" else _run_lut_chunk
     with _use_executor(executor) as ex:
-        n_workers = getattr(ex, "workers", None) or 1
-        n = chunks or max(1, 4 * n_workers)
-        n = max(1, min(n, len(grid)))
-        parts = [tuple(absolute(a) for a in grid[k::n]) for k in range(n)]
-        order = [a for k in range(n) for a in grid[k::n]]
+        if engine == "batched":
+            # fixed blocks in grid order: the numbers do not depend on the executor or
+            # the number of workers (the panel temperature integrator's substeps are
+            # shared within a block)
+            size = max(1, int(batch_size or BATCH_ATTITUDES))
+            blocks = [grid[k : k + size] for k in range(0, len(grid), size)]
+        else:
+            n_workers = getattr(ex, "workers", None) or 1
+            n = max(1, min(chunks or 4 * n_workers, len(grid)))
+            blocks = [grid[k::n] for k in range(n)]
+        parts = [tuple(absolute(a) for a in b) for b in blocks]
+        order = [a for b in blocks for a in b]
+        n = len(blocks)
         tasks = [
             _LutChunk(
                 label=f"attitudes {k} of {n}",
                 scenario=level,
                 days=days,
-                lut=lut,
+                lut=None,
                 index=pos.time_utc,
                 sun_enu=pos.enu,
                 disk_fraction=pos.disk_fraction,
                 distance_au=pos.distance_au,
                 temperature_C=temperature_C,
                 attitudes=part,
+                surface_temperature_K=surface_K,
             )
             for k, part in enumerate(parts)
             if part
         ]
-        results = ex.map(_run_lut_chunk, tasks)
+        from lusee.chain import progress_bar
+
+        bar = progress_bar(len(tasks), "misalignment") if progress else None
+        t_run = time.perf_counter()
+        try:
+            results = ex.map(
+                run, tasks, broadcast=lut, progress=bar.update if bar is not None else None
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+        t_run = time.perf_counter() - t_run
         kind = getattr(ex, "kind", type(ex).__name__)
-    flat = [rp for chunk in results for rp in chunk]
+    flat = [rp for chunk in results for rp in chunk["rows"]]
+    copies: dict[int, set[int]] = {}
+    for chunk in results:
+        pid, ident = chunk["worker"]
+        copies.setdefault(pid, set()).add(ident)
     # back to grid order, with the offsets (not the absolute angles) as parameters
     by_offset = {}
     for a, (row, power) in zip(order, flat, strict=True):
@@ -887,11 +1084,16 @@ def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> 
     hours = _hours(level.times(), days["sunrise_utc"].iloc[0])
     info = {
         "method": "lut",
+        "engine": engine,
         "lut_shape": list(lut.shape),
         "lut_build_s": round(t_lut, 3),
+        "lut_cache_hit": lut_hit,
+        "sweep_s": round(t_run, 3),
         "step": base["time.step"],
         "executor": kind,
         "n_tasks": len(tasks),
+        "n_workers_used": len(copies),
+        "lut_copies_per_worker": max(len(v) for v in copies.values()),
         "n_lunar_days": len(days),
         "pv_model": base["pv.model"],
     }

@@ -144,9 +144,12 @@ __all__ = [
     "ShadingLUT",
     "build_lut",
     "build_lut_for_assembly",
+    "cached_lut",
+    "cached_lut_for_assembly",
     "default_azimuth_grid_deg",
     "default_elevation_grid_deg",
     "interpolation_error",
+    "lut_cache_key",
     "scene_geometry_hash",
 ]
 
@@ -786,11 +789,207 @@ def build_lut_for_assembly(
         az_deg,
         el_deg,
         progress=progress,
-        metadata={
-            "assembly_sha256": assembly.content_hash(),
-            "assembly": getattr(assembly, "name", ""),
-            "turntable_deg": repr(float(turntable_deg)),
+        metadata=_assembly_metadata(assembly, turntable_deg),
+        **shading,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Caching across runs
+# --------------------------------------------------------------------------------------
+
+#: Result-cache kind of lookup tables (``<cache_dir>/lut/<key>.npz``).
+LUT_CACHE_KIND = "lut"
+
+
+def _shading_code_digest() -> str:
+    """SHA-256 of the sources a table depends on (this module and the shadow engines)."""
+    import sys
+
+    from lusee_geom import (
+        exact,
+        frames,
+        proxies,
+        raytrace,
+        sampled,
+        shading,
+        shadow_geometry,
+        silhouette,
+    )
+    from lusee_geom.cache import source_digest
+
+    here = sys.modules[__name__]
+    return source_digest(
+        here, frames, raytrace, shading, shadow_geometry, proxies, sampled, exact, silhouette
+    )
+
+
+def lut_cache_key(
+    scene: ShadowScene,
+    az_deg: ArrayLike | None = None,
+    el_deg: ArrayLike | None = None,
+    *,
+    metadata: Mapping[str, Any] | None = None,
+    sun_disk: Literal["point", "disk"] = "point",
+    angular_radius_deg: float = SUN_ANGULAR_RADIUS_1AU_DEG,
+    disk_samples: int = DISK_SAMPLES,
+    method: str = "exact",
+) -> str:
+    """Content key of the table :func:`build_lut` would make from these arguments.
+
+    A SHA-256 (:func:`lusee_geom.cache.content_key`) of the posed occluder
+    geometry (:func:`scene_geometry_hash`: every vertex and face, so the
+    turntable angle is in it), the cells (:meth:`Layout.content_hash`), the
+    grids, the shadow method and sun model, the extra metadata, and the
+    sources of this module and the shadow engines (an edited engine never
+    reuses an old table).
+    """
+    from lusee_geom.cache import content_key
+
+    az = np.asarray(default_azimuth_grid_deg() if az_deg is None else az_deg, dtype=float)
+    el = np.asarray(default_elevation_grid_deg() if el_deg is None else el_deg, dtype=float)
+    disk = sun_disk == "disk"
+    return content_key(
+        kind="lut",
+        format=LUT_FORMAT,
+        geometry=scene_geometry_hash(scene),
+        layout=scene.layout.content_hash(),
+        az_deg=az,
+        el_deg=el,
+        method=str(method),
+        sun_disk=str(sun_disk),
+        angular_radius_deg=float(angular_radius_deg) if disk else None,
+        disk_samples=int(disk_samples) if disk else None,
+        metadata={str(k): str(v) for k, v in dict(metadata or {}).items()},
+        code=_shading_code_digest(),
+    )
+
+
+def _lut_from_entry(arrays: Mapping[str, np.ndarray], scene: ShadowScene) -> ShadingLUT | None:
+    """The table of a cache entry, or None when it is not a table of ``scene``."""
+    import json
+
+    try:
+        meta = json.loads(str(arrays["metadata_json"]))
+        lut = ShadingLUT(
+            az_deg=arrays["az_deg"],
+            el_deg=arrays["el_deg"],
+            cell_id=arrays["cell_id"],
+            normal=arrays["normal"],
+            lit_fraction=arrays["lit_fraction"],
+            metadata=meta,
+        )
+    except (KeyError, ValueError, TypeError, InputError):
+        return None
+    lit = lut.lit_fraction
+    if (
+        list(lut.cell_id) != [str(c) for c in scene.layout.cell_id]
+        or not np.array_equal(lut.normal, np.asarray(scene.layout.normal, dtype=float))
+        or lut.metadata.get("scene_geometry_sha256") != scene_geometry_hash(scene)
+        or lut.metadata.get("layout_sha256") != scene.layout.content_hash()
+        or not np.isfinite(lit).all()
+        or lit.min(initial=0.0) < 0.0
+        or lit.max(initial=0.0) > 1.0
+    ):
+        return None
+    return lut
+
+
+def cached_lut(
+    scene: ShadowScene,
+    az_deg: ArrayLike | None = None,
+    el_deg: ArrayLike | None = None,
+    *,
+    cache: Any = None,
+    progress: Callable[[int], None] | None = None,
+    metadata: Mapping[str, Any] | None = None,
+    **shading: Any,
+) -> tuple[ShadingLUT, bool]:
+    """:func:`build_lut`, stored in and read back from the result cache.
+
+    The entry's key is :func:`lut_cache_key` (geometry, cells, grids,
+    method, sun model, code), so a table is reused across runs exactly when
+    it would be rebuilt identically. A read is verified twice: the cache
+    checks every array against the SHA-256 recorded when it was written
+    (:class:`~lusee_geom.cache.ResultCache`; a damaged entry is a miss), and
+    the table must name the scene's cells, normals, geometry hash and
+    layout hash (anything else is rebuilt and overwritten). NumPy arrays
+    only, no pickle; written atomically.
+
+    Parameters
+    ----------
+    scene, az_deg, el_deg, progress, metadata, **shading
+        As :func:`build_lut` (``shading``: ``sun_disk``,
+        ``angular_radius_deg``, ``disk_samples``, ``method``).
+    cache : lusee_geom.cache.ResultCache, optional
+        Default ``ResultCache()`` (``$LUSEE_CACHE_DIR``, see
+        :func:`lusee_geom.cache.cache_dir`).
+
+    Returns
+    -------
+    lut : ShadingLUT
+    hit : bool
+        True when the table came from the cache.
+    """
+    import json
+
+    from lusee_geom.cache import ResultCache
+
+    cache = ResultCache() if cache is None else cache
+    key = lut_cache_key(scene, az_deg, el_deg, metadata=metadata, **shading)
+    arrays = cache.get(key, LUT_CACHE_KIND)
+    if arrays is not None:
+        lut = _lut_from_entry(arrays, scene)
+        if lut is not None:
+            return lut, True
+    lut = build_lut(scene, az_deg, el_deg, progress=progress, metadata=metadata, **shading)
+    cache.put(
+        key,
+        LUT_CACHE_KIND,
+        {
+            "az_deg": lut.az_deg,
+            "el_deg": lut.el_deg,
+            "cell_id": np.asarray(lut.cell_id).astype(str),
+            "normal": lut.normal,
+            "lit_fraction": lut.lit_fraction,
+            "metadata_json": np.array(json.dumps(lut.metadata, sort_keys=True)),
         },
+        meta={"shape": list(lut.shape), "method": lut.metadata.get("method", "")},
+    )
+    return lut, False
+
+
+def _assembly_metadata(assembly: Assembly, turntable_deg: float) -> dict[str, str]:
+    return {
+        "assembly_sha256": assembly.content_hash(),
+        "assembly": getattr(assembly, "name", ""),
+        "turntable_deg": repr(float(turntable_deg)),
+    }
+
+
+def cached_lut_for_assembly(
+    assembly: Assembly,
+    layout: Layout,
+    turntable_deg: float = 0.0,
+    az_deg: ArrayLike | None = None,
+    el_deg: ArrayLike | None = None,
+    *,
+    cache: Any = None,
+    progress: Callable[[int], None] | None = None,
+    **shading: Any,
+) -> tuple[ShadingLUT, bool]:
+    """:func:`build_lut_for_assembly` through the result cache (:func:`cached_lut`).
+
+    Returns ``(lut, hit)``.
+    """
+    scene = ShadowScene.from_assembly(assembly, layout, turntable_deg)
+    return cached_lut(
+        scene,
+        az_deg,
+        el_deg,
+        cache=cache,
+        progress=progress,
+        metadata=_assembly_metadata(assembly, turntable_deg),
         **shading,
     )
 
