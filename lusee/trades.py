@@ -1094,6 +1094,7 @@ def _misalignment_lut(
         "n_tasks": len(tasks),
         "n_workers_used": len(copies),
         "lut_copies_per_worker": max(len(v) for v in copies.values()),
+        "worker_pids": sorted(copies),
         "n_lunar_days": len(days),
         "pv_model": base["pv.model"],
     }

@@ -1,0 +1,204 @@
+"""The misalignment sweep's machinery: the LUT cache, the batched engine against the
+per-attitude chain, and a Dask cluster of separate processes that receives the LUT once.
+
+A coarse LUT (12 x 9 directions, well under a second) and 6 h steps keep the file
+short; accuracy of the table itself is tests/test_lut.py's business.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lusee import trades
+from lusee.scenario import default_scenario
+from lusee_geom import lut as lutmod
+from lusee_geom.cache import CacheWarning, ResultCache
+from lusee_geom.shading import ShadowScene
+
+COARSE_AZ = np.arange(0.0, 360.0, 30.0)
+COARSE_EL = np.array([-20.0, -5.0, 0.0, 2.0, 5.0, 10.0, 20.0, 45.0, 90.0])
+STEP = "6h"
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    """The default scenario cut to its one lunar day (sunrise 2026-01-10 20:52 UTC,
+    356.5 h of daylight) with the 12 h margins of a day's energy."""
+    return default_scenario().with_overrides(
+        {"time.start": "2026-01-10T06:00", "time.stop": "2026-01-26T06:00"}, "test"
+    )
+
+
+@pytest.fixture(scope="module")
+def scene(scenario):
+    return ShadowScene.from_assembly(scenario.assembly(), scenario.layout(), 0.0)
+
+
+@pytest.fixture(scope="module")
+def coarse(scene):
+    return lutmod.build_lut(scene, COARSE_AZ, COARSE_EL)
+
+
+# --- the LUT cache ------------------------------------------------------------------------
+
+
+def test_cached_lut_hits_with_the_same_inputs_only(scene, coarse, tmp_path):
+    cache = ResultCache(tmp_path)
+    first, hit = lutmod.cached_lut(scene, COARSE_AZ, COARSE_EL, cache=cache)
+    assert not hit
+    np.testing.assert_array_equal(first.lit_fraction, coarse.lit_fraction)  # as built
+    again, hit = lutmod.cached_lut(scene, COARSE_AZ, COARSE_EL, cache=cache)
+    assert hit
+    np.testing.assert_array_equal(again.lit_fraction, first.lit_fraction)
+    assert again.metadata == first.metadata
+    assert list(again.cell_id) == list(first.cell_id)
+    # another grid, another turntable angle (other posed geometry), another sun model
+    # or method: other keys
+    key = lutmod.lut_cache_key(scene, COARSE_AZ, COARSE_EL)
+    assert key != lutmod.lut_cache_key(scene, COARSE_AZ[::2], COARSE_EL)
+    turned = ShadowScene.from_assembly(
+        default_scenario().assembly(), default_scenario().layout(), 30.0
+    )
+    assert key != lutmod.lut_cache_key(turned, COARSE_AZ, COARSE_EL)
+    assert key != lutmod.lut_cache_key(scene, COARSE_AZ, COARSE_EL, sun_disk="disk")
+    assert key != lutmod.lut_cache_key(scene, COARSE_AZ, COARSE_EL, method="sampled")
+    _, hit = lutmod.cached_lut(turned, COARSE_AZ, COARSE_EL, cache=cache)
+    assert not hit
+
+
+def test_cached_lut_rebuilds_a_damaged_or_foreign_entry(scene, coarse, tmp_path):
+    cache = ResultCache(tmp_path)
+    lutmod.cached_lut(scene, COARSE_AZ, COARSE_EL, cache=cache)
+    key = lutmod.lut_cache_key(scene, COARSE_AZ, COARSE_EL)
+    path = cache.path(key, lutmod.LUT_CACHE_KIND)
+    raw = bytearray(path.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF  # one flipped byte inside the compressed arrays
+    path.write_bytes(bytes(raw))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        lut, hit = lutmod.cached_lut(scene, COARSE_AZ, COARSE_EL, cache=cache)
+    assert not hit and any(issubclass(w.category, CacheWarning) for w in caught)
+    np.testing.assert_array_equal(lut.lit_fraction, coarse.lit_fraction)
+    # a well-formed entry under the key that is not this scene's table (other cells'
+    # lit fractions): verified on read against the scene's hashes, and rebuilt
+    forged = dict(cache.get(key, lutmod.LUT_CACHE_KIND))
+    meta = lut.metadata | {"scene_geometry_sha256": "0" * 64}
+    import json
+
+    forged["metadata_json"] = np.array(json.dumps(meta))
+    forged["lit_fraction"] = np.zeros_like(forged["lit_fraction"])
+    cache.put(key, lutmod.LUT_CACHE_KIND, forged)
+    lut, hit = lutmod.cached_lut(scene, COARSE_AZ, COARSE_EL, cache=cache)
+    assert not hit
+    np.testing.assert_array_equal(lut.lit_fraction, coarse.lit_fraction)
+    assert lutmod.cached_lut(scene, COARSE_AZ, COARSE_EL, cache=cache)[1]
+
+
+# --- the batched engine -------------------------------------------------------------------
+
+#: Batched against per-attitude energies [relative]: the only difference is the panel
+#: temperature integrator's substep count, shared within a batch (measured 2e-8 at 15 min).
+BATCH_RTOL = 1e-6
+
+
+def test_batched_engine_matches_the_per_attitude_chain(scenario, coarse):
+    grid = dict(yaw_deg=(-10.0, 0.0), pitch_deg=(0.0, 8.0), roll_deg=-6.0)
+    kw = dict(lut=coarse, step=STEP, keep_series=True)
+    ref = trades.misalignment_trade(scenario, **grid, engine="per-attitude", **kw)
+    got = trades.misalignment_trade(scenario, **grid, engine="batched", batch_size=2, **kw)
+    a, b = ref.frame.set_index("label"), got.frame.set_index("label").loc[ref.frame["label"]]
+    for col in ("energy_day_Wh", "window_energy_Wh", "dawn_energy_Wh", "dusk_energy_Wh"):
+        np.testing.assert_allclose(b[col], a[col], rtol=BATCH_RTOL, err_msg=col)
+    # the sunlight blocked depends on geometry only: the same sums in another order
+    for col in ("shadow_loss", "shadow_loss_top"):
+        np.testing.assert_allclose(b[col], a[col], rtol=1e-12, atol=1e-15, err_msg=col)
+    peak = max(float(p.max()) for p in ref.series.values())
+    for label, power in ref.series.items():
+        np.testing.assert_allclose(got.series[label], power, rtol=0, atol=1e-6 * peak)
+    assert got.summary()["worst_case"] == ref.summary()["worst_case"]
+    assert len(ref.frame) == 5  # the aligned case is added to the grid
+    assert got.info["engine"] == "batched" and got.info["n_tasks"] == 3
+
+
+# --- a Dask cluster of separate processes ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def dask_cluster(tmp_path_factory):
+    """``dask scheduler`` and two single-threaded ``dask worker`` processes on 127.0.0.1."""
+    pytest.importorskip("distributed")
+    exe = shutil.which("dask")
+    py = [sys.executable, "-m"]
+    scheduler = [exe, "scheduler"] if exe else [*py, "distributed.cli.dask_scheduler"]
+    worker = [exe, "worker"] if exe else [*py, "distributed.cli.dask_worker"]
+    d = tmp_path_factory.mktemp("dask")
+    sched_file = d / "scheduler.json"
+    common = ["--no-dashboard"]
+    where = ["--host", "127.0.0.1"]
+    threads = ["--nworkers", "2", "--nthreads", "1"]
+    procs = [
+        subprocess.Popen(
+            [*scheduler, *where, "--port", "0", "--scheduler-file", str(sched_file), *common],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
+    try:
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert sched_file.exists(), "the dask scheduler did not start"
+        procs.append(
+            subprocess.Popen(
+                [*worker, "--scheduler-file", str(sched_file), *where, *threads, *common],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
+        import json
+
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def test_dask_cluster_sweep_identical_and_lut_sent_once(scenario, coarse, dask_cluster):
+    from lusee.executors import get_executor
+
+    grid = dict(yaw_deg=(-10.0, 0.0, 10.0), pitch_deg=0.0, roll_deg=0.0)
+    kw = dict(lut=coarse, step=STEP, batch_size=1, keep_series=True)
+    serial = trades.misalignment_trade(scenario, **grid, **kw)
+    with get_executor("dask", scheduler=dask_cluster) as ex:
+        ex.client.wait_for_workers(2, timeout=60)
+        pids = set(ex.client.run(lambda: __import__("os").getpid()).values())
+        assert len(pids) == 2  # two separate worker processes, neither of them this one
+        import os
+
+        assert os.getpid() not in pids
+        remote = trades.misalignment_trade(scenario, **grid, executor=ex, **kw)
+    pd.testing.assert_frame_equal(serial.frame, remote.frame, check_exact=True)
+    for label, power in serial.series.items():
+        np.testing.assert_array_equal(remote.series[label], power)
+    info = remote.info
+    assert info["executor"] == "dask" and info["n_tasks"] == 3
+    # every task on a worker used that worker's one copy of the table (one object per
+    # process), so the table crossed the wire once per worker, not once per task
+    assert info["lut_copies_per_worker"] == 1
+    assert info["n_tasks"] > info["n_workers_used"] >= 1
+    assert set(info["worker_pids"]) <= pids
