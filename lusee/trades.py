@@ -285,6 +285,23 @@ def day_metrics(
     }
 
 
+def _panel_day_energies(
+    index: np.ndarray, panels: Sequence[str], panel_power_W: np.ndarray, step_h: float, days
+) -> dict[str, float]:
+    """``energy_day_<panel>_Wh``: each panel's energy per lunar day (the window and the
+    mean over days of :func:`day_metrics`); ``panel_power_W`` is ``(n_t, n_panels)``."""
+    t = np.asarray(index).astype("datetime64[ns]")
+    p = np.asarray(panel_power_W, dtype=float)
+    e = np.zeros(p.shape[1])
+    for day in days.itertuples():
+        in_day = (_hours(t, day.sunrise_utc) >= -DAY_MARGIN_H) & (
+            _hours(t, day.sunset_utc) <= DAY_MARGIN_H
+        )
+        e += p[in_day].sum(axis=0) * step_h
+    e /= len(days)
+    return {f"energy_day_{name}_Wh": float(v) for name, v in zip(panels, e, strict=True)}
+
+
 def _shadow_losses(table, layout) -> dict[str, float]:
     """Sunlight blocked in total and on the top panel (:mod:`sim.shadow_loss`)."""
     from sim.shadow_loss import sunlight_lost_fraction
@@ -320,6 +337,9 @@ def _power_rows(chain, case: _Case) -> list[tuple[dict[str, Any], np.ndarray]]:
         c = chain.with_pv(pv, source="trade variant") if pv else chain
         res = c.power
         row = {**case.params, **day_metrics(res.index, res.total_power_W, res.step_h, case.days)}
+        row.update(
+            _panel_day_energies(res.index, res.panels, res.panel_power_W, res.step_h, case.days)
+        )
         row.update(losses)
         if case.unshaded:
             full = c.unshaded().power
@@ -537,6 +557,8 @@ def _run_lut_batch(chunk: _LutChunk, lut=None) -> dict[str, Any]:
     res = run_power(table, layout, config, temperature_C=temp)
     power = np.zeros((n_b, n_t))
     power[:, day] = res.total_power_W.reshape(n_b, n_d)
+    panel_power = np.zeros((n_b, n_t, len(res.panels)))
+    panel_power[:, day] = res.panel_power_W.reshape(n_b, n_d, -1)
     step_h = step_h_of(chunk.index, "time_utc")
     loss, loss_top = _stacked_shadow_losses(
         lit.reshape(n_b, n_d, n_c),
@@ -552,6 +574,7 @@ def _run_lut_batch(chunk: _LutChunk, lut=None) -> dict[str, Any]:
             "pitch_deg": pitch,
             "roll_deg": roll,
             **day_metrics(chunk.index, power[k], step_h, chunk.days),
+            **_panel_day_energies(chunk.index, res.panels, panel_power[k], step_h, chunk.days),
             "shadow_loss": float(loss[k]),
             "shadow_loss_top": float(loss_top[k]),
             "label": _att_label(yaw, pitch, roll),
@@ -909,8 +932,13 @@ def misalignment_trade(
         Keep the power series of every case (default: aligned and worst only).
 
     The frame adds ``decrement`` (``1 - E_day / E_day(aligned)``),
+    ``decrement_<panel>`` (the same for each panel's ``energy_day_<panel>_Wh``),
     ``peak_shift_h`` and ``centroid_shift_h`` (against aligned; positive is
-    toward nightfall). The summary names the worst orientation.
+    toward nightfall). The summary covers the whole grid: the worst
+    orientation in total (``worst_case``), ``grid`` (its axes and the min,
+    median, 95th percentile and max decrement over every attitude) and
+    ``worst_by_panel`` (for each panel its worst and best attitude and
+    decrement, and the median).
     """
     if method not in ("lut", "exact"):
         raise InputError(f"expected one of lut, exact, got {method!r}", field="method")
@@ -1108,6 +1136,35 @@ def _add_decrement(res: TradeResult, keep_series: bool) -> None:
     f["peak_shift_h"] = f["peak_from_noon_h"] - aligned["peak_from_noon_h"]
     f["centroid_shift_h"] = f["centroid_from_noon_h"] - aligned["centroid_from_noon_h"]
     worst = f.loc[f["decrement"].idxmax()]
+    # the whole grid, per panel: each panel's worst attitude and decrement
+    per_panel = {}
+    for col in [c for c in f.columns if c.startswith("energy_day_") and c != "energy_day_Wh"]:
+        panel = col[len("energy_day_") : -len("_Wh")]
+        ref = float(aligned[col])
+        dec = 1.0 - f[col] / ref if ref > 0 else f[col] * 0.0
+        f[f"decrement_{panel}"] = dec
+        w = f.loc[dec.idxmax()]
+        per_panel[panel] = {
+            "aligned_energy_day_Wh": ref,
+            "worst_case": str(w["label"]),
+            "worst_decrement": float(dec.max()),
+            "best_case": str(f.loc[dec.idxmin(), "label"]),
+            "best_decrement": float(dec.min()),
+            "median_decrement": float(dec.median()),
+        }
+    d = f["decrement"]
+    res.info["grid"] = {
+        "n_attitudes": len(f),
+        "yaw_deg": sorted({float(v) for v in f["yaw_deg"]}),
+        "pitch_deg": sorted({float(v) for v in f["pitch_deg"]}),
+        "roll_deg": sorted({float(v) for v in f["roll_deg"]}),
+        "decrement_min": float(d.min()),
+        "decrement_median": float(d.median()),
+        "decrement_p95": float(d.quantile(0.95)),
+        "decrement_max": float(d.max()),
+        "best_case": str(f.loc[d.idxmin(), "label"]),
+    }
+    res.info["worst_by_panel"] = per_panel
     res.info.update(
         aligned_energy_day_Wh=float(aligned["energy_day_Wh"]),
         worst_case=str(worst["label"]),

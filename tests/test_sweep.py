@@ -202,3 +202,31 @@ def test_dask_cluster_sweep_identical_and_lut_sent_once(scenario, coarse, dask_c
     assert info["lut_copies_per_worker"] == 1
     assert info["n_tasks"] > info["n_workers_used"] >= 1
     assert set(info["worker_pids"]) <= pids
+
+
+def test_misalignment_summary_covers_the_grid_per_panel(scenario, coarse):
+    res = trades.misalignment_trade(
+        scenario, (-10.0, 10.0), 0.0, (-10.0, 0.0, 10.0), lut=coarse, step=STEP
+    )
+    f, s = res.frame, res.summary()
+    panels = ("top", "east", "west")
+    # the panels' energies add up to the total
+    total = sum(f[f"energy_day_{p}_Wh"] for p in panels)
+    np.testing.assert_allclose(total, f["energy_day_Wh"], rtol=1e-12)
+    assert set(s["worst_by_panel"]) == set(panels)
+    for p in panels:
+        w = s["worst_by_panel"][p]
+        dec = f[f"decrement_{p}"]
+        assert w["worst_decrement"] == dec.max()
+        assert w["worst_case"] == f.loc[dec.idxmax(), "label"]
+        assert w["best_decrement"] == dec.min() <= w["median_decrement"] <= dec.max()
+    # rolling about the north axis tilts the side panels: one panel gains where the
+    # other loses, so the worst attitude differs between East and West
+    east, west = s["worst_by_panel"]["east"], s["worst_by_panel"]["west"]
+    assert east["worst_case"] != west["worst_case"]
+    assert east["best_decrement"] < 0 < east["worst_decrement"]
+    g = s["grid"]
+    assert g["n_attitudes"] == len(f) == 7  # 2 x 1 x 3 and the aligned case
+    assert g["decrement_max"] == s["worst_decrement"] == f["decrement"].max()
+    assert g["decrement_min"] <= g["decrement_median"] <= g["decrement_p95"] <= g["decrement_max"]
+    assert g["roll_deg"] == [-10.0, 0.0, 10.0]
