@@ -545,7 +545,7 @@ SCHEMA: tuple[Key, ...] = (
         {},
         "",
         'Keyword parameters of the generator, e.g. {top = "stripes", side_fraction = '
-        "0.5, side_tilt_deg = 0.0}.",
+        "0.5, side_panel_tilt_deg = 90.0} (side panels' tilt from horizontal, 90 = vertical).",
     ),
     Key(
         "battery.capacity_Wh",
@@ -948,7 +948,7 @@ SCHEMA: tuple[Key, ...] = (
         list,
         [0.0, 30.0, 60.0, 90.0],
         "deg",
-        "lusee run: side-panel tilts of the tilt trade.",
+        "lusee run: side-panel tilts from horizontal (90 = vertical) of the tilt trade.",
         _number_list,
     ),
     Key(
@@ -1155,14 +1155,60 @@ class Scenario:
         if self.values["layout.file"]:
             path = self.resolve_path(self.values["layout.file"])
             return check_layout_plausible(read_layout(path), str(path))
+        source = f"{self.source_label} [layout.params]"
+        generator = self.values["layout.generator"]
         return check_layout_plausible(
             layout_from_generator(
-                self.values["layout.generator"],
-                dict(self.values["layout.params"]),
-                source=f"{self.source_label} [layout.params]",
+                generator,
+                generator_params(generator, self.values["layout.params"], source),
+                source=source,
             ),
-            f"{self.source_label} [layout.params]",
+            source,
         )
+
+
+#: The side panels' tilt in ``layout.params``, in the PV convention: the panel's angle
+#: from horizontal [deg], 90 = vertical (the default), 0 = lying flat facing up.
+SIDE_TILT_KEY = "side_panel_tilt_deg"
+
+
+def generator_params(generator: str, params: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """``layout.params`` as the generator's keywords.
+
+    The scenario gives the side panels' tilt as :data:`SIDE_TILT_KEY` (PV
+    convention, from horizontal); the ``default`` generator takes the elevation
+    of the panel normal (``side_tilt_deg = 90 - tilt``). The old key
+    ``side_tilt_deg`` (that elevation) is refused with a pointer to the new one.
+    """
+    out = dict(params)
+    if generator != "default":
+        return out
+    if "side_tilt_deg" in out:
+        old = out["side_tilt_deg"]
+        hint = ""
+        if isinstance(old, int | float) and not isinstance(old, bool):
+            hint = f" (side_tilt_deg = {old:g} is {SIDE_TILT_KEY} = {90.0 - float(old):g})"
+        raise InputError(
+            "side_tilt_deg (the elevation of the panel normal) is no longer read; give "
+            f"{SIDE_TILT_KEY}, the panel's tilt from horizontal as PV engineers read it: "
+            f"90 = vertical (the default), 0 = flat{hint}",
+            source=source,
+            field="side_tilt_deg",
+        )
+    if SIDE_TILT_KEY in out:
+        tilt = out.pop(SIDE_TILT_KEY)
+        if (
+            isinstance(tilt, bool)
+            or not isinstance(tilt, int | float)
+            or not (0.0 <= float(tilt) <= 90.0)
+        ):
+            raise InputError(
+                f"expected a tilt from horizontal in [0, 90] deg (90 = vertical), got {tilt!r}",
+                source=source,
+                field=SIDE_TILT_KEY,
+            )
+        out["side_tilt_deg"] = 90.0 - float(tilt)
+    return out
 
 
 #: Plausible PV of this instrument (a payload on a lander deck, cells of a few cm):

@@ -727,6 +727,44 @@ def _layout_params(scenario) -> dict[str, Any]:
     return dict(scenario["layout.params"])
 
 
+def _generated_layout_params(scenario, trade: str, what: str) -> dict[str, Any]:
+    """The scenario's ``default``-generator parameters, or a clear refusal: a trade that
+    regenerates the layout cannot vary a layout file or another generator's layout."""
+    if scenario["layout.file"]:
+        raise InputError(
+            f"the {trade} trade varies {what} of the default layout generator, so it cannot "
+            f"apply to the layout file {scenario['layout.file']!r} the scenario names; run it "
+            'on a scenario without layout.file (layout.generator = "default"), or compare '
+            "layout files with the layouts trade",
+            source=scenario.source_label,
+            field="layout.file",
+        )
+    if scenario["layout.generator"] != "default":
+        raise InputError(
+            f"the {trade} trade varies {what} of the default layout generator, not of the "
+            f"{scenario['layout.generator']!r} generator the scenario names",
+            source=scenario.source_label,
+            field="layout.generator",
+        )
+    return dict(scenario["layout.params"])
+
+
+def _side_fraction_of(layout) -> float:
+    """Share of the PV area on the East and West panels [-]."""
+    area = np.asarray(layout.area_m2, dtype=float)
+    side = np.isin(np.asarray(layout.panel).astype(str), ("east", "west"))
+    return float(area[side].sum() / area.sum())
+
+
+def _side_tilt_of(layout) -> float:
+    """The side panels' tilt from horizontal [deg] (90 = vertical), from their normals."""
+    side = np.isin(np.asarray(layout.panel).astype(str), ("east", "west"))
+    if not side.any():
+        return math.nan
+    z = np.clip(np.asarray(layout.normal, dtype=float)[side, 2], -1.0, 1.0)
+    return float(90.0 - np.degrees(np.arcsin(z)).mean())
+
+
 # --------------------------------------------------------------------------------------
 # Trades
 # --------------------------------------------------------------------------------------
@@ -742,26 +780,27 @@ def side_fraction_trade(
 ) -> TradeResult:
     """Fraction of a fixed total PV area on the East and West faces (paper Fig. EW area, left).
 
-    Every case uses ``default_layout(side_fraction=f)`` (the scenario's
-    ``top``, ``side_tilt_deg`` and ``total_area_m2`` generator parameters are
-    kept; a layout file in the scenario is replaced). Fractions whose top
-    area does not fit are ``skipped`` with the generator's reason (for the
-    border top, f below about 0.125 at 0.626 m2).
+    Every case is the scenario's layout (the ``default`` generator with the
+    scenario's ``layout.params``: ``top``, ``side_panel_tilt_deg``,
+    ``total_area_m2``) with ``side_fraction = f``. A scenario with a layout
+    file or another generator is refused (:class:`InputError`): this trade
+    regenerates the layout. Fractions whose top area does not fit are
+    ``skipped`` with the generator's reason (for the border top, f below about
+    0.125 at 0.626 m2). The summary's ``baseline_x`` is the scenario's own
+    fraction.
     """
-    keep = _layout_params(scenario)
+    keep = _generated_layout_params(scenario, "side-fraction", "side_fraction")
     keep.pop("side_fraction", None)
     cases = []
     for f in fractions:
         f = float(f)
         params = {**keep, "side_fraction": f}
-        cases.append(
-            (
-                f"f={f:g}",
-                {"side_fraction": f},
-                {"layout.file": "", "layout.generator": "default", "layout.params": params},
-            )
-        )
-    res = _run("side_fraction", cases, scenario, executor, step=step, x="side_fraction", info={})
+        cases.append((f"f={f:g}", {"side_fraction": f}, {"layout.params": params}))
+    info = {
+        "x_label": "share of the PV area on the East and West panels [-]",
+        "baseline_x": _side_fraction_of(scenario.layout()),
+    }
+    res = _run("side_fraction", cases, scenario, executor, step=step, x="side_fraction", info=info)
     return _finish(res, out_dir)
 
 
@@ -773,25 +812,29 @@ def tilt_trade(
     step: str | None = DEFAULT_STEP,
     out_dir: str | Path | None = None,
 ) -> TradeResult:
-    """Side-panel tilt: the panel normal's elevation, 0 (vertical panel) to 90 deg (facing up).
+    """Side-panel tilt from horizontal, PV convention: 90 deg vertical, 0 lying flat.
 
-    Every case uses ``default_layout(side_tilt_deg=t)`` with the scenario's
-    other generator parameters (team areas when no ``side_fraction`` is set).
+    Every case is the scenario's layout (the ``default`` generator with the
+    scenario's other ``layout.params``; team areas when no ``side_fraction``
+    is set) with ``side_panel_tilt_deg = t``; the frame's axis is
+    ``side_panel_tilt_deg``. A scenario with a layout file or another
+    generator is refused (:class:`InputError`). The summary's ``baseline_x``
+    is the scenario's own tilt.
     """
-    keep = _layout_params(scenario)
-    keep.pop("side_tilt_deg", None)
+    from lusee.scenario import SIDE_TILT_KEY
+
+    keep = _generated_layout_params(scenario, "tilt", SIDE_TILT_KEY)
+    keep.pop(SIDE_TILT_KEY, None)
     cases = []
     for t in tilts_deg:
         t = float(t)
-        params = {**keep, "side_tilt_deg": t}
-        cases.append(
-            (
-                f"tilt={t:g}",
-                {"side_tilt_deg": t},
-                {"layout.file": "", "layout.generator": "default", "layout.params": params},
-            )
-        )
-    res = _run("tilt", cases, scenario, executor, step=step, x="side_tilt_deg")
+        params = {**keep, SIDE_TILT_KEY: t}
+        cases.append((f"tilt={t:g}", {SIDE_TILT_KEY: t}, {"layout.params": params}))
+    info = {
+        "x_label": "side-panel tilt from horizontal [deg] (90 = vertical)",
+        "baseline_x": _side_tilt_of(scenario.layout()),
+    }
+    res = _run("tilt", cases, scenario, executor, step=step, x=SIDE_TILT_KEY, info=info)
     return _finish(res, out_dir)
 
 
@@ -808,7 +851,11 @@ def turntable_trade(
         (f"turntable={a:g}", {"turntable_deg": float(a)}, {"assembly.turntable_deg": float(a)})
         for a in angles_deg
     ]
-    res = _run("turntable", cases, scenario, executor, step=step, x="turntable_deg")
+    info = {
+        "x_label": "turntable angle about the body z axis [deg]",
+        "baseline_x": float(scenario["assembly.turntable_deg"]),
+    }
+    res = _run("turntable", cases, scenario, executor, step=step, x="turntable_deg", info=info)
     return _finish(res, out_dir)
 
 

@@ -156,7 +156,7 @@ NB01 = [
         The `default` generator takes the keyword parameters in `layout.params`
         (see `docs/scenario.md` and `lusee_geom.layout_generators.default_layout`): `top`
         (`"border"`, `"stripes"` or `"none"`), `side_fraction` (share of the total
-        area on the East/West faces), `total_area_m2` and `side_tilt_deg`. Here only
+        area on the East/West faces), `total_area_m2` and `side_panel_tilt_deg`. Here only
         the top layout changes; both keep the team's areas (0.313 m2 on top, 0.1565 m2
         on each side). To shade your own cells, set `layout.file` to a layout CSV
         instead.

@@ -135,12 +135,52 @@ def test_tilt_trade(scenario, tmp_path):
     # sun x hours per unit area over a day, a vertical East or West panel about 1 (it
     # sees half the day), so tilting the side panels up raises the daily energy and
     # lowers the dawn and dusk power.
+    # Tilt in the PV convention: the panel's angle from horizontal, 90 = vertical.
     res = trades.tilt_trade(scenario, [0.0, 45.0, 90.0], step=STEP)
-    t0, t45, t90 = (_row(res.frame, side_tilt_deg=t) for t in (0.0, 45.0, 90.0))
-    assert t0["energy_day_Wh"] < t45["energy_day_Wh"] < t90["energy_day_Wh"]
-    assert t0["dawn_power_W"] > t45["dawn_power_W"] > t90["dawn_power_W"]
-    assert t0["dusk_power_W"] > t90["dusk_power_W"]
+    flat, t45, vertical = (_row(res.frame, side_panel_tilt_deg=t) for t in (0.0, 45.0, 90.0))
+    assert vertical["energy_day_Wh"] < t45["energy_day_Wh"] < flat["energy_day_Wh"]
+    assert vertical["dawn_power_W"] > t45["dawn_power_W"] > flat["dawn_power_W"]
+    assert vertical["dusk_power_W"] > flat["dusk_power_W"]
+    s = res.summary()
+    assert s["baseline_x"] == pytest.approx(90.0, abs=1e-9)  # the default: vertical sides
+    assert "from horizontal" in s["x_label"] and "[deg]" in s["x_label"]
     _check_files(res, tmp_path)
+
+
+def test_tilt_key_is_the_pv_convention_and_the_old_key_is_refused(scenario):
+    from lusee_geom.errors import InputError
+
+    flat = scenario.with_overrides({"layout.params": {"side_panel_tilt_deg": 0.0}})
+    side = np.isin(flat.layout().panel, ("east", "west"))
+    np.testing.assert_allclose(flat.layout().normal[side, 2], 1.0, atol=1e-12)  # facing up
+    vertical = scenario.with_overrides({"layout.params": {"side_panel_tilt_deg": 90.0}})
+    np.testing.assert_allclose(vertical.layout().normal[side, 2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(vertical.layout().normal, scenario.layout().normal)
+    old = scenario.with_overrides({"layout.params": {"side_tilt_deg": 30.0}})
+    with pytest.raises(InputError, match="side_panel_tilt_deg = 60") as info:
+        old.layout()
+    assert info.value.field == "side_tilt_deg"
+    bad = scenario.with_overrides({"layout.params": {"side_panel_tilt_deg": 120.0}})
+    with pytest.raises(InputError, match=r"\[0, 90\]"):
+        bad.layout()
+
+
+def test_generator_trades_use_the_scenario_layout_or_refuse(scenario, tmp_path):
+    from lusee_geom.errors import InputError
+
+    csv = tmp_path / "mine.csv"
+    scenario.layout().to_csv(csv)
+    mine = scenario.with_overrides({"layout.file": str(csv)})
+    for trade in (trades.side_fraction_trade, trades.tilt_trade):
+        with pytest.raises(InputError, match="cannot apply to the layout file") as info:
+            trade(mine, [0.5], step=STEP)
+        assert info.value.field == "layout.file"
+    # the scenario's generator parameters are what the trade keeps: a stripes top
+    stripes = scenario.with_overrides({"layout.params": {"top": "stripes"}})
+    res = trades.side_fraction_trade(stripes, [0.5], step="6h")
+    row = _row(res.frame, side_fraction=0.5)
+    ref = trades.side_fraction_trade(scenario, [0.5], step="6h")
+    assert row["energy_day_Wh"] != _row(ref.frame, side_fraction=0.5)["energy_day_Wh"]
 
 
 # --- misalignment ------------------------------------------------------------------------

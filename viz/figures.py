@@ -877,7 +877,10 @@ def _plot_sweep(res: Any, ax) -> None:
     xcol = res.x or "label"
     x = ok[xcol].to_numpy()
     ax.plot(x, ok["energy_day_Wh"], "o-", color="k", label="energy per lunar day")
-    ax.set_xlabel(xcol)
+    ax.set_xlabel(res.info.get("x_label", xcol))  # the trade's axis in words, with units
+    base = res.info.get("baseline_x")
+    if base is not None and np.isfinite(base):
+        ax.axvline(base, color="tab:gray", ls=":", lw=1.2, label=f"baseline (scenario): {base:g}")
     ax.set_ylabel("energy per lunar day [Wh]")
     ax2 = ax.twinx()
     ax2.plot(x, ok["dawn_power_W"], "s--", color="tab:orange", label="dawn (first 24 h)")
