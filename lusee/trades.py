@@ -64,10 +64,12 @@ with the simple one) instead of exact shadows (about 2 s). Accuracy against
 the aligned case and the 8 corners (+-10, +-10, +-10) deg, decrement within
 0.034 percentage points (the tests allow 0.1 % and 0.1 points).
 
-Cost (2-core machine, electrical model, 1 h step, ``local`` executor with 2
-workers): 125 attitudes (5^3) in 38 s including the 11 s LUT build, about
-0.2 s of wall time per attitude; a 21^3 sweep is then about 30 min at 1 h
-or 15 min at 2 h (``pv.model = "simple"`` is about 10 times cheaper).
+The table is cached across runs (:func:`lusee_geom.lut.cached_lut_for_assembly`)
+and sent to each worker once (``Executor.map(..., broadcast=lut)``); the
+default ``engine="batched"`` runs blocks of attitudes through the models in
+one call each (docs/sweep.md, with measured times; ``bench/sweep.py``). The
+string MPP of the electrical model is about 80 % of the cost
+(``pv.model = "simple"`` is about 10 times cheaper).
 Scripts that use the ``local`` executor must guard their entry point with
 ``if __name__ == "__main__":`` (spawned workers re-import the main module).
 

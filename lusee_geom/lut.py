@@ -98,6 +98,13 @@ than the interpolation error. ``build_lut(..., sun_disk="disk")`` tabulates
 the disk-averaged lit fraction instead, at ``disk_samples`` times the cost;
 its table is smoother, so it interpolates better.
 
+Caching: :func:`cached_lut` and :func:`cached_lut_for_assembly` keep tables
+in the result cache (:mod:`lusee_geom.cache`, kind ``lut``) under
+:func:`lut_cache_key`, a SHA-256 of the posed geometry, the cells, the grids,
+the method, the sun model and the shadow engines' sources; a read is checked
+against the recorded array digests and against the scene's hashes, and
+anything else is rebuilt.
+
 Storage: ``lit_fraction`` is float64 (180 x 67 x 104 x 8 B = 10 MB), so a
 table node reproduces the direct computation bit for bit. NetCDF files
 (:meth:`ShadingLUT.to_netcdf`) have dimensions ``az``, ``el``, ``cell``
