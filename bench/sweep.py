@@ -5,6 +5,7 @@ Run from the repository root::
     python bench/sweep.py             # 3 repeats of a 3 x 3 x 2 sweep at 15 min
     python bench/sweep.py --quick     # 1 repeat of a 2 x 2 x 1 sweep
     python bench/sweep.py --full      # also the 21^3 sweep itself (local executor)
+    python bench/sweep.py --cad open-1000000   # also the LUT of a CAD-scale assembly
 
 Options: ``--repeats N``, ``--step 15min``, ``--workers W`` (for ``--full``).
 
@@ -20,6 +21,8 @@ the electrical model and the panel temperature model):
   the largest relative difference of ``energy_day_Wh`` between the two.
 * where the batched time goes (one profiled run): string MPP, panel temperature,
   LUT interpolation, the rest.
+* with ``--cad CASE`` (a bench/cad_meshes.py case, e.g. ``open-1000000``): the
+  LUT of that assembly (``cached_lut(scene, method=--cad-method)``), cold and cached.
 * the 21^3 sweep: extrapolated from the batched per-attitude time (serial, and
   divided by the worker count for the local executor); measured with ``--full``.
 
@@ -86,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=None)
     ap.add_argument("--step", default="15min")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--cad", metavar="CASE", help="also the LUT of a bench/cad_meshes.py case")
+    ap.add_argument("--cad-method", default="auto", choices=("auto", "sampled", "exact"))
     args = ap.parse_args(argv)
     repeats = args.repeats or (1 if args.quick else 3)
 
@@ -115,6 +120,37 @@ def main(argv: list[str] | None = None) -> int:
     out["lut_cold"], out["lut_cached"] = _stat(cold), _stat(cached)
     print(f"lut cold   {min(cold):7.2f} s (median {statistics.median(cold):.2f})", flush=True)
     print(f"lut cached {min(cached):7.3f} s (median {statistics.median(cached):.3f})", flush=True)
+
+    if args.cad:
+        sys.path.insert(0, str(HERE))
+        import cad_meshes
+
+        from lusee_geom.layout_generators import default_layout
+        from lusee_geom.lut import cached_lut
+        from lusee_geom.shading import ShadowScene
+
+        scene = ShadowScene(cad_meshes.load_or_build(args.cad), default_layout())
+        cache = ResultCache(Path(os.environ["LUSEE_CACHE_DIR"]) / "cad")
+        t0 = time.perf_counter()
+        big, hit = cached_lut(scene, cache=cache, method=args.cad_method)
+        t_cold = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        _, hit2 = cached_lut(scene, cache=cache, method=args.cad_method)
+        t_hot = time.perf_counter() - t0
+        assert not hit and hit2
+        out["cad_lut"] = {
+            "case": args.cad,
+            "triangles": scene.n_triangles,
+            "method_used": big.metadata.get("method"),
+            "cold_s": t_cold,
+            "cached_s": t_hot,
+        }
+        print(
+            f"lut {args.cad} ({scene.n_triangles:,} triangles, {big.metadata.get('method')}): "
+            f"cold {t_cold:.1f} s, cached {t_hot:.2f} s (goal {GOAL_LUT_S:.0f} s: "
+            f"{'ok' if t_cold <= GOAL_LUT_S else 'MISS'})",
+            flush=True,
+        )
 
     # --- the sweep, both engines, same attitudes, serial
     axes = ((-10.0, 0.0), (0.0, 10.0), (0.0,)) if args.quick else (
