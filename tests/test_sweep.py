@@ -230,3 +230,20 @@ def test_misalignment_summary_covers_the_grid_per_panel(scenario, coarse):
     assert g["decrement_max"] == s["worst_decrement"] == f["decrement"].max()
     assert g["decrement_min"] <= g["decrement_median"] <= g["decrement_p95"] <= g["decrement_max"]
     assert g["roll_deg"] == [-10.0, 0.0, 10.0]
+
+
+def test_local_pool_sweep_identical_and_lut_sent_once(scenario, coarse):
+    from lusee.executors import get_executor
+
+    grid = dict(yaw_deg=10.0, pitch_deg=0.0, roll_deg=0.0)  # and the aligned case
+    kw = dict(lut=coarse, step=STEP, batch_size=1)
+    serial = trades.misalignment_trade(scenario, **grid, **kw)
+    with get_executor("local", workers=2) as ex:
+        local = trades.misalignment_trade(scenario, **grid, executor=ex, **kw)
+    pd.testing.assert_frame_equal(serial.frame, local.frame, check_exact=True)
+    info = local.info
+    assert info["executor"] == "local" and info["n_tasks"] == 2
+    assert info["lut_copies_per_worker"] == 1  # given to each worker process at start-up
+    import os
+
+    assert os.getpid() not in info["worker_pids"]
