@@ -620,7 +620,7 @@ def _cmd_trade(args: argparse.Namespace) -> int:
             grid = values or [-10.0, 0.0, 10.0]
             result = trades.misalignment_trade(
                 scenario, yaw_deg=grid, pitch_deg=grid, roll_deg=grid, executor=executor,
-                method=args.shade_via, **common,
+                method=args.shade_via, progress=True, **common,
             )  # fmt: skip
     paths = result.save(Path(args.out))
     summary = result.summary()
