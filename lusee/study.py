@@ -506,15 +506,20 @@ def _trades(chain, out: Path):
     step = scenario["report.trade_step"]
     ex = SerialExecutor()
     d = out / "trades"
-    res, skipped = _unless_unsupported(
-        "time.stop",
-        lambda: {
-            "side_fraction": side_fraction_trade(
-                scenario, scenario["report.side_fractions"], ex, step=step
-            ),
-            "tilt": tilt_trade(scenario, scenario["report.tilts_deg"], ex, step=step),
-        },
-    )
+    try:
+        res, skipped = _unless_unsupported(
+            "time.stop",
+            lambda: {
+                "side_fraction": side_fraction_trade(
+                    scenario, scenario["report.side_fractions"], ex, step=step
+                ),
+                "tilt": tilt_trade(scenario, scenario["report.tilts_deg"], ex, step=step),
+            },
+        )
+    except InputError as exc:  # a layout file: these trades vary the generator's layout
+        if exc.field not in ("layout.file", "layout.generator"):
+            raise
+        return {"skipped": str(exc)}
     if skipped:
         return skipped
     d.mkdir(parents=True, exist_ok=True)

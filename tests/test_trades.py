@@ -175,6 +175,12 @@ def test_generator_trades_use_the_scenario_layout_or_refuse(scenario, tmp_path):
         with pytest.raises(InputError, match="cannot apply to the layout file") as info:
             trade(mine, [0.5], step=STEP)
         assert info.value.field == "layout.file"
+    # lusee run with a layout file says why its report has no such trades
+    from lusee import study
+    from lusee.chain import ModelChain
+
+    skipped = study._trades(ModelChain(mine), tmp_path)["skipped"]
+    assert "cannot apply to the layout file" in skipped
     # the scenario's generator parameters are what the trade keeps: a stripes top
     stripes = scenario.with_overrides({"layout.params": {"top": "stripes"}})
     res = trades.side_fraction_trade(stripes, [0.5], step="6h")
