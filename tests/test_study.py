@@ -73,7 +73,8 @@ def test_summary_agrees_with_the_stage_outputs(first_run) -> None:
     assert s["conops"]["data_returned_GB"] == pytest.approx(phases["data_returned_GB"].sum())
     assert s["window"]["n_steps"] == len(pd.read_csv(out / "sun.csv"))
     assert -0.2 < s["power"]["misaligned_energy_change"] < 0.0
-    assert s["trades"]["tilt"]["max_energy_case"] == "tilt=90"
+    # tilt from horizontal (PV convention): side panels lying flat collect the most
+    assert s["trades"]["tilt"]["max_energy_case"] == "tilt=0"
     assert {e["stage"] for e in s["stages"]} == set(study.STAGES)
     # the paper's finding: the stripes top loses less to shadow than the border top
     lay = s["layouts"]
