@@ -64,10 +64,12 @@ with the simple one) instead of exact shadows (about 2 s). Accuracy against
 the aligned case and the 8 corners (+-10, +-10, +-10) deg, decrement within
 0.034 percentage points (the tests allow 0.1 % and 0.1 points).
 
-Cost (2-core machine, electrical model, 1 h step, ``local`` executor with 2
-workers): 125 attitudes (5^3) in 38 s including the 11 s LUT build, about
-0.2 s of wall time per attitude; a 21^3 sweep is then about 30 min at 1 h
-or 15 min at 2 h (``pv.model = "simple"`` is about 10 times cheaper).
+The table is cached across runs (:func:`lusee_geom.lut.cached_lut_for_assembly`)
+and sent to each worker once (``Executor.map(..., broadcast=lut)``); the
+default ``engine="batched"`` runs blocks of attitudes through the models in
+one call each (docs/sweep.md, with measured times; ``bench/sweep.py``). The
+string MPP of the electrical model is about 80 % of the cost
+(``pv.model = "simple"`` is about 10 times cheaper).
 Scripts that use the ``local`` executor must guard their entry point with
 ``if __name__ == "__main__":`` (spawned workers re-import the main module).
 
@@ -285,6 +287,23 @@ def day_metrics(
     }
 
 
+def _panel_day_energies(
+    index: np.ndarray, panels: Sequence[str], panel_power_W: np.ndarray, step_h: float, days
+) -> dict[str, float]:
+    """``energy_day_<panel>_Wh``: each panel's energy per lunar day (the window and the
+    mean over days of :func:`day_metrics`); ``panel_power_W`` is ``(n_t, n_panels)``."""
+    t = np.asarray(index).astype("datetime64[ns]")
+    p = np.asarray(panel_power_W, dtype=float)
+    e = np.zeros(p.shape[1])
+    for day in days.itertuples():
+        in_day = (_hours(t, day.sunrise_utc) >= -DAY_MARGIN_H) & (
+            _hours(t, day.sunset_utc) <= DAY_MARGIN_H
+        )
+        e += p[in_day].sum(axis=0) * step_h
+    e /= len(days)
+    return {f"energy_day_{name}_Wh": float(v) for name, v in zip(panels, e, strict=True)}
+
+
 def _shadow_losses(table, layout) -> dict[str, float]:
     """Sunlight blocked in total and on the top panel (:mod:`sim.shadow_loss`)."""
     from sim.shadow_loss import sunlight_lost_fraction
@@ -320,6 +339,9 @@ def _power_rows(chain, case: _Case) -> list[tuple[dict[str, Any], np.ndarray]]:
         c = chain.with_pv(pv, source="trade variant") if pv else chain
         res = c.power
         row = {**case.params, **day_metrics(res.index, res.total_power_W, res.step_h, case.days)}
+        row.update(
+            _panel_day_energies(res.index, res.panels, res.panel_power_W, res.step_h, case.days)
+        )
         row.update(losses)
         if case.unshaded:
             full = c.unshaded().power
@@ -346,13 +368,29 @@ class _LutChunk:
     label: str
     scenario: Any
     days: pd.DataFrame
-    lut: Any
+    lut: Any  # None when the executor sends the table to each worker once
     index: np.ndarray
     sun_enu: np.ndarray
     disk_fraction: np.ndarray
     distance_au: np.ndarray
     temperature_C: np.ndarray | None
     attitudes: tuple[tuple[float, float, float], ...]
+    surface_temperature_K: np.ndarray | None = None
+
+
+def _lut_lit_cos(lut, layout, sun_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lit fraction (interpolated in ``lut``) and exact ``cos_incidence`` for body-frame
+    sun directions ``(n, 3)`` (normalised here): ``cos = max(0, n . s)``, 0 at or below
+    ``COS_MIN`` as in the exact engine, and no light on a cell the sun is behind."""
+    from lusee_geom.shading import COS_MIN
+
+    if not np.array_equal(np.asarray(lut.cell_id), np.asarray(layout.cell_id)):
+        raise InputError("the lookup table was built for another layout", field="lut")
+    s = sun_body / np.linalg.norm(sun_body, axis=1, keepdims=True)
+    lit = lut.lit_fraction_at(s)
+    cos = s @ np.asarray(layout.normal).T
+    cos = np.where(cos > COS_MIN, np.minimum(cos, 1.0), 0.0)
+    return np.where(cos > 0, lit, 0.0), cos
 
 
 def lut_shading_table(lut, layout, index, sun_enu, disk_fraction, distance_au, attitude):
@@ -364,18 +402,12 @@ def lut_shading_table(lut, layout, index, sun_enu, disk_fraction, distance_au, a
     ephemeris's. ``attitude`` is ``(yaw_deg, pitch_deg, roll_deg)``.
     """
     from lusee_geom.frames import az_el_from_vector, body_from_enu
-    from lusee_geom.shading import COS_MIN
     from lusee_geom.tables import ShadingTable
 
     yaw, pitch, roll = attitude
     s = body_from_enu(sun_enu, yaw, pitch, roll)
     s = s / np.linalg.norm(s, axis=1, keepdims=True)
-    if not np.array_equal(np.asarray(lut.cell_id), np.asarray(layout.cell_id)):
-        raise InputError("the lookup table was built for another layout", field="lut")
-    lit = lut.lit_fraction_at(s)
-    cos = s @ np.asarray(layout.normal).T
-    cos = np.where(cos > COS_MIN, np.minimum(cos, 1.0), 0.0)
-    lit = np.where(cos > 0, lit, 0.0)
+    lit, cos = _lut_lit_cos(lut, layout, s)
     az, el = az_el_from_vector(s)
     return ShadingTable(
         index_name="time_utc",
@@ -398,14 +430,23 @@ def lut_shading_table(lut, layout, index, sun_enu, disk_fraction, distance_au, a
     )
 
 
-def _run_lut_chunk(chunk: _LutChunk) -> list[tuple[dict[str, Any], np.ndarray]]:
+def _worker_stamp(lut) -> list[Any]:
+    """Which process ran a task and which copy of the table it used (transfer counting)."""
+    import os
+
+    return [os.getpid(), id(lut)]
+
+
+def _run_lut_chunk(chunk: _LutChunk, lut=None) -> dict[str, Any]:
+    """The reference path: one :class:`~lusee.chain.ModelChain` per attitude."""
     from lusee.chain import ModelChain
 
+    lut = chunk.lut if lut is None else lut
     layout = chunk.scenario.layout()
     out = []
     for yaw, pitch, roll in chunk.attitudes:
         table = lut_shading_table(
-            chunk.lut,
+            lut,
             layout,
             chunk.index,
             chunk.sun_enu,
@@ -426,7 +467,122 @@ def _run_lut_chunk(chunk: _LutChunk) -> list[tuple[dict[str, Any], np.ndarray]]:
         chain = ModelChain.from_shading(tilted, table, layout=layout)
         chain.results.pv_temperature_C = chunk.temperature_C  # None: per attitude
         out.extend(_power_rows(chain, case))
-    return out
+    return {"rows": out, "worker": _worker_stamp(lut)}
+
+
+def _stacked_shadow_losses(lit, cos, beam, area_m2, top) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sim.shadow_loss.sunlight_lost_fraction` (all cells, top cells) of every
+    attitude at once: ``lit, cos`` (B, n_day, n_cells), ``beam`` (n_day,) the unshaded
+    normal-incidence irradiance ``S (1 au / r)^2 x disk``."""
+    e0 = beam[None, :, None] * np.clip(cos, 0.0, 1.0) * area_m2  # (B, n_day, n_cells)
+    incident = e0.sum(axis=1)  # (B, n_cells)
+    lost = ((1.0 - lit) * e0).sum(axis=1)
+
+    def frac(sel):
+        inc, lo = incident[:, sel].sum(axis=1), lost[:, sel].sum(axis=1)
+        return np.where(inc > 0, lo / np.where(inc > 0, inc, 1.0), 0.0)
+
+    return frac(slice(None)), frac(top) if top.any() else np.zeros(len(lit))
+
+
+def _run_lut_batch(chunk: _LutChunk, lut=None) -> dict[str, Any]:
+    """Every attitude of ``chunk`` through the model chain's models at once.
+
+    The same models as :func:`_run_lut_chunk` (LUT lit fraction and exact
+    incidence, :func:`sim.power.cell_irradiance_W_m2`, the panel energy balance
+    :func:`sim.panel_thermal.cell_temperature_C`, :func:`sim.power.run_power`
+    with its string MPP), evaluated for all attitudes in one call each: the
+    sun-up steps of every attitude are stacked into one step-indexed table, the
+    panels of every attitude into one temperature run (panel ``p`` of attitude
+    ``k`` is the node ``p#k``; the integrator's substep count is then the
+    largest over the batch, a difference of at most a few mK), and night steps
+    (no sun above the horizon: no power) are not evaluated.
+    """
+    from lusee.params import pv_config
+    from lusee_geom.frames import az_el_from_vector, body_from_enu, enu_from_body
+    from lusee_geom.tables import ShadingTable
+    from sim.panel_thermal import cell_temperature_C
+    from sim.power import beam_irradiance_W_m2, cell_irradiance_W_m2, run_power
+    from sim.shadow_loss import step_h_of
+
+    lut = chunk.lut if lut is None else lut
+    level = chunk.scenario
+    layout = level.layout()
+    config = pv_config(level)
+    atts = chunk.attitudes
+    n_b, n_t, n_c = len(atts), len(chunk.index), layout.n_cells
+    day = np.asarray(chunk.disk_fraction) > 0.0
+    n_d = int(day.sum())
+    sun_day = np.asarray(chunk.sun_enu)[day]
+    s = np.stack([body_from_enu(sun_day, *a) for a in atts])  # (B, n_day, 3)
+    s = s / np.linalg.norm(s, axis=2, keepdims=True)
+    lit, cos = _lut_lit_cos(lut, layout, s.reshape(-1, 3))
+    az, el = az_el_from_vector(s.reshape(-1, 3))
+    table = ShadingTable(
+        index_name="step",
+        index=np.arange(n_b * n_d),
+        cell_id=np.asarray(layout.cell_id),
+        panel=np.asarray(layout.panel),
+        string_id=np.asarray(layout.string_id),
+        lit_fraction=lit,
+        cos_incidence=cos,
+        disk_fraction=np.tile(np.asarray(chunk.disk_fraction)[day], n_b),
+        sun_az_deg=az,
+        sun_el_deg=el,
+        distance_au=np.tile(np.asarray(chunk.distance_au)[day], n_b),
+        metadata={"method": "lut"},
+    )
+    irr = cell_irradiance_W_m2(table, config)  # (B n_day, n_cells)
+    if chunk.temperature_C is None:
+        # the panel energy balance of every attitude in one run: node p#k
+        full = np.zeros((n_t, n_b, n_c))
+        full[day] = irr.reshape(n_b, n_d, n_c).transpose(1, 0, 2)
+        names = np.asarray(layout.panel).astype(str)
+        elev = []
+        for a in atts:
+            normal_enu = np.asarray(layout.normal) @ enu_from_body(*a).T
+            elev.append(np.degrees(np.arcsin(np.clip(normal_enu[:, 2], -1, 1))))
+        temp_all = cell_temperature_C(
+            chunk.index,
+            full.reshape(n_t, n_b * n_c),
+            np.concatenate([np.char.add(names, f"#{k}") for k in range(n_b)]),
+            np.concatenate(elev),
+            chunk.surface_temperature_K,
+            area_m2=np.tile(np.asarray(layout.area_m2), n_b),
+            back={f"{p}#{k}": v for k in range(n_b) for p, v in config.panel_back.items()},
+        )
+        temp = temp_all.reshape(n_t, n_b, n_c)[day].transpose(1, 0, 2).reshape(-1, n_c)
+    else:
+        t0 = np.asarray(chunk.temperature_C, dtype=float)
+        t0 = np.broadcast_to(t0[:, None] if t0.ndim == 1 else t0, (n_t, n_c))[day]
+        temp = np.tile(t0, (n_b, 1))
+    res = run_power(table, layout, config, temperature_C=temp)
+    power = np.zeros((n_b, n_t))
+    power[:, day] = res.total_power_W.reshape(n_b, n_d)
+    panel_power = np.zeros((n_b, n_t, len(res.panels)))
+    panel_power[:, day] = res.panel_power_W.reshape(n_b, n_d, -1)
+    step_h = step_h_of(chunk.index, "time_utc")
+    loss, loss_top = _stacked_shadow_losses(
+        lit.reshape(n_b, n_d, n_c),
+        cos.reshape(n_b, n_d, n_c),
+        beam_irradiance_W_m2(table)[:n_d],
+        np.asarray(layout.area_m2),
+        np.asarray(layout.panel) == "top",
+    )
+    out = []
+    for k, (yaw, pitch, roll) in enumerate(atts):
+        row = {
+            "yaw_deg": yaw,
+            "pitch_deg": pitch,
+            "roll_deg": roll,
+            **day_metrics(chunk.index, power[k], step_h, chunk.days),
+            **_panel_day_energies(chunk.index, res.panels, panel_power[k], step_h, chunk.days),
+            "shadow_loss": float(loss[k]),
+            "shadow_loss_top": float(loss_top[k]),
+            "label": _att_label(yaw, pitch, roll),
+        }
+        out.append((row, power[k]))
+    return {"rows": out, "worker": _worker_stamp(lut)}
 
 
 def _att_label(yaw: float, pitch: float, roll: float) -> str:
@@ -573,6 +729,44 @@ def _layout_params(scenario) -> dict[str, Any]:
     return dict(scenario["layout.params"])
 
 
+def _generated_layout_params(scenario, trade: str, what: str) -> dict[str, Any]:
+    """The scenario's ``default``-generator parameters, or a clear refusal: a trade that
+    regenerates the layout cannot vary a layout file or another generator's layout."""
+    if scenario["layout.file"]:
+        raise InputError(
+            f"the {trade} trade varies {what} of the default layout generator, so it cannot "
+            f"apply to the layout file {scenario['layout.file']!r} the scenario names; run it "
+            'on a scenario without layout.file (layout.generator = "default"), or compare '
+            "layout files with the layouts trade",
+            source=scenario.source_label,
+            field="layout.file",
+        )
+    if scenario["layout.generator"] != "default":
+        raise InputError(
+            f"the {trade} trade varies {what} of the default layout generator, not of the "
+            f"{scenario['layout.generator']!r} generator the scenario names",
+            source=scenario.source_label,
+            field="layout.generator",
+        )
+    return dict(scenario["layout.params"])
+
+
+def _side_fraction_of(layout) -> float:
+    """Share of the PV area on the East and West panels [-]."""
+    area = np.asarray(layout.area_m2, dtype=float)
+    side = np.isin(np.asarray(layout.panel).astype(str), ("east", "west"))
+    return float(area[side].sum() / area.sum())
+
+
+def _side_tilt_of(layout) -> float:
+    """The side panels' tilt from horizontal [deg] (90 = vertical), from their normals."""
+    side = np.isin(np.asarray(layout.panel).astype(str), ("east", "west"))
+    if not side.any():
+        return math.nan
+    z = np.clip(np.asarray(layout.normal, dtype=float)[side, 2], -1.0, 1.0)
+    return float(90.0 - np.degrees(np.arcsin(z)).mean())
+
+
 # --------------------------------------------------------------------------------------
 # Trades
 # --------------------------------------------------------------------------------------
@@ -588,26 +782,27 @@ def side_fraction_trade(
 ) -> TradeResult:
     """Fraction of a fixed total PV area on the East and West faces (paper Fig. EW area, left).
 
-    Every case uses ``default_layout(side_fraction=f)`` (the scenario's
-    ``top``, ``side_tilt_deg`` and ``total_area_m2`` generator parameters are
-    kept; a layout file in the scenario is replaced). Fractions whose top
-    area does not fit are ``skipped`` with the generator's reason (for the
-    border top, f below about 0.125 at 0.626 m2).
+    Every case is the scenario's layout (the ``default`` generator with the
+    scenario's ``layout.params``: ``top``, ``side_panel_tilt_deg``,
+    ``total_area_m2``) with ``side_fraction = f``. A scenario with a layout
+    file or another generator is refused (:class:`InputError`): this trade
+    regenerates the layout. Fractions whose top area does not fit are
+    ``skipped`` with the generator's reason (for the border top, f below about
+    0.125 at 0.626 m2). The summary's ``baseline_x`` is the scenario's own
+    fraction.
     """
-    keep = _layout_params(scenario)
+    keep = _generated_layout_params(scenario, "side-fraction", "side_fraction")
     keep.pop("side_fraction", None)
     cases = []
     for f in fractions:
         f = float(f)
         params = {**keep, "side_fraction": f}
-        cases.append(
-            (
-                f"f={f:g}",
-                {"side_fraction": f},
-                {"layout.file": "", "layout.generator": "default", "layout.params": params},
-            )
-        )
-    res = _run("side_fraction", cases, scenario, executor, step=step, x="side_fraction", info={})
+        cases.append((f"f={f:g}", {"side_fraction": f}, {"layout.params": params}))
+    info = {
+        "x_label": "share of the PV area on the East and West panels [-]",
+        "baseline_x": _side_fraction_of(scenario.layout()),
+    }
+    res = _run("side_fraction", cases, scenario, executor, step=step, x="side_fraction", info=info)
     return _finish(res, out_dir)
 
 
@@ -619,25 +814,29 @@ def tilt_trade(
     step: str | None = DEFAULT_STEP,
     out_dir: str | Path | None = None,
 ) -> TradeResult:
-    """Side-panel tilt: the panel normal's elevation, 0 (vertical panel) to 90 deg (facing up).
+    """Side-panel tilt from horizontal, PV convention: 90 deg vertical, 0 lying flat.
 
-    Every case uses ``default_layout(side_tilt_deg=t)`` with the scenario's
-    other generator parameters (team areas when no ``side_fraction`` is set).
+    Every case is the scenario's layout (the ``default`` generator with the
+    scenario's other ``layout.params``; team areas when no ``side_fraction``
+    is set) with ``side_panel_tilt_deg = t``; the frame's axis is
+    ``side_panel_tilt_deg``. A scenario with a layout file or another
+    generator is refused (:class:`InputError`). The summary's ``baseline_x``
+    is the scenario's own tilt.
     """
-    keep = _layout_params(scenario)
-    keep.pop("side_tilt_deg", None)
+    from lusee.scenario import SIDE_TILT_KEY
+
+    keep = _generated_layout_params(scenario, "tilt", SIDE_TILT_KEY)
+    keep.pop(SIDE_TILT_KEY, None)
     cases = []
     for t in tilts_deg:
         t = float(t)
-        params = {**keep, "side_tilt_deg": t}
-        cases.append(
-            (
-                f"tilt={t:g}",
-                {"side_tilt_deg": t},
-                {"layout.file": "", "layout.generator": "default", "layout.params": params},
-            )
-        )
-    res = _run("tilt", cases, scenario, executor, step=step, x="side_tilt_deg")
+        params = {**keep, SIDE_TILT_KEY: t}
+        cases.append((f"tilt={t:g}", {SIDE_TILT_KEY: t}, {"layout.params": params}))
+    info = {
+        "x_label": "side-panel tilt from horizontal [deg] (90 = vertical)",
+        "baseline_x": _side_tilt_of(scenario.layout()),
+    }
+    res = _run("tilt", cases, scenario, executor, step=step, x=SIDE_TILT_KEY, info=info)
     return _finish(res, out_dir)
 
 
@@ -654,7 +853,11 @@ def turntable_trade(
         (f"turntable={a:g}", {"turntable_deg": float(a)}, {"assembly.turntable_deg": float(a)})
         for a in angles_deg
     ]
-    res = _run("turntable", cases, scenario, executor, step=step, x="turntable_deg")
+    info = {
+        "x_label": "turntable angle about the body z axis [deg]",
+        "baseline_x": float(scenario["assembly.turntable_deg"]),
+    }
+    res = _run("turntable", cases, scenario, executor, step=step, x="turntable_deg", info=info)
     return _finish(res, out_dir)
 
 
@@ -740,6 +943,9 @@ def misalignment_trade(
     step: str | None = DEFAULT_STEP,
     chunks: int | None = None,
     keep_series: bool = False,
+    engine: str = "batched",
+    batch_size: int | None = None,
+    progress: bool = False,
     out_dir: str | Path | None = None,
 ) -> TradeResult:
     """Lander misalignment: energy decrement against the aligned lander, over a yaw x pitch x
@@ -755,16 +961,33 @@ def misalignment_trade(
         (see the module docstring); ``"exact"``: exact shadows per attitude.
     lut : ShadingLUT, optional
         A prebuilt table for the scenario's layout and turntable angle
-        (``method="lut"``); built here otherwise.
+        (``method="lut"``); otherwise read from the result cache or built and
+        stored there (:func:`lusee_geom.lut.cached_lut_for_assembly`; the
+        summary says which, ``lut_cache_hit``).
+    engine : {"batched", "per-attitude"}
+        ``"batched"`` (default): blocks of ``batch_size`` attitudes (default
+        :data:`BATCH_ATTITUDES`) in grid order, each through the chain's
+        models in one call per model (see :func:`_run_lut_batch`); the
+        numbers do not depend on the executor or its workers, and agree with
+        ``"per-attitude"`` (one :class:`~lusee.chain.ModelChain` per attitude,
+        the reference) to about 1e-7 in energy (the panel temperature
+        integrator's substeps are shared within a block).
     chunks : int, optional
-        Tasks the LUT sweep is split into (default about 4 per worker, at
-        most one per attitude).
+        ``"per-attitude"`` only: tasks the sweep is split into (default about
+        4 per worker, at most one per attitude).
+    progress : bool
+        A progress bar over the tasks on stderr.
     keep_series : bool
         Keep the power series of every case (default: aligned and worst only).
 
     The frame adds ``decrement`` (``1 - E_day / E_day(aligned)``),
+    ``decrement_<panel>`` (the same for each panel's ``energy_day_<panel>_Wh``),
     ``peak_shift_h`` and ``centroid_shift_h`` (against aligned; positive is
-    toward nightfall). The summary names the worst orientation.
+    toward nightfall). The summary covers the whole grid: the worst
+    orientation in total (``worst_case``), ``grid`` (its axes and the min,
+    median, 95th percentile and max decrement over every attitude) and
+    ``worst_by_panel`` (for each panel its worst and best attitude and
+    decrement, and the median).
     """
     if method not in ("lut", "exact"):
         raise InputError(f"expected one of lut, exact, got {method!r}", field="method")
@@ -799,16 +1022,41 @@ def misalignment_trade(
         res = _run("misalignment", cases, scenario, executor, step=step)
         res.info["method"] = "exact"
     else:
-        res = _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks)
+        res = _misalignment_lut(
+            scenario, grid, absolute, executor, lut, step, chunks, engine, progress, batch_size
+        )
     res.info["elapsed_s"] = round(time.perf_counter() - t0, 3)
     _add_decrement(res, keep_series)
     return _finish(res, out_dir)
 
 
-def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> TradeResult:
-    from lusee.chain import ModelChain
-    from lusee_geom.lut import build_lut_for_assembly
+#: Engines of the LUT misalignment sweep (see :func:`misalignment_trade`).
+LUT_ENGINES = ("batched", "per-attitude")
 
+#: Attitudes per task of the batched engine (bounds memory: about 10 MB per attitude
+#: at a 15 min step).
+BATCH_ATTITUDES = 24
+
+
+def _misalignment_lut(
+    scenario,
+    grid,
+    absolute,
+    executor,
+    lut,
+    step,
+    chunks,
+    engine="batched",
+    progress=None,
+    batch_size=None,
+) -> TradeResult:
+    from lusee.chain import ModelChain
+    from lusee_geom.lut import cached_lut_for_assembly
+
+    if engine not in LUT_ENGINES:
+        raise InputError(
+            f"expected one of {', '.join(LUT_ENGINES)}, got {engine!r}", field="engine"
+        )
     base = _base(scenario, step)
     days = _lunar_days(base)
     if base["shading.sun_csv"]:
@@ -821,10 +1069,10 @@ def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> 
         {"attitude.yaw_deg": 0.0, "attitude.pitch_deg": 0.0, "attitude.roll_deg": 0.0}, "trade"
     )
     layout = level.layout()
-    t_lut = 0.0
+    t_lut, lut_hit = 0.0, None
     if lut is None:
         t = time.perf_counter()
-        lut = build_lut_for_assembly(
+        lut, lut_hit = cached_lut_for_assembly(
             level.assembly(),
             layout,
             level["assembly.turntable_deg"],
@@ -832,38 +1080,64 @@ def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> 
         )
         t_lut = time.perf_counter() - t
     from sim.power import temperature_depends_on_irradiance
+    from sim.temperature import surface_temperature_K
 
     chain = ModelChain(level)
     pos = chain.sun.position
     # one PV temperature for every attitude, unless it follows each attitude's irradiance
-    temperature_C = (
-        None if temperature_depends_on_irradiance(chain.pv_config) else chain.pv_temperature_C
-    )
+    per_attitude_t = temperature_depends_on_irradiance(chain.pv_config)
+    temperature_C = None if per_attitude_t else chain.pv_temperature_C
+    surface_K = surface_temperature_K(pos, level.site()) if per_attitude_t else None
+    run = _run_lut_batch if engine == "batched" else _run_lut_chunk
     with _use_executor(executor) as ex:
-        n_workers = getattr(ex, "workers", None) or 1
-        n = chunks or max(1, 4 * n_workers)
-        n = max(1, min(n, len(grid)))
-        parts = [tuple(absolute(a) for a in grid[k::n]) for k in range(n)]
-        order = [a for k in range(n) for a in grid[k::n]]
+        if engine == "batched":
+            # fixed blocks in grid order: the numbers do not depend on the executor or
+            # the number of workers (the panel temperature integrator's substeps are
+            # shared within a block)
+            size = max(1, int(batch_size or BATCH_ATTITUDES))
+            blocks = [grid[k : k + size] for k in range(0, len(grid), size)]
+        else:
+            n_workers = getattr(ex, "workers", None) or 1
+            n = max(1, min(chunks or 4 * n_workers, len(grid)))
+            blocks = [grid[k::n] for k in range(n)]
+        parts = [tuple(absolute(a) for a in b) for b in blocks]
+        order = [a for b in blocks for a in b]
+        n = len(blocks)
         tasks = [
             _LutChunk(
                 label=f"attitudes {k} of {n}",
                 scenario=level,
                 days=days,
-                lut=lut,
+                lut=None,
                 index=pos.time_utc,
                 sun_enu=pos.enu,
                 disk_fraction=pos.disk_fraction,
                 distance_au=pos.distance_au,
                 temperature_C=temperature_C,
                 attitudes=part,
+                surface_temperature_K=surface_K,
             )
             for k, part in enumerate(parts)
             if part
         ]
-        results = ex.map(_run_lut_chunk, tasks)
+        from lusee.chain import progress_bar
+
+        bar = progress_bar(len(tasks), "misalignment") if progress else None
+        t_run = time.perf_counter()
+        try:
+            results = ex.map(
+                run, tasks, broadcast=lut, progress=bar.update if bar is not None else None
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+        t_run = time.perf_counter() - t_run
         kind = getattr(ex, "kind", type(ex).__name__)
-    flat = [rp for chunk in results for rp in chunk]
+    flat = [rp for chunk in results for rp in chunk["rows"]]
+    copies: dict[int, set[int]] = {}
+    for chunk in results:
+        pid, ident = chunk["worker"]
+        copies.setdefault(pid, set()).add(ident)
     # back to grid order, with the offsets (not the absolute angles) as parameters
     by_offset = {}
     for a, (row, power) in zip(order, flat, strict=True):
@@ -887,11 +1161,17 @@ def _misalignment_lut(scenario, grid, absolute, executor, lut, step, chunks) -> 
     hours = _hours(level.times(), days["sunrise_utc"].iloc[0])
     info = {
         "method": "lut",
+        "engine": engine,
         "lut_shape": list(lut.shape),
         "lut_build_s": round(t_lut, 3),
+        "lut_cache_hit": lut_hit,
+        "sweep_s": round(t_run, 3),
         "step": base["time.step"],
         "executor": kind,
         "n_tasks": len(tasks),
+        "n_workers_used": len(copies),
+        "lut_copies_per_worker": max(len(v) for v in copies.values()),
+        "worker_pids": sorted(copies),
         "n_lunar_days": len(days),
         "pv_model": base["pv.model"],
     }
@@ -905,6 +1185,35 @@ def _add_decrement(res: TradeResult, keep_series: bool) -> None:
     f["peak_shift_h"] = f["peak_from_noon_h"] - aligned["peak_from_noon_h"]
     f["centroid_shift_h"] = f["centroid_from_noon_h"] - aligned["centroid_from_noon_h"]
     worst = f.loc[f["decrement"].idxmax()]
+    # the whole grid, per panel: each panel's worst attitude and decrement
+    per_panel = {}
+    for col in [c for c in f.columns if c.startswith("energy_day_") and c != "energy_day_Wh"]:
+        panel = col[len("energy_day_") : -len("_Wh")]
+        ref = float(aligned[col])
+        dec = 1.0 - f[col] / ref if ref > 0 else f[col] * 0.0
+        f[f"decrement_{panel}"] = dec
+        w = f.loc[dec.idxmax()]
+        per_panel[panel] = {
+            "aligned_energy_day_Wh": ref,
+            "worst_case": str(w["label"]),
+            "worst_decrement": float(dec.max()),
+            "best_case": str(f.loc[dec.idxmin(), "label"]),
+            "best_decrement": float(dec.min()),
+            "median_decrement": float(dec.median()),
+        }
+    d = f["decrement"]
+    res.info["grid"] = {
+        "n_attitudes": len(f),
+        "yaw_deg": sorted({float(v) for v in f["yaw_deg"]}),
+        "pitch_deg": sorted({float(v) for v in f["pitch_deg"]}),
+        "roll_deg": sorted({float(v) for v in f["roll_deg"]}),
+        "decrement_min": float(d.min()),
+        "decrement_median": float(d.median()),
+        "decrement_p95": float(d.quantile(0.95)),
+        "decrement_max": float(d.max()),
+        "best_case": str(f.loc[d.idxmin(), "label"]),
+    }
+    res.info["worst_by_panel"] = per_panel
     res.info.update(
         aligned_energy_day_Wh=float(aligned["energy_day_Wh"]),
         worst_case=str(worst["label"]),
