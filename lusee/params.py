@@ -57,6 +57,12 @@ def pv_config(scenario) -> PVConfig:
         iam_model=v["pv.iam_model"],
         temperature_model=v["pv.temperature_model"],
         panel_back=dict(v["pv.panel_back"]),
+        efficiency_model=v["pv.efficiency_model"],
+        converter_window=v["pv.converter_window"],
+        min_input_V=float(v["pv.min_input_V"]),
+        max_input_V=float(v["pv.max_input_V"]),
+        max_input_A=float(v["pv.max_input_A"]),
+        max_input_W=float(v["pv.max_input_W"]),
     )
 
 

@@ -38,7 +38,7 @@ from sim.iam import IAM_MODELS
 from sim.loads import LOAD_MARGIN
 from sim.panel_thermal import BACK_SIDES
 from sim.planner import PlannerSettings
-from sim.power import TEMPERATURE_MODELS, PVConfig
+from sim.power import EFFICIENCY_MODELS, TEMPERATURE_MODELS, PVConfig
 from sim.relay import relay_passes
 from sim.string import StringOptions
 from sim.thermal import DataRates, EnclosureThermal
@@ -87,6 +87,10 @@ def _range(lo: float, hi: float) -> Callable[[Any], str | None]:
         return None if (math.isfinite(x) and lo <= x <= hi) else f"a number in [{lo}, {hi}]"
 
     return check
+
+
+def _positive_or_inf(x: Any) -> str | None:
+    return None if (x > 0 and not math.isnan(x)) else "a number > 0 (inf for no limit)"
 
 
 def _fraction_or_table(x: Any) -> str | None:
@@ -399,8 +403,61 @@ SCHEMA: tuple[Key, ...] = (
         str,
         _default(PVConfig, "efficiency_csv"),
         "",
-        "Optional efficiency table: columns temperature_C,efficiency_bol,efficiency_eol; "
-        "empty for the built-in 3G30C-class table.",
+        "Optional efficiency table: a grid (header temperature_C then irradiances in W/m2, "
+        "one row per temperature, optional '# eol_fraction: X' line) or the columns "
+        "temperature_C,efficiency_bol,efficiency_eol; empty for the built-in 3G30C-class "
+        "table (saturating cold gain: 1.25x at -150 C).",
+    ),
+    Key(
+        "pv.efficiency_model",
+        str,
+        _default(PVConfig, "efficiency_model"),
+        "",
+        "Efficiency against temperature and irradiance: table (the efficiency table sets the "
+        "simple model's efficiency and the single-diode cells' power, evaluated inside the "
+        "table's range) or datasheet (the data sheet's linear coefficients alone, no table).",
+        None,
+        EFFICIENCY_MODELS,
+    ),
+    Key(
+        "pv.converter_window",
+        bool,
+        _default(PVConfig, "converter_window"),
+        "",
+        "Track each string inside its converter channel's input window (min/max input "
+        "voltage, max current and power); false for an unlimited converter.",
+    ),
+    Key(
+        "pv.min_input_V",
+        (int, float),
+        _default(PVConfig, "min_input_V"),
+        "V",
+        "Converter channel: lowest input voltage it tracks.",
+        _range(0.0, 1e4),
+    ),
+    Key(
+        "pv.max_input_V",
+        (int, float),
+        _default(PVConfig, "max_input_V"),
+        "V",
+        "Converter channel: highest input voltage it tracks (above pv.min_input_V).",
+        _range(0.0, 1e4),
+    ),
+    Key(
+        "pv.max_input_A",
+        (int, float),
+        _default(PVConfig, "max_input_A"),
+        "A",
+        "Converter channel: highest input current (inf for no limit).",
+        _positive_or_inf,
+    ),
+    Key(
+        "pv.max_input_W",
+        (int, float),
+        _default(PVConfig, "max_input_W"),
+        "W",
+        "Converter channel: highest input power (inf for no limit).",
+        _positive_or_inf,
     ),
     Key(
         "pv.iam_model",
@@ -984,6 +1041,15 @@ SCHEMA: tuple[Key, ...] = (
         "",
         "lusee run: write the rerun recording of the window, with headless screenshots.",
     ),
+    Key(
+        "report.year",
+        bool,
+        True,
+        "",
+        "lusee run: study every lunation whose sunrise falls in the year of time.start "
+        "(about 13; each on its own lunar-day window at time.step): energy per lunar day "
+        "at BOL and EOL, night length, the worst lunation and the spread.",
+    ),
 )
 
 _BY_PATH: dict[str, Key] = {k.path: k for k in SCHEMA}
@@ -1283,6 +1349,12 @@ def _check_cross_fields(values: Mapping[str, Any], source: str | None) -> None:
         values["conops.temperature_min_C"] < values["conops.temperature_max_C"],
         "conops.temperature_min_C",
         "expected a value below conops.temperature_max_C",
+    )
+    need(
+        values["pv.max_input_V"] > values["pv.min_input_V"],
+        "pv.max_input_V",
+        f"expected a value above pv.min_input_V ({values['pv.min_input_V']}), got "
+        f"{values['pv.max_input_V']}",
     )
     for phase in ("day", "night"):
         p, t = values[f"thermal.{phase}_power_W"], values[f"thermal.{phase}_temperature_C"]

@@ -20,7 +20,9 @@ scenario's ``[pv]``, ``[pv.cell]`` and ``[pv.string]`` tables), and one chain
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -29,8 +31,23 @@ import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
+from sim.converter import STATUS, ConverterWindow
 
-__all__ = ["DAY_MARGIN_H", "PVConfig", "PowerResult", "lunar_day_energy", "run_power"]
+__all__ = [
+    "DAY_MARGIN_H",
+    "EFFICIENCY_MODELS",
+    "PVConfig",
+    "PowerResult",
+    "converter_window",
+    "dawn_power",
+    "electrical_inputs",
+    "lunar_day_energy",
+    "pv_efficiency_table",
+    "run_power",
+    "year_summary",
+]
+
+_WINDOW = ConverterWindow()
 
 #: A lunar day's energy counts from this long before sunrise to this long after
 #: sunset [h] (it catches first and last light and tilted panels).
@@ -56,7 +73,27 @@ class PVConfig:
         ``[pv.string]`` keys (``bypass_diodes``, ``bypass_vf_V``).
     temperature_csv, efficiency_csv : str
         Optional user tables (resolved paths, or empty). A temperature table
-        is the PV temperature itself (it replaces ``temperature_model``).
+        is the PV temperature itself (it replaces ``temperature_model``); an
+        efficiency table (either CSV format of :mod:`sim.efficiency`)
+        replaces the built-in one.
+    efficiency_model : {"table", "datasheet"}
+        ``table``: the efficiency table (built-in: saturating cold gain,
+        :func:`sim.efficiency.default_efficiency_table`, or
+        ``efficiency_csv``) sets the simple model's efficiency and, through
+        :class:`sim.efficiency.SingleDiodeCorrection`, the single-diode
+        cells' power against temperature and irradiance; the cells are
+        evaluated inside the table's temperature range. ``datasheet``: the
+        data sheet's coefficients alone (the linear law; DeSoto's
+        translation, no correction): the model before the table.
+    converter_window : bool
+        Track each string inside its converter channel's input window
+        (:class:`sim.converter.ConverterWindow`: ``min_input_V``,
+        ``max_input_V``, ``max_input_A``, ``max_input_W``); False for an
+        unlimited converter. Applies to the global string tracker
+        (``mpp = "string"``, ``tracker = "global"``).
+    min_input_V, max_input_V, max_input_A, max_input_W : float [V], [V], [A], [W]
+        The window per channel (defaults: the 20-33.6 V bus, current and
+        power open).
     iam_model : str
         Incidence-angle modifier (:func:`sim.iam.iam`): ``"measured"`` (the
         team's panels: 0.956 of the cosine at 70 deg, 0.833 at 80, 0.68 at
@@ -90,14 +127,26 @@ class PVConfig:
     iam_model: str = "measured"
     temperature_model: str = "panel"
     panel_back: dict[str, str] = field(default_factory=lambda: {"top": "enclosure"})
+    efficiency_model: str = "table"
+    converter_window: bool = True
+    min_input_V: float = _WINDOW.min_input_V
+    max_input_V: float = _WINDOW.max_input_V
+    max_input_A: float = _WINDOW.max_input_A
+    max_input_W: float = _WINDOW.max_input_W
 
 
-#: Coldest cell temperature the electrical model is evaluated at [C]: below it (a
-#: panel facing the night sky with an insulated back cools toward 3 K, where the
-#: single-diode saturation current underflows) the cells are taken at this
-#: temperature. It matters only at the first sunlit step of a dawn: by night the
-#: cells are dark, and a sunlit panel warms past it within minutes. The
-#: low-temperature measurements of this cell class reach -180 C.
+#: Efficiency models of :attr:`PVConfig.efficiency_model`.
+EFFICIENCY_MODELS: tuple[str, ...] = ("table", "datasheet")
+
+
+#: Coldest cell temperature the electrical model is evaluated at [C] (with the
+#: ``datasheet`` efficiency model; the ``table`` model stays inside the table's
+#: range, -200 to +150 C for the built-in one): below it (a panel facing the
+#: night sky with an insulated back cools toward 3 K, where the single-diode
+#: saturation current underflows) the cells are taken at this temperature. It
+#: matters only at the first sunlit step of a dawn: by night the cells are dark,
+#: and a sunlit panel warms past it within minutes. The low-temperature
+#: measurements of this cell class reach -180 C.
 ELECTRICAL_MODEL_MIN_C: float = -200.0
 
 #: PV temperature models of :attr:`PVConfig.temperature_model`.
@@ -191,6 +240,12 @@ class PowerResult:
     beam_W_m2 : (n_t,) float [W m-2]
         The direct beam at normal incidence the run used
         (:func:`beam_irradiance_W_m2`).
+    window_lost_W : (n_t, n_strings) float [W], optional
+        Power lost to the converter's input window (the string's MPP against
+        what the tracker reaches inside the window, after the converter
+        efficiency); None when the window is not modelled.
+    window_status : (n_t, n_strings) int, optional
+        Why (:data:`sim.converter.STATUS`: 0 ``ok``, 1 ``above_max_voltage``, ...).
     """
 
     index_name: str
@@ -211,21 +266,71 @@ class PowerResult:
     total_power_W: NDArray[np.float64]
     model: str
     beam_W_m2: NDArray[np.float64] | None = None
+    window_lost_W: NDArray[np.float64] | None = None
+    window_status: NDArray[np.int64] | None = None
+
+    def window_losses(self) -> dict[str, Any] | None:
+        """Hours and energy lost to the converter's input window, by reason.
+
+        Returns
+        -------
+        dict or None
+            ``energy_lost_Wh`` (total and per reason), ``energy_lost_fraction``
+            (of the energy the strings' MPPs would give), ``hours_h`` (hours
+            with at least one string outside its window: total and per
+            reason), ``string_hours_h`` (summed over strings, per reason) and
+            ``per_string_Wh``; None when the window is not modelled.
+        """
+        if self.window_lost_W is None or self.window_status is None:
+            return None
+        dt = self.step_h
+        lost = self.window_lost_W
+        status = self.window_status
+        out_of = status > 0
+        reasons = [name for code, name in STATUS.items() if code > 0]
+        energy = {
+            name: float(np.where(status == code, lost, 0.0).sum() * dt)
+            for code, name in STATUS.items()
+            if code > 0
+        }
+        hours = {
+            name: float(np.any(status == code, axis=1).sum() * dt)
+            for code, name in STATUS.items()
+            if code > 0
+        }
+        string_hours = {
+            name: float((status == code).sum() * dt) for code, name in STATUS.items() if code > 0
+        }
+        total = float(lost.sum() * dt)
+        mpp = float(self.power_W.sum() * dt) + total
+        return {
+            "energy_lost_Wh": {"total": total, **{r: energy[r] for r in reasons}},
+            "energy_lost_fraction": total / mpp if mpp > 0 else 0.0,
+            "hours_h": {"total": float(np.any(out_of, axis=1).sum() * dt), **hours},
+            "string_hours_h": string_hours,
+            "per_string_Wh": {
+                str(s): float(lost[:, j].sum() * dt) for j, s in enumerate(self.string_id)
+            },
+        }
 
     def strings_frame(self) -> pd.DataFrame:
         """Long form, one row per step and string: ``index, string_id, panel,
-        current_A, voltage_V, power_W``."""
+        current_A, voltage_V, power_W`` (and ``window_lost_W``, ``window_status``
+        when the converter window is modelled)."""
         n_t, n_s = self.power_W.shape
-        return pd.DataFrame(
-            {
-                self.index_name: np.repeat(self.index, n_s),
-                "string_id": np.tile(self.string_id, n_t),
-                "panel": np.tile(self.string_panel, n_t),
-                "current_A": self.current_A.ravel(),
-                "voltage_V": self.voltage_V.ravel(),
-                "power_W": self.power_W.ravel(),
-            }
-        )
+        data = {
+            self.index_name: np.repeat(self.index, n_s),
+            "string_id": np.tile(self.string_id, n_t),
+            "panel": np.tile(self.string_panel, n_t),
+            "current_A": self.current_A.ravel(),
+            "voltage_V": self.voltage_V.ravel(),
+            "power_W": self.power_W.ravel(),
+        }
+        if self.window_lost_W is not None and self.window_status is not None:
+            names = np.array([STATUS[c] for c in sorted(STATUS)])
+            data["window_lost_W"] = self.window_lost_W.ravel()
+            data["window_status"] = names[self.window_status.ravel()]
+        return pd.DataFrame(data)
 
     def panels_frame(self) -> pd.DataFrame:
         """Wide form, one row per step: ``power_<panel>_W`` and ``power_total_W``."""
@@ -428,7 +533,7 @@ def run_power(
     InputError
         The table's cells do not match the layout; bad tables or parameters.
     """
-    from sim.efficiency import Derates, EfficiencyTable, default_efficiency_table
+    from sim.efficiency import Derates
 
     config = config or PVConfig()
     table.check_matches(layout)
@@ -441,20 +546,17 @@ def run_power(
         temp = pv_temperature_C(
             table.index, layout, irr, config, site, normal_elevation_deg=normal_elevation_deg
         )
-    derates = Derates(dust=config.dust_derate, radiation=config.radiation_derate)
-    derate = derates.factor(np.asarray(layout.panel), life=config.life)  # (n_cells,)
     strings = list(layout.strings.items())
     string_id = np.array([s for s, _ in strings])
     string_panel = np.array([str(layout.panel[idx[0]]) for _, idx in strings])
     n_t = table.n_steps
+    lost = status = None
     if config.model == "simple":
-        eff_table = (
-            EfficiencyTable.from_csv(config.efficiency_csv)
-            if config.efficiency_csv
-            else default_efficiency_table()
+        derate = Derates(dust=config.dust_derate, radiation=config.radiation_derate).factor(
+            np.asarray(layout.panel), life=config.life
         )
-        eff = eff_table.at(temp, life=config.life)
-        eff = eff[:, None] if eff.ndim == 1 else eff
+        temp2 = np.broadcast_to(temp[:, None] if temp.ndim == 1 else temp, irr.shape)
+        eff = pv_efficiency_table(config).at(temp2, irr, life=config.life)
         cell_power = (
             irr * layout.area_m2[None, :] * eff * derate[None, :] * config.converter_efficiency
         )
@@ -462,7 +564,7 @@ def run_power(
         current = np.full((n_t, len(strings)), np.nan)
         voltage = np.full((n_t, len(strings)), np.nan)
     else:
-        current, voltage, power = _electrical(irr, temp, layout, strings, derate, config)
+        current, voltage, power, lost, status = _electrical(irr, temp, layout, strings, config)
     panels = tuple(dict.fromkeys(str(p) for p in layout.panel))
     panel_power = np.stack(
         [power[:, string_panel == p].sum(axis=1) for p in panels], axis=1
@@ -487,6 +589,8 @@ def run_power(
         total_power_W=panel_power.sum(axis=1),
         model=config.model,
         beam_W_m2=beam_irradiance_W_m2(table, irradiance_W_m2),
+        window_lost_W=lost,
+        window_status=status,
     )
 
 
@@ -497,48 +601,138 @@ def _step_h(table) -> float:
     return float(np.median(dt)) / 3.6e12
 
 
-def _life_factor(temp_C: NDArray[np.float64], config: PVConfig) -> NDArray[np.float64]:
-    """EOL/BOL power ratio of the efficiency table at the PV temperature (1 at BOL)."""
-    if config.life == "bol":
-        return np.ones_like(temp_C)
-    from sim.efficiency import EfficiencyTable, default_efficiency_table
+def pv_efficiency_table(config: PVConfig):
+    """The efficiency table of a PV configuration (:class:`sim.efficiency.EfficiencyTable`):
+    the user's ``efficiency_csv``, else the built-in saturating table, or the data
+    sheet's linear law with ``efficiency_model = "datasheet"``.
 
-    table = (
-        EfficiencyTable.from_csv(config.efficiency_csv)
-        if config.efficiency_csv
-        else default_efficiency_table()
+    Raises
+    ------
+    InputError
+        An unknown efficiency model, a ``datasheet`` model with an
+        ``efficiency_csv``, or a bad CSV (naming the file, line and column).
+    """
+    from sim.efficiency import efficiency_table
+
+    if config.efficiency_model not in EFFICIENCY_MODELS:
+        raise InputError(
+            f"expected one of {', '.join(EFFICIENCY_MODELS)}, got {config.efficiency_model!r}",
+            field="pv.efficiency_model",
+        )
+    if config.efficiency_model == "datasheet":
+        if config.efficiency_csv:
+            raise InputError(
+                f"the datasheet model uses no table, but pv.efficiency_csv names "
+                f"{config.efficiency_csv}: expected efficiency_model = 'table' with it",
+                field="pv.efficiency_model",
+            )
+        return efficiency_table("datasheet")
+    return efficiency_table(config.efficiency_csv or "builtin")
+
+
+def converter_window(config: PVConfig) -> ConverterWindow | None:
+    """The converter channel's input window of a PV configuration, or None (unlimited)."""
+    if not config.converter_window:
+        return None
+    return ConverterWindow(
+        min_input_V=float(config.min_input_V),
+        max_input_V=float(config.max_input_V),
+        max_input_A=float(config.max_input_A),
+        max_input_W=float(config.max_input_W),
     )
-    return table.at(temp_C, life="eol") / table.at(temp_C, life="bol")
 
 
-def _electrical(irr, temp, layout, strings, derate, config: PVConfig):
-    """Operating point of every string: (current, voltage, power), each (n_t, n_strings).
+@lru_cache(maxsize=16)
+def _correction(table, cell_items: tuple):
+    from sim.cell import CellParameters
+    from sim.efficiency import SingleDiodeCorrection
+
+    cell = CellParameters.from_mapping(dict(cell_items), source="[pv.cell]")
+    return SingleDiodeCorrection.fit(table, cell)
+
+
+def electrical_inputs(
+    irradiance_W_m2: NDArray[np.float64],
+    temperature_C: NDArray[np.float64],
+    layout,
+    config: PVConfig,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """What the single-diode cells see: effective irradiance and temperature per cell.
 
     Dust blocks light, so it scales the irradiance a cell converts; the
-    radiation derate and the end-of-life loss are applied the same way (as a
-    loss of photocurrent, the dominant radiation effect in III-V cells: an
-    approximation that leaves the voltages at their BOL values). Cells of one
-    string share one single-diode model, scaled to the string's mean cell
-    area; a cell of another area sees its irradiance scaled by its area ratio.
+    radiation derate and the end-of-life loss (the table's EOL fraction) are
+    applied the same way, as a loss of photocurrent (the dominant radiation
+    effect in III-V cells: an approximation that leaves the voltages at their
+    BOL values). With the ``table`` efficiency model the cells are evaluated
+    inside the table's temperature range (never extrapolated) and their
+    photocurrent is scaled by :class:`sim.efficiency.SingleDiodeCorrection`
+    so that their MPP power follows the table in temperature and irradiance;
+    with ``datasheet`` the temperature only stops at
+    :data:`ELECTRICAL_MODEL_MIN_C`.
+
+    Parameters
+    ----------
+    irradiance_W_m2 : (n_t, n_cells) float [W m-2]
+        Plane-of-array irradiance (:func:`cell_irradiance_W_m2`).
+    temperature_C : (n_t,) or (n_t, n_cells) float [C]
+    layout : lusee_geom.layout.Layout
+    config : PVConfig
+
+    Returns
+    -------
+    irradiance_W_m2, temperature_C : (n_t, n_cells) float [W m-2], [C]
+    """
+    from sim.efficiency import Derates
+
+    irr = np.asarray(irradiance_W_m2, dtype=float)
+    temp = np.asarray(temperature_C, dtype=float)
+    temp = np.broadcast_to(temp[:, None] if temp.ndim == 1 else temp, irr.shape)
+    table = pv_efficiency_table(config)
+    if config.efficiency_model == "table":
+        lo, hi = max(ELECTRICAL_MODEL_MIN_C, table.temperature_C[0]), table.temperature_C[-1]
+        temp = np.clip(temp, lo, hi)
+    else:
+        temp = np.maximum(temp, ELECTRICAL_MODEL_MIN_C)
+    derate = Derates(dust=config.dust_derate, radiation=config.radiation_derate).factor(
+        np.asarray(layout.panel), life=config.life
+    )
+    g = irr * derate[None, :] * table.life_fraction(temp, config.life)
+    if config.efficiency_model == "table":
+        corr = _correction(table, tuple(sorted(config.cell.items())))
+        g = corr.effective_irradiance_W_m2(g, temp)
+    return g, np.array(temp)
+
+
+def _electrical(irr, temp, layout, strings, config: PVConfig):
+    """Operating point of every string: (current, voltage, power, window lost power,
+    window status), each (n_t, n_strings) (the last two None without a window).
+
+    Cells see :func:`electrical_inputs`. Cells of one string share one
+    single-diode model, scaled to the string's mean cell area; a cell of
+    another area sees its irradiance scaled by its area ratio. With the
+    converter window (global tracker per string), each string's operating point
+    is :func:`sim.converter.track_string_in_window`'s.
     """
     from sim.cell import CellParameters
+    from sim.converter import track_string_in_window
     from sim.string import perturb_and_observe, string_iv_curve, string_mpp
 
     base = CellParameters.from_mapping(config.cell, source="[pv.cell]")
     n_t = irr.shape[0]
-    temp = np.maximum(temp, ELECTRICAL_MODEL_MIN_C)
-    temp2 = np.broadcast_to(temp[:, None] if temp.ndim == 1 else temp, irr.shape)
-    life = _life_factor(np.asarray(temp, dtype=float), config)
-    life2 = np.broadcast_to(life[:, None] if life.ndim == 1 else life, irr.shape)
-    effective = irr * derate[None, :] * life2
+    effective, temp2 = electrical_inputs(irr, temp, layout, config)
     options = {
         "bypass_diodes": config.string.get("bypass_diodes", "per-cell"),
         "bypass_vf_V": config.string.get("bypass_vf_V", 0.4),
     }
+    window = converter_window(config)
+    if config.mpp != "string" or config.tracker != "global":
+        window = None
     n_s = len(strings)
     current = np.zeros((n_t, n_s))
     voltage = np.zeros((n_t, n_s))
     power = np.zeros((n_t, n_s))
+    lost = np.zeros((n_t, n_s)) if window is not None else None
+    status = np.zeros((n_t, n_s), dtype=np.int64) if window is not None else None
     # strings with the same cell count and cell area are solved together
     groups: dict[tuple[int, float], list[int]] = {}
     for j, (_, idx) in enumerate(strings):
@@ -555,7 +749,11 @@ def _electrical(irr, temp, layout, strings, derate, config: PVConfig):
             for m, j in enumerate(members):
                 curves[j] = (curve.current_A[:, m], curve.voltage_V[:, m])
             continue
-        if config.tracker == "perturb-observe":
+        if window is not None:
+            op = track_string_in_window(cell, g, t, window, **options)
+            lost[:, members] = op.lost_W  # type: ignore[index]
+            status[:, members] = op.status  # type: ignore[index]
+        elif config.tracker == "perturb-observe":
             op = perturb_and_observe(cell, g, t, **options)
         else:
             op = string_mpp(cell, g, t, **options)
@@ -564,7 +762,8 @@ def _electrical(irr, temp, layout, strings, derate, config: PVConfig):
         power[:, members] = op.power_W
     if config.mpp == "panel":
         _panel_mpp(curves, layout, strings, current, voltage, power)
-    return current, voltage, power * config.converter_efficiency
+    eta = config.converter_efficiency
+    return current, voltage, power * eta, None if lost is None else lost * eta, status
 
 
 def _panel_mpp(curves, layout, strings, current, voltage, power, n_v: int = 400) -> None:
@@ -634,3 +833,101 @@ def lunar_day_energy(result: PowerResult, site=None) -> pd.DataFrame:
         row["peak_power_W"] = float(result.total_power_W[sel].max()) if sel.any() else 0.0
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+#: Dawn power is read this long after sunrise [h] (the issue's "1 h after sunrise").
+DAWN_OFFSET_H: float = 1.0
+
+#: Dawn energy is summed over this long after sunrise [h].
+DAWN_WINDOW_H: float = 24.0
+
+
+def dawn_power(result: PowerResult, sunrise_utc: Any) -> dict[str, float]:
+    """Power per panel :data:`DAWN_OFFSET_H` after a sunrise and energy in the first
+    :data:`DAWN_WINDOW_H` (from the sunrise), per panel and in total.
+
+    Parameters
+    ----------
+    result : PowerResult
+        Time-indexed.
+    sunrise_utc : datetime64 or str
+
+    Returns
+    -------
+    dict
+        ``<panel>_1h_W`` [W] (linear between steps), ``<panel>_first24h_Wh`` and
+        ``total_first24h_Wh`` [Wh].
+
+    Raises
+    ------
+    InputError
+        A step-indexed result (no times).
+    """
+    if result.index_name != "time_utc":
+        raise InputError("a step-indexed result has no sunrise", field="time_utc")
+    t = result.index.astype("datetime64[ns]").astype(np.int64) / 3.6e12  # [h]
+    rise = np.datetime64(sunrise_utc, "ns").astype(np.int64) / 3.6e12
+    sel = (t >= rise) & (t < rise + DAWN_WINDOW_H)
+    out: dict[str, float] = {}
+    for j, p in enumerate(result.panels):
+        out[f"{p}_1h_W"] = float(np.interp(rise + DAWN_OFFSET_H, t, result.panel_power_W[:, j]))
+        out[f"{p}_first24h_Wh"] = float(result.panel_power_W[sel, j].sum() * result.step_h)
+    out["total_first24h_Wh"] = float(result.total_power_W[sel].sum() * result.step_h)
+    return out
+
+
+def year_summary(lunations: pd.DataFrame) -> dict[str, Any]:
+    """The worst case and the spread of a year of lunations.
+
+    Parameters
+    ----------
+    lunations : pandas.DataFrame
+        One row per lunation, as :meth:`lusee.chain.ModelChain.power_year` returns
+        (``energy_total_Wh``, ``energy_total_eol_Wh``, ``night_h``, ``sunrise_utc``, ...).
+
+    Returns
+    -------
+    dict
+        ``n_lunations``; ``worst`` (the lunation with the least BOL energy: its
+        number, sunrise, BOL and EOL energy [Wh], night [h]); ``best``; ``energy_Wh``
+        and ``energy_eol_Wh`` (min, mean, max, spread = (max - min) / max);
+        ``night_h`` (min, max) and the lunation of the longest night; the window
+        losses summed over the year.
+    """
+    if lunations.empty:
+        return {"n_lunations": 0}
+    e = lunations["energy_total_Wh"].to_numpy(dtype=float)
+    eol = lunations["energy_total_eol_Wh"].to_numpy(dtype=float)
+    night = lunations["night_h"].to_numpy(dtype=float)
+
+    def case(i: int) -> dict[str, Any]:
+        r = lunations.iloc[i]
+        return {
+            "lunation": int(r["lunation"]),
+            "sunrise_utc": str(np.datetime64(r["sunrise_utc"], "s")) + "Z",
+            "energy_Wh": float(r["energy_total_Wh"]),
+            "energy_eol_Wh": float(r["energy_total_eol_Wh"]),
+            "night_h": float(r["night_h"]),
+        }
+
+    def spread(x: NDArray) -> dict[str, float]:
+        ok = x[np.isfinite(x)]
+        if ok.size == 0:
+            return {"min": math.nan, "mean": math.nan, "max": math.nan, "spread": math.nan}
+        lo, hi = float(ok.min()), float(ok.max())
+        return {"min": lo, "mean": float(ok.mean()), "max": hi, "spread": (hi - lo) / hi}
+
+    i_night = int(np.nanargmax(night)) if np.isfinite(night).any() else 0
+    out = {
+        "n_lunations": len(lunations),
+        "worst": case(int(np.argmin(e))),
+        "best": case(int(np.argmax(e))),
+        "energy_Wh": spread(e),
+        "energy_eol_Wh": spread(eol),
+        "night_h": spread(night),
+        "longest_night_lunation": int(lunations.iloc[i_night]["lunation"]),
+    }
+    if "window_lost_Wh" in lunations:
+        out["window_lost_Wh"] = float(lunations["window_lost_Wh"].sum())
+        out["window_lost_h"] = float(lunations["window_lost_h"].sum())
+    return out

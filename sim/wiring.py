@@ -633,27 +633,14 @@ def _shapes(options: WiringOptions, drawn: list[np.ndarray], n: int) -> list[tup
 def _effective(table: Any, layout: Any, config: Any, temperature_C: Any) -> tuple:
     """Irradiance and temperature the electrical model sees, as in ``sim.power``:
     (n_t, n_cells) each, plus the step [h]."""
-    from sim.efficiency import Derates
-    from sim.power import (
-        ELECTRICAL_MODEL_MIN_C,
-        _given_temperature_C,
-        _life_factor,
-        _step_h,
-        cell_irradiance_W_m2,
-    )
+    from sim.power import _given_temperature_C, _step_h, cell_irradiance_W_m2, electrical_inputs
 
     table.check_matches(layout)
     table = table.reordered_to(layout)
     irr = cell_irradiance_W_m2(table, config)
     temp = _given_temperature_C(table, temperature_C)
-    temp = np.maximum(temp, ELECTRICAL_MODEL_MIN_C)
-    temp2 = np.broadcast_to(temp[:, None] if temp.ndim == 1 else temp, irr.shape)
-    derate = Derates(dust=config.dust_derate, radiation=config.radiation_derate).factor(
-        np.asarray(layout.panel), life=config.life
-    )
-    life = _life_factor(np.asarray(temp, dtype=float), config)
-    life2 = np.broadcast_to(life[:, None] if life.ndim == 1 else life, irr.shape)
-    return irr * derate[None, :] * life2, np.array(temp2), _step_h(table)
+    g, t = electrical_inputs(irr, temp, layout, config)
+    return g, t, _step_h(table)
 
 
 def _full_energy(cell, g, t, groups, bypass, vf) -> float:

@@ -7,17 +7,17 @@ import pytest
 
 from lusee_geom.errors import InputError
 from sim.cell import fit_single_diode
-from sim.cell_efficiency import (
+from sim.efficiency import (
     INTENSITY_FACTOR,
     INTENSITY_IRRADIANCE_W_M2,
-    CellEfficiencyTable,
+    EfficiencyTable,
     SingleDiodeCorrection,
     cold_saturating_temperature_factor,
-    default_cell_efficiency_table,
+    default_efficiency_table,
 )
 from sim.string import cell_mpp
 
-TAB = default_cell_efficiency_table()
+TAB = default_efficiency_table()
 
 
 def test_cold_gain_is_1_25_at_minus_150_and_flat_below_minus_170():
@@ -79,22 +79,24 @@ def test_intensity_factor_is_the_single_diode_models():
 
 def test_csv_round_trip(tmp_path):
     path = TAB.to_csv(tmp_path / "eff.csv")
-    back = CellEfficiencyTable.from_csv(path)
+    back = EfficiencyTable.from_csv(path)
     np.testing.assert_array_equal(back.temperature_C, TAB.temperature_C)
     np.testing.assert_array_equal(back.irradiance_W_m2, TAB.irradiance_W_m2)
     np.testing.assert_array_equal(back.efficiency, TAB.efficiency)
+    assert back.eol_fraction == TAB.eol_fraction == 0.88
     assert back.source == str(path)
 
 
 def test_relative_csv_and_single_column(tmp_path):
     p = tmp_path / "rel.csv"
     p.write_text("# vendor relative data\n\ntemperature_C,1361\n-150,1.25\n28,1.0\n100,0.83\n")
-    tab = CellEfficiencyTable.from_csv(p, quantity="relative", reference_efficiency=0.3)
+    tab = EfficiencyTable.from_csv(p, quantity="relative", reference_efficiency=0.3)
     np.testing.assert_allclose(tab.efficiency[:, 0], [0.375, 0.3, 0.249])
     assert tab.relative(-150.0, 10.0) == pytest.approx(1.25)
-    old = tab.to_efficiency_table()
-    assert old.thermal_factor(-150.0) == pytest.approx(1.25)
-    assert TAB.to_efficiency_table().thermal_factor(-150.0) == pytest.approx(1.25)
+    assert tab.thermal_factor(-150.0) == pytest.approx(1.25)
+    assert TAB.thermal_factor(-150.0) == pytest.approx(1.25)
+    assert TAB.thermal_factor(-150.0, "eol") == pytest.approx(1.25)
+    assert TAB.at(-150.0, 1361.0, "eol") == pytest.approx(0.88 * TAB.at(-150.0, 1361.0))
 
 
 @pytest.mark.parametrize(
@@ -115,18 +117,18 @@ def test_bad_csv_names_file_row_column_and_expectation(tmp_path, text, where, ex
     p = tmp_path / "vendor.csv"
     p.write_text(text)
     with pytest.raises(InputError) as err:
-        CellEfficiencyTable.from_csv(p)
+        EfficiencyTable.from_csv(p)
     msg = str(err.value)
     assert str(p) in msg and where in msg and expected in msg
 
 
 def test_missing_file_and_bad_arrays(tmp_path):
     with pytest.raises(InputError, match="not found"):
-        CellEfficiencyTable.from_csv(tmp_path / "none.csv")
+        EfficiencyTable.from_csv(tmp_path / "none.csv")
     with pytest.raises(InputError, match="temperature_C"):
-        CellEfficiencyTable([0.0, 0.0], [1361.0], [[0.3], [0.3]])
+        EfficiencyTable([0.0, 0.0], [1361.0], [[0.3], [0.3]])
     with pytest.raises(InputError, match="efficiency"):
-        CellEfficiencyTable([0.0, 1.0], [1361.0], [[0.3], [1.3]])
+        EfficiencyTable([0.0, 1.0], [1361.0], [[0.3], [1.3]])
     with pytest.raises(InputError, match="gain"):
         cold_saturating_temperature_factor(0.0, gain=1.6)
 

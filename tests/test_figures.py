@@ -120,9 +120,13 @@ def test_surface_temperature_figure(scenario, tmp_path):
     frame = figures.surface_temperature_frame(times, scenario.site())
     t_K = frame["surface_temperature_K"].to_numpy()
     assert 375 < t_K.max() < 385 and 88 < t_K.min() < 95  # Diviner: ~382 K noon, ~91 K dawn
-    # the default table is linear at -0.23 %/K around 28 C (every temperature inside it)
-    expected = 1 + POWER_TEMPERATURE_COEFFICIENT_PER_K * (t_K - 273.15 - REFERENCE_TEMPERATURE_C)
-    np.testing.assert_allclose(frame["thermal_factor"], expected, rtol=1e-12)
+    # the default table: -0.23 %/K around 28 C, saturating cold (1.25 at -150 C)
+    t_C = t_K - 273.15
+    warm = t_C >= 10.0
+    expected = 1 + POWER_TEMPERATURE_COEFFICIENT_PER_K * (t_C - REFERENCE_TEMPERATURE_C)
+    np.testing.assert_allclose(frame["thermal_factor"][warm], expected[warm], rtol=1e-12)
+    cold = frame["thermal_factor"][t_C < -170.0]
+    assert cold.size and np.all(np.abs(cold - 1.2526) < 1e-3)
     # noon is hottest, about 178 h after sunrise
     assert 170 < frame["hours_from_sunrise_h"].iloc[int(np.argmax(t_K))] < 186
     assert frame["sun_up"].sum() == int((ModelChain(scenario).sun_track().disk_fraction > 0)

@@ -13,6 +13,7 @@ from lusee_geom.errors import InputError
 from lusee_geom.layout_generators import default_layout
 from lusee_geom.shading import ShadowScene, compute_shading
 from lusee_geom.tables import ShadingTable
+from sim.converter import STATUS
 from sim.power import PVConfig, run_power
 
 
@@ -96,7 +97,8 @@ def test_ephemeris_run_energy_adds_up():
     assert 50 < result.total_power_W.max() < 200  # W, 0.63 m2 of 30 % cells
     frame = result.strings_frame()
     assert list(frame.columns) == ["time_utc", "string_id", "panel", "current_A", "voltage_V",
-                                   "power_W"]  # fmt: skip
+                                   "power_W", "window_lost_W", "window_status"]  # fmt: skip
+    assert set(frame.window_status) <= set(STATUS.values())
     np.testing.assert_allclose(frame.power_W, frame.current_A * frame.voltage_V * 0.95,
                                rtol=1e-9, atol=1e-12)  # fmt: skip
 

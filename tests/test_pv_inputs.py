@@ -266,8 +266,8 @@ def test_temperature_table_bad_input(tmp_path, text, field):
 # ---------------------------------------------------------------------------
 
 
-def test_default_efficiency_table():
-    table = efficiency.default_efficiency_table()
+def test_datasheet_efficiency_table_is_the_linear_law():
+    table = efficiency.default_efficiency_table(gain=None)
     assert table.temperature_C[0] == -200.0 and table.temperature_C[-1] == 150.0
     eta28 = float(table.at(28.0))
     assert 0.295 <= eta28 <= 0.30
@@ -287,6 +287,10 @@ def test_default_efficiency_table():
     with pytest.raises(InputError) as err:
         table.at(28.0, "mol")
     assert err.value.field == "life"
+    # the built-in default saturates instead: 1.25 at -150 C, not 1.41
+    builtin = efficiency.default_efficiency_table()
+    assert float(builtin.thermal_factor(-150.0)) == pytest.approx(1.25, abs=1e-9)
+    assert float(table.thermal_factor(-150.0)) == pytest.approx(1 + 0.0023 * 178)
 
 
 def test_efficiency_table_round_trip(tmp_path):
@@ -300,7 +304,7 @@ def test_efficiency_table_round_trip(tmp_path):
     assert float(table.at(-36.0, "eol")) == pytest.approx(0.295)
     back = efficiency.EfficiencyTable.from_csv(table.to_csv(tmp_path / "back.csv"))
     for c in ("temperature_C", "efficiency_bol", "efficiency_eol"):
-        np.testing.assert_array_equal(getattr(back, c), getattr(table, c))
+        np.testing.assert_allclose(getattr(back, c), getattr(table, c), rtol=1e-15)
 
 
 @pytest.mark.parametrize(

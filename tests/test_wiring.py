@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -12,6 +14,9 @@ from sim.cell import CellParameters
 from sim.power import PVConfig, run_power
 from sim.string import string_mpp
 from sim.wiring import WiringOptions, fast_string_power_W, optimise_wiring
+
+#: The optimiser's energy is each string's MPP (no converter window).
+MPP_ONLY = PVConfig(converter_window=False)
 
 CELL = CellParameters().scaled_to_area(0.006)
 
@@ -115,7 +120,7 @@ def test_recovers_planted_optimum():
     assert groups_of(res) == {frozenset(f"c{i:02d}" for i in g) for g in GROUPS}
     planted = grid_layout(GROUPS)
     e_planted = run_power(
-        planted_table(planted), planted, PVConfig(), temperature_C=temperature(planted)
+        planted_table(planted), planted, MPP_ONLY, temperature_C=temperature(planted)
     )
     assert res.energy_Wh == pytest.approx(e_planted.energy_Wh()["total"], rel=1e-9)
     assert res.energy_Wh > res.energy_drawn_Wh * 1.05
@@ -142,9 +147,9 @@ def test_written_csv_reads_back_and_runs_to_the_reported_energy(tmp_path):
     assert dict(back.strings.items()).keys() == res.strings.keys()
     for sid, cells in res.strings.items():
         assert tuple(back.cell_id[back.strings[sid]]) == cells
-    power = run_power(res.rewired_table(table), back, PVConfig(), temperature_C=temp)
+    power = run_power(res.rewired_table(table), back, MPP_ONLY, temperature_C=temp)
     assert power.energy_Wh()["total"] == pytest.approx(res.energy_Wh, rel=1e-9)
-    before = run_power(table, drawn, PVConfig(), temperature_C=temp)
+    before = run_power(table, drawn, MPP_ONLY, temperature_C=temp)
     assert before.energy_Wh()["total"] == pytest.approx(res.energy_drawn_Wh, rel=1e-9)
 
 
@@ -224,7 +229,8 @@ def test_lusee_wiring_command_writes_a_layout_that_reproduces_its_energy(tmp_pat
     chain = ModelChain(sc)
     table = chain.shading.replace(string_id=np.asarray(wired.string_id))
     top = np.asarray(wired.panel) == "top"
-    power = run_power(table, wired, chain.pv_config, temperature_C=chain.pv_temperature_C)
+    config = dataclasses.replace(chain.pv_config, converter_window=False)  # wiring: MPP energy
+    power = run_power(table, wired, config, temperature_C=chain.pv_temperature_C)
     sel = np.isin(power.string_panel, ["top"])
     e_top = float(power.power_W[:, sel].sum() * power.step_h)
     assert top.sum() == 52
