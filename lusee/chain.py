@@ -21,6 +21,7 @@ True
 
 from __future__ import annotations
 
+import math
 import re
 import time
 from dataclasses import dataclass, field
@@ -827,6 +828,128 @@ class ModelChain:
         from sim.power import lunar_day_energy
 
         return lunar_day_energy(self.power, self.scenario.site())
+
+    # ---- a year of lunations -------------------------------------------------------------
+
+    def lunations(self, year: int | None = None) -> pd.DataFrame:
+        """Every lunation whose sunrise falls in a calendar year (default: the year of
+        ``time.start``): about 12-13.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``lunation`` (1, 2, ...), ``sunrise_utc``, ``sunset_utc``,
+            ``next_sunrise_utc``, ``daylight_h`` and ``night_h`` (sunset to the next
+            sunrise) [h].
+        """
+        from lusee_geom.sun import lunar_days
+
+        sc = self.scenario
+        y = int(str(sc["time.start"])[:4]) if year is None else int(year)
+        # the next year's first lunar day closes the last night of this one
+        days = lunar_days(f"{y}-01-01T00:00", f"{y + 1}-02-15T00:00", sc.site())
+        rise = days["sunrise_utc"].to_numpy(dtype="M8[ns]")
+        nxt = np.append(rise[1:], np.datetime64("NaT", "ns"))
+        sets = days["sunset_utc"].to_numpy(dtype="M8[ns]")
+        keep = rise < np.datetime64(f"{y + 1}-01-01", "ns")
+        night = (nxt - sets) / np.timedelta64(1, "s") / 3600.0
+        return pd.DataFrame(
+            {
+                "lunation": np.arange(1, int(keep.sum()) + 1),
+                "sunrise_utc": rise[keep],
+                "sunset_utc": sets[keep],
+                "next_sunrise_utc": nxt[keep],
+                "daylight_h": days["daylight_h"].to_numpy()[keep],
+                "night_h": np.where(np.isnat(nxt[keep]), np.nan, night[keep]),
+            }
+        )
+
+    def lunation_chain(self, sunrise_utc: Any, sunset_utc: Any) -> ModelChain:
+        """This scenario on one lunar day's window, on the same geometry: from
+        :data:`sim.power.DAY_MARGIN_H` before the sunrise to as long after the sunset
+        (what :func:`sim.power.lunar_day_energy` counts)."""
+        from lusee_geom.times import utc_scalar
+        from sim.power import DAY_MARGIN_H
+
+        margin = np.timedelta64(int(DAY_MARGIN_H * 3600), "s")
+
+        def iso(t: Any) -> str:
+            return np.datetime_as_string(np.datetime64(t, "s"), unit="s")
+
+        start = utc_scalar(sunrise_utc, "sunrise_utc").astype("datetime64[s]") - margin
+        stop = utc_scalar(sunset_utc, "sunset_utc").astype("datetime64[s]") + margin
+        window = {"time.start": iso(start), "time.stop": iso(stop)}
+        return self._derived(self.scenario.with_overrides(window, source="lunation"))
+
+    def power_year(self, year: int | None = None, *, progress: bool | None = None):
+        """PV energy per lunar day over every lunation of a year, at BOL and EOL.
+
+        Each lunation runs the chain on its own lunar-day window
+        (:meth:`lunation_chain`: its own shading, cached by content, PV temperature
+        and power); EOL is the same chain with ``pv.life = "eol"`` (the data
+        sheet's 0.88 of the power after 1e15 e/cm2, :data:`sim.efficiency.EOL_POWER_FRACTION`,
+        with the dust derate only).
+
+        Parameters
+        ----------
+        year : int, optional
+            Calendar year (default: the year of ``time.start``).
+        progress : bool, optional
+            A progress bar over the lunations (default: the chain's setting).
+
+        Returns
+        -------
+        pandas.DataFrame
+            :meth:`lunations`'s columns, then ``energy_<panel>_Wh`` and
+            ``energy_total_Wh`` (BOL), ``energy_total_eol_Wh``, ``peak_power_W``,
+            ``distance_au`` (mean over the day), the dawn figures of
+            :func:`sim.power.dawn_power` (``dawn_<panel>_1h_W``,
+            ``dawn_total_first24h_Wh``) and, with the converter window, the
+            ``window_lost_Wh`` and ``window_lost_h`` of the BOL run.
+        """
+        from sim.power import dawn_power, lunar_day_energy
+
+        frame = self.lunations(year)
+        bar = (
+            progress_bar(len(frame), "year")
+            if (self.progress if progress is None else progress)
+            else None
+        )
+        if bar is not None:
+            bar.unit = "lunation"
+        rows = []
+        life = self.scenario["pv.life"]
+        try:
+            for lun in frame.itertuples(index=False):
+                c = self.lunation_chain(lun.sunrise_utc, lun.sunset_utc)
+                bol = c if life == "bol" else c.with_pv({"pv.life": "bol"}, source="BOL")
+                eol = c if life == "eol" else c.with_pv({"pv.life": "eol"}, source="EOL")
+                p = bol.power
+                day = lunar_day_energy(p, self.scenario.site())
+                row: dict[str, Any] = {}
+                if len(day):
+                    d = day.iloc[0]
+                    row.update({k: float(d[k]) for k in day.columns if k.startswith("energy_")})
+                    row["peak_power_W"] = float(d["peak_power_W"])
+                day_eol = lunar_day_energy(eol.power, self.scenario.site())
+                row["energy_total_eol_Wh"] = (
+                    float(day_eol["energy_total_Wh"].iloc[0]) if len(day_eol) else math.nan
+                )
+                dist = np.asarray(bol.shading.distance_au, dtype=float)
+                lit = np.asarray(bol.shading.disk_fraction, dtype=float) > 0
+                row["distance_au"] = float(dist[lit].mean()) if lit.any() else math.nan
+                row.update({f"dawn_{k}": v for k, v in dawn_power(p, lun.sunrise_utc).items()})
+                w = p.window_losses()
+                if w is not None:
+                    row["window_lost_Wh"] = w["energy_lost_Wh"]["total"]
+                    row["window_lost_h"] = w["hours_h"]["total"]
+                rows.append(row)
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
+        return pd.concat([frame, pd.DataFrame(rows, index=frame.index)], axis=1)
 
     # ---- battery -----------------------------------------------------------------------
 

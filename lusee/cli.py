@@ -120,11 +120,16 @@ def build_parser() -> argparse.ArgumentParser:
         "into a directory: geometry, sun track and events, the shading table, PV power "
         "(aligned and misaligned), the constant-load SOC analysis, the ConOps simulation, "
         "the side-fraction and tilt trades, the figures, the rerun playback, report.md and "
-        "summary.json. Stages are cached in the directory: a rerun redoes only the stages "
-        "whose inputs changed, and an interrupted run resumes.",
+        "summary.json, led by the year: every lunation of the scenario's year (energy per "
+        "lunar day at BOL and EOL, night length, the worst lunation). Stages are cached in "
+        "the directory: a rerun redoes only the stages whose inputs changed, and an "
+        "interrupted run resumes.",
     )
     _add_scenario(p, geometry=True, time=True)
     p.add_argument("--out", metavar="DIR", default="lusee-out", help="output directory")
+    p.add_argument(
+        "--no-year", action="store_true", help="skip the year of lunations (report.year = false)"
+    )
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser(
@@ -487,6 +492,16 @@ def _cmd_power(args: argparse.Namespace) -> int:
             f"lunar day from {pipeline.iso_utc_seconds(day.sunrise_utc)}: "
             f"{day.energy_total_Wh:.0f} Wh, peak {day.peak_power_W:.1f} W"
         )
+    window = result.window_losses()
+    if window is not None:
+        print(
+            f"lost to the converter input window: {window['energy_lost_Wh']['total']:.0f} Wh "
+            f"over {window['hours_h']['total']:.1f} h ("
+            + ", ".join(
+                f"{k} {v:.0f} Wh" for k, v in window["energy_lost_Wh"].items() if k != "total"
+            )
+            + ")"
+        )
     if args.summary:
         from lusee_geom.fileio import jsonable, write_text_atomic
 
@@ -507,6 +522,7 @@ def _cmd_power(args: argparse.Namespace) -> int:
             "energy_Wh": energy,
             "peak_power_W": float(result.total_power_W.max()),
             "lunar_days": jsonable(days.to_dict("records")),
+            "converter_window": window,
         }
         write_text_atomic(args.summary, json.dumps(summary, indent=2) + "\n")
     print(f"wrote {paths['strings']}, {paths['panels']} and {paths['cells']}")
@@ -852,6 +868,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from lusee.study import run_study
 
     scenario = _scenario_from_args(args)
+    if args.no_year:
+        scenario = scenario.with_overrides({"report.year": False}, source="--no-year")
     result = run_study(scenario, Path(args.out), progress=True)
     print(result["text"])
     return 0

@@ -60,6 +60,7 @@ STAGES: dict[str, tuple[str, ...]] = {
     "attribution": ("report.trade_step",),
     "figures": (),
     "playback": ("report.playback",),
+    "year": ("site", "time", "assembly", "attitude", "layout", "shading", "pv", "report.year"),
 }
 
 #: Keys whose value is a path: their file contents enter the stage keys.
@@ -748,6 +749,91 @@ def _playback(chain, out: Path, conops) -> dict[str, Any]:
     return res
 
 
+def _year(chain, out: Path) -> dict[str, Any]:
+    """Every lunation of the scenario year (:meth:`lusee.chain.ModelChain.power_year`):
+    ``year.csv``, ``year_summary.json`` and ``figures/year.png``."""
+    from sim.power import year_summary
+    from viz.figures import year_figure
+
+    sc = chain.scenario
+    if not sc["report.year"]:
+        return {"skipped": "report.year = false"}
+    if sc["shading.sun_csv"]:
+        return {"skipped": "a body-frame sun CSV has no calendar (shading.sun_csv)"}
+    frame = chain.power_year()
+    summary = year_summary(frame)
+    write_table(frame, out / "year.csv")
+    write_text_atomic(out / "year_summary.json", json.dumps(jsonable(summary), indent=2) + "\n")
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    year_figure(frame, out / "figures" / "year.png")
+    return {"lunations": frame, "summary": summary}
+
+
+def _year_section(s: dict[str, Any], out: Path) -> list[str]:
+    """The report's opening section: the worst lunation of the year and the spread."""
+    y = s.get("year") or {}
+    if not y:
+        return []
+    if "skipped" in y:
+        return ["## The year", "", f"Skipped ({y['skipped']}).", ""]
+    w, e, eol, night = y["worst"], y["energy_Wh"], y["energy_eol_Wh"], y["night_h"]
+    lines = [
+        "## The year: worst case first",
+        "",
+        f"Worst lunation of {y['n_lunations']}: number {w['lunation']}, sunrise "
+        f"{w['sunrise_utc']}: **{w['energy_Wh'] / 1e3:.2f} kWh** per lunar day at BOL, "
+        f"{w['energy_eol_Wh'] / 1e3:.2f} kWh at EOL (0.88 of the power, data sheet), "
+        f"then a {w['night_h']:.1f} h night. Spread over the year: "
+        f"{e['min'] / 1e3:.2f} to {e['max'] / 1e3:.2f} kWh at BOL ({e['spread']:.1%}), "
+        f"{eol['min'] / 1e3:.2f} to {eol['max'] / 1e3:.2f} kWh at EOL; nights "
+        f"{night['min']:.1f} to {night['max']:.1f} h.",
+        "",
+        "| lunation | sunrise (UTC) | energy BOL [kWh] | energy EOL [kWh] | night [h] "
+        "| sun distance [au] | East 1 h after sunrise [W] | lost to the converter window [Wh] |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in y.get("rows", []):
+        lines.append(
+            f"| {r['lunation']} | {str(r['sunrise_utc'])[:16]} | "
+            f"{r['energy_total_Wh'] / 1e3:.2f} | {r['energy_total_eol_Wh'] / 1e3:.2f} | "
+            f"{_num(r['night_h'], '.1f')} | {_num(r.get('distance_au'), '.4f')} | "
+            f"{_num(r.get('dawn_east_1h_W'), '.1f')} | {_num(r.get('window_lost_Wh'), '.0f')} |"
+        )
+    lines.append("")
+    if (out / "figures" / "year.png").exists():
+        cap = "Energy per lunar day (BOL and EOL) and night length over the year"
+        lines += [f"![{cap}](figures/year.png)", "", f"*{cap}.*", ""]
+    return lines
+
+
+def _window_rows(w: dict[str, Any] | None) -> list[tuple[str, str]]:
+    """The report's rows on the converter's input window (none when it is not modelled)."""
+    if not w:
+        return [("Converter input window", "not modelled (pv.converter_window = false)")]
+    why = ", ".join(
+        f"{k.replace('_', ' ')} {v:.0f} Wh / {w['hours_h'][k]:.1f} h"
+        for k, v in w["energy_lost_Wh"].items()
+        if k != "total" and w["hours_h"][k] > 0
+    )
+    return [
+        (
+            "Lost to the converter input window (strings outside it)",
+            f"{w['energy_lost_Wh']['total']:.0f} Wh ({w['energy_lost_fraction']:.2%}) over "
+            f"{w['hours_h']['total']:.1f} h" + (f": {why}" if why else ""),
+        )
+    ]
+
+
+def _year_summary(r: dict[str, Any]) -> dict[str, Any]:
+    """``summary.json``'s ``year``: the stage's summary and one row per lunation."""
+    y = r.get("year")
+    if not isinstance(y, dict) or "skipped" in y:
+        return y or {}
+    cols = [c for c in y["lunations"].columns]
+    rows = jsonable(y["lunations"][cols].to_dict("records"))
+    return {**y["summary"], "rows": rows}
+
+
 # ---------------------------------------------------------------------------
 # Report
 # ---------------------------------------------------------------------------
@@ -813,6 +899,7 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
             "misaligned_attitude_deg": list(scenario["report.misalignment_deg"]),
             "misaligned_energy_window_Wh": e_mis,
             "misaligned_energy_change": (e_mis / e_aligned - 1.0) if e_aligned > 0 else None,
+            "converter_window": power.window_losses(),
         },
     }
     cl = r["constant_loads"]
@@ -829,6 +916,7 @@ def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, 
         out["attribution_step"] = scenario["report.trade_step"]
     out["layouts"] = _layout_summary(r["layouts"])
     out["playback"] = {k: v for k, v in r["playback"].items() if k != "text"}
+    out["year"] = _year_summary(r)
     out["figures_skipped"] = skipped
     out["stages"] = log
     out["elapsed_s"] = round(time.perf_counter() - t0, 3)
@@ -1037,6 +1125,7 @@ def _report(summary: dict[str, Any], out: Path) -> str:
         ("PV area", ", ".join(f"{k} {v:.3f} m2" for k, v in s["pv_area_m2"].items())),
         ("PV energy over the window", f"{p['energy_window_Wh'] / 1e3:.2f} kWh"),
         ("Peak PV power", f"{p['peak_W']:.1f} W"),
+        *_window_rows(p.get("converter_window")),
     ]
     for d in p["lunar_days"]:
         total = d.get("total_Wh", d.get("energy_total_Wh"))
@@ -1096,6 +1185,7 @@ def _report(summary: dict[str, Any], out: Path) -> str:
         f"({s['window']['n_steps']} steps); site {s['site']['lat_deg']} deg, "
         f"{s['site']['lon_deg']} deg E.",
         "",
+        *_year_section(s, out),
         "## Summary",
         "",
         "| quantity | value |",
@@ -1183,6 +1273,7 @@ def _run_stages(scenario, cache: StageCache) -> tuple[dict[str, Any], dict[str, 
     upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops")
     upstream += ("trades", "layouts", "attribution")
     skipped = cache.run("figures", key("figures", *upstream), lambda: _figures(chain, out, r))
+    r["year"] = cache.run("year", key("year"), lambda: _year(chain, out))
     r["playback"] = cache.run(
         "playback",
         key("playback", "conops", "shading"),

@@ -866,7 +866,9 @@ def dawn_power(result: PowerResult, sunrise_utc: Any) -> dict[str, float]:
     if result.index_name != "time_utc":
         raise InputError("a step-indexed result has no sunrise", field="time_utc")
     t = result.index.astype("datetime64[ns]").astype(np.int64) / 3.6e12  # [h]
-    rise = np.datetime64(sunrise_utc, "ns").astype(np.int64) / 3.6e12
+    from lusee_geom.times import utc_scalar
+
+    rise = utc_scalar(sunrise_utc, "sunrise_utc").astype(np.int64) / 3.6e12
     sel = (t >= rise) & (t < rise + DAWN_WINDOW_H)
     out: dict[str, float] = {}
     for j, p in enumerate(result.panels):
@@ -894,6 +896,8 @@ def year_summary(lunations: pd.DataFrame) -> dict[str, Any]:
         ``night_h`` (min, max) and the lunation of the longest night; the window
         losses summed over the year.
     """
+    from lusee_geom.times import utc_scalar
+
     if lunations.empty:
         return {"n_lunations": 0}
     e = lunations["energy_total_Wh"].to_numpy(dtype=float)
@@ -904,7 +908,7 @@ def year_summary(lunations: pd.DataFrame) -> dict[str, Any]:
         r = lunations.iloc[i]
         return {
             "lunation": int(r["lunation"]),
-            "sunrise_utc": str(np.datetime64(r["sunrise_utc"], "s")) + "Z",
+            "sunrise_utc": str(utc_scalar(r["sunrise_utc"], "sunrise_utc").astype("M8[s]")) + "Z",
             "energy_Wh": float(r["energy_total_Wh"]),
             "energy_eol_Wh": float(r["energy_total_eol_Wh"]),
             "night_h": float(r["night_h"]),

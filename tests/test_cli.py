@@ -102,7 +102,7 @@ def test_run_writes_outputs_atomically(capsys, tmp_path):
     out_dir = tmp_path / "out"
     code, _, _ = run_cli(
         capsys, "run", "--start", "2026-01-10T00:00", "--stop", "2026-01-17T00:00",
-        "--step", "1h", "--out", str(out_dir),
+        "--step", "1h", "--no-year", "--out", str(out_dir),
     )  # fmt: skip
     assert code == 0
     for name in ("geometry.json", "sun.csv", "events.csv", "summary.json"):

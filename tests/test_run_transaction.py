@@ -22,6 +22,7 @@ stop = "2026-01-12T18:00"
 step = "2h"
 [report]
 trades = false
+year = false
 playback = false
 layout_tops = ["border"]
 """

@@ -21,6 +21,7 @@ step = "2h"
 [conops]
 cycles = 1
 [report]
+year = false
 trade_step = "2h"
 side_fractions = [0.3, 1.0]
 tilts_deg = [0.0, 90.0]

@@ -1441,3 +1441,56 @@ def dominant_occluder_map(
     fig.suptitle("The part that blocks the most sunlight on each cell", fontsize=10)
     caption_line(fig, caption)
     return write_png(fig, path)
+
+
+# --------------------------------------------------------------------------------------
+# A year of lunations
+# --------------------------------------------------------------------------------------
+
+
+def year_figure(lunations: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
+    """Energy per lunar day (BOL and EOL) and night length over a year of lunations.
+
+    Parameters
+    ----------
+    lunations : pandas.DataFrame
+        :meth:`lusee.chain.ModelChain.power_year`'s frame (``lunation``,
+        ``sunrise_utc``, ``energy_total_Wh``, ``energy_total_eol_Wh``, ``night_h``).
+    path : path-like
+        PNG file.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    cols = ("lunation", "sunrise_utc", "energy_total_Wh", "energy_total_eol_Wh", "night_h")
+    f = _require_columns(lunations, cols, "year of lunations")
+    if f.empty:
+        raise InputError("no lunations to draw", source="year of lunations", field="lunation")
+    fig = new_figure((10.0, 5.0))
+    ax = fig.subplots()
+    x = pd.to_datetime(f["sunrise_utc"]).to_numpy()
+    e = f["energy_total_Wh"].to_numpy(dtype=float) / 1e3
+    eol = f["energy_total_eol_Wh"].to_numpy(dtype=float) / 1e3
+    ax.plot(x, e, "o-", color="tab:blue", label="energy per lunar day, BOL")
+    ax.plot(x, eol, "s--", color="tab:purple", label="energy per lunar day, EOL")
+    i = int(np.argmin(e))
+    ax.annotate(
+        f"worst: lunation {int(f['lunation'].iloc[i])}, {e[i]:.2f} kWh",
+        (x[i], e[i]),
+        xytext=(0, -28),
+        textcoords="offset points",
+        ha="center",
+        arrowprops={"arrowstyle": "->"},
+    )
+    ax.set_ylabel("PV energy per lunar day [kWh]")
+    ax.set_xlabel("sunrise (UTC)")
+    ax2 = ax.twinx()
+    ax2.plot(x, f["night_h"].to_numpy(dtype=float), "^:", color="tab:gray", label="night length")
+    ax2.set_ylabel("night length [h]", color="tab:gray")
+    lines = ax.get_legend_handles_labels()
+    more = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], loc="upper center", fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.set_title("LuSEE-Night: every lunation of the year")
+    return write_png(fig, path)
