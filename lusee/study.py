@@ -749,9 +749,10 @@ def _playback(chain, out: Path, conops) -> dict[str, Any]:
     return res
 
 
-def _year(chain, out: Path) -> dict[str, Any]:
-    """Every lunation of the scenario year (:meth:`lusee.chain.ModelChain.power_year`):
-    ``year.csv``, ``year_summary.json`` and ``figures/year.png``."""
+def _year(chain, out: Path, progress: bool = False) -> dict[str, Any]:
+    """Every lunation of the scenario year (:meth:`lusee.chain.ModelChain.power_year`,
+    with a progress bar over the lunations when ``progress``): ``year.csv``,
+    ``year_summary.json`` and ``figures/year.png``."""
     from sim.power import year_summary
     from viz.figures import year_figure
 
@@ -760,7 +761,7 @@ def _year(chain, out: Path) -> dict[str, Any]:
         return {"skipped": "report.year = false"}
     if sc["shading.sun_csv"]:
         return {"skipped": "a body-frame sun CSV has no calendar (shading.sun_csv)"}
-    frame = chain.power_year()
+    frame = chain.power_year(progress=progress)
     summary = year_summary(frame)
     write_table(frame, out / "year.csv")
     write_text_atomic(out / "year_summary.json", json.dumps(jsonable(summary), indent=2) + "\n")
@@ -1273,7 +1274,9 @@ def _run_stages(scenario, cache: StageCache) -> tuple[dict[str, Any], dict[str, 
     upstream = ("sun", "shading", "power", "misaligned", "constant_loads", "conops")
     upstream += ("trades", "layouts", "attribution")
     skipped = cache.run("figures", key("figures", *upstream), lambda: _figures(chain, out, r))
-    r["year"] = cache.run("year", key("year"), lambda: _year(chain, out))
+    r["year"] = cache.run(
+        "year", key("year"), lambda: _year(chain, out, progress=cache.progress is not None)
+    )
     r["playback"] = cache.run(
         "playback",
         key("playback", "conops", "shading"),

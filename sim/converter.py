@@ -147,11 +147,12 @@ def _bisect_current(
     i_top: NDArray,
     target_V: float,
     below: bool = False,
-    n_iter: int = 60,
+    n_iter: int = 44,
 ) -> NDArray[np.float64]:
     """Current where the non-increasing V(I) crosses ``target_V`` on [0, i_top].
 
-    The returned side has ``V >= target_V`` (or ``V < target_V`` with ``below``).
+    The returned side has ``V >= target_V`` (or ``V < target_V`` with ``below``);
+    44 halvings leave ``i_top / 2**44`` (below 1e-13 A for these cells).
     """
     lo = np.zeros(rows.size)
     hi = i_top.copy()
@@ -244,11 +245,10 @@ def _track(
         sub = todo
         voc = v_of_i(sub, np.zeros((sub.size, 1)))[:, 0]
         top = i_top[sub]
-        i_lo = np.where(
-            voc > window.max_input_V,
-            _bisect_current(v_of_i, sub, top, window.max_input_V, True),
-            0.0,
-        )
+        i_lo = np.zeros(sub.size)
+        high = voc > window.max_input_V  # only these curves cross the upper edge
+        if high.any():
+            i_lo[high] = _bisect_current(v_of_i, sub[high], top[high], window.max_input_V, True)
         i_hi = _bisect_current(v_of_i, sub, top, window.min_input_V)
         i_hi = np.minimum(i_hi, window.max_input_A)
         feasible = (voc >= window.min_input_V) & (i_hi >= i_lo)
