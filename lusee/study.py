@@ -807,6 +807,21 @@ def _year_section(s: dict[str, Any], out: Path) -> list[str]:
     return lines
 
 
+def _year_text(s: dict[str, Any]) -> list[str]:
+    """The year's worst case and spread for the terminal (nothing when skipped)."""
+    y = s.get("year") or {}
+    if "worst" not in y:
+        return []
+    w, e = y["worst"], y["energy_Wh"]
+    return [
+        f"year: {y['n_lunations']} lunations; worst lunar day {w['sunrise_utc'][:10]} "
+        f"(lunation {w['lunation']}): {w['energy_Wh'] / 1e3:.2f} kWh BOL, "
+        f"{w['energy_eol_Wh'] / 1e3:.2f} kWh EOL, then a {w['night_h']:.1f} h night; "
+        f"spread {e['min'] / 1e3:.2f}-{e['max'] / 1e3:.2f} kWh ({e['spread']:.1%})",
+        "",
+    ]
+
+
 def _window_rows(w: dict[str, Any] | None) -> list[tuple[str, str]]:
     """The report's rows on the converter's input window (none when it is not modelled)."""
     if not w:
@@ -1329,6 +1344,7 @@ def run_study(scenario, out_dir: str | Path, *, progress: bool = True) -> dict[s
             "",
             format_events(r["sun"][1]),
             "",
+            *_year_text(summary),
             _report_text(summary),
             "",
             f"stages run: {', '.join(ran) or 'none'}; "

@@ -7,15 +7,20 @@ scenario's ``[pv]``, ``[pv.cell]`` and ``[pv.string]`` tables), and one chain
 (:func:`run_power`) that does the whole job:
 
 1. per-cell plane-of-array irradiance: ``S (1 au / r)^2 x disk_fraction x
-   lit_fraction x cos_incidence`` from the shading table;
-2. PV temperature: the lunar surface temperature model at the site (or a user
-   table, or a fixed value);
+   lit_fraction x cos_incidence x IAM`` from the shading table;
+2. PV temperature: each panel's transient energy balance (or the lunar
+   surface temperature, a user table, or a fixed value);
 3. the electrical model: single-diode cells (currents scaled to each cell's
-   area), in series strings with a bypass diode per cell or none, each string
-   at its global maximum power point (or a perturb-and-observe tracker),
-   derated for dust and radiation, through the tracker's converter; or the
-   simple model: ``area x efficiency(T) x irradiance x derates``, no mismatch;
-4. per-panel and total power, and energy per lunar day.
+   area) that follow the efficiency table (:mod:`sim.efficiency`) in
+   temperature and irradiance, in series strings with a bypass diode per cell
+   or none, each string at its global maximum power point inside the
+   converter's input window (:mod:`sim.converter`; or a perturb-and-observe
+   tracker), derated for dust and radiation, through the converter's
+   efficiency; or the simple model: ``area x efficiency(T, G) x irradiance x
+   derates``, no mismatch;
+4. per-panel and total power, energy per lunar day, the window's losses, and
+   the dawn power and a year's worst case (:func:`dawn_power`,
+   :func:`year_summary`).
 """
 
 from __future__ import annotations

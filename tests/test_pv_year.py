@@ -207,6 +207,22 @@ def test_lusee_run_leads_with_the_worst_lunation_and_reruns_warm(year_run):
     assert "year.csv" in res["summary"]["files"]
     assert res["summary"]["year"]["n_lunations"] == 13
     assert "Lost to the converter input window" in report
+    assert f"worst lunar day {y['worst']['sunrise_utc'][:10]}" in res["text"]
     again = study.run_study(sc, out, progress=False)
     assert {e["stage"]: e["status"] for e in again["stages"]}["year"] == "cached"
     assert again["summary"]["year"] == res["summary"]["year"]
+
+
+def test_lusee_power_reports_the_window(tmp_path, capsys):
+    from lusee.cli import main
+
+    out, summary = tmp_path / "p.parquet", tmp_path / "p.json"
+    window = ["--start", "2026-01-10T18:00", "--stop", "2026-01-11T12:00", "--step", "1h"]
+    assert main(["power", *window, "--out", str(out), "--summary", str(summary)]) == 0
+    assert "lost to the converter input window" in capsys.readouterr().out
+    w = json.loads(summary.read_text())["converter_window"]
+    strings = pd.read_parquet(out)
+    assert w["energy_lost_Wh"]["total"] == pytest.approx(strings.window_lost_W.sum(), abs=1e-9)
+    above = strings.window_status == "above_max_voltage"
+    assert w["string_hours_h"]["above_max_voltage"] == pytest.approx(above.sum())
+    assert w["energy_lost_Wh"]["above_max_voltage"] > 0  # the first sunlit hour is cold
