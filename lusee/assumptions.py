@@ -38,6 +38,9 @@ MODEL_CONSTANTS: tuple[str, ...] = (
     "sim.battery:SOC_FLOOR",
     "sim.loads:LOAD_MARGIN",
     "sim.margins:DAYLIGHT_MARK_H",
+    "sim.efficiency:EOL_POWER_FRACTION",
+    "sim.efficiency:COLD_GAIN",
+    "sim.power:ELECTRICAL_MODEL_MIN_C",
     "sim.shadow_loss:OVERLAP_RULE",
     "lusee.compare:SIDE_NORMAL_Z_MAX",
 )

@@ -160,10 +160,12 @@ EFFICIENCY_BOL_28C: float = 0.2950
 POWER_TEMPERATURE_COEFFICIENT_PER_K: float = -0.0023
 
 #: End-of-life degradation: EOL/BOL power ratio after 1e15 e/cm2 of 1 MeV
-#: electrons (3G30C data sheet [1]_: 0.87-0.89; 0.88 chosen) [-].
+#: electrons (AZUR SPACE 3G30C-Advanced data sheet [1]_: 0.87-0.89; 0.88 chosen) [-].
 EOL_POWER_FRACTION: float = 0.88
 
-#: Efficiency gain over 28 C measured at :data:`COLD_GAIN_TEMPERATURE_C` [-] ([2]_).
+#: Efficiency gain over 28 C at :data:`COLD_GAIN_TEMPERATURE_C` (-150 C) [-]: 3G28/3G30-class
+#: cells measured at low intensity and low temperature (design brief [2]_), not the
+#: linear coefficient's 1.41.
 COLD_GAIN: float = 1.25
 
 #: Temperature of the measured cold gain [C].
