@@ -20,6 +20,7 @@ import hashlib
 import importlib
 import inspect
 import json
+import math
 import re
 from pathlib import Path
 from typing import Any
@@ -101,6 +102,8 @@ def _is_constant(value: Any, module_name: str, name: str) -> bool:
 def _text(value: Any) -> str:
     if isinstance(value, str):
         return value
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)  # "inf" (no limit), never JSON's non-standard Infinity
     return json.dumps(value, default=str)
 
 
