@@ -1241,28 +1241,37 @@ class Scenario:
 SIDE_TILT_KEY = "side_panel_tilt_deg"
 
 
+#: The keyword each generator takes for the side panels' normal elevation [deg]
+#: (90 - the PV tilt); a scenario giving it directly is refused with a pointer.
+NORMAL_ELEVATION_KEYS: Mapping[str, str] = MappingProxyType(
+    {"default": "side_tilt_deg", "sides": "tilt_deg"}
+)
+
+
 def generator_params(generator: str, params: Mapping[str, Any], source: str) -> dict[str, Any]:
     """``layout.params`` as the generator's keywords.
 
     The scenario gives the side panels' tilt as :data:`SIDE_TILT_KEY` (PV
-    convention, from horizontal); the ``default`` generator takes the elevation
-    of the panel normal (``side_tilt_deg = 90 - tilt``). The old key
-    ``side_tilt_deg`` (that elevation) is refused with a pointer to the new one.
+    convention, from horizontal); the ``default`` and ``sides`` generators take
+    the elevation of the panel normal (``side_tilt_deg`` / ``tilt_deg`` = 90 -
+    tilt, :data:`NORMAL_ELEVATION_KEYS`). The generator's own key (that elevation)
+    is refused with a pointer to the new one.
     """
     out = dict(params)
-    if generator != "default":
+    elevation_key = NORMAL_ELEVATION_KEYS.get(generator)
+    if elevation_key is None:
         return out
-    if "side_tilt_deg" in out:
-        old = out["side_tilt_deg"]
+    if elevation_key in out:
+        old = out[elevation_key]
         hint = ""
         if isinstance(old, int | float) and not isinstance(old, bool):
-            hint = f" (side_tilt_deg = {old:g} is {SIDE_TILT_KEY} = {90.0 - float(old):g})"
+            hint = f" ({elevation_key} = {old:g} is {SIDE_TILT_KEY} = {90.0 - float(old):g})"
         raise InputError(
-            "side_tilt_deg (the elevation of the panel normal) is no longer read; give "
+            f"{elevation_key} (the elevation of the panel normal) is no longer read; give "
             f"{SIDE_TILT_KEY}, the panel's tilt from horizontal as PV engineers read it: "
             f"90 = vertical (the default), 0 = flat{hint}",
             source=source,
-            field="side_tilt_deg",
+            field=elevation_key,
         )
     if SIDE_TILT_KEY in out:
         tilt = out.pop(SIDE_TILT_KEY)
@@ -1276,7 +1285,7 @@ def generator_params(generator: str, params: Mapping[str, Any], source: str) -> 
                 source=source,
                 field=SIDE_TILT_KEY,
             )
-        out["side_tilt_deg"] = 90.0 - float(tilt)
+        out[elevation_key] = 90.0 - float(tilt)
     return out
 
 

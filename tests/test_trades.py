@@ -165,6 +165,23 @@ def test_tilt_key_is_the_pv_convention_and_the_old_key_is_refused(scenario):
         bad.layout()
 
 
+def test_the_sides_generator_reads_the_same_pv_tilt(scenario):
+    from lusee_geom.errors import InputError
+
+    def sides(params):
+        return scenario.with_overrides(
+            {"layout.generator": "sides", "layout.params": params}
+        ).layout()
+
+    for tilt in (0.0, 30.0, 90.0):
+        n = sides({"side_panel_tilt_deg": tilt}).normal
+        # the panel's tilt from horizontal is the angle between its normal and the zenith
+        np.testing.assert_allclose(np.degrees(np.arccos(n[:, 2])), tilt, atol=1e-9)
+    with pytest.raises(InputError, match="side_panel_tilt_deg = 70") as info:
+        sides({"tilt_deg": 20.0})
+    assert info.value.field == "tilt_deg"
+
+
 def test_generator_trades_use_the_scenario_layout_or_refuse(scenario, tmp_path):
     from lusee_geom.errors import InputError
 
