@@ -1127,6 +1127,7 @@ class ModelChain:
             table=table,
             max_iterations=max_iterations,
             name=sc.name,
+            battery_thermal=params.battery_thermal(sc),
         )
         self.results.conops = result
         return result

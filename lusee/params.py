@@ -15,6 +15,7 @@ from typing import Any
 
 from lusee_geom.errors import InputError
 from sim.battery import BatteryParameters
+from sim.battery_thermal import BatteryThermalParameters
 from sim.conops import ConOpsLimits
 from sim.instrument import MODE_NAMES
 from sim.modes import ModeSet
@@ -24,6 +25,7 @@ from sim.thermal import DataRates, EnclosureThermal
 
 __all__ = [
     "battery_parameters",
+    "battery_thermal",
     "conops_limits",
     "data_rates",
     "enclosure_thermal",
@@ -80,6 +82,23 @@ def battery_parameters(scenario) -> BatteryParameters:
             scenario["battery.temperature_max_C"],
         ),
         charge_min_C=scenario["battery.charge_min_C"],
+    )
+
+
+def battery_thermal(scenario) -> BatteryThermalParameters | None:
+    """The battery's thermal node of the scenario's ``[battery]`` table (None when
+    ``battery.thermal_node`` is false); the heater's power is the ``heater`` component's."""
+    if not scenario["battery.thermal_node"]:
+        return None
+    powers = {**mode_set(scenario).nominal_dict()}
+    return BatteryThermalParameters(
+        heat_capacity_J_K=scenario["battery.heat_capacity_J_K"],
+        conductance_W_K=scenario["battery.conductance_W_K"],
+        heater_power_W=powers.get("heater", 0.0),
+        heater_on_C=scenario["battery.heater_on_C"],
+        heater_off_C=scenario["battery.heater_off_C"],
+        min_C=scenario["battery.temperature_min_C"],
+        max_C=scenario["battery.temperature_max_C"],
     )
 
 

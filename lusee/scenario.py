@@ -32,6 +32,7 @@ from lusee_geom.layout_generators import GENERATORS, NO_TOP, TOP_PATTERNS
 from lusee_geom.shading import METHODS, compute_shading
 from sim import instrument
 from sim.battery import BatteryParameters
+from sim.battery_thermal import BatteryThermalParameters
 from sim.cell import CellParameters
 from sim.conops import ConOpsLimits, operate_conops
 from sim.iam import IAM_MODELS
@@ -682,6 +683,49 @@ SCHEMA: tuple[Key, ...] = (
         _finite,
     ),
     Key(
+        "battery.thermal_node",
+        bool,
+        True,
+        "",
+        "ConOps: the battery as its own thermal node (heat capacity, conductance to the "
+        "enclosure, the heater under a thermostat); false: the battery at the enclosure "
+        "temperature and the heater on whenever its mode is.",
+        None,
+    ),
+    Key(
+        "battery.heat_capacity_J_K",
+        (int, float),
+        _default(BatteryThermalParameters, "heat_capacity_J_K"),
+        "J/K",
+        "Battery thermal node: heat capacity (50 kg x 1 J g-1 K-1).",
+        _range(1.0, 1e9),
+    ),
+    Key(
+        "battery.conductance_W_K",
+        (int, float),
+        _default(BatteryThermalParameters, "conductance_W_K"),
+        "W/K",
+        "Battery thermal node: conductance to the enclosure (a placeholder for isolating mounts).",
+        _range(1e-6, 1e6),
+    ),
+    Key(
+        "battery.heater_on_C",
+        (int, float),
+        _default(BatteryThermalParameters, "heater_on_C"),
+        "C",
+        "Battery heater thermostat: on at or below this battery temperature (in the modes "
+        "with the heater; its power is loads.component_power_W.heater).",
+        _finite,
+    ),
+    Key(
+        "battery.heater_off_C",
+        (int, float),
+        _default(BatteryThermalParameters, "heater_off_C"),
+        "C",
+        "Battery heater thermostat: off at or above this battery temperature.",
+        _finite,
+    ),
+    Key(
         "loads.component_power_W",
         dict,
         {**instrument.COMPONENT_POWER_W, "heater": instrument.BATTERY_HEATER_W},
@@ -865,6 +909,25 @@ SCHEMA: tuple[Key, ...] = (
         "h",
         "Planner: period of the daytime science windows (Maintenance first, then Science).",
         _range(0.25, 1000.0),
+    ),
+    Key(
+        "conops.planner",
+        str,
+        _default(PlannerSettings, "planner"),
+        "",
+        "Planner without a table: mission (per-cycle duty and night TX chosen over all the "
+        "cycles at once for the most data returned) or cycle (one duty for every night, "
+        "day TX only).",
+        None,
+        ("mission", "cycle"),
+    ),
+    Key(
+        "conops.night_tx",
+        bool,
+        _default(PlannerSettings, "night_tx"),
+        "",
+        "Mission planner: may transmit in night relay passes where the battery affords it.",
+        None,
     ),
     Key(
         "relay.mask_deg",
@@ -1395,6 +1458,12 @@ def _check_cross_fields(values: Mapping[str, Any], source: str | None) -> None:
         "conops.safe_recover_soc",
         f"expected a value above conops.soc_floor ({values['conops.soc_floor']}), got "
         f"{values['conops.safe_recover_soc']}",
+    )
+    need(
+        values["battery.heater_on_C"] < values["battery.heater_off_C"],
+        "battery.heater_off_C",
+        f"expected a value above battery.heater_on_C ({values['battery.heater_on_C']}), got "
+        f"{values['battery.heater_off_C']}",
     )
     need(
         values["conops.storage_resume_fraction"] < values["conops.storage_full_fraction"],

@@ -46,7 +46,9 @@ __all__ = [
     "BatteryThermalParameters",
     "BatteryThermalResult",
     "OutOfRange",
+    "RangeTracker",
     "battery_temperature",
+    "battery_thermal_step",
 ]
 
 
@@ -172,6 +174,159 @@ def _time_to_reach(t0: float, t_eq: float, target: float, tau: float) -> float:
     return tau * math.log(a / b)
 
 
+class RangeTracker:
+    """Out-of-range stretches of a temperature made of exponential segments, exact in time.
+
+    Feed it every segment in order (:meth:`track`), then :meth:`close`.
+
+    Parameters
+    ----------
+    min_C, max_C : float [C]
+        The operating range.
+    tau_s : float [s]
+        Time constant of the segments.
+    """
+
+    def __init__(self, min_C: float, max_C: float, tau_s: float) -> None:
+        self.min_C, self.max_C, self.tau_s = float(min_C), float(max_C), float(tau_s)
+        self.below_s = 0.0
+        self.above_s = 0.0
+        self.stretches: list[OutOfRange] = []
+        self._open: dict | None = None
+
+    def track(
+        self, t_start_s: float, t_a: float, t_b: float, t_eq: float, dt_s: float, step: int
+    ) -> None:
+        """One monotone segment from ``t_a`` to ``t_b`` [C] relaxing toward ``t_eq`` [C]
+        over ``dt_s`` [s] from ``t_start_s`` [s], in step ``step``."""
+        if self.min_C <= t_a <= self.max_C and self.min_C <= t_b <= self.max_C:
+            if self._open is not None:
+                self._close()
+            return
+        for reason, lim in (("below_min", self.min_C), ("above_max", self.max_C)):
+            below = reason == "below_min"
+            a_out = t_a < lim if below else t_a > lim
+            b_out = t_b < lim if below else t_b > lim
+            if not (a_out or b_out):
+                continue
+            cross = min(_time_to_reach(t_a, t_eq, lim, self.tau_s), dt_s)
+            if a_out and b_out:
+                s0, s1 = 0.0, dt_s
+            elif a_out:
+                s0, s1 = 0.0, cross
+            else:
+                s0, s1 = cross, dt_s
+            if below:
+                self.below_s += s1 - s0
+            else:
+                self.above_s += s1 - s0
+            extreme = min(t_a, t_b) if below else max(t_a, t_b)
+            cur = self._open
+            if cur is None or cur["reason"] != reason:
+                if cur is not None:
+                    self._close()
+                cur = self._open = {
+                    "reason": reason,
+                    "start_s": t_start_s + s0,
+                    "start_step": step,
+                    "extreme": extreme,
+                }
+            else:
+                cur["extreme"] = (
+                    min(cur["extreme"], extreme) if below else max(cur["extreme"], extreme)
+                )
+            cur["end_s"], cur["end_step"] = t_start_s + s1, step
+            if s1 < dt_s or not b_out:  # it ended inside this segment
+                self._close()
+
+    def _close(self) -> None:
+        cur = self._open
+        if cur is not None:
+            self.stretches.append(
+                OutOfRange(
+                    cur["reason"],
+                    cur["start_s"],
+                    cur["end_s"],
+                    cur["start_step"],
+                    cur["end_step"],
+                    (cur["end_s"] - cur["start_s"]) / 3600.0,
+                    cur["extreme"],
+                )
+            )
+            self._open = None
+
+    def close(self) -> list[OutOfRange]:
+        """Close an open stretch; every stretch so far."""
+        self._close()
+        return self.stretches
+
+
+def battery_thermal_step(
+    temperature_C: float,
+    heater_on: bool,
+    enclosure_C: float,
+    dissipation_W: float,
+    heater_enabled: bool,
+    step_s: float,
+    params: BatteryThermalParameters,
+) -> tuple[float, bool, float, list[tuple[float, float, float, float, float]]]:
+    """One step of the battery node (the per-step kernel of :func:`battery_temperature`).
+
+    Parameters
+    ----------
+    temperature_C : float [C]
+        Battery temperature at the step's start.
+    heater_on : bool
+        Thermostat state at the step's start.
+    enclosure_C : float [C]
+        Enclosure temperature held over the step.
+    dissipation_W : float [W]
+        Internal loss power held over the step.
+    heater_enabled : bool
+        Whether the thermostat may switch the heater on in this step.
+    step_s : float [s]
+    params : BatteryThermalParameters
+
+    Returns
+    -------
+    temperature_C : float [C]
+        At the step's end.
+    heater_on : bool
+        Thermostat state at the step's end.
+    on_time_s : float [s]
+        Time the heater was on within the step.
+    segments : list of (heater_W, t_start_C, t_end_C, t_eq_C, duration_s)
+        The exponential segments between thermostat switches.
+    """
+    pr = params
+    tau, g = pr.time_constant_s, pr.conductance_W_K
+    cycling = heater_enabled and pr.heater_power_W > 0.0
+    on = bool(heater_on) and heater_enabled
+    temp = float(temperature_C)
+    left = float(step_s)
+    on_time = 0.0
+    segments: list[tuple[float, float, float, float, float]] = []
+    while left > 0.0:
+        p_h = pr.heater_power_W if on else 0.0
+        t_eq = enclosure_C + (p_h + dissipation_W) / g
+        if cycling:  # time to the next thermostat switch inside this step
+            target = pr.heater_off_C if on else pr.heater_on_C
+            if (on and temp >= target) or (not on and temp <= target):
+                on = not on
+                continue
+            dt = min(_time_to_reach(temp, t_eq, target, tau), left)
+        else:
+            dt = left
+        t_new = t_eq + (temp - t_eq) * math.exp(-dt / tau)
+        segments.append((p_h, temp, t_new, t_eq, dt))
+        on_time += dt if on else 0.0
+        temp = t_new
+        left -= dt
+        if cycling and left > 0.0:
+            on = not on  # the segment ended on a switch
+    return temp, on, on_time, segments
+
+
 def battery_temperature(
     enclosure_temperature_C: ArrayLike,
     step_s: float,
@@ -230,7 +385,7 @@ def battery_temperature(
         raise InputError("expected dissipation >= 0", field="dissipation_W")
     enabled = np.broadcast_to(np.asarray(heater_enabled, dtype=bool), (n,))
     pr = params
-    tau, g, c = pr.time_constant_s, pr.conductance_W_K, pr.heat_capacity_J_K
+    tau, c = pr.time_constant_s, pr.heat_capacity_J_K
     temp = float(t_enc[0]) if t0_C is None else float(t0_C)
     on = (temp <= pr.heater_on_C) if heater_on0 is None else bool(heater_on0)
     out_t = np.empty(n + 1)
@@ -238,100 +393,24 @@ def battery_temperature(
     heater_w = np.zeros(n)
     on_end = np.zeros(n, dtype=bool)
     heater_j = diss_j = cond_j = 0.0
-    below_s = above_s = 0.0
-    stretches: list[OutOfRange] = []
-    current: dict | None = None  # the open out-of-range stretch
-
-    def track(t_start: float, t_a: float, t_b: float, t_eq: float, dt: float, step: int):
-        """Out-of-range bookkeeping over one monotone segment from t_a to t_b."""
-        nonlocal below_s, above_s, current
-        for reason, lim, outside in (
-            ("below_min", pr.min_C, lambda x: x < pr.min_C),
-            ("above_max", pr.max_C, lambda x: x > pr.max_C),
-        ):
-            a_out, b_out = outside(t_a), outside(t_b)
-            if not (a_out or b_out):
-                continue
-            cross = min(_time_to_reach(t_a, t_eq, lim, tau), dt)
-            if a_out and b_out:
-                s0, s1 = 0.0, dt
-            elif a_out:
-                s0, s1 = 0.0, cross
-            else:
-                s0, s1 = cross, dt
-            if reason == "below_min":
-                below_s += s1 - s0
-            else:
-                above_s += s1 - s0
-            extreme = min(t_a, t_b) if reason == "below_min" else max(t_a, t_b)
-            if current is None or current["reason"] != reason:
-                current = {
-                    "reason": reason,
-                    "start_s": t_start + s0,
-                    "start_step": step,
-                    "extreme": extreme,
-                }
-            else:
-                ext = current["extreme"]
-                current["extreme"] = (
-                    min(ext, extreme) if reason == "below_min" else max(ext, extreme)
-                )
-            current["end_s"], current["end_step"] = t_start + s1, step
-            if s1 < dt or not b_out:  # it ended inside this segment
-                _close()
-
-    def _close() -> None:
-        nonlocal current
-        if current is not None:
-            stretches.append(
-                OutOfRange(
-                    current["reason"],
-                    current["start_s"],
-                    current["end_s"],
-                    current["start_step"],
-                    current["end_step"],
-                    (current["end_s"] - current["start_s"]) / 3600.0,
-                    current["extreme"],
-                )
-            )
-            current = None
+    tracker = RangeTracker(pr.min_C, pr.max_C, tau)
 
     for k in range(n):
-        left = step_s
         t_clock = k * step_s
-        on_time = 0.0
-        if not enabled[k]:
-            on = False
-        while left > 0.0:
-            p_h = pr.heater_power_W if on else 0.0
-            t_eq = float(t_enc[k]) + (p_h + p_d[k]) / g
-            # time to the next thermostat switch inside this step
-            if enabled[k] and pr.heater_power_W > 0.0:
-                target = pr.heater_off_C if on else pr.heater_on_C
-                if (on and temp >= target) or (not on and temp <= target):
-                    on = not on
-                    continue
-                dt = min(_time_to_reach(temp, t_eq, target, tau), left)
-            else:
-                dt = left
-            decay = math.exp(-dt / tau)
-            t_new = t_eq + (temp - t_eq) * decay
+        temp, on, on_time, segments = battery_thermal_step(
+            temp, on, float(t_enc[k]), float(p_d[k]), bool(enabled[k]), step_s, pr
+        )
+        for p_h, t_a, t_b, t_eq, dt in segments:
             # energy over the segment: conducted = integral of G (T - T_enc)
-            cond = (p_h + p_d[k]) * dt + c * (temp - t_new)
             heater_j += p_h * dt
             diss_j += p_d[k] * dt
-            cond_j += cond
-            on_time += dt if on else 0.0
-            track(t_clock, temp, t_new, t_eq, dt, k)
+            cond_j += (p_h + p_d[k]) * dt + c * (t_a - t_b)
+            tracker.track(t_clock, t_a, t_b, t_eq, dt, k)
             t_clock += dt
-            temp = t_new
-            left -= dt
-            if enabled[k] and pr.heater_power_W > 0.0 and left > 0.0:
-                on = not on  # the segment ended on a switch
         out_t[k + 1] = temp
         heater_w[k] = pr.heater_power_W * on_time / step_s
         on_end[k] = on
-    _close()
+    stretches = tracker.close()
     return BatteryThermalResult(
         temperature_C=out_t,
         heater_power_W=heater_w,
@@ -340,7 +419,7 @@ def battery_temperature(
         dissipation_Wh=diss_j / 3600.0,
         conducted_Wh=cond_j / 3600.0,
         stored_Wh=c * (out_t[-1] - out_t[0]) / 3600.0,
-        hours_below_min_h=below_s / 3600.0,
-        hours_above_max_h=above_s / 3600.0,
+        hours_below_min_h=tracker.below_s / 3600.0,
+        hours_above_max_h=tracker.above_s / 3600.0,
         out_of_range=stretches,
     )

@@ -109,6 +109,10 @@ class _Run:
     lost_GB: NDArray[np.float64]
     produced_GB: NDArray[np.float64]
     switches: list[tuple[int, str, str, str]]
+    battery_temperature_C: NDArray[np.float64]  # (n + 1,)
+    heater_W: NDArray[np.float64]  # mean thermostat heater power per step (no margin)
+    heater_enabled: NDArray[np.bool_]
+    out_of_range: list | None  # sim.battery_thermal.OutOfRange stretches (with the node)
 
 
 def simulate_conops(
@@ -124,6 +128,8 @@ def simulate_conops(
     data: DataRates | None = None,
     soc0: float = 0.5,
     temperature0_C: float | None = None,
+    battery_thermal=None,
+    battery_temperature0_C: float | None = None,
 ) -> _Run:
     """Step the DCB's rules, the battery, the enclosure and the SSD through the cycles.
 
@@ -144,6 +150,16 @@ def simulate_conops(
     soc0 : float [-]
     temperature0_C : float, optional [C]
         Default: the equilibrium of the first step's mode.
+    battery_thermal : sim.battery_thermal.BatteryThermalParameters, optional
+        The battery's own thermal node (heat capacity, conductance to the
+        enclosure, thermostat): the modes with the ``heater`` component on
+        enable the thermostat, which draws that component's power (margin
+        included on the bus) only while it calls for heat; charging is blocked
+        by the battery's temperature. Default: the battery sits at the
+        enclosure temperature and the heater draws its power whenever its mode
+        is on.
+    battery_temperature0_C : float, optional [C]
+        Default: the enclosure's start temperature.
     """
     from sim.battery import BatteryParameters, battery_step, self_discharge_fraction
     from sim.thermal import EnclosureThermal, storage_step
@@ -176,6 +192,15 @@ def simulate_conops(
     down_GB = rates.downlink_kB_s * dt_s / 1e6
 
     equilibrium = th.equilibrium_at_C
+    node = battery_thermal
+    heater_nominal = modes.heater_W.tolist()
+    if node is not None:
+        from dataclasses import replace
+
+        from sim.battery_thermal import RangeTracker, battery_thermal_step
+
+        tracker = RangeTracker(node.min_C, node.max_C, node.time_constant_s)
+        node_params = [replace(node, heater_power_W=max(w, 0.0)) for w in heater_nominal]
     sched = scheduled.tolist()
     is_day = cycles.is_day.tolist()
     pv = np.asarray(pv_power_W, float).tolist()
@@ -207,6 +232,12 @@ def simulate_conops(
         else float(temperature0_C)
     )
     temp[0] = t
+    bt = np.empty(n + 1)
+    heater = np.zeros(n)
+    heater_on_mode = np.zeros(n, dtype=bool)
+    tb = t if battery_temperature0_C is None else float(battery_temperature0_C)
+    bt[0] = tb
+    heat_on = node is not None and tb <= node.heater_on_C
     flags = 0
     tx_ready = False
     prev_mode = -1
@@ -257,6 +288,22 @@ def simulate_conops(
         if m == i_maint and f > 0.0:
             m = i_tx
         raw = base_W[m] + tx_W[m] * f
+        if node is not None:  # the thermostat decides the heater's share of the step
+            enabled = heater_nominal[m] > 0.0
+            tb_new, heat_on, on_s, segments = battery_thermal_step(
+                tb, heat_on, t, 0.0, enabled, dt_s, node_params[m]
+            )
+            clock = k * dt_s
+            for _h, t_a, t_b, t_eq, seg_s in segments:
+                tracker.track(clock, t_a, t_b, t_eq, seg_s, k)
+                clock += seg_s
+            h_W = heater_nominal[m] * on_s / dt_s
+            raw += h_W - heater_nominal[m]
+            heater[k], heater_on_mode[k] = h_W, enabled
+            t_charge = tb
+        else:
+            heater[k], heater_on_mode[k] = heater_nominal[m], heater_nominal[m] > 0.0
+            t_charge = t
         bus = margin * raw
         p_pv = pv[k] if charging[m] else 0.0
         # -- log: every mode change and every change of the safe conditions, with its cause
@@ -288,7 +335,7 @@ def simulate_conops(
         prev_sched = sched[k]
         prev_f = f
         # -- advance the state ----------------------------------------------------------
-        top = min(e, e_max) if t < charge_min_C else e_max  # no charging while too cold
+        top = min(e, e_max) if t_charge < charge_min_C else e_max  # no charging while too cold
         e, sd[k], e_in[k], e_out[k], loss[k], spill[k], unserved[k], moved[k] = battery_step(
             e, (p_pv - bus) * dt_h, e_min, top, eta_c, eta_d, sd_frac
         )
@@ -298,6 +345,11 @@ def simulate_conops(
         gb[k + 1], down[k], lost[k] = storage_step(s, made, down_GB * f, cap_GB)
         stored[k + 1] = e
         temp[k + 1] = t
+        if node is not None:
+            tb = tb_new
+        else:
+            tb = t
+        bt[k + 1] = tb
         mode[k], txf[k], safe[k] = m, f, new
         load[k], load_raw[k], pv_bus[k], produced[k] = bus, raw, p_pv, made
     return _Run(
@@ -315,6 +367,10 @@ def simulate_conops(
         lost_GB=lost,
         produced_GB=produced,
         switches=switches,
+        battery_temperature_C=bt,
+        heater_W=heater,
+        heater_enabled=heater_on_mode,
+        out_of_range=None if node is None else tracker.close(),
     )
 
 
@@ -386,6 +442,7 @@ def operate_conops(
     table: ConOpsTable | None = None,
     max_iterations: int = 4,
     name: str = "",
+    battery_thermal=None,
 ) -> ConOpsResult:
     """Operate the instrument over ``cycles``: plan (unless ``table`` is given) and simulate.
 
@@ -416,6 +473,10 @@ def operate_conops(
         The ConOps table; default: the planner's.
     name : str
         The scenario's name, for the summary.
+    battery_thermal : sim.battery_thermal.BatteryThermalParameters, optional
+        The battery's thermal node and heater thermostat (see
+        :func:`simulate_conops`); default: the battery at the enclosure
+        temperature.
 
     Returns
     -------
@@ -454,6 +515,7 @@ def operate_conops(
             limits=limits,
             data=rates,
             soc0=soc0,
+            battery_thermal=battery_thermal,
         )
 
     plan = None
@@ -554,6 +616,8 @@ def _series(lc, run: _Run, modes: ModeSet, pv, sun_up, frac, bat) -> pd.DataFram
         "mode": np.array(MODE_NAMES, dtype=object)[run.mode],
         "safe_reason": reason,
     }
+    if "heater" in modes.components:  # the thermostat's share of the step
+        comp[:, modes.components.index("heater")] = run.heater_W
     for j, c in enumerate(modes.components):
         cols[f"power_{c}_W"] = comp[:, j]
     dt = lc.step_h
@@ -571,8 +635,10 @@ def _series(lc, run: _Run, modes: ModeSet, pv, sun_up, frac, bat) -> pd.DataFram
             "downlinked_GB": run.downlinked_GB,
             "data_lost_GB": run.lost_GB,
             "enclosure_temperature_C": run.temperature_C[1:],
-            "battery_out_of_range": (run.temperature_C[:-1] < bat.operating_range_C[0])
-            | (run.temperature_C[:-1] > bat.operating_range_C[1]),
+            "battery_temperature_C": run.battery_temperature_C[1:],
+            "heater_W": run.heater_W,
+            "battery_out_of_range": (run.battery_temperature_C[:-1] < bat.operating_range_C[0])
+            | (run.battery_temperature_C[:-1] > bat.operating_range_C[1]),
             "pass_fraction": frac,
             "in_pass": frac > 0.0,
             "tx_fraction": run.tx_fraction,
@@ -632,6 +698,9 @@ def _phases(lc: LunarCycles, run: _Run, series: pd.DataFrame, bat) -> pd.DataFra
                     "unserved_Wh": float(run.flows["unserved"][k].sum()),
                     "min_temperature_C": float(run.temperature_C[k + 1].min()),
                     "max_temperature_C": float(run.temperature_C[k + 1].max()),
+                    "min_battery_temperature_C": float(run.battery_temperature_C[k + 1].min()),
+                    "max_battery_temperature_C": float(run.battery_temperature_C[k + 1].max()),
+                    "heater_Wh": float(run.heater_W[k].sum() * dt),
                 }
             )
     return pd.DataFrame(rows)
@@ -686,9 +755,72 @@ def _summary(name, lc, run, phases, switches, passes, table, plan, bat) -> dict[
         "battery_range_C": list(bat.operating_range_C),
         "min_temperature_C": float(phases["min_temperature_C"].min()),
         "max_temperature_C": float(phases["max_temperature_C"].max()),
+        "min_battery_temperature_C": float(phases["min_battery_temperature_C"].min()),
+        "max_battery_temperature_C": float(phases["max_battery_temperature_C"].max()),
+        "heater_Wh": float(phases["heater_Wh"].sum()),
+        "battery_thermal_node": run.out_of_range is not None,
+        "battery_out_of_range": _out_of_range_rows(lc, run, bat),
         "energy_balance": balance,
         "phases": jsonable(phases.to_dict("records")),
     }
+
+
+def _out_of_range_rows(lc: LunarCycles, run: _Run, bat) -> list[dict[str, Any]]:
+    """The battery's out-of-range stretches: when (exact with the thermal node, else by
+    step), how far, and why (the phase, the modes and the enclosure temperature)."""
+    dt_s = lc.step_h * 3600.0
+    lo, hi = bat.operating_range_C
+    if run.out_of_range is not None:
+        spans = [
+            (o.reason, o.start_s, o.end_s, o.start_step, o.end_step, o.extreme_C)
+            for o in run.out_of_range
+        ]
+    else:  # the enclosure stands for the battery: stretches of whole steps
+        tb = run.battery_temperature_C[:-1]
+        spans = []
+        for reason, out in (("below_min", tb < lo), ("above_max", tb > hi)):
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], out.astype(int), [0]])))
+            for a, b in zip(edges[::2], edges[1::2], strict=True):
+                ext = float(tb[a:b].min() if reason == "below_min" else tb[a:b].max())
+                spans.append((reason, a * dt_s, b * dt_s, int(a), int(b - 1), ext))
+        spans.sort(key=lambda r: r[1])
+    rows = []
+    t0 = lc.times[0]
+    for reason, s0, s1, k0, k1, ext in spans:
+        k = np.arange(k0, k1 + 1)
+        day = lc.is_day[k]
+        phase = "day" if day.all() else "night" if not day.any() else "day and night"
+        names, counts = np.unique(run.mode[k], return_counts=True)
+        order = np.argsort(-counts)
+        modes_txt = ", ".join(
+            f"{MODE_NAMES[names[j]]} {counts[j] / k.size:.0%}" for j in order[:3]
+        )
+        t_enc = float(run.temperature_C[k].mean())
+        heater = float(run.heater_W[k].mean())
+        limit = lo if reason == "below_min" else hi
+        if reason == "above_max":
+            why = (
+                f"the enclosure at {t_enc:.1f} C on average ({phase}; {modes_txt}) holds the "
+                f"battery above {limit:g} C"
+            )
+        else:
+            why = (
+                f"the enclosure at {t_enc:.1f} C on average ({phase}; {modes_txt}); heater "
+                f"{heater:.2f} W on average: not enough to hold {limit:g} C"
+            )
+        rows.append(
+            {
+                "reason": reason,
+                "start_utc": iso_utc_seconds(t0 + np.timedelta64(round(s0 * 1e9), "ns")),
+                "end_utc": iso_utc_seconds(t0 + np.timedelta64(round(s1 * 1e9), "ns")),
+                "cycle": int(lc.cycle[k0]),
+                "phase": phase,
+                "hours": (s1 - s0) / 3600.0,
+                "extreme_C": float(ext),
+                "why": why,
+            }
+        )
+    return rows
 
 
 def format_conops(result: ConOpsResult) -> str:
@@ -730,4 +862,21 @@ def format_conops(result: ConOpsResult) -> str:
         f"({s['safe_mode_h']:.1f} h); battery outside {s['battery_range_C'][0]:g}.."
         f"{s['battery_range_C'][1]:g} C for {s['battery_out_of_range_h']:.1f} h"
     )
+    oor = s.get("battery_out_of_range", [])
+    if oor:
+        by: dict[tuple[str, str], float] = {}
+        for r in oor:
+            by[(r["reason"], r["phase"])] = by.get((r["reason"], r["phase"]), 0.0) + r["hours"]
+        worst = max(oor, key=lambda r: r["hours"])
+        lines.append(
+            "battery out of range: "
+            + ", ".join(f"{a.replace('_', ' ')} ({b}) {h:.1f} h" for (a, b), h in by.items())
+            + f"; longest from {worst['start_utc']} ({worst['hours']:.1f} h, extreme "
+            f"{worst['extreme_C']:.1f} C): {worst['why']}"
+        )
+    if s.get("battery_thermal_node"):
+        lines.append(
+            f"battery node: {s['min_battery_temperature_C']:.1f}.."
+            f"{s['max_battery_temperature_C']:.1f} C, heater {s['heater_Wh']:.0f} Wh"
+        )
     return "\n".join(lines)

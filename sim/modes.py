@@ -98,6 +98,10 @@ class ModeSet:
             margin=float(margin),
         )
 
+    def nominal_dict(self) -> dict[str, float]:
+        """Component -> nominal power [W]."""
+        return {c: float(w) for c, w in zip(self.components, self.nominal_W, strict=True)}
+
     def index(self, mode: str) -> int:
         """Integer code of a mode."""
         return MODE_NAMES.index(mode)
@@ -123,6 +127,14 @@ class ModeSet:
         if "RF_TX" not in self.components:
             return np.zeros(len(MODE_NAMES))
         return self._column("RF_TX") * self.nominal_W[self.components.index("RF_TX")]
+
+    @property
+    def heater_W(self) -> NDArray[np.float64]:
+        """(n_modes,) float [W]: the battery heater's power when its thermostat calls for
+        heat (the modes with the heater on enable the thermostat)."""
+        if "heater" not in self.components:
+            return np.zeros(len(MODE_NAMES))
+        return self._column("heater") * self.nominal_W[self.components.index("heater")]
 
     @property
     def base_W(self) -> NDArray[np.float64]:

@@ -94,6 +94,12 @@ class PlannerSettings:
     checkin_duration_h : float [h]
     day_science_h, day_science_period_h : float [h]
         Daytime Science windows of this length every period.
+    planner : {"mission", "cycle"}
+        ``mission``: :func:`plan_mission` (per-cycle duty and night TX for the
+        most data returned over the run); ``cycle``: :func:`plan_conops` (one
+        duty for every night, day TX only).
+    night_tx : bool
+        The mission planner may transmit in night relay passes.
     """
 
     dawn_margin: float = 0.05
@@ -104,6 +110,8 @@ class PlannerSettings:
     checkin_duration_h: float = 1.0
     day_science_h: float = 2.0
     day_science_period_h: float = 12.0
+    planner: str = "mission"
+    night_tx: bool = True
 
 
 @dataclass(frozen=True)
