@@ -922,6 +922,15 @@ SCHEMA: tuple[Key, ...] = (
         ("mission", "cycle"),
     ),
     Key(
+        "conops.min_night_duty",
+        (int, float),
+        _default(PlannerSettings, "min_night_duty"),
+        "",
+        "Mission planner: every night after the first observes at least this share of the "
+        "time its TX windows leave.",
+        _range(0.0, 1.0),
+    ),
+    Key(
         "conops.night_tx",
         bool,
         _default(PlannerSettings, "night_tx"),

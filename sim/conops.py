@@ -519,7 +519,22 @@ def operate_conops(
         )
 
     plan = None
-    if planned:
+    if planned and (planner or PlannerSettings()).planner == "mission":
+        table, plan, run = _plan_mission(
+            lc,
+            passes,
+            modes,
+            bat,
+            limits,
+            rates,
+            planner,
+            pv,
+            frac,
+            soc0,
+            once,
+            max_iterations + 2,
+        )
+    elif planned:
         table, plan = plan_conops(lc, passes, modes, bat, limits.soc_floor, planner)
         run = once(table)
         iterations = 1
@@ -587,6 +602,77 @@ def operate_conops(
         table=table,
         summary=summary,
     )
+
+
+def _plan_mission(lc, passes, modes, bat, limits, rates, planner, pv, frac, soc0, once, tries):
+    """Solve the mission plan, simulate it, correct and re-solve until the simulation keeps
+    every constraint (dawn SOC, no safe mode, SSD below full) with the dawns close to the
+    target; returns the feasible plan that returned the most data (else the last)."""
+    from sim.planner import MissionCorrections, MissionInputs, plan_mission
+
+    n = lc.n_cycles
+    cap = float(bat.capacity_Wh)
+    inputs = MissionInputs(
+        pv_power_W=pv,
+        pass_fraction=frac,
+        data=rates,
+        storage_full_fraction=limits.storage_full_fraction,
+        tx_min_soc=limits.tx_min_soc,
+        soc0=soc0,
+    )
+    corr = MissionCorrections(np.zeros(n), np.zeros(n))
+    full_GB = limits.storage_full_fraction * rates.capacity_GB
+    best = last = None
+    history = []
+    for it in range(1, tries + 1):
+        table, plan = plan_mission(lc, passes, modes, bat, limits.soc_floor, planner, inputs, corr)
+        run = once(table)
+        target = plan.target_dawn_soc
+        dawn = _dawn_soc(run, lc, cap)
+        safe_h = float((run.safe > 0).sum() * lc.step_h)
+        peak = np.array([run.stored_GB[1:][lc.cycle == c].max() for c in range(1, n + 1)])
+        returned = float(run.downlinked_GB.sum())
+        ok = (
+            float(np.nanmin(dawn)) >= target - 1e-9
+            and safe_h == 0.0
+            and float(peak.max()) < full_GB
+            and float(run.lost_GB.sum()) == 0.0
+        )
+        history.append(
+            {
+                "run": it,
+                "returned_GB": returned,
+                "lowest_dawn_soc": float(np.nanmin(dawn)),
+                "safe_mode_h": safe_h,
+                "ssd_peak_GB": float(peak.max()),
+                "feasible": ok,
+            }
+        )
+        last = (table, plan, run)
+        if ok and (best is None or returned > best[3]):
+            best = (table, plan, run, returned)
+        slack = dawn - target
+        tight = ok and bool(np.all(slack[1:] < 0.01)) if n > 1 else ok
+        if tight or it == tries:
+            break
+        # the measured misses become the next solve's corrections
+        miss = np.where(slack < 0.0, -slack + 0.0025, np.where(slack > 0.01, -(slack - 0.005), 0))
+        corr.energy_Wh = corr.energy_Wh + miss * cap
+        over = peak - (full_GB - 0.25)
+        corr.data_GB = corr.data_GB + np.where(over > 0.0, over + 0.1, 0.0)
+        days = [
+            float(run.tx_fraction[(lc.cycle == c) & lc.is_day].sum() * lc.step_h)
+            for c in range(1, n + 1)
+        ]
+        corr.day_tx_h = np.array(days)
+    table, plan, run = best[:3] if best is not None else last
+    notes = list(plan.notes)
+    if best is None:
+        notes.append(
+            f"no mission plan kept every constraint in {len(history)} run(s): the last is used"
+        )
+    plan = Plan(**{**plan.__dict__, "iterations": len(history), "notes": notes, "runs": history})
+    return table, plan, run
 
 
 def _dawn_soc(run: _Run, lc: LunarCycles, capacity_Wh: float) -> NDArray[np.float64]:

@@ -47,9 +47,9 @@ class ConOpsTable:
     rows : pandas.DataFrame
         Columns :data:`TABLE_COLUMNS`; ``end_h`` is ``inf`` for ``end``
         (until the next sunset or sunrise). Rows of a group (``cycles``,
-        ``from``) are sorted, contiguous from hour 0. ``cycles`` is ``all``
-        or ``first`` (the first lunar cycle only, replacing ``all`` for that
-        phase).
+        ``from``) are sorted, contiguous from hour 0. ``cycles`` is ``all``,
+        ``first`` (the first lunar cycle only, replacing ``all`` for that
+        phase) or a cycle number (that cycle only, replacing both).
     source : str
         Where the table came from (a file, or ``planner``).
     row_numbers : (n_rows,) object
@@ -84,9 +84,12 @@ class ConOpsTable:
             cyc = str(frame["cycles"].iloc[i]).strip()
             ref = str(frame["from"].iloc[i]).strip()
             mode = str(frame["mode"].iloc[i]).strip()
-            if cyc not in _CYCLE_SELECTORS:
+            if cyc.isdigit() and int(cyc) >= 1:
+                cyc = str(int(cyc))
+            elif cyc not in _CYCLE_SELECTORS:
                 raise InputError(
-                    f"row {row}: expected one of {', '.join(_CYCLE_SELECTORS)}, got {cyc!r}",
+                    f"row {row}: expected one of {', '.join(_CYCLE_SELECTORS)} or a cycle "
+                    f"number (1, 2, ...), got {cyc!r}",
                     source=source,
                     field="cycles",
                 )
@@ -114,7 +117,8 @@ class ConOpsTable:
                 out[c].append(v)
         rows = pd.DataFrame(out)
         numbers = labels
-        for cyc in _CYCLE_SELECTORS:
+        numbered = sorted({c for c in rows["cycles"] if c not in _CYCLE_SELECTORS}, key=int)
+        for cyc in (*_CYCLE_SELECTORS, *numbered):
             for ref in _REFERENCES:
                 sel = np.flatnonzero((rows["cycles"] == cyc).to_numpy() & (rows["from"] == ref))
                 if sel.size == 0:
@@ -129,9 +133,19 @@ class ConOpsTable:
                 _check_group(rows.iloc[sel], numbers[sel], source)
         return cls(rows=rows, source=source, row_numbers=numbers)
 
-    def group(self, first_cycle: bool, ref: str) -> pd.DataFrame:
-        """The rows that apply to a phase (``ref`` sunrise: day, sunset: night)."""
+    def group(self, first_cycle: bool | int, ref: str) -> pd.DataFrame:
+        """The rows that apply to a phase (``ref`` sunrise: day, sunset: night) of a cycle.
+
+        ``first_cycle`` is a 1-based cycle number (rows of that number, else
+        ``first`` for cycle 1, else ``all``), or a bool (the first cycle or any
+        other without rows of its own).
+        """
         r = self.rows
+        if not isinstance(first_cycle, bool | np.bool_):
+            sel = (r["cycles"] == str(int(first_cycle))) & (r["from"] == ref)
+            if sel.any():
+                return r[sel]
+            first_cycle = int(first_cycle) == 1
         if first_cycle:
             sel = (r["cycles"] == "first") & (r["from"] == ref)
             if sel.any():
@@ -148,10 +162,10 @@ class ConOpsTable:
             the table's last row of that group.
         """
         code = np.full(cycles.times.size, -1, dtype=np.int64)
-        for first in (True, False):
+        for number in range(1, cycles.n_cycles + 1):
             for ref in _REFERENCES:
-                rows = self.group(first, ref)
-                sel = (cycles.cycle == 1) == first
+                rows = self.group(number, ref)
+                sel = cycles.cycle == number
                 sel &= cycles.is_day == (ref == _DAY_REF)
                 if not sel.any():
                     continue
@@ -248,7 +262,7 @@ def _check_group(rows: pd.DataFrame, numbers: NDArray[Any], source: str) -> None
 def read_conops_table(path: str | Path) -> ConOpsTable:
     """Read and validate a ConOps table CSV.
 
-    Columns ``cycles`` (``all`` or ``first``), ``from`` (``sunrise`` or
+    Columns ``cycles`` (``all``, ``first`` or a 1-based cycle number), ``from`` (``sunrise`` or
     ``sunset``), ``start_h``, ``end_h`` (hours from that event; ``end_h`` may
     be ``end``: until the next sunset or sunrise) and ``mode`` (one of
     :data:`sim.instrument.MODE_NAMES`). Lines starting with ``#`` are
