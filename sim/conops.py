@@ -112,6 +112,7 @@ class _Run:
     battery_temperature_C: NDArray[np.float64]  # (n + 1,)
     heater_W: NDArray[np.float64]  # mean thermostat heater power per step (no margin)
     heater_enabled: NDArray[np.bool_]
+    heater_on: NDArray[np.bool_]  # thermostat state at the end of each step
     out_of_range: list | None  # sim.battery_thermal.OutOfRange stretches (with the node)
 
 
@@ -235,6 +236,7 @@ def simulate_conops(
     bt = np.empty(n + 1)
     heater = np.zeros(n)
     heater_on_mode = np.zeros(n, dtype=bool)
+    heater_state = np.zeros(n, dtype=bool)
     tb = t if battery_temperature0_C is None else float(battery_temperature0_C)
     bt[0] = tb
     heat_on = node is not None and tb <= node.heater_on_C
@@ -299,7 +301,7 @@ def simulate_conops(
                 clock += seg_s
             h_W = heater_nominal[m] * on_s / dt_s
             raw += h_W - heater_nominal[m]
-            heater[k], heater_on_mode[k] = h_W, enabled
+            heater[k], heater_on_mode[k], heater_state[k] = h_W, enabled, heat_on
             t_charge = tb
         else:
             heater[k], heater_on_mode[k] = heater_nominal[m], heater_nominal[m] > 0.0
@@ -370,6 +372,7 @@ def simulate_conops(
         battery_temperature_C=bt,
         heater_W=heater,
         heater_enabled=heater_on_mode,
+        heater_on=heater_state,
         out_of_range=None if node is None else tracker.close(),
     )
 
@@ -519,8 +522,10 @@ def operate_conops(
         )
 
     plan = None
+    mission = None
+    fallback_notes: list[str] = []
     if planned and (planner or PlannerSettings()).planner == "mission":
-        table, plan, run = _plan_mission(
+        mission = _plan_mission(
             lc,
             passes,
             modes,
@@ -534,6 +539,13 @@ def operate_conops(
             once,
             max_iterations + 2,
         )
+        if mission is None:
+            fallback_notes.append(
+                "no mission plan keeps the dawn SOC target on these inputs (the LP is "
+                "infeasible): the per-cycle plan is used"
+            )
+    if mission is not None:
+        table, plan, run = mission
     elif planned:
         table, plan = plan_conops(lc, passes, modes, bat, limits.soc_floor, planner)
         run = once(table)
@@ -563,7 +575,7 @@ def operate_conops(
             plan = new_plan
             run = once(table)
             iterations += 1
-        notes = list(plan.notes)
+        notes = fallback_notes + list(plan.notes)
         if p_s <= p_p:
             notes.append("Science draws no more than Powersave: the duty cycle saves nothing")
         dawn = _dawn_soc(run, lc, bat.capacity_Wh)
@@ -626,6 +638,10 @@ def _plan_mission(lc, passes, modes, bat, limits, rates, planner, pv, frac, soc0
     history = []
     for it in range(1, tries + 1):
         table, plan = plan_mission(lc, passes, modes, bat, limits.soc_floor, planner, inputs, corr)
+        if plan.method != "mission":  # the LP is infeasible
+            if best is None and last is None:
+                return None
+            break
         run = once(table)
         target = plan.target_dawn_soc
         dawn = _dawn_soc(run, lc, cap)
@@ -667,6 +683,8 @@ def _plan_mission(lc, passes, modes, bat, limits, rates, planner, pv, frac, soc0
         corr.day_tx_h = np.array(days)
     table, plan, run = best[:3] if best is not None else last
     notes = list(plan.notes)
+    if modes.bus_load_W("Science") <= modes.bus_load_W("Powersave"):
+        notes.append("Science draws no more than Powersave: the duty cycle saves nothing")
     if best is None:
         notes.append(
             f"no mission plan kept every constraint in {len(history)} run(s): the last is used"
@@ -723,6 +741,7 @@ def _series(lc, run: _Run, modes: ModeSet, pv, sun_up, frac, bat) -> pd.DataFram
             "enclosure_temperature_C": run.temperature_C[1:],
             "battery_temperature_C": run.battery_temperature_C[1:],
             "heater_W": run.heater_W,
+            "heater_on": run.heater_on,
             "battery_out_of_range": (run.battery_temperature_C[:-1] < bat.operating_range_C[0])
             | (run.battery_temperature_C[:-1] > bat.operating_range_C[1]),
             "pass_fraction": frac,

@@ -195,8 +195,8 @@ class ConOpsTable:
     def to_frame(self) -> pd.DataFrame:
         """The table as written to a file (``end_h`` ``end`` for open rows)."""
         f = self.rows.copy()
-        f["end_h"] = [("end" if math.isinf(v) else f"{v:.6g}") for v in f["end_h"]]
-        f["start_h"] = [f"{v:.6g}" for v in f["start_h"]]
+        f["end_h"] = [("end" if math.isinf(v) else f"{v:.10g}") for v in f["end_h"]]
+        f["start_h"] = [f"{v:.10g}" for v in f["start_h"]]
         return f
 
     def write(self, path: str | Path) -> Path:

@@ -314,10 +314,10 @@ def _night_runs(lc: LunarCycles, c: int, frac: np.ndarray) -> list[np.ndarray]:
 def _chosen_windows(
     lc: LunarCycles, runs: list[np.ndarray], frac: np.ndarray, tx_h: float
 ) -> list[np.ndarray]:
-    """Steps of the night TX windows giving ``tx_h`` pass hours, the most efficient passes
-    (pass time per window time) first, the last one cut short."""
+    """Steps of the night TX windows giving ``tx_h`` pass hours, the earliest passes first
+    (the SSD drains early in the night), the last one cut short."""
     dt = lc.step_h
-    order = sorted(runs, key=lambda r: -float(frac[r].mean()))
+    order = sorted(runs, key=lambda r: int(r[0]))
     out, left = [], tx_h
     for r in order:
         if left <= 1e-9:
@@ -483,15 +483,18 @@ def plan_mission(
         r[iD[c]] = 1.0
         A_ub.append(r)
         b_ub.append(limit - day_peak[c])
-        # SSD peak by night (all the night's data before any of its TX)
+        # SSD by night: the TX windows come first in the night (earliest passes first), so
+        # the peak is at dusk or at dawn; the simulation's overshoot tightens both
         night_hk = k_h * night_h[c]
         r = row()
         r[iD[c]] = 1.0
         r[iY[c]] = -1.0
-        r[iS[c]] = k_s
-        r[iX[c]] = k_s * w_ratio[c]
         A_ub.append(r)
-        b_ub.append(limit - corr.data_GB[c] - day_prod[c] - night_hk - fixed["prod"])
+        b_ub.append(limit - corr.data_GB[c] - day_prod[c] - fixed["prod"])
+        r = row()
+        r[iD[c + 1]] = 1.0
+        A_ub.append(r)
+        b_ub.append(limit - corr.data_GB[c])
         # SSD balance to the next sunrise
         r = row()
         r[iD[c + 1]] = 1.0
@@ -557,7 +560,11 @@ def plan_mission(
         x_h = float(max(x[iX[c - 1]], 0.0))
         t_n = float(night_h[c - 1])
         windows = _chosen_windows(lc, runs_all[c - 1], frac, x_h) if x_h > 1e-6 else []
-        spans = [(float(lc.hours[w[0]]), float(lc.hours[w[-1]]) + dt) for w in windows]
+        # window edges half a step off the grid: the table reads back to the same steps
+        spans = [
+            (max(float(lc.hours[w[0]]) - dt / 2, 0.0), float(lc.hours[w[-1]]) + dt / 2)
+            for w in windows
+        ]
         if c == 1:
             spans = [(a, b) for a, b, m in first_rows if m == "Transmission"]
         free = t_n - sum(b - a for a, b in spans)

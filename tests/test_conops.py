@@ -90,7 +90,7 @@ def _run(lc, table, scenario=None, **kw):
 
 @pytest.fixture(scope="module")
 def two_cycles():
-    sc = load_scenario(None).with_overrides(HOURLY)
+    sc = load_scenario(None).with_overrides({**HOURLY, "conops.planner": "cycle"})
     return sc, ModelChain(sc).conops(cycles=2)
 
 
