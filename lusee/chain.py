@@ -1081,10 +1081,8 @@ class ModelChain:
         InputError
             Fewer than 1 cycle; a body-frame sun CSV (the ConOps needs times).
         """
-        from lusee import params
         from sim.conops import operate_conops
-        from sim.conops_table import lunar_cycles, read_conops_table
-        from sim.relay import pass_fraction
+        from sim.conops_table import read_conops_table
 
         sc = self.scenario
         if sc["shading.sun_csv"]:
@@ -1096,41 +1094,99 @@ class ModelChain:
         n_cycles = int(cycles if cycles is not None else sc["conops.cycles"])
         if n_cycles < 1:
             raise InputError(f"expected at least 1 cycle, got {n_cycles}", field="--cycles")
-        modes = params.mode_set(sc)
-        bat = params.battery_parameters(sc)
-        thermal = params.enclosure_thermal(sc)
-        limits = params.conops_limits(sc)
-        rates = params.data_rates(sc)
-        planner = params.planner_settings(sc)
-        lc = lunar_cycles(sc["time.start"], n_cycles, sc["time.step"], sc.site())
-        step_end = lc.times[-1] + np.timedelta64(round(lc.step_h * 3.6e12), "ns")
-        passes = self.relay_passes(lc.times[0], step_end)
-        frac = pass_fraction(lc.times, sc["time.step"], passes)
-        grid = self._on_grid(lc.times)
+        inputs = self._conops_inputs(n_cycles)
         if table is None and sc["conops.table"]:
             table = sc.resolve_path(sc["conops.table"])
         if isinstance(table, str | Path):
             table = read_conops_table(table)
-        result = operate_conops(
-            lc,
-            grid.power.total_power_W,
-            grid.shading.disk_fraction > 0.0,
-            frac,
-            passes,
-            modes,
-            bat,
-            thermal,
-            limits,
-            rates,
-            planner,
-            soc0=sc["conops.initial_soc"],
-            table=table,
-            max_iterations=max_iterations,
-            name=sc.name,
-            battery_thermal=params.battery_thermal(sc),
-        )
+        result = operate_conops(**inputs, table=table, max_iterations=max_iterations)
         self.results.conops = result
         return result
+
+    def _conops_inputs(self, n_cycles: int) -> dict[str, Any]:
+        """The keyword arguments of :func:`sim.conops.operate_conops` but the table."""
+        from lusee import params
+        from sim.conops_table import lunar_cycles
+        from sim.relay import pass_fraction
+
+        sc = self.scenario
+        lc = lunar_cycles(sc["time.start"], n_cycles, sc["time.step"], sc.site())
+        step_end = lc.times[-1] + np.timedelta64(round(lc.step_h * 3.6e12), "ns")
+        passes = self.relay_passes(lc.times[0], step_end)
+        grid = self._on_grid(lc.times)
+        return {
+            "cycles": lc,
+            "pv_power_W": grid.power.total_power_W,
+            "sun_up": grid.shading.disk_fraction > 0.0,
+            "pass_fraction": pass_fraction(lc.times, sc["time.step"], passes),
+            "passes": passes,
+            "modes": params.mode_set(sc),
+            "battery": params.battery_parameters(sc),
+            "thermal": params.enclosure_thermal(sc),
+            "limits": params.conops_limits(sc),
+            "data": params.data_rates(sc),
+            "planner": params.planner_settings(sc),
+            "soc0": sc["conops.initial_soc"],
+            "name": sc.name,
+            "battery_thermal": params.battery_thermal(sc),
+        }
+
+    def conops_robustness(
+        self, perturbations: list[str], *, cycles: int | None = None
+    ) -> list[dict[str, Any]]:
+        """The ConOps plan (:meth:`conops`, run first if needed) rerun, table fixed,
+        against each named perturbation (:func:`sim.perturb.parse_perturbation`).
+
+        Returns
+        -------
+        list of dict
+            Per perturbation: ``perturbation``, ``breaks`` (every broken
+            constraint, earliest first, see :func:`sim.perturb.constraint_breaks`),
+            ``first`` (the earliest or None), ``data_returned_GB``,
+            ``safe_mode_h``, ``lowest_dawn_soc``.
+        """
+        from sim.conops import operate_conops
+        from sim.perturb import apply_perturbation, constraint_breaks, parse_perturbation
+
+        wanted = [parse_perturbation(p) for p in perturbations]
+        nominal = self.results.conops
+        n = int(cycles if cycles is not None else self.scenario["conops.cycles"])
+        if nominal is None or nominal.summary["cycles"] != n:
+            nominal = self.conops(cycles=n)
+        inputs = self._conops_inputs(n)
+        lim, rates = inputs["limits"], inputs["data"]
+        plan = nominal.summary.get("plan") or {}
+        target = plan.get("target_dawn_soc", lim.soc_floor + inputs["planner"].dawn_margin)
+        full = lim.storage_full_fraction * rates.capacity_GB
+        rng = inputs["battery"].operating_range_C
+        out = []
+        for p in [None, *wanted]:
+            if p is None:
+                res = nominal
+            else:
+                pv, frac, th = apply_perturbation(
+                    p,
+                    inputs["cycles"],
+                    inputs["pv_power_W"],
+                    inputs["pass_fraction"],
+                    inputs["thermal"],
+                )
+                res = operate_conops(
+                    **{**inputs, "pv_power_W": pv, "pass_fraction": frac, "thermal": th},
+                    table=nominal.table,
+                )
+            breaks = constraint_breaks(res, target, full, rng)
+            out.append(
+                {
+                    "perturbation": "none" if p is None else p.label,
+                    "breaks": breaks,
+                    "first": breaks[0] if breaks else None,
+                    "data_returned_GB": res.summary["data_returned_GB"],
+                    "safe_mode_h": res.summary["safe_mode_h"],
+                    "lowest_dawn_soc": float(min(res.summary["dawn_soc"])),
+                }
+            )
+        return out
 
     def _on_grid(self, times: np.ndarray) -> ModelChain:
         """This chain if its sun is on ``times``, else a chain over that window."""

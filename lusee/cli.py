@@ -314,6 +314,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--out", metavar="TIMESERIES", default="conops.parquet",
                    help=".parquet or .csv (default conops.parquet)")  # fmt: skip
     p.add_argument("--summary", metavar="JSON", help="also write the summary as JSON")
+    p.add_argument("--perturb", action="append", default=[], metavar="NAME=VALUE",
+                   help="rerun the plan's table against a perturbation and report the first "
+                   "broken constraint (repeatable): pv=0.9 (10%% less PV), missed-week=N "
+                   "(no relay for 7 days from cycle N's sunset, or =YYYY-MM-DD), "
+                   "colder-night=K (night enclosure K kelvin colder)")  # fmt: skip
     p.set_defaults(func=_cmd_conops)
 
     p = sub.add_parser(
@@ -731,12 +736,26 @@ def _cmd_conops(args: argparse.Namespace) -> int:
     if args.cycles is not None and args.cycles < 1:
         raise InputError(f"expected at least 1 cycle, got {args.cycles}", source="--cycles")
     table = Path(args.table).resolve() if args.table else None
-    result = ModelChain(scenario, progress=True).conops(cycles=args.cycles, table=table)
+    if args.perturb:
+        from sim.perturb import parse_perturbation
+
+        for p in args.perturb:  # bad names fail before the run
+            parse_perturbation(p)
+    chain = ModelChain(scenario, progress=True)
+    result = chain.conops(cycles=args.cycles, table=table)
     out = Path(args.out)
     result.save(out.parent, out.stem, out.suffix)
+    robust = None
+    if args.perturb:
+        robust = chain.conops_robustness(args.perturb, cycles=result.summary["cycles"])
+        result.summary["robustness"] = robust
     if args.summary:
         write_text_atomic(args.summary, json.dumps(result.summary, indent=2) + "\n")
     print(format_conops(result))
+    if robust is not None:
+        from sim.perturb import format_robustness
+
+        print(format_robustness(robust))
     print(f"wrote {out} (+ .switches.csv, .phases.csv, .conops.csv)"
           + (f" and {args.summary}" if args.summary else ""))  # fmt: skip
     return 0

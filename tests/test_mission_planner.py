@@ -165,7 +165,7 @@ def test_heater_keeps_the_battery_in_range_at_night(year) -> None:
     night = s["phase"] == "night"
     lo = sc["battery.temperature_min_C"]
     assert s.loc[night, "battery_temperature_C"].min() >= lo
-    assert not any(r["phase"] == "night" for r in res.summary["battery_out_of_range"])
+    assert not any(r["reason"] == "below_min" for r in res.summary["battery_out_of_range"])
     assert res.summary["heater_Wh"] >= 0.0
 
 
