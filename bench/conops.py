@@ -1,11 +1,16 @@
-"""Benchmark of the ConOps simulator: 12 lunar cycles at 15 min, shading already cached.
+"""Benchmark of the ConOps simulator and the mission planner: 13 lunar cycles (a year) at
+15 min, shading already cached.
 
 Run: ``python bench/conops.py [--cycles N] [--repeats N]``. A first, untimed run
 fills the result cache (shading table and relay passes over the run's window);
 the timed repeats then run the whole ``ModelChain.conops`` (sun, PV power model,
 planner with its verification runs, the DCB rules, battery, SSD, thermal,
 summaries). Prints min and median of the repeats, the stage breakdown of one
-run, the ratio to the target (12 cycles in at most 20 s) and, as a baseline
+run, the ratio to the target (the cycles in at most 20 s); then the planning
+alone (:func:`sim.conops.operate_conops` on the chain's inputs: the mission
+planner's LP solves and verifying simulations) against the per-cycle planner
+on the same inputs (a baseline measured in the same run) and against the goal
+of 60 s for 13 cycles; and, as a baseline
 measured in the same run, the plain energy-counting SOC integrator
 (:func:`sim.battery.integrate_soc`) over the same grid: the ratio says how much
 the DCB's per-step rules cost over bare battery bookkeeping. The machine is
@@ -27,11 +32,12 @@ import numpy as np
 from lusee.scenario import default_scenario
 
 TARGET_S = 20.0
+PLANNER_GOAL_S = 60.0
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cycles", type=int, default=12)
+    parser.add_argument("--cycles", type=int, default=13)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     from lusee.chain import ModelChain
@@ -96,7 +102,45 @@ def main() -> int:
         f"science {np.mean(s['science_h_per_night'][1:]):.1f} h per night, data returned "
         f"{s['data_returned_GB']:.1f} GB, safe-mode entries {s['safe_mode_entries']}"
     )
+    _planner(scenario, args)
     return 0 if same else 1
+
+
+def _planner(scenario, args) -> None:
+    """Planning alone: the mission planner against the per-cycle planner."""
+    import dataclasses
+
+    from lusee.chain import ModelChain
+    from sim.conops import operate_conops
+
+    chain = ModelChain(scenario)
+    inputs = chain._conops_inputs(args.cycles)
+    cycle = {**inputs, "planner": dataclasses.replace(inputs["planner"], planner="cycle")}
+    out = {}
+    for name, kw in (("mission", inputs), ("per-cycle", cycle)):
+        times = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            res = operate_conops(**kw)
+            times.append(time.perf_counter() - t0)
+        out[name] = (times, res)
+    (tm, rm), (tc, _) = out["mission"], out["per-cycle"]
+    print(
+        f"planning {args.cycles} cycles: mission planner min {min(tm):.2f} s, median "
+        f"{statistics.median(tm):.2f} s ({rm.summary['plan']['iterations']} verifying runs); "
+        f"per-cycle planner min {min(tc):.2f} s; mission / per-cycle = {min(tm) / min(tc):.2f}; "
+        f"goal {PLANNER_GOAL_S:.0f} s: "
+        + ("OK" if min(tm) <= PLANNER_GOAL_S else "MISS")
+        + f" (min / goal = {min(tm) / PLANNER_GOAL_S:.3f})"
+    )
+    for name, (_, r) in out.items():
+        s = r.summary
+        print(
+            f"  {name:<10} returned {s['data_returned_GB']:.2f} of {s['data_produced_GB']:.2f} "
+            f"GB, safe mode {s['safe_mode_h']:.1f} h, SSD peak "
+            f"{r.series['stored_GB'].max():.2f} GB, lowest dawn SOC {min(s['dawn_soc']):.3f}, "
+            f"science {s['science_h']:.0f} h"
+        )
 
 
 if __name__ == "__main__":

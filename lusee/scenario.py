@@ -757,10 +757,10 @@ SCHEMA: tuple[Key, ...] = (
     Key(
         "conops.cycles",
         int,
-        2,
+        13,
         "",
-        "Lunar cycles (sunrise to next sunrise) to simulate, from the first sunrise at or "
-        "after time.start.",
+        "Lunar cycles (sunrise to next sunrise) to simulate and plan, from the first sunrise "
+        "at or after time.start (13: a year).",
         _range(1, 1000),
     ),
     Key(

@@ -661,6 +661,8 @@ FIGURES: dict[str, str] = {
     "occluders.png": "The part family that blocks the most sunlight on each cell",
     "layout_compare.png": "Layouts compared: sunlight blocked per cell on one colour scale, "
     "the occluders' outlines projected on each panel",
+    "conops_year.png": "ConOps by lunation: relay pass hours, data, night science, dawn SOC, "
+    "battery temperature",
 }
 
 
@@ -745,7 +747,27 @@ def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
             ssd_capacity_GB=scenario["data.capacity_GB"],
             caption=cap,
         )
+    _year_figure(r["conops"], d, scenario, skipped, cap)
     return skipped
+
+
+def _year_figure(conops, d: Path, scenario, skipped: dict[str, str], caption: str) -> None:
+    """The ConOps year by lunation (``conops_year.png``)."""
+    import pandas as pd
+
+    from viz import figures as f
+
+    if isinstance(conops, dict):
+        skipped["conops_year.png"] = conops["skipped"]
+        return
+    plan = conops.summary.get("plan") or {}
+    f.season_figure(
+        pd.DataFrame(conops.summary["seasons"]),
+        d / "conops_year.png",
+        target_dawn_soc=plan.get("target_dawn_soc"),
+        battery_min_C=scenario["battery.temperature_min_C"],
+        caption=caption,
+    )
 
 
 def _playback(chain, out: Path, conops) -> dict[str, Any]:
@@ -1120,12 +1142,62 @@ def _conops_rows(c: dict[str, Any], plan: dict[str, Any]) -> list[tuple[str, str
             f"{c['pv_used_Wh'] / 1e3:.2f} / {c['pv_available_Wh'] / 1e3:.2f} kWh",
         ),
         (
-            f"Battery (at the enclosure temperature) outside "
+            "Battery "
+            + (
+                "(its own thermal node)"
+                if c.get("battery_thermal_node")
+                else "(at the enclosure temperature)"
+            )
+            + " outside "
             f"{c['battery_range_C'][0]:g}..{c['battery_range_C'][1]:g} C",
             f"{c['battery_out_of_range_h']:.1f} h",
         ),
     ]
+    rows += _year_rows(c, plan)
     rows += [("Planner note", n) for n in plan.get("notes", [])]
+    return rows
+
+
+def _year_rows(c: dict[str, Any], plan: dict[str, Any]) -> list[tuple[str, str]]:
+    """Report rows of the year plan: science hours, data returned, the worst cycle."""
+    rows = []
+    if plan.get("method") == "mission":
+        rows.append(
+            (
+                "Mission plan",
+                f"{c['cycles']} cycles planned at once (LP), "
+                f"{plan.get('iterations', 0)} verifying run(s); plan objective "
+                + _num(plan.get("objective_GB"), ".2f")
+                + " GB",
+            )
+        )
+    if "science_h" in c:
+        rows.append(
+            (
+                "Science hours over the run",
+                f"{c['science_h']:.0f} h ({c['night_science_h']:.0f} h at night)",
+            )
+        )
+    w = c.get("worst_cycle")
+    if w:
+        rows.append(
+            (
+                "Worst cycle (least data returned)",
+                f"cycle {w['cycle']} from {w['start_utc']}: {w['data_returned_GB']:.2f} GB "
+                f"returned, {w['night_science_h']:.0f} h night science, dawn SOC "
+                f"{w['dawn_soc']:.1%} ({w['why']})",
+            )
+        )
+    low = [r for r in c.get("battery_out_of_range", []) if r["reason"] == "below_min"]
+    if c.get("battery_thermal_node"):
+        rows.append(
+            (
+                "Battery node (heater on a thermostat)",
+                f"{c['min_battery_temperature_C']:.1f} to {c['max_battery_temperature_C']:.1f}"
+                f" C, heater {c['heater_Wh']:.0f} Wh; below the minimum "
+                f"{sum(r['hours'] for r in low):.1f} h",
+            )
+        )
     return rows
 
 

@@ -65,6 +65,7 @@ __all__ = [
     "ConOpsResult",
     "format_conops",
     "operate_conops",
+    "seasonal_view",
     "simulate_conops",
 ]
 
@@ -409,13 +410,14 @@ class ConOpsResult:
     summary: dict[str, Any]
 
     def save(self, directory: str | Path, stem: str = "conops", suffix: str = ".parquet"):
-        """Write ``STEM.SUFFIX`` (the series), ``STEM.switches.csv``, ``STEM.phases.csv``
-        and ``STEM.conops.csv`` (the table used, ready to edit).
+        """Write ``STEM.SUFFIX`` (the series), ``STEM.switches.csv``, ``STEM.phases.csv``,
+        ``STEM.seasons.csv`` (one row per lunation, :func:`seasonal_view`) and
+        ``STEM.conops.csv`` (the table used, ready to edit).
 
         Returns
         -------
         dict
-            ``series``, ``switches``, ``phases``, ``table`` -> Path.
+            ``series``, ``switches``, ``phases``, ``table``, ``seasons`` -> Path.
         """
         from lusee_geom.fileio import write_table
 
@@ -425,6 +427,9 @@ class ConOpsResult:
             "switches": write_table(self.switches, d / f"{stem}.switches.csv"),
             "phases": write_table(self.phases, d / f"{stem}.phases.csv"),
             "table": self.table.write(d / f"{stem}.conops.csv"),
+            "seasons": write_table(
+                pd.DataFrame(self.summary["seasons"]), d / f"{stem}.seasons.csv"
+            ),
         }
 
 
@@ -605,6 +610,20 @@ def operate_conops(
         }
     )
     summary = _summary(name, lc, run, phases, switches, passes, table, plan, bat)
+    seasons = seasonal_view(series, phases, lc.step_h)
+    summary["seasons"] = jsonable(seasons.to_dict("records"))
+    summary["science_h"] = float(phases["science_h"].sum())
+    summary["night_science_h"] = float(seasons["night_science_h"].sum())
+    worst = seasons.loc[seasons["data_returned_GB"].idxmin()]
+    summary["worst_cycle"] = {
+        "cycle": int(worst["cycle"]),
+        "start_utc": iso_utc_seconds(np.datetime64(worst["start_utc"], "ns")),
+        "data_returned_GB": float(worst["data_returned_GB"]),
+        "night_science_h": float(worst["night_science_h"]),
+        "dawn_soc": float(worst["dawn_soc"]),
+        "why": f"{worst['day_pass_h']:.0f} h of relay by day and {worst['night_pass_h']:.0f} h"
+        " by night",
+    }
     summary["elapsed_s"] = _time.perf_counter() - t_start
     return ConOpsResult(
         series=series,
@@ -870,6 +889,49 @@ def _summary(name, lc, run, phases, switches, passes, table, plan, bat) -> dict[
     }
 
 
+def seasonal_view(series: pd.DataFrame, phases: pd.DataFrame, step_h: float) -> pd.DataFrame:
+    """One row per lunation: the relay's pass hours by day and by night, data produced,
+    returned and stored, science hours, dawn SOC, lowest battery temperature.
+
+    Columns: ``cycle``, ``start_utc``, ``day_pass_h``, ``night_pass_h`` [h] (the relay in
+    view), ``day_tx_h``, ``night_tx_h`` [h], ``data_produced_GB``, ``data_returned_GB``,
+    ``stored_end_GB`` (at the next sunrise) [GB], ``science_h`` (Science mode) and
+    ``night_science_h`` [h], ``dawn_soc`` [-], ``min_battery_temperature_C``,
+    ``min_night_battery_temperature_C`` [C], ``safe_mode_h`` [h].
+    """
+    rows = []
+    frac = series["pass_fraction"].to_numpy()
+    cyc = series["cycle"].to_numpy()
+    day = series["phase"].to_numpy() == "day"
+    for c, g in phases.groupby("cycle", sort=True):
+        d = g[g["phase"] == "day"]
+        n = g[g["phase"] == "night"]
+        in_c = cyc == c
+        night_t = series["battery_temperature_C"].to_numpy()[in_c & ~day]
+        rows.append(
+            {
+                "cycle": int(c),
+                "start_utc": g["start_utc"].iloc[0],
+                "day_pass_h": float(frac[in_c & day].sum() * step_h),
+                "night_pass_h": float(frac[in_c & ~day].sum() * step_h),
+                "day_tx_h": float(d["tx_h"].sum()),
+                "night_tx_h": float(n["tx_h"].sum()),
+                "data_produced_GB": float(g["data_produced_GB"].sum()),
+                "data_returned_GB": float(g["data_returned_GB"].sum()),
+                "stored_end_GB": float(g["stored_end_GB"].iloc[-1]),
+                "science_h": float(g["science_h"].sum()),
+                "night_science_h": float(n["science_h"].sum()),
+                "dawn_soc": float(n["soc_end"].iloc[0]) if len(n) else float("nan"),
+                "min_battery_temperature_C": float(g["min_battery_temperature_C"].min()),
+                "min_night_battery_temperature_C": float(night_t.min())
+                if night_t.size
+                else float("nan"),
+                "safe_mode_h": float(g["safe_mode_h"].sum()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 def _out_of_range_rows(lc: LunarCycles, run: _Run, bat) -> list[dict[str, Any]]:
     """The battery's out-of-range stretches: when (exact with the thermal node, else by
     step), how far, and why (the phase, the modes and the enclosure temperature)."""
@@ -967,6 +1029,26 @@ def format_conops(result: ConOpsResult) -> str:
         f"({s['safe_mode_h']:.1f} h); battery outside {s['battery_range_C'][0]:g}.."
         f"{s['battery_range_C'][1]:g} C for {s['battery_out_of_range_h']:.1f} h"
     )
+    if s.get("seasons"):
+        lines.append(
+            "season: cycle start       pass_h day/night  tx_h day/night  made_GB  returned_GB"
+            "  stored_GB  science_h (night)  dawn_soc  T_batt_min C"
+        )
+        for r in s["seasons"]:
+            lines.append(
+                f"        {r['cycle']:>5} {str(r['start_utc'])[:10]} {r['day_pass_h']:>6.0f} /"
+                f"{r['night_pass_h']:>4.0f} {r['day_tx_h']:>9.0f} /{r['night_tx_h']:>4.0f}"
+                f" {r['data_produced_GB']:>8.2f} {r['data_returned_GB']:>12.2f}"
+                f" {r['stored_end_GB']:>10.2f} {r['science_h']:>10.1f}"
+                f" ({r['night_science_h']:.1f})"
+                f" {r['dawn_soc']:>9.1%} {r['min_battery_temperature_C']:>9.1f}"
+            )
+        w = s["worst_cycle"]
+        lines.append(
+            f"year: {s['science_h']:.0f} science hours ({s['night_science_h']:.0f} at night), "
+            f"{s['data_returned_GB']:.2f} GB returned; worst cycle {w['cycle']} (from "
+            f"{w['start_utc']}): {w['data_returned_GB']:.2f} GB returned, {w['why']}"
+        )
     oor = s.get("battery_out_of_range", [])
     if oor:
         by: dict[tuple[str, str], float] = {}

@@ -80,6 +80,7 @@ __all__ = [
     "CONOPS_MODES",
     "DPI",
     "MODE_COLOURS",
+    "SEASON_COLUMNS",
     "caption_line",
     "check_conops_series",
     "conops_figure",
@@ -95,6 +96,7 @@ __all__ = [
     "power_consumption_figure",
     "power_consumption_table",
     "runtime_figure",
+    "season_figure",
     "shading_hours_per_cell",
     "sun_track_figure",
     "sunlight_lost_per_cell",
@@ -1496,4 +1498,91 @@ def year_figure(lunations: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     ax.legend(lines[0] + more[0], lines[1] + more[1], loc="upper center", fontsize=8)
     ax.grid(alpha=0.3)
     ax.set_title("LuSEE-Night: every lunation of the year")
+
+
+#: Columns of the seasonal view that :func:`season_figure` draws.
+SEASON_COLUMNS: tuple[str, ...] = (
+    "cycle",
+    "start_utc",
+    "day_pass_h",
+    "night_pass_h",
+    "data_produced_GB",
+    "data_returned_GB",
+    "stored_end_GB",
+    "night_science_h",
+    "dawn_soc",
+    "min_night_battery_temperature_C",
+)
+
+
+def season_figure(
+    seasons: pd.DataFrame,
+    path: str | os.PathLike[str],
+    *,
+    target_dawn_soc: float | None = None,
+    battery_min_C: float | None = None,
+    caption: str | None = None,
+) -> Path:
+    """The year by lunation: relay, data, science and dawn SOC, battery temperature.
+
+    a) relay pass hours by day and by night [h]; b) data produced, returned
+    and on the SSD at the next sunrise [GB]; c) night science hours [h] and the
+    dawn SOC [%] (right axis) with its target; d) the lowest battery
+    temperature at night [C] with its minimum.
+
+    Parameters
+    ----------
+    seasons : pandas.DataFrame
+        :func:`sim.conops.seasonal_view` (:data:`SEASON_COLUMNS`).
+    path : path-like
+        PNG file.
+    target_dawn_soc : float [-], optional
+    battery_min_C : float [C], optional
+    caption : str, optional
+        The caption line (:func:`caption_line`).
+    """
+    s = _require_columns(seasons, SEASON_COLUMNS, "seasonal view")
+    if len(s) == 0:
+        raise InputError("expected at least one lunation", source="seasonal view")
+    x = s["cycle"].to_numpy()
+    labels = [f"{c}\n{str(t)[:7]}" for c, t in zip(x, s["start_utc"], strict=True)]
+    fig = new_figure((10.0, 8.0))
+    axes = fig.subplots(4, 1, sharex=True)
+    w = 0.4
+    a = axes[0]
+    a.bar(x - w / 2, s["day_pass_h"], w, label="by day", color="#e6a700")
+    a.bar(x + w / 2, s["night_pass_h"], w, label="by night", color="#35478c")
+    a.set_ylabel("relay in view [h]")
+    a.set_title("a) Lunar Pathfinder pass hours per lunar day and night", fontsize=10)
+    a.legend(fontsize=7)
+    b = axes[1]
+    b.bar(x - w / 2, s["data_produced_GB"], w, label="produced", color="#999999")
+    b.bar(x + w / 2, s["data_returned_GB"], w, label="returned", color="#2a9d8f")
+    b.plot(x, s["stored_end_GB"], "o-", color="#c0392b", label="on the SSD at the next sunrise")
+    b.set_ylabel("data [GB]")
+    b.set_title("b) data per lunation", fontsize=10)
+    b.legend(fontsize=7)
+    c = axes[2]
+    c.bar(x, s["night_science_h"], 0.6, color="#6c5ce7", label="night science")
+    c.set_ylabel("night science [h]")
+    c2 = c.twinx()
+    c2.plot(x, 100 * s["dawn_soc"], "s-", color="#222222", label="dawn SOC")
+    if target_dawn_soc is not None:
+        c2.axhline(100 * target_dawn_soc, color="#c0392b", ls="--", lw=1, label="target")
+    c2.set_ylabel("dawn SOC [%]")
+    c.set_title("c) night science hours and the SOC at the next dawn", fontsize=10)
+    c2.legend(fontsize=7, loc="lower right")
+    d = axes[3]
+    d.plot(x, s["min_night_battery_temperature_C"], "o-", color="#0984e3")
+    if battery_min_C is not None:
+        d.axhline(battery_min_C, color="#c0392b", ls="--", lw=1, label="battery minimum")
+        d.legend(fontsize=7)
+    d.set_ylabel("battery min at night [°C]")
+    d.set_title("d) the lowest battery temperature at night", fontsize=10)
+    d.set_xticks(x, labels, fontsize=7)
+    d.set_xlabel("lunation (cycle, month of its sunrise)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle("LuSEE-Night: the year by lunation")
+    caption_line(fig, caption)
     return write_png(fig, path)
