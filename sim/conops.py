@@ -660,7 +660,11 @@ def _plan_mission(lc, passes, modes, bat, limits, rates, planner, pv, frac, soc0
         if plan.method != "mission":  # the LP is infeasible
             if best is None and last is None:
                 return None
-            break
+            # the corrections overshot: halve them and solve again
+            corr.energy_Wh = corr.energy_Wh / 2.0
+            corr.data_GB = corr.data_GB / 2.0
+            history.append({"run": it, "lp": "infeasible with the corrections: halved"})
+            continue
         run = once(table)
         target = plan.target_dawn_soc
         dawn = _dawn_soc(run, lc, cap)

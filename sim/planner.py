@@ -296,6 +296,9 @@ class MissionCorrections:
 
 #: SSD headroom the mission planner keeps below the safe-mode fill [GB].
 SSD_HEADROOM_GB: float = 0.5
+#: Cost of an hour of night science short of ``min_night_duty`` in GB returned: the
+#: least share is kept unless the battery and the SSD cannot (a soft constraint) [GB/h].
+SHORT_SCIENCE_COST: float = 1.0
 #: Value of a GB kept on the SSD at the end against one returned (ties broken toward
 #: more science) [-].
 STORED_VALUE: float = 0.01
@@ -331,6 +334,41 @@ def _chosen_windows(
             out.append(r[:n])
             left = 0.0
     return sorted(out, key=lambda r: int(r[0]))
+
+
+def _night_rows(
+    lc: LunarCycles, c: int, science_h: float, windows: list[tuple], period_h: float
+) -> tuple[list[tuple], float]:
+    """Rows of one night on the step grid: Transmission in ``windows``, then Science
+    first in every period for ``science_h`` in all (whole steps, spread over the periods
+    by their free time), Powersave otherwise; row edges half a step off the grid so the
+    table reads back to the same steps. Returns (rows, duty of the free time)."""
+    dt = lc.step_h
+    h = lc.hours[(lc.cycle == c) & ~lc.is_day]
+    mode = np.full(h.size, "Powersave", dtype=object)
+    for a, b in windows:
+        mode[(h >= a) & (h < b)] = "Transmission"
+    free = mode == "Powersave"
+    n_sci = min(round(science_h / dt), int(free.sum()))
+    j = np.floor(h / period_h).astype(int)
+    per = np.bincount(j[free], minlength=j.max() + 1 if j.size else 1).astype(float)
+    want = per / max(per.sum(), 1.0) * n_sci
+    counts = np.diff(np.round(np.concatenate([[0.0], np.cumsum(want)]))).astype(int)
+    for p, m in enumerate(counts):
+        k = np.flatnonzero(free & (j == p))[:m]
+        mode[k] = "Science"
+    rows: list[tuple] = []
+    for k in range(h.size):
+        if rows and rows[-1][2] == mode[k]:
+            continue
+        edge = 0.0 if k == 0 else float(h[k]) - dt / 2
+        if rows:
+            rows[-1] = (rows[-1][0], edge, rows[-1][2])
+        rows.append((edge, math.inf, str(mode[k])))
+    if not rows:
+        rows = [(0.0, math.inf, "Powersave")]
+    duty = n_sci / max(int(free.sum()), 1)
+    return rows, float(duty)
 
 
 def plan_mission(
@@ -395,18 +433,21 @@ def plan_mission(
     spectro = modes.spectrometer_on[sched]
     night_h = lc.night_hours()
     sd_night = (1.0 - bat.self_discharge_per_day) ** (night_h / 24.0)
-    gain, day_prod, day_peak, day_tx, runs_all, w_ratio, x_max = [], [], [], [], [], [], []
+    gain, drop, day_prod, day_peak, day_tx, runs_all, w_ratio, x_max = ([] for _ in range(8))
     first_fixed = {"energy": 0.0, "prod": 0.0, "ret": 0.0, "h": 0.0}
     for c in range(1, n + 1):
         kd = np.flatnonzero((lc.cycle == c) & lc.is_day)
         net = np.where(charging[kd], pv[kd], 0.0) - bus[kd]
         cum = np.cumsum(np.where(net > 0, net * eta_c, net / eta_d) * dt)
         gain.append(float(max(cum[-1], 0.0)) if cum.size else 0.0)
+        # a battery full at the peak of the day still loses what the evening draws
+        drop.append(float(cum.max() - cum[-1]) if cum.size else 0.0)
         # TX by day once the SOC reaches tx_min_soc from the dawn target
         need = (inputs.soc0 if c == 1 else target) * cap
         ready = np.flatnonzero(need + cum >= inputs.tx_min_soc * cap)
         k_ready = ready[0] + 1 if ready.size else kd.size
-        f_day = np.where(np.arange(kd.size) >= k_ready, frac[kd], 0.0)
+        tx_mode = np.isin(sched[kd], [modes.index("Maintenance"), modes.index("Transmission")])
+        f_day = np.where((np.arange(kd.size) >= k_ready) & tx_mode, frac[kd], 0.0)
         est_tx = float(f_day.sum() * dt)
         if corr.day_tx_h is not None:
             est_tx = float(corr.day_tx_h[c - 1])
@@ -432,7 +473,8 @@ def plan_mission(
     # variables: S (n), X (n), Y (n), dusk (n), dawn (n), s (n + 1)
     iS, iX, iY, iU, iW = (np.arange(n) + j * n for j in range(5))
     iD = np.arange(n + 1) + 5 * n
-    nv = 6 * n + 1
+    iL = np.arange(n) + 6 * n + 1  # night science short of the least share [h]
+    nv = 7 * n + 1
     A_ub, b_ub, A_eq, b_eq = [], [], [], []
 
     def row():
@@ -469,6 +511,7 @@ def plan_mission(
         if c > 0:
             r = row()
             r[iS[c]] = -1.0
+            r[iL[c]] = -1.0
             r[iX[c]] = -cfg.min_night_duty * w_ratio[c]
             A_ub.append(r)
             b_ub.append(-cfg.min_night_duty * night_h[c])
@@ -482,7 +525,7 @@ def plan_mission(
         r = row()
         r[iD[c]] = 1.0
         A_ub.append(r)
-        b_ub.append(limit - day_peak[c])
+        b_ub.append(limit - corr.data_GB[c] - day_peak[c])
         # SSD by night: the TX windows come first in the night (earliest passes first), so
         # the peak is at dusk or at dawn; the simulation's overshoot tightens both
         night_hk = k_h * night_h[c]
@@ -513,7 +556,7 @@ def plan_mission(
     for c in range(n):
         bounds[iX[c]] = (0.0, x_max[c])
         bounds[iY[c]] = (0.0, k_d * day_tx[c])
-        bounds[iU[c]] = (0.0, e_max)
+        bounds[iU[c]] = (0.0, max(e_max - drop[c], 0.0))
         bounds[iW[c]] = (target * cap, e_max)
     # the conservative first night: at most its share of what a full battery allows
     s_free1 = max(
@@ -525,6 +568,7 @@ def plan_mission(
     cost[iY] = -1.0
     cost[iX] = -k_d
     cost[iD[n]] = -STORED_VALUE
+    cost[iL] = SHORT_SCIENCE_COST
     res = linprog(
         cost,
         A_ub=np.array(A_ub),
@@ -555,10 +599,16 @@ def plan_mission(
     )
     per_cycle = []
     duties = []
+    for c in range(1, n):
+        short = float(x[iL[c]])
+        if short > 0.01:
+            notes.append(
+                f"cycle {c + 1}: night science {short:.1f} h short of the least share "
+                f"({cfg.min_night_duty:.0%}): the battery and the SSD allow no more"
+            )
     for c in range(1, n + 1):
         s_h = float(max(x[iS[c - 1]], 0.0))
         x_h = float(max(x[iX[c - 1]], 0.0))
-        t_n = float(night_h[c - 1])
         windows = _chosen_windows(lc, runs_all[c - 1], frac, x_h) if x_h > 1e-6 else []
         # window edges half a step off the grid: the table reads back to the same steps
         spans = [
@@ -567,19 +617,7 @@ def plan_mission(
         ]
         if c == 1:
             spans = [(a, b) for a, b, m in first_rows if m == "Transmission"]
-        free = t_n - sum(b - a for a, b in spans)
-        duty = float(np.clip(s_h / free, 0.0, 1.0)) if free > 0 else 0.0
-        rows = _alternate(period, duty * period, "Science", "Powersave")
-        for a, b in spans:
-            rows = _paint(rows, a, b, "Transmission")
-        for _ in range(3):  # windows painted over Science: top the duty up to S_c
-            sci = sum(min(b, t_n) - a for a, b, m in rows if m == "Science" and a < t_n)
-            if sci <= 0 or abs(sci - s_h) < 0.5 * dt or duty >= 1.0:
-                break
-            duty = float(np.clip(duty * s_h / sci, 0.0, 1.0))
-            rows = _alternate(period, duty * period, "Science", "Powersave")
-            for a, b in spans:
-                rows = _paint(rows, a, b, "Transmission")
+        rows, duty = _night_rows(lc, c, s_h, spans, period)
         groups[(str(c), "sunset")] = rows
         duties.append(duty)
         per_cycle.append(

@@ -9,7 +9,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lusee.chain import ModelChain
 from lusee.params import (
     battery_parameters,
     battery_thermal,
@@ -125,10 +124,28 @@ def test_table_rows_for_one_cycle_replace_all_and_first() -> None:
     assert np.sum(code[night & (lc.cycle == 3)] == sci) == 10
 
 
+def _seasonal_passes(lc, every_h: float = 6.0, length_h: float = 4.0) -> pd.DataFrame:
+    """Passes every ``every_h`` whose share in the day moves into the night and back over
+    the cycles, as Lunar Pathfinder's do over a year."""
+    total = (lc.times[-1] - lc.times[0]).astype(np.int64) / NS
+    start_h = 2.3 + np.arange(int(total // every_h)) * every_h
+    t = lc.times[0] + (start_h * NS).astype(np.int64).astype("timedelta64[ns]")
+    k = np.searchsorted(lc.times, t, side="right") - 1
+    cyc, day = lc.cycle[k], lc.is_day[k]
+    w = 0.5 + 0.3 * np.cos(2 * np.pi * (cyc - 1) / lc.n_cycles)  # day share of the passes
+    slot = np.arange(t.size) % 20 / 20.0
+    keep = np.where(day, slot < w, slot < 1.0 - w)
+    t = t[keep]
+    return pd.DataFrame({"start_utc": t, "end_utc": t + np.timedelta64(int(length_h * NS), "ns")})
+
+
 @pytest.fixture(scope="module")
 def year():
-    sc = load_scenario(None).with_overrides({"time.step": "1h"})
-    return sc, ModelChain(sc).conops(cycles=13)
+    # 13 synthetic lunations at 1 h with the relay's passes moving from the day into
+    # the night and back
+    lc = _cycles(13)
+    sc = load_scenario(None)
+    return sc, _operate(lc, _seasonal_passes(lc), sc)
 
 
 def test_year_plan_balances_close(year) -> None:
@@ -157,6 +174,11 @@ def test_year_plan_balances_close(year) -> None:
     target = sc["conops.soc_floor"] + sc["conops.dawn_margin"]
     assert min(res.summary["dawn_soc"]) >= target - 1e-9
     assert res.summary["plan"]["method"] == "mission"
+    # the passes moved into the night: the planner transmits there in those cycles
+    seasons = pd.DataFrame(res.summary["seasons"])
+    assert (
+        seasons.loc[seasons["night_pass_h"] > 2 * seasons["day_pass_h"], "night_tx_h"].gt(0).all()
+    )
 
 
 def test_heater_keeps_the_battery_in_range_at_night(year) -> None:
@@ -217,3 +239,55 @@ def test_node_in_the_conops_is_the_standalone_node() -> None:
     np.testing.assert_allclose(ref.temperature_C[1:], got, rtol=0, atol=1e-9)
     heater_W = s["heater_W"].to_numpy()[1:]
     np.testing.assert_allclose(ref.heater_power_W, heater_W, rtol=0, atol=1e-9)
+
+
+def test_perturbations_name_the_first_broken_constraint(tmp_path) -> None:
+    from lusee_geom.errors import InputError
+    from sim.perturb import apply_perturbation, constraint_breaks, parse_perturbation
+    from viz.figures import season_figure
+
+    lc = _cycles(3)
+    passes = _night_passes(lc, 2, [50.0, 100.0, 150.0, 200.0], 3.0)
+    sc = load_scenario(None)
+    res = _operate(lc, passes, sc)
+    target = res.summary["plan"]["target_dawn_soc"]
+    full = sc["conops.storage_full_fraction"] * sc["data.capacity_GB"]
+    rng = (sc["battery.temperature_min_C"], sc["battery.temperature_max_C"])
+    assert constraint_breaks(res, target, full, rng) == []
+    frac = pass_fraction(lc.times, "60min", passes)
+
+    def rerun(text):
+        p = parse_perturbation(text)
+        pv, f, th = apply_perturbation(p, lc, _pv(lc), frac, enclosure_thermal(sc))
+        sc_p = sc
+        out = operate_conops(
+            lc, pv, lc.is_day, f, passes, mode_set(sc_p), battery_parameters(sc_p), th,
+            conops_limits(sc_p), data_rates(sc_p), planner_settings(sc_p),
+            soc0=sc_p["conops.initial_soc"], battery_thermal=battery_thermal(sc_p),
+            table=res.table,
+        )  # fmt: skip
+        return out, f
+
+    low_pv, _ = rerun("pv=0.6")
+    breaks = constraint_breaks(low_pv, target, full, rng)
+    assert breaks and breaks[0]["constraint"] in ("dawn SOC", "safe mode")
+    dawn = next(b for b in breaks if b["constraint"] == "dawn SOC")
+    assert dawn["by"] == pytest.approx(100 * (target - min(low_pv.summary["dawn_soc"])))
+    cold, _ = rerun("colder-night=8")
+    first = constraint_breaks(cold, target, full, rng)[0]
+    assert first["constraint"] == "safe mode" and "temperature below min" in first["detail"]
+    missed, f = rerun("missed-week=2")
+    week = (lc.times >= lc.sunset[1]) & (lc.times < lc.sunset[1] + np.timedelta64(168, "h"))
+    assert f[week].sum() == 0.0 and f[~week].sum() == pytest.approx(frac[~week].sum())
+    assert missed.summary["data_returned_GB"] < res.summary["data_returned_GB"]
+    for bad in ("pv", "warp=2", "pv=-1", "missed-week=soon"):
+        with pytest.raises(InputError, match="--perturb"):
+            parse_perturbation(bad)
+    # the year figure draws the seasonal view
+    png = season_figure(
+        pd.DataFrame(res.summary["seasons"]), tmp_path / "year.png", target_dawn_soc=target
+    )
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(res.summary["seasons"]) == 3
+    s3 = res.summary["seasons"][1]
+    assert s3["night_pass_h"] == pytest.approx(12.0) and s3["day_pass_h"] == 0.0
