@@ -1009,6 +1009,11 @@ def format_conops(result: ConOpsResult) -> str:
             f"{plan['target_dawn_soc']:.0%}, check-ins at "
             + (", ".join(f"{h:.1f} h" for h in plan["checkins_h"]) or "none")
             + f", {plan['iterations']} run(s)"
+            + (
+                " (mission planner: the median night; per cycle below)"
+                if plan.get("method") == "mission"
+                else ""
+            )
         )
         lines.extend(f"note: {n}" for n in plan["notes"])
     lines.append(
