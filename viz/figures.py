@@ -1498,6 +1498,7 @@ def year_figure(lunations: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     ax.legend(lines[0] + more[0], lines[1] + more[1], loc="upper center", fontsize=8)
     ax.grid(alpha=0.3)
     ax.set_title("LuSEE-Night: every lunation of the year")
+    return write_png(fig, path)
 
 
 #: Columns of the seasonal view that :func:`season_figure` draws.
