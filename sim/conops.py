@@ -65,6 +65,7 @@ __all__ = [
     "ConOpsResult",
     "format_conops",
     "operate_conops",
+    "seasonal_view",
     "simulate_conops",
 ]
 
@@ -109,6 +110,11 @@ class _Run:
     lost_GB: NDArray[np.float64]
     produced_GB: NDArray[np.float64]
     switches: list[tuple[int, str, str, str]]
+    battery_temperature_C: NDArray[np.float64]  # (n + 1,)
+    heater_W: NDArray[np.float64]  # mean thermostat heater power per step (no margin)
+    heater_enabled: NDArray[np.bool_]
+    heater_on: NDArray[np.bool_]  # thermostat state at the end of each step
+    out_of_range: list | None  # sim.battery_thermal.OutOfRange stretches (with the node)
 
 
 def simulate_conops(
@@ -124,6 +130,8 @@ def simulate_conops(
     data: DataRates | None = None,
     soc0: float = 0.5,
     temperature0_C: float | None = None,
+    battery_thermal=None,
+    battery_temperature0_C: float | None = None,
 ) -> _Run:
     """Step the DCB's rules, the battery, the enclosure and the SSD through the cycles.
 
@@ -144,6 +152,16 @@ def simulate_conops(
     soc0 : float [-]
     temperature0_C : float, optional [C]
         Default: the equilibrium of the first step's mode.
+    battery_thermal : sim.battery_thermal.BatteryThermalParameters, optional
+        The battery's own thermal node (heat capacity, conductance to the
+        enclosure, thermostat): the modes with the ``heater`` component on
+        enable the thermostat, which draws that component's power (margin
+        included on the bus) only while it calls for heat; charging is blocked
+        by the battery's temperature. Default: the battery sits at the
+        enclosure temperature and the heater draws its power whenever its mode
+        is on.
+    battery_temperature0_C : float, optional [C]
+        Default: the enclosure's start temperature.
     """
     from sim.battery import BatteryParameters, battery_step, self_discharge_fraction
     from sim.thermal import EnclosureThermal, storage_step
@@ -176,6 +194,15 @@ def simulate_conops(
     down_GB = rates.downlink_kB_s * dt_s / 1e6
 
     equilibrium = th.equilibrium_at_C
+    node = battery_thermal
+    heater_nominal = modes.heater_W.tolist()
+    if node is not None:
+        from dataclasses import replace
+
+        from sim.battery_thermal import RangeTracker, battery_thermal_step
+
+        tracker = RangeTracker(node.min_C, node.max_C, node.time_constant_s)
+        node_params = [replace(node, heater_power_W=max(w, 0.0)) for w in heater_nominal]
     sched = scheduled.tolist()
     is_day = cycles.is_day.tolist()
     pv = np.asarray(pv_power_W, float).tolist()
@@ -207,6 +234,13 @@ def simulate_conops(
         else float(temperature0_C)
     )
     temp[0] = t
+    bt = np.empty(n + 1)
+    heater = np.zeros(n)
+    heater_on_mode = np.zeros(n, dtype=bool)
+    heater_state = np.zeros(n, dtype=bool)
+    tb = t if battery_temperature0_C is None else float(battery_temperature0_C)
+    bt[0] = tb
+    heat_on = node is not None and tb <= node.heater_on_C
     flags = 0
     tx_ready = False
     prev_mode = -1
@@ -257,6 +291,22 @@ def simulate_conops(
         if m == i_maint and f > 0.0:
             m = i_tx
         raw = base_W[m] + tx_W[m] * f
+        if node is not None:  # the thermostat decides the heater's share of the step
+            enabled = heater_nominal[m] > 0.0
+            tb_new, heat_on, on_s, segments = battery_thermal_step(
+                tb, heat_on, t, 0.0, enabled, dt_s, node_params[m]
+            )
+            clock = k * dt_s
+            for _h, t_a, t_b, t_eq, seg_s in segments:
+                tracker.track(clock, t_a, t_b, t_eq, seg_s, k)
+                clock += seg_s
+            h_W = heater_nominal[m] * on_s / dt_s
+            raw += h_W - heater_nominal[m]
+            heater[k], heater_on_mode[k], heater_state[k] = h_W, enabled, heat_on
+            t_charge = tb
+        else:
+            heater[k], heater_on_mode[k] = heater_nominal[m], heater_nominal[m] > 0.0
+            t_charge = t
         bus = margin * raw
         p_pv = pv[k] if charging[m] else 0.0
         # -- log: every mode change and every change of the safe conditions, with its cause
@@ -288,7 +338,7 @@ def simulate_conops(
         prev_sched = sched[k]
         prev_f = f
         # -- advance the state ----------------------------------------------------------
-        top = min(e, e_max) if t < charge_min_C else e_max  # no charging while too cold
+        top = min(e, e_max) if t_charge < charge_min_C else e_max  # no charging while too cold
         e, sd[k], e_in[k], e_out[k], loss[k], spill[k], unserved[k], moved[k] = battery_step(
             e, (p_pv - bus) * dt_h, e_min, top, eta_c, eta_d, sd_frac
         )
@@ -298,6 +348,11 @@ def simulate_conops(
         gb[k + 1], down[k], lost[k] = storage_step(s, made, down_GB * f, cap_GB)
         stored[k + 1] = e
         temp[k + 1] = t
+        if node is not None:
+            tb = tb_new
+        else:
+            tb = t
+        bt[k + 1] = tb
         mode[k], txf[k], safe[k] = m, f, new
         load[k], load_raw[k], pv_bus[k], produced[k] = bus, raw, p_pv, made
     return _Run(
@@ -315,6 +370,11 @@ def simulate_conops(
         lost_GB=lost,
         produced_GB=produced,
         switches=switches,
+        battery_temperature_C=bt,
+        heater_W=heater,
+        heater_enabled=heater_on_mode,
+        heater_on=heater_state,
+        out_of_range=None if node is None else tracker.close(),
     )
 
 
@@ -350,13 +410,14 @@ class ConOpsResult:
     summary: dict[str, Any]
 
     def save(self, directory: str | Path, stem: str = "conops", suffix: str = ".parquet"):
-        """Write ``STEM.SUFFIX`` (the series), ``STEM.switches.csv``, ``STEM.phases.csv``
-        and ``STEM.conops.csv`` (the table used, ready to edit).
+        """Write ``STEM.SUFFIX`` (the series), ``STEM.switches.csv``, ``STEM.phases.csv``,
+        ``STEM.seasons.csv`` (one row per lunation, :func:`seasonal_view`) and
+        ``STEM.conops.csv`` (the table used, ready to edit).
 
         Returns
         -------
         dict
-            ``series``, ``switches``, ``phases``, ``table`` -> Path.
+            ``series``, ``switches``, ``phases``, ``table``, ``seasons`` -> Path.
         """
         from lusee_geom.fileio import write_table
 
@@ -366,6 +427,9 @@ class ConOpsResult:
             "switches": write_table(self.switches, d / f"{stem}.switches.csv"),
             "phases": write_table(self.phases, d / f"{stem}.phases.csv"),
             "table": self.table.write(d / f"{stem}.conops.csv"),
+            "seasons": write_table(
+                pd.DataFrame(self.summary["seasons"]), d / f"{stem}.seasons.csv"
+            ),
         }
 
 
@@ -386,6 +450,7 @@ def operate_conops(
     table: ConOpsTable | None = None,
     max_iterations: int = 4,
     name: str = "",
+    battery_thermal=None,
 ) -> ConOpsResult:
     """Operate the instrument over ``cycles``: plan (unless ``table`` is given) and simulate.
 
@@ -416,6 +481,10 @@ def operate_conops(
         The ConOps table; default: the planner's.
     name : str
         The scenario's name, for the summary.
+    battery_thermal : sim.battery_thermal.BatteryThermalParameters, optional
+        The battery's thermal node and heater thermostat (see
+        :func:`simulate_conops`); default: the battery at the enclosure
+        temperature.
 
     Returns
     -------
@@ -454,10 +523,35 @@ def operate_conops(
             limits=limits,
             data=rates,
             soc0=soc0,
+            battery_thermal=battery_thermal,
         )
 
     plan = None
-    if planned:
+    mission = None
+    fallback_notes: list[str] = []
+    if planned and (planner or PlannerSettings()).planner == "mission":
+        mission = _plan_mission(
+            lc,
+            passes,
+            modes,
+            bat,
+            limits,
+            rates,
+            planner,
+            pv,
+            frac,
+            soc0,
+            once,
+            max_iterations + 2,
+        )
+        if mission is None:
+            fallback_notes.append(
+                "no mission plan keeps the dawn SOC target on these inputs (the LP is "
+                "infeasible): the per-cycle plan is used"
+            )
+    if mission is not None:
+        table, plan, run = mission
+    elif planned:
         table, plan = plan_conops(lc, passes, modes, bat, limits.soc_floor, planner)
         run = once(table)
         iterations = 1
@@ -486,7 +580,7 @@ def operate_conops(
             plan = new_plan
             run = once(table)
             iterations += 1
-        notes = list(plan.notes)
+        notes = fallback_notes + list(plan.notes)
         if p_s <= p_p:
             notes.append("Science draws no more than Powersave: the duty cycle saves nothing")
         dawn = _dawn_soc(run, lc, bat.capacity_Wh)
@@ -516,6 +610,20 @@ def operate_conops(
         }
     )
     summary = _summary(name, lc, run, phases, switches, passes, table, plan, bat)
+    seasons = seasonal_view(series, phases, lc.step_h)
+    summary["seasons"] = jsonable(seasons.to_dict("records"))
+    summary["science_h"] = float(phases["science_h"].sum())
+    summary["night_science_h"] = float(seasons["night_science_h"].sum())
+    worst = seasons.loc[seasons["data_returned_GB"].idxmin()]
+    summary["worst_cycle"] = {
+        "cycle": int(worst["cycle"]),
+        "start_utc": iso_utc_seconds(np.datetime64(worst["start_utc"], "ns")),
+        "data_returned_GB": float(worst["data_returned_GB"]),
+        "night_science_h": float(worst["night_science_h"]),
+        "dawn_soc": float(worst["dawn_soc"]),
+        "why": f"{worst['day_pass_h']:.0f} h of relay by day and {worst['night_pass_h']:.0f} h"
+        " by night",
+    }
     summary["elapsed_s"] = _time.perf_counter() - t_start
     return ConOpsResult(
         series=series,
@@ -525,6 +633,87 @@ def operate_conops(
         table=table,
         summary=summary,
     )
+
+
+def _plan_mission(lc, passes, modes, bat, limits, rates, planner, pv, frac, soc0, once, tries):
+    """Solve the mission plan, simulate it, correct and re-solve until the simulation keeps
+    every constraint (dawn SOC, no safe mode, SSD below full) with the dawns close to the
+    target; returns the feasible plan that returned the most data (else the last)."""
+    from sim.planner import MissionCorrections, MissionInputs, plan_mission
+
+    n = lc.n_cycles
+    cap = float(bat.capacity_Wh)
+    inputs = MissionInputs(
+        pv_power_W=pv,
+        pass_fraction=frac,
+        data=rates,
+        storage_full_fraction=limits.storage_full_fraction,
+        tx_min_soc=limits.tx_min_soc,
+        soc0=soc0,
+    )
+    corr = MissionCorrections(np.zeros(n), np.zeros(n))
+    full_GB = limits.storage_full_fraction * rates.capacity_GB
+    best = last = None
+    history = []
+    for it in range(1, tries + 1):
+        table, plan = plan_mission(lc, passes, modes, bat, limits.soc_floor, planner, inputs, corr)
+        if plan.method != "mission":  # the LP is infeasible
+            if best is None and last is None:
+                return None
+            # the corrections overshot: halve them and solve again
+            corr.energy_Wh = corr.energy_Wh / 2.0
+            corr.data_GB = corr.data_GB / 2.0
+            history.append({"run": it, "lp": "infeasible with the corrections: halved"})
+            continue
+        run = once(table)
+        target = plan.target_dawn_soc
+        dawn = _dawn_soc(run, lc, cap)
+        safe_h = float((run.safe > 0).sum() * lc.step_h)
+        peak = np.array([run.stored_GB[1:][lc.cycle == c].max() for c in range(1, n + 1)])
+        returned = float(run.downlinked_GB.sum())
+        ok = (
+            float(np.nanmin(dawn)) >= target - 1e-9
+            and safe_h == 0.0
+            and float(peak.max()) < full_GB
+            and float(run.lost_GB.sum()) == 0.0
+        )
+        history.append(
+            {
+                "run": it,
+                "returned_GB": returned,
+                "lowest_dawn_soc": float(np.nanmin(dawn)),
+                "safe_mode_h": safe_h,
+                "ssd_peak_GB": float(peak.max()),
+                "feasible": ok,
+            }
+        )
+        last = (table, plan, run)
+        if ok and (best is None or returned > best[3]):
+            best = (table, plan, run, returned)
+        slack = dawn - target
+        tight = ok and bool(np.all(slack[1:] < 0.01)) if n > 1 else ok
+        if tight or it == tries:
+            break
+        # the measured misses become the next solve's corrections
+        miss = np.where(slack < 0.0, -slack + 0.0025, np.where(slack > 0.01, -(slack - 0.005), 0))
+        corr.energy_Wh = corr.energy_Wh + miss * cap
+        over = peak - (full_GB - 0.25)
+        corr.data_GB = corr.data_GB + np.where(over > 0.0, over + 0.1, 0.0)
+        days = [
+            float(run.tx_fraction[(lc.cycle == c) & lc.is_day].sum() * lc.step_h)
+            for c in range(1, n + 1)
+        ]
+        corr.day_tx_h = np.array(days)
+    table, plan, run = best[:3] if best is not None else last
+    notes = list(plan.notes)
+    if modes.bus_load_W("Science") <= modes.bus_load_W("Powersave"):
+        notes.append("Science draws no more than Powersave: the duty cycle saves nothing")
+    if best is None:
+        notes.append(
+            f"no mission plan kept every constraint in {len(history)} run(s): the last is used"
+        )
+    plan = Plan(**{**plan.__dict__, "iterations": len(history), "notes": notes, "runs": history})
+    return table, plan, run
 
 
 def _dawn_soc(run: _Run, lc: LunarCycles, capacity_Wh: float) -> NDArray[np.float64]:
@@ -554,6 +743,8 @@ def _series(lc, run: _Run, modes: ModeSet, pv, sun_up, frac, bat) -> pd.DataFram
         "mode": np.array(MODE_NAMES, dtype=object)[run.mode],
         "safe_reason": reason,
     }
+    if "heater" in modes.components:  # the thermostat's share of the step
+        comp[:, modes.components.index("heater")] = run.heater_W
     for j, c in enumerate(modes.components):
         cols[f"power_{c}_W"] = comp[:, j]
     dt = lc.step_h
@@ -571,8 +762,11 @@ def _series(lc, run: _Run, modes: ModeSet, pv, sun_up, frac, bat) -> pd.DataFram
             "downlinked_GB": run.downlinked_GB,
             "data_lost_GB": run.lost_GB,
             "enclosure_temperature_C": run.temperature_C[1:],
-            "battery_out_of_range": (run.temperature_C[:-1] < bat.operating_range_C[0])
-            | (run.temperature_C[:-1] > bat.operating_range_C[1]),
+            "battery_temperature_C": run.battery_temperature_C[1:],
+            "heater_W": run.heater_W,
+            "heater_on": run.heater_on,
+            "battery_out_of_range": (run.battery_temperature_C[:-1] < bat.operating_range_C[0])
+            | (run.battery_temperature_C[:-1] > bat.operating_range_C[1]),
             "pass_fraction": frac,
             "in_pass": frac > 0.0,
             "tx_fraction": run.tx_fraction,
@@ -632,6 +826,9 @@ def _phases(lc: LunarCycles, run: _Run, series: pd.DataFrame, bat) -> pd.DataFra
                     "unserved_Wh": float(run.flows["unserved"][k].sum()),
                     "min_temperature_C": float(run.temperature_C[k + 1].min()),
                     "max_temperature_C": float(run.temperature_C[k + 1].max()),
+                    "min_battery_temperature_C": float(run.battery_temperature_C[k + 1].min()),
+                    "max_battery_temperature_C": float(run.battery_temperature_C[k + 1].max()),
+                    "heater_Wh": float(run.heater_W[k].sum() * dt),
                 }
             )
     return pd.DataFrame(rows)
@@ -686,9 +883,115 @@ def _summary(name, lc, run, phases, switches, passes, table, plan, bat) -> dict[
         "battery_range_C": list(bat.operating_range_C),
         "min_temperature_C": float(phases["min_temperature_C"].min()),
         "max_temperature_C": float(phases["max_temperature_C"].max()),
+        "min_battery_temperature_C": float(phases["min_battery_temperature_C"].min()),
+        "max_battery_temperature_C": float(phases["max_battery_temperature_C"].max()),
+        "heater_Wh": float(phases["heater_Wh"].sum()),
+        "battery_thermal_node": run.out_of_range is not None,
+        "battery_out_of_range": _out_of_range_rows(lc, run, bat),
         "energy_balance": balance,
         "phases": jsonable(phases.to_dict("records")),
     }
+
+
+def seasonal_view(series: pd.DataFrame, phases: pd.DataFrame, step_h: float) -> pd.DataFrame:
+    """One row per lunation: the relay's pass hours by day and by night, data produced,
+    returned and stored, science hours, dawn SOC, lowest battery temperature.
+
+    Columns: ``cycle``, ``start_utc``, ``day_pass_h``, ``night_pass_h`` [h] (the relay in
+    view), ``day_tx_h``, ``night_tx_h`` [h], ``data_produced_GB``, ``data_returned_GB``,
+    ``stored_end_GB`` (at the next sunrise) [GB], ``science_h`` (Science mode) and
+    ``night_science_h`` [h], ``dawn_soc`` [-], ``min_battery_temperature_C``,
+    ``min_night_battery_temperature_C`` [C], ``safe_mode_h`` [h].
+    """
+    rows = []
+    frac = series["pass_fraction"].to_numpy()
+    cyc = series["cycle"].to_numpy()
+    day = series["phase"].to_numpy() == "day"
+    for c, g in phases.groupby("cycle", sort=True):
+        d = g[g["phase"] == "day"]
+        n = g[g["phase"] == "night"]
+        in_c = cyc == c
+        night_t = series["battery_temperature_C"].to_numpy()[in_c & ~day]
+        rows.append(
+            {
+                "cycle": int(c),
+                "start_utc": g["start_utc"].iloc[0],
+                "day_pass_h": float(frac[in_c & day].sum() * step_h),
+                "night_pass_h": float(frac[in_c & ~day].sum() * step_h),
+                "day_tx_h": float(d["tx_h"].sum()),
+                "night_tx_h": float(n["tx_h"].sum()),
+                "data_produced_GB": float(g["data_produced_GB"].sum()),
+                "data_returned_GB": float(g["data_returned_GB"].sum()),
+                "stored_end_GB": float(g["stored_end_GB"].iloc[-1]),
+                "science_h": float(g["science_h"].sum()),
+                "night_science_h": float(n["science_h"].sum()),
+                "dawn_soc": float(n["soc_end"].iloc[0]) if len(n) else float("nan"),
+                "min_battery_temperature_C": float(g["min_battery_temperature_C"].min()),
+                "min_night_battery_temperature_C": float(night_t.min())
+                if night_t.size
+                else float("nan"),
+                "safe_mode_h": float(g["safe_mode_h"].sum()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _out_of_range_rows(lc: LunarCycles, run: _Run, bat) -> list[dict[str, Any]]:
+    """The battery's out-of-range stretches: when (exact with the thermal node, else by
+    step), how far, and why (the phase, the modes and the enclosure temperature)."""
+    dt_s = lc.step_h * 3600.0
+    lo, hi = bat.operating_range_C
+    if run.out_of_range is not None:
+        spans = [
+            (o.reason, o.start_s, o.end_s, o.start_step, o.end_step, o.extreme_C)
+            for o in run.out_of_range
+        ]
+    else:  # the enclosure stands for the battery: stretches of whole steps
+        tb = run.battery_temperature_C[:-1]
+        spans = []
+        for reason, out in (("below_min", tb < lo), ("above_max", tb > hi)):
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], out.astype(int), [0]])))
+            for a, b in zip(edges[::2], edges[1::2], strict=True):
+                ext = float(tb[a:b].min() if reason == "below_min" else tb[a:b].max())
+                spans.append((reason, a * dt_s, b * dt_s, int(a), int(b - 1), ext))
+        spans.sort(key=lambda r: r[1])
+    rows = []
+    t0 = lc.times[0]
+    for reason, s0, s1, k0, k1, ext in spans:
+        k = np.arange(k0, k1 + 1)
+        day = lc.is_day[k]
+        phase = "day" if day.all() else "night" if not day.any() else "day and night"
+        names, counts = np.unique(run.mode[k], return_counts=True)
+        order = np.argsort(-counts)
+        modes_txt = ", ".join(
+            f"{MODE_NAMES[names[j]]} {counts[j] / k.size:.0%}" for j in order[:3]
+        )
+        t_enc = float(run.temperature_C[k].mean())
+        heater = float(run.heater_W[k].mean())
+        limit = lo if reason == "below_min" else hi
+        if reason == "above_max":
+            why = (
+                f"the enclosure at {t_enc:.1f} C on average ({phase}; {modes_txt}) holds the "
+                f"battery above {limit:g} C"
+            )
+        else:
+            why = (
+                f"the enclosure at {t_enc:.1f} C on average ({phase}; {modes_txt}); heater "
+                f"{heater:.2f} W on average: not enough to hold {limit:g} C"
+            )
+        rows.append(
+            {
+                "reason": reason,
+                "start_utc": iso_utc_seconds(t0 + np.timedelta64(round(s0 * 1e9), "ns")),
+                "end_utc": iso_utc_seconds(t0 + np.timedelta64(round(s1 * 1e9), "ns")),
+                "cycle": int(lc.cycle[k0]),
+                "phase": phase,
+                "hours": (s1 - s0) / 3600.0,
+                "extreme_C": float(ext),
+                "why": why,
+            }
+        )
+    return rows
 
 
 def format_conops(result: ConOpsResult) -> str:
@@ -706,6 +1009,11 @@ def format_conops(result: ConOpsResult) -> str:
             f"{plan['target_dawn_soc']:.0%}, check-ins at "
             + (", ".join(f"{h:.1f} h" for h in plan["checkins_h"]) or "none")
             + f", {plan['iterations']} run(s)"
+            + (
+                " (mission planner: the median night; per cycle below)"
+                if plan.get("method") == "mission"
+                else ""
+            )
         )
         lines.extend(f"note: {n}" for n in plan["notes"])
     lines.append(
@@ -730,4 +1038,41 @@ def format_conops(result: ConOpsResult) -> str:
         f"({s['safe_mode_h']:.1f} h); battery outside {s['battery_range_C'][0]:g}.."
         f"{s['battery_range_C'][1]:g} C for {s['battery_out_of_range_h']:.1f} h"
     )
+    if s.get("seasons"):
+        lines.append(
+            "season: cycle start       pass_h day/night  tx_h day/night  made_GB  returned_GB"
+            "  stored_GB  science_h (night)  dawn_soc  T_batt_min C"
+        )
+        for r in s["seasons"]:
+            lines.append(
+                f"        {r['cycle']:>5} {str(r['start_utc'])[:10]} {r['day_pass_h']:>6.0f} /"
+                f"{r['night_pass_h']:>4.0f} {r['day_tx_h']:>9.0f} /{r['night_tx_h']:>4.0f}"
+                f" {r['data_produced_GB']:>8.2f} {r['data_returned_GB']:>12.2f}"
+                f" {r['stored_end_GB']:>10.2f} {r['science_h']:>10.1f}"
+                f" ({r['night_science_h']:.1f})"
+                f" {r['dawn_soc']:>9.1%} {r['min_battery_temperature_C']:>9.1f}"
+            )
+        w = s["worst_cycle"]
+        lines.append(
+            f"year: {s['science_h']:.0f} science hours ({s['night_science_h']:.0f} at night), "
+            f"{s['data_returned_GB']:.2f} GB returned; worst cycle {w['cycle']} (from "
+            f"{w['start_utc']}): {w['data_returned_GB']:.2f} GB returned, {w['why']}"
+        )
+    oor = s.get("battery_out_of_range", [])
+    if oor:
+        by: dict[tuple[str, str], float] = {}
+        for r in oor:
+            by[(r["reason"], r["phase"])] = by.get((r["reason"], r["phase"]), 0.0) + r["hours"]
+        worst = max(oor, key=lambda r: r["hours"])
+        lines.append(
+            "battery out of range: "
+            + ", ".join(f"{a.replace('_', ' ')} ({b}) {h:.1f} h" for (a, b), h in by.items())
+            + f"; longest from {worst['start_utc']} ({worst['hours']:.1f} h, extreme "
+            f"{worst['extreme_C']:.1f} C): {worst['why']}"
+        )
+    if s.get("battery_thermal_node"):
+        lines.append(
+            f"battery node: {s['min_battery_temperature_C']:.1f}.."
+            f"{s['max_battery_temperature_C']:.1f} C, heater {s['heater_Wh']:.0f} Wh"
+        )
     return "\n".join(lines)
