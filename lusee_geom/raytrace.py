@@ -30,14 +30,42 @@ CHUNK_RAYS = 1 << 15
 OcclusionTracer = Callable[[NDArray[np.float32], NDArray[np.float32]], NDArray[np.bool_]]
 
 
+@functools.cache
 def default_backend() -> str:
-    """The first available backend of :data:`BACKENDS`."""
+    """The first available backend of :data:`BACKENDS` (embreex when it imports:
+    the others are then not imported at all, open3d alone takes 0.6 s)."""
+    try:
+        import embreex.rtcore_scene  # noqa: F401
+
+        return "embreex"
+    except Exception:
+        pass
     from lusee_geom.backends import ray_backends
 
     for b in ray_backends():
         if b.available:
             return b.name
     return "triangle"
+
+
+#: Acceleration structures kept between calls, most recent last: (mesh, backend, fn).
+#: A few, since one BVH of a million triangles takes about 1 s and 100 MB.
+_BUILT: list[tuple[trimesh.Trimesh, str, Callable]] = []
+_BUILT_MAX = 2
+
+
+def _built(mesh: trimesh.Trimesh, name: str) -> Callable:
+    """The backend's occlusion function on ``mesh``, built once per mesh object
+    (the shading paths call the tracer factory on every call with the same
+    scene mesh; meshes are not modified after a scene is made)."""
+    for i, (m, n, fn) in enumerate(_BUILT):
+        if m is mesh and n == name:
+            _BUILT.append(_BUILT.pop(i))
+            return fn
+    fn = {"embreex": _embreex, "open3d": _open3d, "triangle": _triangle}[name](mesh)
+    _BUILT.append((mesh, name, fn))
+    del _BUILT[:-_BUILT_MAX]
+    return fn
 
 
 def _threads(threads: int | None) -> int:
@@ -146,7 +174,7 @@ def make_occlusion_tracer(
             f"expected one of auto, {', '.join(BACKENDS)}, got {backend!r}", field="backend"
         )
     try:
-        fn = {"embreex": _embreex, "open3d": _open3d, "triangle": _triangle}[name](mesh)
+        fn = _built(mesh, name)
     except (ImportError, OSError) as exc:  # OSError: a shared library missing (libusb)
         from lusee_geom.backends import unusable_reason
 

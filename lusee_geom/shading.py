@@ -822,14 +822,12 @@ def _rays(
     origins = (pts + RAY_LIFT_M * layout.normal[cell_of]).astype(np.float32)
     tracer = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
     packed = np.zeros((len(s), (n_s + 7) // 8), dtype=np.uint8)
-    # samples of each plane, their in-plane coordinates, and the exact shadows per step
-    plane_samples = []
-    pts2d = np.empty((n_s, 2))
-    for plane in scene.planes:
-        sel = np.concatenate([np.arange(offsets[i], offsets[i + 1]) for i in plane.cells])
-        rel = pts[sel] - plane.origin
-        pts2d[sel] = np.stack([rel @ plane.e1, rel @ plane.e2], axis=1)
-        plane_samples.append(sel)
+    # samples of each plane (as a mask over all samples) and the exact shadows per step
+    plane_mask = np.zeros((len(scene.planes), n_s), dtype=bool)
+    for p, plane in enumerate(scene.planes):
+        for i in plane.cells:
+            plane_mask[p, offsets[i] : offsets[i + 1]] = True
+    plane_count = plane_mask.sum(axis=1)
     centre2d = np.empty((layout.n_cells, 2))
     u2d = np.empty((layout.n_cells, 2))
     v2d = np.empty((layout.n_cells, 2))
@@ -850,7 +848,8 @@ def _rays(
     per_cell = np.diff(offsets).astype(float)
     lit_fraction = np.zeros((len(s), layout.n_cells))
     s32 = s.astype(np.float32)
-    # steps go in blocks so that one threaded tracer call sees many rays
+    # steps go in blocks so that one threaded tracer call sees many rays; every
+    # array operation is over the whole block (no per-step or per-sample loop)
     for first in range(0, len(s), STEPS_PER_BATCH):
         steps = np.arange(first, min(first + STEPS_PER_BATCH, len(s)))
         lit = np.zeros((len(steps), n_s), dtype=bool)
@@ -859,17 +858,17 @@ def _rays(
             on = cos[steps, p] > COS_MIN
             if not on.any():
                 continue
-            sel = plane_samples[p]
-            brute += int(on.sum()) * sel.size
+            rows = np.flatnonzero(on)
+            brute += int(on.sum()) * int(plane_count[p])
             lit_fraction[np.ix_(steps[on], plane.cells)] = 1.0
             if not cull:
-                keep[np.ix_(np.flatnonzero(on), sel)] = True
+                keep[rows] |= plane_mask[p]
                 continue
-            lit[np.ix_(np.flatnonzero(on), sel)] = True
+            lit[rows] |= plane_mask[p]
             rings, ring_step, ring_margin = [], [], []
             if cull == "exact":
                 hulls, bounds = shadows_by_step[p]
-                for j in np.flatnonzero(on):
+                for j in rows:
                     t = steps[j]
                     margin = _margin_m(float(cos[t, p]))
                     for g in hulls[bounds[t] : bounds[t + 1]]:
@@ -889,22 +888,18 @@ def _rays(
                 plane, rings, np.asarray(ring_step, dtype=np.intp), np.asarray(ring_margin),
                 offsets, cell_frames, shapes, keep,
             )  # fmt: skip
-        traces = [np.flatnonzero(row) for row in keep]
-        lits = list(lit)
-        sizes = np.array([len(x) for x in traces])
-        if sizes.sum():
-            idx = np.concatenate(traces)
-            dirs = np.repeat(s32[first : first + len(sizes)], sizes, axis=0)
-            hits = np.split(tracer(origins[idx], dirs), np.cumsum(sizes)[:-1])
-            traced += int(sizes.sum())
-        else:
-            hits = [np.empty(0, dtype=bool)] * len(sizes)
-        for t, lit, trace, hit in zip(steps, lits, traces, hits, strict=True):
-            if trace.size:
-                lit[trace] = ~hit
-                dark = np.bincount(cell_of[trace[hit]], minlength=layout.n_cells)
-                lit_fraction[t] -= dark / per_cell
-            packed[t] = np.packbits(lit, bitorder="little")
+        flat = np.flatnonzero(keep)  # step after step, as brute force orders them
+        if flat.size:
+            row, idx = np.divmod(flat, n_s)
+            hit = tracer(origins[idx], s32[first + row])
+            traced += int(flat.size)
+            lit.reshape(-1)[flat] = ~hit
+            dark = np.bincount(
+                row[hit] * layout.n_cells + cell_of[idx[hit]],
+                minlength=len(steps) * layout.n_cells,
+            ).reshape(len(steps), layout.n_cells)
+            lit_fraction[steps] -= dark / per_cell
+        packed[steps] = np.packbits(lit, axis=1, bitorder="little")
         if progress is not None:
             progress(len(steps))
     return packed, shapes, offsets, lit_fraction, _RayStats(traced, brute)
