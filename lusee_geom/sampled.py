@@ -57,8 +57,8 @@ from lusee_geom.shadow_geometry import (
     CLIP_HEIGHT_M,
     COS_MIN,
     _mark_candidates,
+    _packed_rings,
     _project_pieces,
-    _rings,
     sample_grid,
 )
 
@@ -165,6 +165,7 @@ class _Tracer:
 
         self.fn = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
         self.s = s
+        self.s32 = s.astype(np.float32)
         self.cos_cell = cos_cell
         self.rays = 0
 
@@ -173,12 +174,10 @@ class _Tracer:
         if len(pts) == 0:
             return np.zeros(0, dtype=bool)
         shift = np.minimum(CLIP_HEIGHT_M / self.cos_cell[t, cell], MAX_ORIGIN_SHIFT_M)
-        d = self.s[t]
-        o = pts + shift[:, None] * d
+        o = (pts + shift[:, None] * self.s[t]).astype(np.float32)
         self.rays += len(pts)
-        return ~self.fn(
-            np.ascontiguousarray(o, dtype=np.float32), np.ascontiguousarray(d, dtype=np.float32)
-        )
+        d = self.s32[t]
+        return ~self.fn(o, d)
 
 
 def _trace_lattice(g: _Grid, tr: _Tracer, t, cell, J, K) -> NDArray[np.bool_]:
@@ -435,13 +434,12 @@ def sampled_lit_fraction(
             lit[np.ix_(steps[on], plane.cells)] = 1.0
             geoms, g_step, _ = _project_pieces(scene.proxy_pieces[p], plane, s, steps[on])
             margin0 = float(half_diag[plane.cells].max()) + _MARGIN_M
-            rings, ring_step, ring_margin = [], [], []
-            for gs, ts in zip(geoms, g_step, strict=True):
-                for geom, t in zip(gs, ts, strict=True):
-                    for r in _rings(geom):
-                        rings.append(r)
-                        ring_step.append(t - first)
-                        ring_margin.append(margin0 + _MARGIN_M / float(s[t] @ plane.normal))
+            if not geoms:
+                continue
+            r_pts, r_ptr, src = _packed_rings(np.concatenate(geoms))
+            ts = np.concatenate(g_step)[src]
+            rings, ring_step = (r_pts, r_ptr), ts - first
+            ring_margin = margin0 + _MARGIN_M / (s[ts] @ plane.normal)
             _mark_candidates(
                 plane, rings, np.asarray(ring_step, dtype=np.intp), np.asarray(ring_margin),
                 g.offsets, cell_frames, g.shapes, keep, centred=True,
@@ -450,8 +448,9 @@ def sampled_lit_fraction(
             if tr is None:
                 tr = _Tracer(scene, s, np.maximum(cos_cell, COS_MIN), backend, threads)
             tr.s = s[steps]
+            tr.s32 = tr.s.astype(np.float32)
             tr.cos_cell = np.maximum(cos_cell[steps], COS_MIN)
-            tt, fl = np.nonzero(keep)
+            tt, fl = np.divmod(np.flatnonzero(keep), n_sq)
             cell = np.searchsorted(g.offsets, fl, side="right") - 1
             local = fl - g.offsets[cell]
             nu0 = g.shapes[cell, 1]
@@ -461,7 +460,7 @@ def sampled_lit_fraction(
             ids = np.stack([c0, c0 + 1, c0 + nu0 + 2, c0 + nu0 + 1], axis=1)  # CCW
             need = np.zeros((len(steps), int(g.c_offsets[-1])), dtype=bool)
             need[tt[:, None], ids] = True
-            tn, cn = np.nonzero(need)
+            tn, cn = np.divmod(np.flatnonzero(need), need.shape[1])
             state = need  # reused: the traced lit state of every needed corner
             state[tn, cn] = tr.lit(tn, g.c_cell[cn], g.c_pts[cn])
             bits = state[tt[:, None], ids]

@@ -79,6 +79,7 @@ from lusee_geom.shadow_geometry import (
     _clip_convex,
     _manifold,
     _mark_candidates,
+    _packed_rings,
     _Piece,
     _Plane,
     _project_pieces,
@@ -125,9 +126,15 @@ AUTO_EXACT_S_PER_BODY = 4e-5
 #: candidates).
 AUTO_EXACT_PREP_S_PER_TRIANGLE = 1e-5
 #: Sampled, per sun-up step: a base, per part (its proxies), per triangle (BVH depth).
-AUTO_SAMPLED_S_PER_STEP = 1e-2
+#: Recalibrated on open-1000000 after the BVH was kept between calls (issue 11):
+#: about 18 CPU-s per lunar day here, where the fast exact engine (filled holes)
+#: takes about 45 s.
+AUTO_SAMPLED_S_PER_STEP = 5e-3
 AUTO_SAMPLED_S_PER_PART = 1e-4
-AUTO_SAMPLED_S_PER_TRIANGLE = 2e-8
+AUTO_SAMPLED_S_PER_TRIANGLE = 7e-9
+#: ... and once: a base and per triangle (the BVH and the proxies' box trees).
+AUTO_SAMPLED_PREP_S = 0.05
+AUTO_SAMPLED_PREP_S_PER_TRIANGLE = 1.5e-6
 SUN_DISK_MODELS = ("point", "disk")
 #: Engines of the ``exact`` method (``compute_shading(exact_engine=...)``).
 EXACT_ENGINES = ("auto", "silhouette", "reference")
@@ -796,6 +803,11 @@ def _margin_m(c: float) -> float:
     return RAY_LIFT_M * math.sqrt(max(0.0, 1.0 - c * c)) / c + 1e-7
 
 
+def _margins_m(c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_margin_m` of many cosines."""
+    return RAY_LIFT_M * np.sqrt(np.maximum(0.0, 1.0 - c * c)) / c + 1e-7
+
+
 @dataclass(frozen=True)
 class _RayStats:
     rays_traced: int
@@ -878,12 +890,11 @@ def _rays(
                             ring_margin.append(margin)
             else:  # conservative proxies: convex hulls, one ring each
                 geoms, g_step, _ = _project_pieces(scene.proxy_pieces[p], plane, s, steps[on])
-                for gs, ts in zip(geoms, g_step, strict=True):
-                    for g, t in zip(gs, ts, strict=True):
-                        for r in _rings(g):
-                            rings.append(r)
-                            ring_step.append(t - first)
-                            ring_margin.append(_margin_m(float(cos[t, p])))
+                if geoms:
+                    r_pts, r_ptr, src = _packed_rings(np.concatenate(geoms))
+                    ts = np.concatenate(g_step)[src]
+                    rings, ring_step = (r_pts, r_ptr), ts - first
+                    ring_margin = _margins_m(cos[ts, p])
             _mark_candidates(
                 plane, rings, np.asarray(ring_step, dtype=np.intp), np.asarray(ring_margin),
                 offsets, cell_frames, shapes, keep,
@@ -1142,7 +1153,8 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
     ``AUTO_EXACT_S_PER_STEP`` plus per triangle of closed bodies, per triangle
     of open bodies and per non-convex body (:attr:`ShadowScene.part_kinds`,
     :meth:`ShadowScene.part_components`), plus a one-off preparation per
-    triangle; ``sampled`` a base per step plus per part and per triangle.
+    triangle; ``sampled`` a base per step plus per part and per triangle, plus a
+    one-off base and per triangle.
 
     Parameters
     ----------
@@ -1173,10 +1185,15 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
         + open_tri * AUTO_EXACT_S_PER_OPEN_TRIANGLE
         + bodies * AUTO_EXACT_S_PER_BODY
     )
-    sampled_s = steps * (
-        AUTO_SAMPLED_S_PER_STEP
-        + len(scene.meshes) * AUTO_SAMPLED_S_PER_PART
-        + tri * AUTO_SAMPLED_S_PER_TRIANGLE
+    sampled_s = (
+        AUTO_SAMPLED_PREP_S
+        + tri * AUTO_SAMPLED_PREP_S_PER_TRIANGLE
+        + steps
+        * (
+            AUTO_SAMPLED_S_PER_STEP
+            + len(scene.meshes) * AUTO_SAMPLED_S_PER_PART
+            + tri * AUTO_SAMPLED_S_PER_TRIANGLE
+        )
     )
     counts = (
         f"{closed_tri} triangles in closed bodies, {open_tri} in open ones, {bodies} "

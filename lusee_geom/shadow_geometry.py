@@ -119,6 +119,10 @@ def _trim_solid(solid, plane: _Plane):
     return None if trimmed.is_empty() else trimmed
 
 
+#: Piece x step x point elements projected at once by :func:`_project_pieces`.
+_PROJECT_ELEMENTS = 1 << 22
+
+
 def _project_pieces(
     pieces: Sequence[_Piece], plane: _Plane, s: NDArray[np.float64], steps: NDArray[np.intp]
 ) -> tuple[list[NDArray[Any]], list[NDArray[np.intp]], list[NDArray[np.float64]]]:
@@ -137,9 +141,10 @@ def _project_pieces(
     Returns
     -------
     geoms, step, bbox : lists of arrays
-        Per piece: the shapely convex hulls of its projection at the steps
-        where its bounding box reaches the cells' bounding box, their steps,
-        and their (xmin, ymin, xmax, ymax) boxes [m].
+        Per group of pieces (same point count): the shapely convex hulls of
+        their projections at the steps where a projection's bounding box
+        reaches the cells' bounding box, their steps, and their (xmin, ymin,
+        xmax, ymax) boxes [m].
     """
     geoms: list[NDArray[Any]] = []
     g_step: list[NDArray[np.intp]] = []
@@ -151,21 +156,36 @@ def _project_pieces(
     k2 = (s[steps] @ plane.e2) / c
     cells_lo = plane.bbox[:, :2].min(axis=0)
     cells_hi = plane.bbox[:, 2:].max(axis=0)
-    for piece in pieces:
-        px = piece.x2d[None, :, 0] - piece.d[None, :] * k1[:, None]  # (T, m)
-        py = piece.x2d[None, :, 1] - piece.d[None, :] * k2[:, None]
-        lo = np.stack([px.min(axis=1), py.min(axis=1)], axis=1)
-        hi = np.stack([px.max(axis=1), py.max(axis=1)], axis=1)
-        hit = np.all(lo < cells_hi, axis=1) & np.all(hi > cells_lo, axis=1)
-        if not hit.any():
-            continue
-        rows = np.flatnonzero(hit)
-        m = px.shape[1]
-        coords = np.stack([px[rows], py[rows]], axis=-1).reshape(-1, 2)
-        mp = shapely.linestrings(coords, indices=np.repeat(np.arange(len(rows)), m))
-        geoms.append(shapely.convex_hull(mp))
-        g_step.append(steps[rows])
-        g_bbox.append(np.concatenate([lo[rows], hi[rows]], axis=1))
+    # pieces with the same number of points go through one array operation
+    # (many small parts: one Python step per group, not per piece)
+    by_size: dict[int, list[int]] = {}
+    g_piece: list[NDArray[np.intp]] = []
+    for i, piece in enumerate(pieces):
+        by_size.setdefault(len(piece.d), []).append(i)
+    for m, idx in by_size.items():
+        x2d = np.stack([pieces[i].x2d for i in idx])  # (P, m, 2)
+        d = np.stack([pieces[i].d for i in idx])  # (P, m)
+        per = max(1, _PROJECT_ELEMENTS // (len(steps) * m))
+        for a in range(0, len(idx), per):
+            px = x2d[a : a + per, None, :, 0] - d[a : a + per, None, :] * k1[None, :, None]
+            py = x2d[a : a + per, None, :, 1] - d[a : a + per, None, :] * k2[None, :, None]
+            lo = np.stack([px.min(axis=2), py.min(axis=2)], axis=-1)  # (p, T, 2)
+            hi = np.stack([px.max(axis=2), py.max(axis=2)], axis=-1)
+            hit = np.all(lo < cells_hi, axis=-1) & np.all(hi > cells_lo, axis=-1)
+            pi, ti = np.nonzero(hit)  # piece after piece, steps in order
+            if pi.size == 0:
+                continue
+            coords = np.stack([px[pi, ti], py[pi, ti]], axis=-1).reshape(-1, 2)
+            mp = shapely.linestrings(coords, indices=np.repeat(np.arange(len(pi)), m))
+            geoms.append(shapely.convex_hull(mp))
+            g_step.append(steps[ti])
+            g_bbox.append(np.concatenate([lo[pi, ti], hi[pi, ti]], axis=1))
+            g_piece.append(np.asarray(idx)[a + pi])
+    if len(geoms) > 1:  # back in the order of the pieces (the fill's input order)
+        order = np.argsort(np.concatenate(g_piece), kind="stable")
+        geoms = [np.concatenate(geoms)[order]]
+        g_step = [np.concatenate(g_step)[order]]
+        g_bbox = [np.concatenate(g_bbox)[order]]
     return geoms, g_step, g_bbox
 
 
@@ -197,9 +217,50 @@ def _rings(geom) -> list[NDArray[np.float64]]:
     return [np.concatenate([coords, coords[:1]])] if len(coords) else []
 
 
+def _packed_rings(
+    geoms: NDArray[Any],
+) -> tuple[NDArray[np.float64], NDArray[np.intp], NDArray[np.intp]]:
+    """Exterior rings of many shadow geometries at once, as :func:`_rings` gives
+    them one by one (holes ignored; a line or point closed on itself), packed:
+    ring ``j`` is ``pts[ptr[j] : ptr[j + 1]]`` (closed), from geometry ``src[j]``.
+    Multi-part geometries fall back to :func:`_rings`."""
+    geoms = np.asarray(geoms, dtype=object)
+    kind = shapely.get_type_id(geoms)
+    empty = shapely.is_empty(geoms)
+    poly = (kind == 3) & ~empty
+    simple = ((kind == 0) | (kind == 1)) & ~empty  # a point or a line
+    multi = ~poly & ~simple & ~empty
+    parts_pts, parts_len, parts_src = [], [], []
+    if poly.any():
+        pi = np.flatnonzero(poly)
+        c, i = shapely.get_coordinates(shapely.get_exterior_ring(geoms[pi]), return_index=True)
+        parts_pts.append(c)
+        parts_len.append(np.bincount(i, minlength=len(pi)))
+        parts_src.append(pi)
+    if simple.any():
+        si = np.flatnonzero(simple)
+        c, i = shapely.get_coordinates(geoms[si], return_index=True)
+        n = np.bincount(i, minlength=len(si))
+        first = np.concatenate([[0], np.cumsum(n)[:-1]])
+        closed = np.insert(c, np.cumsum(n), c[first], axis=0)  # repeat each first point
+        parts_pts.append(closed)
+        parts_len.append(n + 1)
+        parts_src.append(si)
+    for g in np.flatnonzero(multi):
+        for r in _rings(geoms[g]):
+            parts_pts.append(r)
+            parts_len.append(np.array([len(r)]))
+            parts_src.append(np.array([g]))
+    if not parts_pts:
+        return np.zeros((0, 2)), np.zeros(1, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    lengths = np.concatenate(parts_len)
+    ptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.intp)
+    return np.concatenate(parts_pts), ptr, np.concatenate(parts_src).astype(np.intp)
+
+
 def _mark_candidates(
     plane: _Plane,
-    rings: list[NDArray[np.float64]],
+    rings: list[NDArray[np.float64]] | tuple[NDArray[np.float64], NDArray[np.intp]],
     ring_step: NDArray[np.intp],
     ring_margin: NDArray[np.float64],
     offsets: NDArray[np.int64],
@@ -217,10 +278,22 @@ def _mark_candidates(
     (from its vertices in the row band and its edges' crossings of the band's
     two edges) gives a run of candidate samples, a superset of those inside.
     Vectorised over all (polygon, cell) pairs of a batch of steps."""
-    if not rings:
+    if isinstance(rings, tuple):  # packed, as from :func:`_packed_rings`
+        ring_pts, ring_ptr = rings
+    else:
+        ring_pts = np.concatenate(rings) if rings else np.zeros((0, 2))
+        ring_ptr = np.concatenate([[0], np.cumsum([len(r) for r in rings])]).astype(np.intp)
+    if len(ring_ptr) < 2:
         return
     centre2d, u2d, v2d, width, height = cell_frames
-    box = np.array([[*r.min(axis=0), *r.max(axis=0)] for r in rings])
+    first_pt = ring_ptr[:-1]
+    box = np.concatenate(
+        [
+            np.minimum.reduceat(ring_pts, first_pt, axis=0),
+            np.maximum.reduceat(ring_pts, first_pt, axis=0),
+        ],
+        axis=1,
+    )
     box += ring_margin[:, None] * np.array([-1.0, -1.0, 1.0, 1.0])
     cb = plane.bbox
     near = (
@@ -234,9 +307,13 @@ def _mark_candidates(
         return
     cell = plane.cells[ci]
     # every edge of every (ring, cell) pair, in normalised cell coordinates
-    lengths = np.array([len(r) - 1 for r in rings])
-    starts = np.concatenate([r[:-1] for r in rings])
-    ends = np.concatenate([r[1:] for r in rings])
+    lengths = np.diff(ring_ptr) - 1
+    last = np.zeros(len(ring_pts), dtype=bool)
+    last[ring_ptr[1:] - 1] = True
+    starts = ring_pts[~last]
+    first = np.zeros(len(ring_pts), dtype=bool)
+    first[ring_ptr[:-1]] = True
+    ends = ring_pts[~first]
     first_edge = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     n_edges = lengths[ri]
     pair = np.repeat(np.arange(ri.size), n_edges)
