@@ -162,17 +162,30 @@ def _raw_embreex(mesh, threads: int):
     return run
 
 
+#: CPU seconds (all threads of the process) of the last _times call, per run: on a
+#: shared machine the wall time also counts the waits for a core.
+_LAST_CPU: list[float] = []
+
+
 def _times(fn, repeats: int):
     ts, out = [], None
+    _LAST_CPU.clear()
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         ts.append(time.perf_counter() - t0)
+        _LAST_CPU.append(time.process_time() - c0)
     return ts, out
 
 
 def _stat(ts: list[float]) -> dict:
-    return {"min_s": min(ts), "median_s": statistics.median(ts), "runs_s": ts}
+    return {
+        "min_s": min(ts),
+        "median_s": statistics.median(ts),
+        "runs_s": ts,
+        "cpu_s": list(_LAST_CPU),
+        "load": os.getloadavg()[0],
+    }
 
 
 def _maxrss_gb() -> float:
