@@ -363,3 +363,113 @@ def test_grazing_sun_far_shadows_match_the_reference_engine():
     fast = compute_shading(scene, s, method="exact", exact_engine="silhouette").lit_fraction
     ref = compute_shading(scene, s, method="exact", exact_engine="reference").lit_fraction
     np.testing.assert_allclose(fast, ref, atol=1e-9)
+
+
+# --- proxy shadows of many parts at once, the kept BVH (issue 11, round 3) ----------------
+
+
+def _many_parts_scene():
+    """Boxes and convex hulls of different point counts over a ring of cells."""
+    rng = np.random.default_rng(7)
+    parts = []
+    for i in range(12):
+        lo = np.array([rng.uniform(-0.35, 0.3), rng.uniform(-0.35, 0.3), rng.uniform(0.005, 0.05)])
+        if i % 3 == 0:
+            parts.append(box(lo, lo + rng.uniform(0.01, 0.06, 3)))
+        else:  # a random convex polytope: its own (exact) proxy, not 8 points
+            pts = lo + rng.uniform(0.0, 0.05, (4 + i, 3))
+            parts.append(trimesh.convex.convex_hull(pts))
+    parts += _open_deck(seg=16)
+    return ShadowScene(parts, _ring_layout())
+
+
+def test_projected_pieces_of_many_parts_match_one_by_one():
+    import shapely
+
+    from lusee_geom.shadow_geometry import _project_pieces
+
+    scene = _many_parts_scene()
+    s = SUN
+    for p, plane in enumerate(scene.planes):
+        pieces = scene.proxy_pieces[p]
+        assert len({len(pc.d) for pc in pieces}) > 2  # several point counts, grouped
+        steps = np.flatnonzero(s @ plane.normal > 1e-9)
+        geoms, g_step, g_bbox = _project_pieces(pieces, plane, s, steps)
+        got = np.concatenate(geoms) if geoms else np.zeros(0, dtype=object)
+        # one piece at a time, the sun step by step, in piece order
+        want, want_step = [], []
+        lo_c, hi_c = plane.bbox[:, :2].min(axis=0), plane.bbox[:, 2:].max(axis=0)
+        for pc in pieces:
+            for t in steps:
+                c = s[t] @ plane.normal
+                k = np.array([s[t] @ plane.e1, s[t] @ plane.e2]) / c
+                q = pc.x2d - pc.d[:, None] * k[None, :]
+                if np.all(q.min(axis=0) < hi_c) and np.all(q.max(axis=0) > lo_c):
+                    want.append(shapely.MultiPoint(q).convex_hull)
+                    want_step.append(t)
+        assert len(got) == len(want) > 0
+        np.testing.assert_array_equal(np.concatenate(g_step), want_step)
+        assert all(a.equals_exact(b, 1e-12) for a, b in zip(got, want, strict=True))
+        bounds = np.array([g.bounds for g in want])
+        np.testing.assert_allclose(np.concatenate(g_bbox), bounds, atol=1e-12)
+
+
+def test_packed_rings_are_the_rings_one_by_one():
+    import shapely
+
+    from lusee_geom.shadow_geometry import _packed_rings, _rings
+
+    geoms = np.array(
+        [
+            shapely.Polygon([(0, 0), (1, 0), (1, 1)]),
+            shapely.LineString([(0, 0), (2, 1)]),
+            shapely.Point(3.0, 4.0),
+            shapely.Polygon(),
+            shapely.MultiPolygon([shapely.box(0, 0, 1, 1), shapely.box(2, 2, 3, 3, ccw=False)]),
+            shapely.box(-1, -1, 0, 0, ccw=False),
+        ],
+        dtype=object,
+    )
+    pts, ptr, src = _packed_rings(geoms)
+    want = [(i, r) for i, g in enumerate(geoms) for r in _rings(g)]
+    assert len(ptr) - 1 == len(want) == 6
+    for j, (i, r) in enumerate(sorted(want, key=lambda x: x[0])):
+        k = [jj for jj in range(len(src)) if src[jj] == i]
+        rings_i = [pts[ptr[jj] : ptr[jj + 1]] for jj in k]
+        assert any(np.array_equal(x, r) for x in rings_i), (i, j)
+
+
+def test_proxy_culled_masks_of_many_parts_identical_to_brute_force():
+    scene = _many_parts_scene()
+    culled = compute_shading(scene, SUN, method="rays", resolution_mm=2.0)
+    brute = compute_shading(scene, SUN, method="rays", resolution_mm=2.0, cull=False)
+    assert np.array_equal(culled.masks.packed, brute.masks.packed)
+    np.testing.assert_array_equal(culled.lit_fraction, brute.lit_fraction)
+    assert culled.rays_traced < brute.rays_traced
+
+
+def test_the_kept_bvh_follows_the_scene_mesh():
+    """The ray backend's BVH is kept between calls per mesh object: a second call
+    on the same scene reuses it, a scene with other geometry gets its own."""
+    from lusee_geom import raytrace
+
+    lay = _ring_layout()
+    near = ShadowScene([box([-0.35, -0.35, 0.01], [-0.15, -0.25, 0.05])], lay)
+    far = ShadowScene([box([0.15, 0.25, 0.01], [0.35, 0.35, 0.05])], lay)
+    s = SUN[:4]
+    a1 = compute_shading(near, s, method="rays", resolution_mm=2.0, cull=False)
+    fn = raytrace._built(near.ray_mesh, "embreex")
+    a2 = compute_shading(near, s, method="rays", resolution_mm=2.0, cull=False)
+    assert raytrace._built(near.ray_mesh, "embreex") is fn
+    b = compute_shading(far, s, method="rays", resolution_mm=2.0, cull=False)
+    assert np.array_equal(a1.masks.packed, a2.masks.packed)
+    for scene, res in ((near, a1), (far, b)):  # each against its own exact shadow
+        exact = compute_shading(scene, s, method="exact").lit_fraction
+        assert np.abs(res.lit_fraction - exact).max() < 0.05  # 2 mm samples on 8 x 4 cm
+    assert not np.array_equal(a1.lit_fraction, b.lit_fraction)
+
+
+def test_auto_keeps_exact_for_one_step_of_the_builtin_assembly(lusee):
+    scene, s = lusee
+    res = compute_shading(scene, s[:1])
+    assert res.info["path"] == "exact"
