@@ -51,9 +51,10 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 
+#: The cases of the goals first (an interrupted run keeps those).
 FULL_CASES = (
-    "builtin", "wt-1000", "wt-10000", "wt-100000", "wt-1000000",
-    "open-10000", "open-1000000", "bolts-500", "bolts-one",
+    "builtin", "open-1000000", "bolts-500", "bolts-one", "wt-1000", "wt-10000",
+    "open-10000", "wt-100000", "wt-1000000",
 )  # fmt: skip
 QUICK_CASES = ("builtin", "wt-1000", "open-10000", "bolts-500", "bolts-one")
 
@@ -389,20 +390,24 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench/cad.py: {len(cases)} cases, {args.repeats} repeats, {args.threads} threads, "
           f"load {os.getloadavg()[0]:.2f}", flush=True)  # fmt: skip
     results = []
+    RESULTS.mkdir(exist_ok=True)
+    path = RESULTS / ("cad-quick.json" if args.quick else "cad.json")
     for case in cases:
         r = _run_case(case, args)
         results.append(r)
         status = "error" if "error" in r else f"{r['wall_s']:.0f} s"
-        print(f"  {case}: {status}", flush=True)
+        print(f"  {case}: {status}, load {os.getloadavg()[0]:.2f}", flush=True)
         if "error" in r:
             print(r["error"])
+        # written after every case, so that an interrupted run keeps what finished
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps({"quick": args.quick, "results": results}, indent=1))
+        os.replace(tmp, path)
+        print(_table(results[-1:]), flush=True)
     print()
     print(_table(results))
     print()
     print("\n".join(_goals(results)))
-    RESULTS.mkdir(exist_ok=True)
-    path = RESULTS / ("cad-quick.json" if args.quick else "cad.json")
-    path.write_text(json.dumps({"quick": args.quick, "results": results}, indent=1))
     print(f"\nwrote {path}; load {os.getloadavg()[0]:.2f}")
     return 0 if all(r.get("ok") for r in results) else 1
 

@@ -125,12 +125,14 @@ AUTO_EXACT_S_PER_BODY = 4e-5
 #: ... and once: route preparation per triangle (hull test, hole fill, silhouette
 #: candidates).
 AUTO_EXACT_PREP_S_PER_TRIANGLE = 1e-5
-#: Sampled, per sun-up step: a base, per part (its proxies), per triangle (BVH depth).
-#: Recalibrated on open-1000000 after the BVH was kept between calls (issue 11):
-#: about 18 CPU-s per lunar day here, where the fast exact engine (filled holes)
-#: takes about 45 s.
+#: Sampled, per sun-up step: a base, per body (connected component: each small
+#: body adds its own shadow edges to refine), per triangle (BVH depth).
+#: Recalibrated after the BVH was kept between calls (issue 11), in CPU seconds
+#: per lunar day here: open-1000000 (19 bodies) about 18 s, where the fast exact
+#: engine (filled holes) takes about 45 s; 500 bolts about 100 s, as one part or
+#: as 500 (exact: about 30 s).
 AUTO_SAMPLED_S_PER_STEP = 5e-3
-AUTO_SAMPLED_S_PER_PART = 1e-4
+AUTO_SAMPLED_S_PER_BODY = 1.4e-4
 AUTO_SAMPLED_S_PER_TRIANGLE = 7e-9
 #: ... and once: a base and per triangle (the BVH and the proxies' box trees).
 AUTO_SAMPLED_PREP_S = 0.05
@@ -1153,8 +1155,9 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
     ``AUTO_EXACT_S_PER_STEP`` plus per triangle of closed bodies, per triangle
     of open bodies and per non-convex body (:attr:`ShadowScene.part_kinds`,
     :meth:`ShadowScene.part_components`), plus a one-off preparation per
-    triangle; ``sampled`` a base per step plus per part and per triangle, plus a
-    one-off base and per triangle.
+    triangle; ``sampled`` a base per step plus per body (all of them: many small
+    bodies mean long shadow edges) and per triangle, plus a one-off base and per
+    triangle.
 
     Parameters
     ----------
@@ -1170,7 +1173,7 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
         Both estimates and the counts behind them.
     """
     steps = 1457 if n_steps is None else max(1, int(n_steps))
-    closed_tri = open_tri = bodies = 0
+    closed_tri = open_tri = bodies = all_bodies = 0
     for k in range(len(scene.meshes)):
         for kind, body in scene.part_components(k):
             if kind == "open":
@@ -1178,6 +1181,7 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
             elif kind != "convex":
                 closed_tri += len(body.faces)
             bodies += kind != "convex"
+            all_bodies += 1
     tri = scene.n_triangles
     exact_s = tri * AUTO_EXACT_PREP_S_PER_TRIANGLE + steps * (
         AUTO_EXACT_S_PER_STEP
@@ -1191,13 +1195,14 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
         + steps
         * (
             AUTO_SAMPLED_S_PER_STEP
-            + len(scene.meshes) * AUTO_SAMPLED_S_PER_PART
+            + all_bodies * AUTO_SAMPLED_S_PER_BODY
             + tri * AUTO_SAMPLED_S_PER_TRIANGLE
         )
     )
     counts = (
         f"{closed_tri} triangles in closed bodies, {open_tri} in open ones, {bodies} "
-        f"non-convex bodies, {len(scene.meshes)} parts, {steps} sun-up steps"
+        f"non-convex bodies, {all_bodies} bodies in {len(scene.meshes)} parts, "
+        f"{steps} sun-up steps"
     )
     if exact_s <= sampled_s:
         return "exact", (

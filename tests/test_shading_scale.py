@@ -473,3 +473,20 @@ def test_auto_keeps_exact_for_one_step_of_the_builtin_assembly(lusee):
     scene, s = lusee
     res = compute_shading(scene, s[:1])
     assert res.info["path"] == "exact"
+
+
+def test_auto_estimates_many_parts_as_the_same_bodies_in_one_part():
+    from lusee_geom.shading import auto_method
+
+    rng = np.random.default_rng(2)
+    lo = np.column_stack([rng.uniform(-0.3, 0.3, (40, 2)), np.full(40, 0.01)])
+    parts = [box(a, a + 0.01) for a in lo]
+    lay = _ring_layout()
+    many = auto_method(ShadowScene(parts, lay), n_steps=1457)
+    one = auto_method(ShadowScene([trimesh.util.concatenate(parts)], lay), n_steps=1457)
+    assert "40 bodies in 40 parts" in many[1] and "40 bodies in 1 parts" in one[1]
+    assert many[0] == one[0]
+    import re
+
+    est = [[float(x) for x in re.findall(r"(\S+) s\b", r)[:2]] for r in (many[1], one[1])]
+    assert len(est[0]) == 2 and est[0] == pytest.approx(est[1], rel=1e-6)
