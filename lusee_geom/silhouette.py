@@ -105,6 +105,46 @@ def _hull(points: NDArray[np.float64]):
         return None
 
 
+#: The convexity pre-test looks at the planes of about this many faces (the
+#: largest and a random choice, among faces not much smaller than the part) ...
+_PRETEST_FACES = 32
+#: ... and calls a part non-convex when vertices lie on both sides of one of them,
+#: farther than this times the bounding-box diagonal (a pocket, a bore, a slot:
+#: far above any tolerance of the full test, :data:`CONVEX_REL_TOL`).
+_PRETEST_REL_DEPTH = 1e-3
+
+
+def _clearly_not_convex(points: NDArray[np.float64], tri: NDArray[np.float64]) -> bool:
+    """True when some large face's plane has ``points`` well on both sides: no
+    convex body has that, whatever the faces' winding (every face plane of a
+    convex body supports it). Lets most CAD parts skip the hull (seconds at a
+    million triangles)."""
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(n, axis=1)  # twice the area [m2]
+    diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+    # faces at least 1e-3 diagonals across: their planes tilt from the hull's by at
+    # most 2 * CONVEX_REL_TOL / 1e-3, so a convex part never fails the test
+    big = np.flatnonzero(area2 >= 2.0 * (1e-3 * diag) ** 2)
+    if big.size == 0:
+        return False
+    rng = np.random.default_rng(0)
+    largest = big[np.argsort(area2[big])[::-1][: _PRETEST_FACES // 2]]
+    top = np.unique(np.concatenate([largest, rng.choice(big, min(len(big), _PRETEST_FACES))]))
+    unit = n[top] / area2[top, None]
+    depth = _PRETEST_REL_DEPTH * diag
+    per = max(1, _TEST_ELEMENTS // len(top))
+    above = np.zeros(len(top), dtype=bool)
+    below = np.zeros(len(top), dtype=bool)
+    offset = np.einsum("ij,ij->i", unit, tri[top, 0])
+    for a in range(0, len(points), per):
+        h = points[a : a + per] @ unit.T - offset  # (m, faces) heights over the planes
+        above |= (h > depth).any(axis=0)
+        below |= (h < -depth).any(axis=0)
+        if (above & below).any():
+            return True
+    return False
+
+
 def convex_hull_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     """The convex hull of ``mesh`` as a closed outward mesh, when ``mesh`` is convex.
 
@@ -130,6 +170,8 @@ def convex_hull_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     if len(v) < 4 or len(f) == 0:
         return None
     used = v[np.unique(f)]
+    if _clearly_not_convex(used, v[f]):
+        return None
     hull = _hull(used)
     if hull is None:
         return None

@@ -490,3 +490,26 @@ def test_auto_estimates_many_parts_as_the_same_bodies_in_one_part():
 
     est = [[float(x) for x in re.findall(r"(\S+) s\b", r)[:2]] for r in (many[1], one[1])]
     assert len(est[0]) == 2 and est[0] == pytest.approx(est[1], rel=1e-6)
+
+
+def test_convexity_pretest_never_rejects_a_convex_part_and_catches_pockets():
+    from lusee_geom.silhouette import _clearly_not_convex, convex_hull_mesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.1)
+    cyl = trimesh.creation.cylinder(radius=0.006, height=3.0, sections=512)
+    flipped = trimesh.Trimesh(cyl.vertices, cyl.faces[:, ::-1], process=False)
+    keep = np.arange(len(sphere.faces)) % 25 != 0  # open, as an exporter leaves it
+    opened = trimesh.Trimesh(sphere.vertices, sphere.faces[keep], process=False)
+    for m in (sphere, cyl, flipped, opened, box([0, 0, 0], [1.0, 0.5, 0.01])):
+        v, f = np.asarray(m.vertices), np.asarray(m.faces)
+        assert not _clearly_not_convex(v, v[f])
+        assert convex_hull_mesh(m) is not None
+    pocket = _manifold_mesh(
+        manifold3d.Manifold.cube((0.2, 0.2, 0.1))
+        - manifold3d.Manifold.cube((0.1, 0.1, 0.08)).translate((0.05, 0.05, -0.01))
+    )
+    bored = _open_deck(seg=64, drop=0.0)[0]  # the turntable with its bore
+    for m in (pocket, bored):
+        v, f = np.asarray(m.vertices), np.asarray(m.faces)
+        assert _clearly_not_convex(v, v[f])
+        assert convex_hull_mesh(m) is None
