@@ -842,6 +842,8 @@ def _rays(
         for i in plane.cells:
             plane_mask[p, offsets[i] : offsets[i + 1]] = True
     plane_count = plane_mask.sum(axis=1)
+    plane_bits = np.packbits(plane_mask, axis=1, bitorder="little")  # (n_planes, n_bytes)
+    n_bytes = plane_bits.shape[1]
     centre2d = np.empty((layout.n_cells, 2))
     u2d = np.empty((layout.n_cells, 2))
     v2d = np.empty((layout.n_cells, 2))
@@ -866,8 +868,8 @@ def _rays(
     # array operation is over the whole block (no per-step or per-sample loop)
     for first in range(0, len(s), STEPS_PER_BATCH):
         steps = np.arange(first, min(first + STEPS_PER_BATCH, len(s)))
-        lit = np.zeros((len(steps), n_s), dtype=bool)
         keep = np.zeros((len(steps), n_s), dtype=bool)
+        block = packed[first : first + len(steps)]  # a view: filled in place
         for p, plane in enumerate(scene.planes):
             on = cos[steps, p] > COS_MIN
             if not on.any():
@@ -875,10 +877,10 @@ def _rays(
             rows = np.flatnonzero(on)
             brute += int(on.sum()) * int(plane_count[p])
             lit_fraction[np.ix_(steps[on], plane.cells)] = 1.0
+            block[rows] |= plane_bits[p]  # lit, until a ray says otherwise
             if not cull:
                 keep[rows] |= plane_mask[p]
                 continue
-            lit[rows] |= plane_mask[p]
             rings, ring_step, ring_margin = [], [], []
             if cull == "exact":
                 hulls, bounds = shadows_by_step[p]
@@ -906,13 +908,16 @@ def _rays(
             row, idx = np.divmod(flat, n_s)
             hit = tracer(origins[idx], s32[first + row])
             traced += int(flat.size)
-            lit.reshape(-1)[flat] = ~hit
+            # clear the bits of the occluded samples (distinct bits of a byte add up)
+            byte = row[hit] * n_bytes + (idx[hit] >> 3)
+            bit = np.left_shift(1, idx[hit] & 7)
+            clear = np.bincount(byte, weights=bit, minlength=len(steps) * n_bytes)
+            block &= ~clear.astype(np.uint8).reshape(len(steps), n_bytes)
             dark = np.bincount(
                 row[hit] * layout.n_cells + cell_of[idx[hit]],
                 minlength=len(steps) * layout.n_cells,
             ).reshape(len(steps), layout.n_cells)
             lit_fraction[steps] -= dark / per_cell
-        packed[steps] = np.packbits(lit, axis=1, bitorder="little")
         if progress is not None:
             progress(len(steps))
     return packed, shapes, offsets, lit_fraction, _RayStats(traced, brute)
