@@ -85,6 +85,7 @@ from lusee_geom.shadow_geometry import (
     _project_pieces,
     _rings,
     _trim_solid,
+    merge_runs,
     sample_grid,
 )
 
@@ -864,11 +865,14 @@ def _rays(
     per_cell = np.diff(offsets).astype(float)
     lit_fraction = np.zeros((len(s), layout.n_cells))
     s32 = s.astype(np.float32)
+    keep_none = np.zeros(0, dtype=np.int64)
     # steps go in blocks so that one threaded tracer call sees many rays; every
     # array operation is over the whole block (no per-step or per-sample loop)
     for first in range(0, len(s), STEPS_PER_BATCH):
         steps = np.arange(first, min(first + STEPS_PER_BATCH, len(s)))
-        keep = np.zeros((len(steps), n_s), dtype=bool)
+        # brute force: a dense mask of the samples to trace; culled: runs of them
+        keep = None if cull else np.zeros((len(steps), n_s), dtype=bool)
+        runs: list[tuple[NDArray[np.int64], NDArray[np.int64]]] = []
         block = packed[first : first + len(steps)]  # a view: filled in place
         for p, plane in enumerate(scene.planes):
             on = cos[steps, p] > COS_MIN
@@ -878,7 +882,7 @@ def _rays(
             brute += int(on.sum()) * int(plane_count[p])
             lit_fraction[np.ix_(steps[on], plane.cells)] = 1.0
             block[rows] |= plane_bits[p]  # lit, until a ray says otherwise
-            if not cull:
+            if keep is not None:
                 keep[rows] |= plane_mask[p]
                 continue
             rings, ring_step, ring_margin = [], [], []
@@ -901,9 +905,15 @@ def _rays(
                     ring_margin = _margins_m(cos[ts, p])
             _mark_candidates(
                 plane, rings, np.asarray(ring_step, dtype=np.intp), np.asarray(ring_margin),
-                offsets, cell_frames, shapes, keep,
+                offsets, cell_frames, shapes, None, runs=runs, n_samples=n_s,
             )  # fmt: skip
-        flat = np.flatnonzero(keep)  # step after step, as brute force orders them
+        if keep is not None:
+            flat = np.flatnonzero(keep)  # step after step
+        else:  # the same order: sorted, each sample once
+            flat = keep_none
+            if runs:
+                flat = merge_runs(np.concatenate([a for a, _ in runs]),
+                                  np.concatenate([n for _, n in runs]))  # fmt: skip
         if flat.size:
             row, idx = np.divmod(flat, n_s)
             hit = tracer(origins[idx], s32[first + row])

@@ -266,13 +266,20 @@ def _mark_candidates(
     offsets: NDArray[np.int64],
     cell_frames: tuple[NDArray[np.float64], ...],
     shapes: NDArray[np.int64],
-    keep: NDArray[np.bool_],
+    keep: NDArray[np.bool_] | None,
     centred: bool = False,
+    runs: list[tuple[NDArray[np.int64], NDArray[np.int64]]] | None = None,
+    n_samples: int | None = None,
 ) -> None:
     """Mark in ``keep[step, sample]`` the samples of this plane's cells that a
     shadow polygon (a ring), grown by its margin [m], may cover; every other
     sample of the plane is sunlit. Samples sit where :func:`sample_uv` puts
     them, or at the centres of the grid's rectangles with ``centred``.
+
+    With ``runs`` (a list) and ``n_samples`` (samples per step) instead of
+    ``keep``: append the marked samples as runs ``(first, count)`` of flat
+    indices ``step * n_samples + sample`` (they may overlap; see
+    :func:`merge_runs`).
 
     Row by row: the u-extent of each polygon within each sample row of a cell
     (from its vertices in the row band and its edges' crossings of the band's
@@ -369,9 +376,30 @@ def _mark_candidates(
     if total == 0:
         return
     k = krow
-    n_s = keep.shape[1]
+    n_s = keep.shape[1] if keep is not None else int(n_samples)
     first = (
         ring_step[ri][:, None] * n_s + offsets[cell][:, None] + k[None, :] * n_u[:, None] + j_lo
     ).ravel()
+    if runs is not None:
+        nz = count > 0
+        runs.append((first[nz], count[nz]))
+        return
     before = np.cumsum(count) - count
     keep.reshape(-1)[np.repeat(first - before, count) + np.arange(total)] = True
+
+
+def merge_runs(first: NDArray[np.int64], count: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The sorted distinct indices covered by runs ``[first, first + count)``
+    (overlapping runs merged first, so no index is expanded twice)."""
+    if len(first) == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.argsort(first, kind="stable")
+    a, e = first[order], first[order] + count[order]
+    reach = np.maximum.accumulate(e)
+    new = np.ones(len(a), dtype=bool)
+    new[1:] = a[1:] >= reach[:-1]  # starts past everything before it
+    starts = a[new]
+    ends = np.maximum.reduceat(e, np.flatnonzero(new))
+    n = ends - starts
+    before = np.cumsum(n) - n
+    return np.repeat(starts - before, n) + np.arange(int(n.sum()))

@@ -513,3 +513,18 @@ def test_convexity_pretest_never_rejects_a_convex_part_and_catches_pockets():
         v, f = np.asarray(m.vertices), np.asarray(m.faces)
         assert _clearly_not_convex(v, v[f])
         assert convex_hull_mesh(m) is None
+
+
+def test_merged_runs_are_the_union_of_the_runs_once_each():
+    from lusee_geom.shadow_geometry import merge_runs
+
+    rng = np.random.default_rng(5)
+    first = rng.integers(0, 500, 300)
+    count = rng.integers(1, 30, 300)
+    got = merge_runs(first, count)
+    want = np.unique(
+        np.concatenate([np.arange(a, a + n) for a, n in zip(first, count, strict=True)])
+    )
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(merge_runs(np.array([4, 0]), np.array([2, 4])), np.arange(6))
+    assert merge_runs(np.zeros(0, np.int64), np.zeros(0, np.int64)).size == 0
