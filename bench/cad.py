@@ -163,29 +163,34 @@ def _raw_embreex(mesh, threads: int):
     return run
 
 
-#: CPU seconds (all threads of the process) of the last _times call, per run: on a
-#: shared machine the wall time also counts the waits for a core.
-_LAST_CPU: list[float] = []
+class _Runs(list):
+    """Wall seconds per run, with ``cpu`` (CPU seconds of the process, all threads,
+    per run: on a shared machine the wall time also counts the waits for a core)
+    and ``load`` (the load average after the runs)."""
+
+    cpu: list[float]
+    load: float
 
 
 def _times(fn, repeats: int):
-    ts, out = [], None
-    _LAST_CPU.clear()
+    ts, out = _Runs(), None
+    ts.cpu = []
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         ts.append(time.perf_counter() - t0)
-        _LAST_CPU.append(time.process_time() - c0)
+        ts.cpu.append(time.process_time() - c0)
+    ts.load = os.getloadavg()[0]
     return ts, out
 
 
-def _stat(ts: list[float]) -> dict:
+def _stat(ts: _Runs) -> dict:
     return {
         "min_s": min(ts),
         "median_s": statistics.median(ts),
-        "runs_s": ts,
-        "cpu_s": list(_LAST_CPU),
-        "load": os.getloadavg()[0],
+        "runs_s": list(ts),
+        "cpu_s": ts.cpu,
+        "load": ts.load,
     }
 
 
