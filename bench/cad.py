@@ -51,9 +51,10 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 
+#: The cases of the goals first (an interrupted run keeps those).
 FULL_CASES = (
-    "builtin", "wt-1000", "wt-10000", "wt-100000", "wt-1000000",
-    "open-10000", "open-1000000", "bolts-500", "bolts-one",
+    "builtin", "open-1000000", "bolts-500", "bolts-one", "wt-1000", "wt-10000",
+    "open-10000", "wt-100000", "wt-1000000",
 )  # fmt: skip
 QUICK_CASES = ("builtin", "wt-1000", "open-10000", "bolts-500", "bolts-one")
 
@@ -162,17 +163,35 @@ def _raw_embreex(mesh, threads: int):
     return run
 
 
+class _Runs(list):
+    """Wall seconds per run, with ``cpu`` (CPU seconds of the process, all threads,
+    per run: on a shared machine the wall time also counts the waits for a core)
+    and ``load`` (the load average after the runs)."""
+
+    cpu: list[float]
+    load: float
+
+
 def _times(fn, repeats: int):
-    ts, out = [], None
+    ts, out = _Runs(), None
+    ts.cpu = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         ts.append(time.perf_counter() - t0)
+        ts.cpu.append(time.process_time() - c0)
+    ts.load = os.getloadavg()[0]
     return ts, out
 
 
-def _stat(ts: list[float]) -> dict:
-    return {"min_s": min(ts), "median_s": statistics.median(ts), "runs_s": ts}
+def _stat(ts: _Runs) -> dict:
+    return {
+        "min_s": min(ts),
+        "median_s": statistics.median(ts),
+        "runs_s": list(ts),
+        "cpu_s": ts.cpu,
+        "load": ts.load,
+    }
 
 
 def _maxrss_gb() -> float:
@@ -351,8 +370,9 @@ def _goals(results: list[dict]) -> list[str]:
             r = m1["ratio_vs_raw_needed"]
             line("1M open 1 mm masks / raw embreex on needed rays", f"{r:.2f}x",
                  f"<= {GOAL_MASK_RAW_RATIO}x", r <= GOAL_MASK_RAW_RATIO)  # fmt: skip
-        line("1M open peak memory", f"{big['peak_gb']:.2f} GB", f"< {GOAL_PEAK_GB} GB",
-             big["peak_gb"] < GOAL_PEAK_GB)  # fmt: skip
+        gb = big["peak_gb_after_lit"]  # the day's lit fractions (the rest is the bench's rays)
+        line("1M open peak memory (lit fractions)", f"{gb:.2f} GB (all: {big['peak_gb']:.2f})",
+             f"< {GOAL_PEAK_GB} GB", gb < GOAL_PEAK_GB)  # fmt: skip
     if "bolts-500" in by and "bolts-one" in by:
         a, b = by["bolts-500"]["lit"]["min_s"], by["bolts-one"]["lit"]["min_s"]
         line("500 parts vs one part (lit)", f"{a / b:.2f}x", "<= 2x", a / b <= 2.0)
@@ -376,20 +396,24 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench/cad.py: {len(cases)} cases, {args.repeats} repeats, {args.threads} threads, "
           f"load {os.getloadavg()[0]:.2f}", flush=True)  # fmt: skip
     results = []
+    RESULTS.mkdir(exist_ok=True)
+    path = RESULTS / ("cad-quick.json" if args.quick else "cad.json")
     for case in cases:
         r = _run_case(case, args)
         results.append(r)
         status = "error" if "error" in r else f"{r['wall_s']:.0f} s"
-        print(f"  {case}: {status}", flush=True)
+        print(f"  {case}: {status}, load {os.getloadavg()[0]:.2f}", flush=True)
         if "error" in r:
             print(r["error"])
+        # written after every case, so that an interrupted run keeps what finished
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps({"quick": args.quick, "results": results}, indent=1))
+        os.replace(tmp, path)
+        print(_table(results[-1:]), flush=True)
     print()
     print(_table(results))
     print()
     print("\n".join(_goals(results)))
-    RESULTS.mkdir(exist_ok=True)
-    path = RESULTS / ("cad-quick.json" if args.quick else "cad.json")
-    path.write_text(json.dumps({"quick": args.quick, "results": results}, indent=1))
     print(f"\nwrote {path}; load {os.getloadavg()[0]:.2f}")
     return 0 if all(r.get("ok") for r in results) else 1
 

@@ -79,11 +79,13 @@ from lusee_geom.shadow_geometry import (
     _clip_convex,
     _manifold,
     _mark_candidates,
+    _packed_rings,
     _Piece,
     _Plane,
     _project_pieces,
     _rings,
     _trim_solid,
+    merge_runs,
     sample_grid,
 )
 
@@ -124,10 +126,18 @@ AUTO_EXACT_S_PER_BODY = 4e-5
 #: ... and once: route preparation per triangle (hull test, hole fill, silhouette
 #: candidates).
 AUTO_EXACT_PREP_S_PER_TRIANGLE = 1e-5
-#: Sampled, per sun-up step: a base, per part (its proxies), per triangle (BVH depth).
-AUTO_SAMPLED_S_PER_STEP = 1e-2
-AUTO_SAMPLED_S_PER_PART = 1e-4
-AUTO_SAMPLED_S_PER_TRIANGLE = 2e-8
+#: Sampled, per sun-up step: a base, per body (connected component: each small
+#: body adds its own shadow edges to refine), per triangle (BVH depth).
+#: Recalibrated after the BVH was kept between calls (issue 11), in CPU seconds
+#: per lunar day here: open-1000000 (19 bodies) about 18 s, where the fast exact
+#: engine (filled holes) takes about 45 s; 500 bolts about 100 s, as one part or
+#: as 500 (exact: about 30 s).
+AUTO_SAMPLED_S_PER_STEP = 5e-3
+AUTO_SAMPLED_S_PER_BODY = 1.4e-4
+AUTO_SAMPLED_S_PER_TRIANGLE = 7e-9
+#: ... and once: a base and per triangle (the BVH and the proxies' box trees).
+AUTO_SAMPLED_PREP_S = 0.05
+AUTO_SAMPLED_PREP_S_PER_TRIANGLE = 1.5e-6
 SUN_DISK_MODELS = ("point", "disk")
 #: Engines of the ``exact`` method (``compute_shading(exact_engine=...)``).
 EXACT_ENGINES = ("auto", "silhouette", "reference")
@@ -796,6 +806,11 @@ def _margin_m(c: float) -> float:
     return RAY_LIFT_M * math.sqrt(max(0.0, 1.0 - c * c)) / c + 1e-7
 
 
+def _margins_m(c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_margin_m` of many cosines."""
+    return RAY_LIFT_M * np.sqrt(np.maximum(0.0, 1.0 - c * c)) / c + 1e-7
+
+
 @dataclass(frozen=True)
 class _RayStats:
     rays_traced: int
@@ -822,14 +837,14 @@ def _rays(
     origins = (pts + RAY_LIFT_M * layout.normal[cell_of]).astype(np.float32)
     tracer = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
     packed = np.zeros((len(s), (n_s + 7) // 8), dtype=np.uint8)
-    # samples of each plane, their in-plane coordinates, and the exact shadows per step
-    plane_samples = []
-    pts2d = np.empty((n_s, 2))
-    for plane in scene.planes:
-        sel = np.concatenate([np.arange(offsets[i], offsets[i + 1]) for i in plane.cells])
-        rel = pts[sel] - plane.origin
-        pts2d[sel] = np.stack([rel @ plane.e1, rel @ plane.e2], axis=1)
-        plane_samples.append(sel)
+    # samples of each plane (as a mask over all samples) and the exact shadows per step
+    plane_mask = np.zeros((len(scene.planes), n_s), dtype=bool)
+    for p, plane in enumerate(scene.planes):
+        for i in plane.cells:
+            plane_mask[p, offsets[i] : offsets[i + 1]] = True
+    plane_count = plane_mask.sum(axis=1)
+    plane_bits = np.packbits(plane_mask, axis=1, bitorder="little")  # (n_planes, n_bytes)
+    n_bytes = plane_bits.shape[1]
     centre2d = np.empty((layout.n_cells, 2))
     u2d = np.empty((layout.n_cells, 2))
     v2d = np.empty((layout.n_cells, 2))
@@ -850,26 +865,30 @@ def _rays(
     per_cell = np.diff(offsets).astype(float)
     lit_fraction = np.zeros((len(s), layout.n_cells))
     s32 = s.astype(np.float32)
-    # steps go in blocks so that one threaded tracer call sees many rays
+    keep_none = np.zeros(0, dtype=np.int64)
+    # steps go in blocks so that one threaded tracer call sees many rays; every
+    # array operation is over the whole block (no per-step or per-sample loop)
     for first in range(0, len(s), STEPS_PER_BATCH):
         steps = np.arange(first, min(first + STEPS_PER_BATCH, len(s)))
-        lit = np.zeros((len(steps), n_s), dtype=bool)
-        keep = np.zeros((len(steps), n_s), dtype=bool)
+        # brute force: a dense mask of the samples to trace; culled: runs of them
+        keep = None if cull else np.zeros((len(steps), n_s), dtype=bool)
+        runs: list[tuple[NDArray[np.int64], NDArray[np.int64]]] = []
+        block = packed[first : first + len(steps)]  # a view: filled in place
         for p, plane in enumerate(scene.planes):
             on = cos[steps, p] > COS_MIN
             if not on.any():
                 continue
-            sel = plane_samples[p]
-            brute += int(on.sum()) * sel.size
+            rows = np.flatnonzero(on)
+            brute += int(on.sum()) * int(plane_count[p])
             lit_fraction[np.ix_(steps[on], plane.cells)] = 1.0
-            if not cull:
-                keep[np.ix_(np.flatnonzero(on), sel)] = True
+            block[rows] |= plane_bits[p]  # lit, until a ray says otherwise
+            if keep is not None:
+                keep[rows] |= plane_mask[p]
                 continue
-            lit[np.ix_(np.flatnonzero(on), sel)] = True
             rings, ring_step, ring_margin = [], [], []
             if cull == "exact":
                 hulls, bounds = shadows_by_step[p]
-                for j in np.flatnonzero(on):
+                for j in rows:
                     t = steps[j]
                     margin = _margin_m(float(cos[t, p]))
                     for g in hulls[bounds[t] : bounds[t + 1]]:
@@ -879,32 +898,36 @@ def _rays(
                             ring_margin.append(margin)
             else:  # conservative proxies: convex hulls, one ring each
                 geoms, g_step, _ = _project_pieces(scene.proxy_pieces[p], plane, s, steps[on])
-                for gs, ts in zip(geoms, g_step, strict=True):
-                    for g, t in zip(gs, ts, strict=True):
-                        for r in _rings(g):
-                            rings.append(r)
-                            ring_step.append(t - first)
-                            ring_margin.append(_margin_m(float(cos[t, p])))
+                if geoms:
+                    r_pts, r_ptr, src = _packed_rings(np.concatenate(geoms))
+                    ts = np.concatenate(g_step)[src]
+                    rings, ring_step = (r_pts, r_ptr), ts - first
+                    ring_margin = _margins_m(cos[ts, p])
             _mark_candidates(
                 plane, rings, np.asarray(ring_step, dtype=np.intp), np.asarray(ring_margin),
-                offsets, cell_frames, shapes, keep,
+                offsets, cell_frames, shapes, None, runs=runs, n_samples=n_s,
             )  # fmt: skip
-        traces = [np.flatnonzero(row) for row in keep]
-        lits = list(lit)
-        sizes = np.array([len(x) for x in traces])
-        if sizes.sum():
-            idx = np.concatenate(traces)
-            dirs = np.repeat(s32[first : first + len(sizes)], sizes, axis=0)
-            hits = np.split(tracer(origins[idx], dirs), np.cumsum(sizes)[:-1])
-            traced += int(sizes.sum())
-        else:
-            hits = [np.empty(0, dtype=bool)] * len(sizes)
-        for t, lit, trace, hit in zip(steps, lits, traces, hits, strict=True):
-            if trace.size:
-                lit[trace] = ~hit
-                dark = np.bincount(cell_of[trace[hit]], minlength=layout.n_cells)
-                lit_fraction[t] -= dark / per_cell
-            packed[t] = np.packbits(lit, bitorder="little")
+        if keep is not None:
+            flat = np.flatnonzero(keep)  # step after step
+        else:  # the same order: sorted, each sample once
+            flat = keep_none
+            if runs:
+                flat = merge_runs(np.concatenate([a for a, _ in runs]),
+                                  np.concatenate([n for _, n in runs]))  # fmt: skip
+        if flat.size:
+            row, idx = np.divmod(flat, n_s)
+            hit = tracer(origins[idx], s32[first + row])
+            traced += int(flat.size)
+            # clear the bits of the occluded samples (distinct bits of a byte add up)
+            byte = row[hit] * n_bytes + (idx[hit] >> 3)
+            bit = np.left_shift(1, idx[hit] & 7)
+            clear = np.bincount(byte, weights=bit, minlength=len(steps) * n_bytes)
+            block &= ~clear.astype(np.uint8).reshape(len(steps), n_bytes)
+            dark = np.bincount(
+                row[hit] * layout.n_cells + cell_of[idx[hit]],
+                minlength=len(steps) * layout.n_cells,
+            ).reshape(len(steps), layout.n_cells)
+            lit_fraction[steps] -= dark / per_cell
         if progress is not None:
             progress(len(steps))
     return packed, shapes, offsets, lit_fraction, _RayStats(traced, brute)
@@ -1147,7 +1170,9 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
     ``AUTO_EXACT_S_PER_STEP`` plus per triangle of closed bodies, per triangle
     of open bodies and per non-convex body (:attr:`ShadowScene.part_kinds`,
     :meth:`ShadowScene.part_components`), plus a one-off preparation per
-    triangle; ``sampled`` a base per step plus per part and per triangle.
+    triangle; ``sampled`` a base per step plus per body (all of them: many small
+    bodies mean long shadow edges) and per triangle, plus a one-off base and per
+    triangle.
 
     Parameters
     ----------
@@ -1163,7 +1188,7 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
         Both estimates and the counts behind them.
     """
     steps = 1457 if n_steps is None else max(1, int(n_steps))
-    closed_tri = open_tri = bodies = 0
+    closed_tri = open_tri = bodies = all_bodies = 0
     for k in range(len(scene.meshes)):
         for kind, body in scene.part_components(k):
             if kind == "open":
@@ -1171,6 +1196,7 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
             elif kind != "convex":
                 closed_tri += len(body.faces)
             bodies += kind != "convex"
+            all_bodies += 1
     tri = scene.n_triangles
     exact_s = tri * AUTO_EXACT_PREP_S_PER_TRIANGLE + steps * (
         AUTO_EXACT_S_PER_STEP
@@ -1178,14 +1204,20 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
         + open_tri * AUTO_EXACT_S_PER_OPEN_TRIANGLE
         + bodies * AUTO_EXACT_S_PER_BODY
     )
-    sampled_s = steps * (
-        AUTO_SAMPLED_S_PER_STEP
-        + len(scene.meshes) * AUTO_SAMPLED_S_PER_PART
-        + tri * AUTO_SAMPLED_S_PER_TRIANGLE
+    sampled_s = (
+        AUTO_SAMPLED_PREP_S
+        + tri * AUTO_SAMPLED_PREP_S_PER_TRIANGLE
+        + steps
+        * (
+            AUTO_SAMPLED_S_PER_STEP
+            + all_bodies * AUTO_SAMPLED_S_PER_BODY
+            + tri * AUTO_SAMPLED_S_PER_TRIANGLE
+        )
     )
     counts = (
         f"{closed_tri} triangles in closed bodies, {open_tri} in open ones, {bodies} "
-        f"non-convex bodies, {len(scene.meshes)} parts, {steps} sun-up steps"
+        f"non-convex bodies, {all_bodies} bodies in {len(scene.meshes)} parts, "
+        f"{steps} sun-up steps"
     )
     if exact_s <= sampled_s:
         return "exact", (
