@@ -7,12 +7,12 @@ the timed repeats then run the whole ``ModelChain.conops`` (sun, PV power model,
 planner with its verification runs, the DCB rules, battery, SSD, thermal,
 summaries). Prints min and median of the repeats, the stage breakdown of one
 run, the ratio to the target (the cycles in at most 20 s); then the planning
-alone (:func:`sim.conops.operate_conops` on the chain's inputs: the mission
+alone (:func:`lusee_sim.conops.operate_conops` on the chain's inputs: the mission
 planner's LP solves and verifying simulations) against the per-cycle planner
 on the same inputs (a baseline measured in the same run) and against the goal
 of 60 s for 13 cycles; and, as a baseline
 measured in the same run, the plain energy-counting SOC integrator
-(:func:`sim.battery.integrate_soc`) over the same grid: the ratio says how much
+(:func:`lusee_sim.battery.integrate_soc`) over the same grid: the ratio says how much
 the DCB's per-step rules cost over bare battery bookkeeping. The machine is
 shared and noisy: read the min.
 """
@@ -40,8 +40,9 @@ def main() -> int:
     parser.add_argument("--cycles", type=int, default=13)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    from lusee_sim.battery import integrate_soc
+
     from lusee.chain import ModelChain
-    from sim.battery import integrate_soc
 
     scenario = default_scenario()
     print(f"python {platform.python_version()}, {os.cpu_count()} cores, load {os.getloadavg()}")
@@ -110,8 +111,9 @@ def _planner(scenario, args) -> None:
     """Planning alone: the mission planner against the per-cycle planner."""
     import dataclasses
 
+    from lusee_sim.conops import operate_conops
+
     from lusee.chain import ModelChain
-    from sim.conops import operate_conops
 
     chain = ModelChain(scenario)
     inputs = chain._conops_inputs(args.cycles)

@@ -16,9 +16,10 @@ import platform
 import statistics
 import time
 
+from lusee_sim.power import PVConfig, run_power
+
 from lusee.chain import ModelChain
 from lusee.scenario import default_scenario
-from sim.power import PVConfig, run_power
 
 TARGET_S = 2.0
 

@@ -40,11 +40,12 @@ def main() -> int:
     parser.add_argument("--trade-step", default="1h", help="time step of the trades")
     args = parser.parse_args()
 
+    from lusee_sim.power import dawn_power
+
     from lusee.chain import ModelChain
     from lusee.executors import SerialExecutor
     from lusee.scenario import default_scenario
     from lusee.trades import side_fraction_trade, tilt_trade
-    from sim.power import dawn_power
 
     t0 = time.perf_counter()
     base = default_scenario().with_overrides({"time.step": args.step})

@@ -3,7 +3,7 @@
 Run: ``python bench/wiring.py [--repeats N] [--csv PATH]``. The 52 top cells in
 4 strings of 13, one lunar cycle at 15 min (2881 steps). The shading table and
 the PV temperature are computed once (or taken from the cache) and not timed.
-Prints, per repeat, the wall time of :func:`sim.wiring.optimise_wiring` with its
+Prints, per repeat, the wall time of :func:`lusee_sim.wiring.optimise_wiring` with its
 default options, then min and median, the target (60 s), and the result: the
 drawn and the optimised energy, the gain, the bound, the agreement of the starts
 and the new strings. The machine is shared and noisy: read the min.
@@ -17,8 +17,9 @@ import platform
 import statistics
 import time
 
+from lusee_sim.wiring import WiringOptions, optimise_wiring
+
 from lusee.chain import ModelChain
-from sim.wiring import WiringOptions, optimise_wiring
 
 TARGET_S = 60.0
 

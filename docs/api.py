@@ -1,10 +1,10 @@
 """Build the API reference (HTML) from the docstrings with pdoc: ``python docs/api.py [DIR]``.
 
-Every module of ``lusee_geom``, ``sim``, ``viz`` and ``lusee`` gets a page
-(numpydoc docstrings rendered), into ``DIR`` (default ``docs/api/``, which is
-not committed). pdoc is in the ``test`` extra. A docstring or annotation pdoc
-cannot read is a warning here, and tests/test_packaging.py builds the reference
-with warnings as errors.
+Every module of ``lusee_geom``, ``lusee_sim`` (folder sim/), ``lusee_viz`` (viz/) and
+``lusee`` gets a page (numpydoc docstrings rendered), into ``DIR`` (default
+``docs/api/``, which is not committed). pdoc is in the ``test`` extra. A docstring or
+annotation pdoc cannot read is a warning here, and tests/test_packaging.py builds the
+reference with warnings as errors.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 #: The import packages documented, in the order of the layers.
-PACKAGES = ("lusee_geom", "sim", "viz", "lusee")
+PACKAGES = ("lusee_geom", "lusee_sim", "lusee_viz", "lusee")
 
 
 def modules() -> list[str]:

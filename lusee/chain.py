@@ -138,12 +138,12 @@ class ChainResults:
         ``cache_hit``, ``elapsed_s``, ``rays_traced``, ``rays_brute_force``.
     pv_temperature_C : (n_t,) float [C]
         PV temperature per step (the surface model, a user table, or fixed).
-    power : sim.power.PowerResult
+    power : lusee_sim.power.PowerResult
         Per-cell irradiance [W m-2], per-string operating points, per-panel
         and total power [W].
-    constant_loads : sim.constant_loads.ConstantLoadRun
+    constant_loads : lusee_sim.constant_loads.ConstantLoadRun
         The paper's constant-load battery analysis.
-    conops : sim.conops.ConOpsResult
+    conops : lusee_sim.conops.ConOpsResult
         Operations over lunar cycles: modes, SOC, data, temperature.
     """
 
@@ -280,7 +280,7 @@ class ModelChain:
     def with_pv(self, overrides: dict[str, Any], source: str = "pv variant") -> ModelChain:
         """A chain with other ``pv.*`` settings on this chain's sun and shading (and PV
         temperature, unless a setting it depends on changes,
-        :func:`sim.power.temperature_inputs`): a PV variant computes only the power
+        :func:`lusee_sim.power.temperature_inputs`): a PV variant computes only the power
         again.
 
         Raises
@@ -291,7 +291,7 @@ class ModelChain:
         bad = [k for k in overrides if not k.startswith("pv.")]
         if bad:
             raise InputError(f"expected only pv.* keys, got {bad[0]!r}", field=bad[0])
-        from sim.power import temperature_inputs
+        from lusee_sim.power import temperature_inputs
 
         chain = self._derived(
             self.scenario.with_overrides(overrides, source=source),
@@ -310,7 +310,7 @@ class ModelChain:
         for the electrical loss to shadow. Sun and incidence are shared; so is the PV
         temperature unless it depends on the irradiance (the ``panel`` model: an
         unshaded panel runs warmer)."""
-        from sim.power import temperature_depends_on_irradiance
+        from lusee_sim.power import temperature_depends_on_irradiance
 
         table = self.shading
         return self._derived(
@@ -540,7 +540,7 @@ class ModelChain:
     @property
     def pv_temperature_C(self) -> np.ndarray:
         """(n_t,) or (n_t, n_cells) PV temperature [C] by the scenario's
-        ``pv.temperature_model`` (:func:`sim.power.pv_temperature_C`): each panel's
+        ``pv.temperature_model`` (:func:`lusee_sim.power.pv_temperature_C`): each panel's
         energy balance on the chain's irradiance (``panel``, the default) or the
         regolith surface, from the chain's sun (no second ephemeris run) and, for the
         panel normals, the lander attitude.
@@ -551,12 +551,13 @@ class ModelChain:
             A step-indexed table (a body-frame sun CSV) has no times.
         """
         if self.results.pv_temperature_C is None:
-            from lusee_geom.frames import enu_from_body
-            from sim.power import (
+            from lusee_sim.power import (
                 cell_irradiance_W_m2,
                 pv_temperature_C,
                 temperature_depends_on_irradiance,
             )
+
+            from lusee_geom.frames import enu_from_body
 
             config = self.pv_config
             sun = self.results.sun
@@ -590,7 +591,7 @@ class ModelChain:
 
     @property
     def pv_config(self):
-        """The PV model's settings (:class:`sim.power.PVConfig`)."""
+        """The PV model's settings (:class:`lusee_sim.power.PVConfig`)."""
         if self._pv_config is None:
             from lusee.params import pv_config
 
@@ -599,7 +600,7 @@ class ModelChain:
 
     @property
     def power(self):
-        """PV power per string, panel and in total (:class:`sim.power.PowerResult`)."""
+        """PV power per string, panel and in total (:class:`lusee_sim.power.PowerResult`)."""
         if self.results.power is None:
             self.results.power = self.run_power()
         return self.results.power
@@ -612,9 +613,9 @@ class ModelChain:
         config=None,
     ):
         """The PV model on the chain's shading table, optionally with a fixed irradiance
-        [W m-2] or temperature [C] or another :class:`sim.power.PVConfig`; the default
+        [W m-2] or temperature [C] or another :class:`lusee_sim.power.PVConfig`; the default
         call is :attr:`power`."""
-        from sim.power import run_power
+        from lusee_sim.power import run_power
 
         table = self.shading
         temp = temperature_C if temperature_C is not None else self.pv_temperature_C
@@ -629,8 +630,8 @@ class ModelChain:
     def shadow_losses(self) -> dict[str, dict[str, Any]]:
         """What shadows cost, per panel, per string and in total: the electrical energy
         against the same cells fully lit (:meth:`unshaded`), and the sunlight blocked
-        (:func:`sim.shadow_loss.shadow_losses`)."""
-        from sim.shadow_loss import shadow_losses
+        (:func:`lusee_sim.shadow_loss.shadow_losses`)."""
+        from lusee_sim.shadow_loss import shadow_losses
 
         return shadow_losses(self.shading, self.layout, self.power, self.unshaded().power)
 
@@ -667,7 +668,7 @@ class ModelChain:
             ``electrical_marginal``, ``sunlight_alone``, ``sunlight_marginal``
             (totals [-]), and ``electrical_alone_<panel>`` per panel.
         """
-        from sim.shadow_loss import electrical_loss_fraction, sunlight_lost_fraction
+        from lusee_sim.shadow_loss import electrical_loss_fraction, sunlight_lost_fraction
 
         names = [p.name for p in self.assembly.parts]
         families, alone, without = self._family_chains()
@@ -739,8 +740,8 @@ class ModelChain:
 
     def occluder_shares(self) -> pd.DataFrame:
         """The sunlight each part family blocks on each cell, alone and as its share of the
-        combined shadow (:func:`sim.shadow_loss.sunlight_lost_shares`, overlaps shared by
-        :data:`sim.shadow_loss.OVERLAP_RULE`), with the turntable angle.
+        combined shadow (:func:`lusee_sim.shadow_loss.sunlight_lost_shares`, overlaps shared by
+        :data:`lusee_sim.shadow_loss.OVERLAP_RULE`), with the turntable angle.
 
         Returns
         -------
@@ -749,7 +750,7 @@ class ModelChain:
             ``string_id``, ``occluder``, ``incident_Wh``, ``alone_Wh``, ``share_Wh``,
             ``combined_Wh`` [Wh].
         """
-        from sim.shadow_loss import sunlight_lost_shares
+        from lusee_sim.shadow_loss import sunlight_lost_shares
 
         _, alone, _ = self._family_chains()
         cells = sunlight_lost_shares(
@@ -776,7 +777,7 @@ class ModelChain:
             ``electrical_marginal``, ``electrical_loss`` (all together) [-], fractions
             of the group's unshaded sunlight / electrical energy.
         """
-        from sim.shadow_loss import electrical_loss_fraction
+        from lusee_sim.shadow_loss import electrical_loss_fraction
 
         families, alone, without = self._family_chains()
         ref = self.unshaded().power
@@ -817,14 +818,14 @@ class ModelChain:
     def optimise_wiring(self, panel: str | None = "top", options: Any = None):
         """The string wiring of a panel's cells that maximises the window's electrical
         energy, on the chain's irradiance and PV temperature
-        (:func:`sim.wiring.optimise_wiring`).
+        (:func:`lusee_sim.wiring.optimise_wiring`).
 
         Returns
         -------
-        sim.wiring.WiringResult
+        lusee_sim.wiring.WiringResult
             The wiring, its energy against the drawn one, the bounds and the restarts.
         """
-        from sim.wiring import optimise_wiring
+        from lusee_sim.wiring import optimise_wiring
 
         return optimise_wiring(
             self.shading,
@@ -837,7 +838,7 @@ class ModelChain:
 
     def lunar_day_energy(self) -> pd.DataFrame:
         """Energy per complete lunar day of the window, per panel and in total."""
-        from sim.power import lunar_day_energy
+        from lusee_sim.power import lunar_day_energy
 
         return lunar_day_energy(self.power, self.scenario.site())
 
@@ -878,10 +879,11 @@ class ModelChain:
 
     def lunation_chain(self, sunrise_utc: Any, sunset_utc: Any) -> ModelChain:
         """This scenario on one lunar day's window, on the same geometry: from
-        :data:`sim.power.DAY_MARGIN_H` before the sunrise to as long after the sunset
-        (what :func:`sim.power.lunar_day_energy` counts)."""
+        :data:`lusee_sim.power.DAY_MARGIN_H` before the sunrise to as long after the sunset
+        (what :func:`lusee_sim.power.lunar_day_energy` counts)."""
+        from lusee_sim.power import DAY_MARGIN_H
+
         from lusee_geom.times import utc_scalar
-        from sim.power import DAY_MARGIN_H
 
         margin = np.timedelta64(int(DAY_MARGIN_H * 3600), "s")
 
@@ -899,8 +901,8 @@ class ModelChain:
         Each lunation runs the chain on its own lunar-day window
         (:meth:`lunation_chain`: its own shading, cached by content, PV temperature
         and power); EOL is the same chain with ``pv.life = "eol"`` (the data
-        sheet's 0.88 of the power after 1e15 e/cm2, :data:`sim.efficiency.EOL_POWER_FRACTION`,
-        with the dust derate only).
+        sheet's 0.88 of the power after 1e15 e/cm2,
+        :data:`lusee_sim.efficiency.EOL_POWER_FRACTION`, with the dust derate only).
 
         Parameters
         ----------
@@ -915,11 +917,11 @@ class ModelChain:
             :meth:`lunations`'s columns, then ``energy_<panel>_Wh`` and
             ``energy_total_Wh`` (BOL), ``energy_total_eol_Wh``, ``peak_power_W``,
             ``distance_au`` (mean over the day), the dawn figures of
-            :func:`sim.power.dawn_power` (``dawn_<panel>_1h_W``,
+            :func:`lusee_sim.power.dawn_power` (``dawn_<panel>_1h_W``,
             ``dawn_total_first24h_Wh``) and, with the converter window, the
             ``window_lost_Wh`` and ``window_lost_h`` of the BOL run.
         """
-        from sim.power import dawn_power, lunar_day_energy
+        from lusee_sim.power import dawn_power, lunar_day_energy
 
         frame = self.lunations(year)
         bar = (
@@ -967,7 +969,7 @@ class ModelChain:
 
     def constant_loads(self, *, min_soc: float | None = None, night_hours: float | None = None):
         """The paper's constant-load analysis on the chain's PV power
-        (:class:`sim.constant_loads.ConstantLoadRun`).
+        (:class:`lusee_sim.constant_loads.ConstantLoadRun`).
 
         Parameters
         ----------
@@ -976,10 +978,11 @@ class ModelChain:
         night_hours : float, optional [h]
             Night length (default: the first complete night of the window).
         """
+        from lusee_sim.constant_loads import constant_load_run
+        from lusee_sim.loads import constant_loads
+
         from lusee.params import battery_parameters
         from lusee_geom.sun import lunar_days, lunar_nights
-        from sim.constant_loads import constant_load_run
-        from sim.loads import constant_loads
 
         sc = self.scenario
         site = sc.site()
@@ -1021,10 +1024,11 @@ class ModelChain:
 
     def relay_passes(self, start: Any, stop: Any) -> pd.DataFrame:
         """The scenario's relay passes over a window: its pass file, or the orbit (cached)."""
+        from lusee_sim import relay as relay_module
+        from lusee_sim.relay import RelayOrbit, read_pass_file, relay_passes
+
         from lusee.params import relay_settings
         from lusee_geom.cache import ResultCache, content_key, source_digest
-        from sim import relay as relay_module
-        from sim.relay import RelayOrbit, read_pass_file, relay_passes
 
         sc = self.scenario
         if sc["relay.pass_file"]:
@@ -1070,10 +1074,10 @@ class ModelChain:
 
     def conops(self, *, cycles: int | None = None, table: Any = None, max_iterations: int = 4):
         """Operations over ``cycles`` lunar cycles from the first sunrise at or after the
-        scenario's start (:class:`sim.conops.ConOpsResult`).
+        scenario's start (:class:`lusee_sim.conops.ConOpsResult`).
 
         The PV power comes from a chain over the ConOps grid (the cycles' own
-        window); ``table`` is a :class:`sim.conops.ConOpsTable` or a CSV path
+        window); ``table`` is a :class:`lusee_sim.conops.ConOpsTable` or a CSV path
         (default ``conops.table``, else the planner's).
 
         Raises
@@ -1081,8 +1085,8 @@ class ModelChain:
         InputError
             Fewer than 1 cycle; a body-frame sun CSV (the ConOps needs times).
         """
-        from sim.conops import operate_conops
-        from sim.conops_table import read_conops_table
+        from lusee_sim.conops import operate_conops
+        from lusee_sim.conops_table import read_conops_table
 
         sc = self.scenario
         if sc["shading.sun_csv"]:
@@ -1104,10 +1108,11 @@ class ModelChain:
         return result
 
     def _conops_inputs(self, n_cycles: int) -> dict[str, Any]:
-        """The keyword arguments of :func:`sim.conops.operate_conops` but the table."""
+        """The keyword arguments of :func:`lusee_sim.conops.operate_conops` but the table."""
+        from lusee_sim.conops_table import lunar_cycles
+        from lusee_sim.relay import pass_fraction
+
         from lusee import params
-        from sim.conops_table import lunar_cycles
-        from sim.relay import pass_fraction
 
         sc = self.scenario
         lc = lunar_cycles(sc["time.start"], n_cycles, sc["time.step"], sc.site())
@@ -1135,18 +1140,18 @@ class ModelChain:
         self, perturbations: list[str], *, cycles: int | None = None
     ) -> list[dict[str, Any]]:
         """The ConOps plan (:meth:`conops`, run first if needed) rerun, table fixed,
-        against each named perturbation (:func:`sim.perturb.parse_perturbation`).
+        against each named perturbation (:func:`lusee_sim.perturb.parse_perturbation`).
 
         Returns
         -------
         list of dict
             Per perturbation: ``perturbation``, ``breaks`` (every broken
-            constraint, earliest first, see :func:`sim.perturb.constraint_breaks`),
+            constraint, earliest first, see :func:`lusee_sim.perturb.constraint_breaks`),
             ``first`` (the earliest or None), ``data_returned_GB``,
             ``safe_mode_h``, ``lowest_dawn_soc``.
         """
-        from sim.conops import operate_conops
-        from sim.perturb import apply_perturbation, constraint_breaks, parse_perturbation
+        from lusee_sim.conops import operate_conops
+        from lusee_sim.perturb import apply_perturbation, constraint_breaks, parse_perturbation
 
         wanted = [parse_perturbation(p) for p in perturbations]
         nominal = self.results.conops
@@ -1231,16 +1236,16 @@ class ModelChain:
         power : bool
             Add the PV power per panel and in total (time-indexed tables only).
         series : pandas.DataFrame, optional
-            More series (e.g. ConOps), see :func:`viz.playback.record_playback`.
+            More series (e.g. ConOps), see :func:`lusee_viz.playback.record_playback`.
         outlines, spawn : bool
             Exact shadow outlines; start the viewer when there is a display.
 
         Returns
         -------
         dict
-            As :func:`viz.playback.write_playback`.
+            As :func:`lusee_viz.playback.write_playback`.
         """
-        from viz.playback import write_playback
+        from lusee_viz.playback import write_playback
 
         chain = self
         if days is not None and not self.scenario["shading.sun_csv"]:

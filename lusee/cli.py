@@ -502,10 +502,11 @@ def _cmd_shadows(args: argparse.Namespace) -> int:
 
 
 def _cmd_power(args: argparse.Namespace) -> int:
+    from lusee_sim.power import lunar_day_energy
+
     from lusee import pipeline
     from lusee.chain import ModelChain
     from lusee_geom.table_io import read_shading_table
-    from sim.power import lunar_day_energy
 
     _check_table_suffix(args.out, (".parquet", ".csv"))
     scenario = _scenario_from_args(args)
@@ -723,9 +724,10 @@ def _cmd_soc(args: argparse.Namespace) -> int:
 
 
 def _cmd_conops(args: argparse.Namespace) -> int:
+    from lusee_sim.conops import format_conops
+
     from lusee.chain import ModelChain
     from lusee_geom.fileio import write_text_atomic
-    from sim.conops import format_conops
 
     _check_table_suffix(args.out, (".parquet", ".csv"))
     scenario = _scenario_from_args(args)
@@ -737,7 +739,7 @@ def _cmd_conops(args: argparse.Namespace) -> int:
         raise InputError(f"expected at least 1 cycle, got {args.cycles}", source="--cycles")
     table = Path(args.table).resolve() if args.table else None
     if args.perturb:
-        from sim.perturb import parse_perturbation
+        from lusee_sim.perturb import parse_perturbation
 
         for p in args.perturb:  # bad names fail before the run
             parse_perturbation(p)
@@ -753,7 +755,7 @@ def _cmd_conops(args: argparse.Namespace) -> int:
         write_text_atomic(args.summary, json.dumps(result.summary, indent=2) + "\n")
     print(format_conops(result))
     if robust is not None:
-        from sim.perturb import format_robustness
+        from lusee_sim.perturb import format_robustness
 
         print(format_robustness(robust))
     print(f"wrote {out} (+ .switches.csv, .phases.csv, .conops.csv)"
@@ -783,7 +785,7 @@ def _cmd_playback(args: argparse.Namespace) -> int:
     )
     print(result["text"])
     if args.screenshots:
-        from viz.playback_view import screenshot_playback
+        from lusee_viz.playback_view import screenshot_playback
 
         shots = screenshot_playback(
             result["path"], args.screenshots, times_utc=result["screenshot_times"]
@@ -793,7 +795,7 @@ def _cmd_playback(args: argparse.Namespace) -> int:
             f"views to {args.screenshots} (drawn by rerun on {shots['renderer']})"
         )
     if args.serve_web:
-        from viz.playback_view import serve_web, stop_server, web_url
+        from lusee_viz.playback_view import serve_web, stop_server, web_url
 
         server = serve_web(result["path"])
         print(f"serving the recording: open {web_url()} in a browser (Ctrl-C ends it)")

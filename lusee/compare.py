@@ -6,7 +6,7 @@ for the sides alone, a whole-layout generator such as ``sides``; or a layout CSV
 runs through its own :class:`lusee.chain.ModelChain` on the scenario's window,
 assembly and attitude. Per layout and panel: the energy, the electrical loss to
 shadow (against the same cells unshaded) and the sunlight blocked, the PV power at
-dawn and dusk (:data:`sim.margins.DAYLIGHT_MARK_H` after sunrise / before sunset)
+dawn and dusk (:data:`lusee_sim.margins.DAYLIGHT_MARK_H` after sunrise / before sunset)
 and the worst cell of each string. A layout without side panels (no panel whose
 normal is near horizontal) is flagged: its dawn and dusk power come from the top
 alone, so it is not comparable on them.
@@ -156,7 +156,7 @@ class LayoutComparison:
         ``electrical_loss``, ``sunlight_blocked`` [-], ``worst_cell``,
         ``worst_cell_sunlight_lost`` [-], ``worst_cell_lost_Wh`` [Wh].
     cells : dict of str to pandas.DataFrame
-        Layout -> :func:`sim.shadow_loss.sunlight_lost_per_cell`.
+        Layout -> :func:`lusee_sim.shadow_loss.sunlight_lost_per_cell`.
     layouts : dict of str to lusee_geom.layout.Layout
     footprints : dict of str to dict
         Layout -> :func:`part_footprints`.
@@ -175,8 +175,8 @@ class LayoutComparison:
     window: str = ""
 
     def figure(self, path: str | Path) -> Path:
-        """The comparison figure (:func:`viz.figures.layout_comparison_figure`)."""
-        from viz.figures import layout_comparison_figure
+        """The comparison figure (:func:`lusee_viz.figures.layout_comparison_figure`)."""
+        from lusee_viz.figures import layout_comparison_figure
 
         return layout_comparison_figure(
             self.layouts, self.cells, path, footprints=self.footprints, flags=self.flags,
@@ -269,10 +269,11 @@ def compare_layouts(
     InputError
         No layouts, a bad layout name or file, two layouts with the same label.
     """
+    from lusee_sim.margins import DAYLIGHT_MARK_H, daylight_margins
+    from lusee_sim.shadow_loss import sunlight_lost_per_cell
+
     from lusee.chain import ModelChain
     from lusee.params import model_choices_caption
-    from sim.margins import DAYLIGHT_MARK_H, daylight_margins
-    from sim.shadow_loss import sunlight_lost_per_cell
 
     if not specs:
         raise InputError("expected at least one layout", source="LAYOUT")

@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 #: The toolkit's top-level loggers (one per package).
-LOGGERS: tuple[str, ...] = ("lusee", "lusee_geom", "sim", "viz", "py.warnings")
+LOGGERS: tuple[str, ...] = ("lusee", "lusee_geom", "lusee_sim", "lusee_viz", "py.warnings")
 
 #: Least time between two progress log lines of one task (piped runs) [s].
 PROGRESS_LOG_INTERVAL_S = 10.0

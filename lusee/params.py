@@ -13,15 +13,16 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from lusee_sim.battery import BatteryParameters
+from lusee_sim.battery_thermal import BatteryThermalParameters
+from lusee_sim.conops import ConOpsLimits
+from lusee_sim.instrument import MODE_NAMES
+from lusee_sim.modes import ModeSet
+from lusee_sim.planner import PlannerSettings
+from lusee_sim.power import PVConfig
+from lusee_sim.thermal import DataRates, EnclosureThermal
+
 from lusee_geom.errors import InputError
-from sim.battery import BatteryParameters
-from sim.battery_thermal import BatteryThermalParameters
-from sim.conops import ConOpsLimits
-from sim.instrument import MODE_NAMES
-from sim.modes import ModeSet
-from sim.planner import PlannerSettings
-from sim.power import PVConfig
-from sim.thermal import DataRates, EnclosureThermal
 
 __all__ = [
     "battery_parameters",
@@ -158,7 +159,7 @@ def data_rates(scenario) -> DataRates:
 
 
 def relay_settings(scenario) -> dict[str, Any]:
-    """Keyword arguments of :func:`sim.relay.relay_passes` from the ``[relay]`` table."""
+    """Keyword arguments of :func:`lusee_sim.relay.relay_passes` from the ``[relay]`` table."""
     return {
         "mask_deg": scenario["relay.mask_deg"],
         "step": scenario["relay.scan_step"],
@@ -168,7 +169,7 @@ def relay_settings(scenario) -> dict[str, Any]:
 
 def model_choices_caption(scenario, step: str | None = None) -> str:
     """One line naming the window and the model choices that shape a figure or table
-    (the caption line of :func:`viz.figures.caption_line`).
+    (the caption line of :func:`lusee_viz.figures.caption_line`).
 
     Parameters
     ----------

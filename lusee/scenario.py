@@ -25,24 +25,24 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+from lusee_sim import instrument
+from lusee_sim.battery import BatteryParameters
+from lusee_sim.battery_thermal import BatteryThermalParameters
+from lusee_sim.cell import CellParameters
+from lusee_sim.conops import ConOpsLimits, operate_conops
+from lusee_sim.iam import IAM_MODELS
+from lusee_sim.loads import LOAD_MARGIN
+from lusee_sim.panel_thermal import BACK_SIDES
+from lusee_sim.planner import PlannerSettings
+from lusee_sim.power import EFFICIENCY_MODELS, TEMPERATURE_MODELS, PVConfig
+from lusee_sim.relay import relay_passes
+from lusee_sim.string import StringOptions
+from lusee_sim.thermal import DataRates, EnclosureThermal
 
 from lusee_geom import constants
 from lusee_geom.errors import InputError
 from lusee_geom.layout_generators import GENERATORS, NO_TOP, TOP_PATTERNS
 from lusee_geom.shading import METHODS, compute_shading
-from sim import instrument
-from sim.battery import BatteryParameters
-from sim.battery_thermal import BatteryThermalParameters
-from sim.cell import CellParameters
-from sim.conops import ConOpsLimits, operate_conops
-from sim.iam import IAM_MODELS
-from sim.loads import LOAD_MARGIN
-from sim.panel_thermal import BACK_SIDES
-from sim.planner import PlannerSettings
-from sim.power import EFFICIENCY_MODELS, TEMPERATURE_MODELS, PVConfig
-from sim.relay import relay_passes
-from sim.string import StringOptions
-from sim.thermal import DataRates, EnclosureThermal
 
 __all__ = [
     "JSON_SCHEMA_DIALECT",
@@ -1136,7 +1136,7 @@ def _same_sequence(a: Any, b: Any) -> bool:
 
 def default_origins() -> dict[str, str]:
     """Key path -> the model field or parameter its default is read from
-    (``"sim.battery.BatteryParameters.capacity_Wh"``); keys whose default is written in
+    (``"lusee_sim.battery.BatteryParameters.capacity_Wh"``); keys whose default is written in
     the schema itself are absent.
 
     The schema reads each model default once, in key order, as its key's default: the

@@ -35,12 +35,13 @@ class StoreError(ValueError):
 
 
 def _classes() -> dict[str, type]:
+    from lusee_sim.conops import ConOpsResult, ConOpsTable
+    from lusee_sim.constant_loads import ConstantLoadRun
+    from lusee_sim.power import PowerResult
+
     from lusee.trades import TradeResult
     from lusee_geom.layout import Layout
     from lusee_geom.tables import CellMasks, ShadingTable
-    from sim.conops import ConOpsResult, ConOpsTable
-    from sim.constant_loads import ConstantLoadRun
-    from sim.power import PowerResult
 
     return {
         c.__name__: c

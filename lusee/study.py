@@ -89,18 +89,21 @@ def _file_digest(path: Path) -> str:
 
 
 def source_digest() -> str:
-    """SHA-256 of the toolkit's Python sources (``lusee_geom``, ``sim``, ``viz``, ``lusee``).
+    """SHA-256 of the toolkit's Python sources (``lusee_geom``, ``lusee_sim``, ``lusee_viz``,
+    ``lusee``).
 
     Part of every stage key, so an edited (editable-installed) toolkit never
     reuses results that older code computed.
     """
+
+    import lusee_sim
+    import lusee_viz
+
     import lusee
     import lusee_geom
-    import sim
-    import viz
     from lusee_geom.cache import source_digest as digest
 
-    return digest(lusee_geom, sim, viz, lusee)
+    return digest(lusee_geom, lusee_sim, lusee_viz, lusee)
 
 
 def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), **extra) -> str:
@@ -668,9 +671,10 @@ FIGURES: dict[str, str] = {
 
 def _extra_figures(chain, d: Path, r: dict[str, Any], skipped: dict[str, str]) -> None:
     """The attribution map and the layout comparison (issue 14)."""
+    from lusee_viz import figures as f
+
     from lusee.compare import LayoutComparison
     from lusee.params import model_choices_caption
-    from viz import figures as f
 
     att = r.get("attribution")
     if isinstance(att, dict) and "cells" in att:
@@ -687,8 +691,9 @@ def _extra_figures(chain, d: Path, r: dict[str, Any], skipped: dict[str, str]) -
 
 def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
     """Draw every figure whose inputs exist; returns file -> reason for those skipped."""
+    from lusee_viz import figures as f
+
     from lusee.params import model_choices_caption
-    from viz import figures as f
 
     scenario = chain.scenario
     cap = model_choices_caption(scenario)
@@ -717,7 +722,7 @@ def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
         caption=cap,
     )
     f.layout_shading_map(table, chain.layout, d / "layout_shading.png", power=power, caption=cap)
-    from sim.loads import constant_loads
+    from lusee_sim.loads import constant_loads
 
     loads = constant_loads(scenario["loads.margin"], scenario["loads.component_power_W"])
     f.power_consumption_figure(d / "power_consumption.png", loads, caption=cap)
@@ -754,8 +759,7 @@ def _figures(chain, out: Path, r: dict[str, Any]) -> dict[str, str]:
 def _year_figure(conops, d: Path, scenario, skipped: dict[str, str], caption: str) -> None:
     """The ConOps year by lunation (``conops_year.png``)."""
     import pandas as pd
-
-    from viz import figures as f
+    from lusee_viz import figures as f
 
     if isinstance(conops, dict):
         skipped["conops_year.png"] = conops["skipped"]
@@ -776,7 +780,7 @@ def _playback(chain, out: Path, conops) -> dict[str, Any]:
     series = None if isinstance(conops, dict) else conops.series
     res = chain.playback(out / "playback.rrd", series=series)
     res.pop("path", None)
-    from viz.playback_view import report_screenshots
+    from lusee_viz.playback_view import report_screenshots
 
     res["screenshots"] = report_screenshots(
         out / "playback.rrd", out / "figures", res["screenshot_times"]
@@ -788,8 +792,8 @@ def _year(chain, out: Path, progress: bool = False) -> dict[str, Any]:
     """Every lunation of the scenario year (:meth:`lusee.chain.ModelChain.power_year`,
     with a progress bar over the lunations when ``progress``): ``year.csv``,
     ``year_summary.json`` and ``figures/year.png``."""
-    from sim.power import year_summary
-    from viz.figures import year_figure
+    from lusee_sim.power import year_summary
+    from lusee_viz.figures import year_figure
 
     sc = chain.scenario
     if not sc["report.year"]:
@@ -897,9 +901,10 @@ def _num(x: Any, fmt: str) -> str:
 
 
 def _summary(scenario, r: dict[str, Any], log, skipped, t0: float) -> dict[str, Any]:
+    from lusee_sim.shadow_loss import sunlight_lost_fraction
+
     from lusee.pipeline import iso_utc_seconds
     from lusee_geom.sun import parse_step
-    from sim.shadow_loss import sunlight_lost_fraction
 
     geometry = r["geometry"]
     track, events = r["sun"]
@@ -992,7 +997,7 @@ def _attribution_section(s: dict[str, Any]) -> list[str]:
     """The report's attribution section: per part family and panel, the sunlight it blocks
     (alone, and its share of the whole) and the electrical energy it costs (alone, and at
     the margin), with how overlaps are shared."""
-    from sim.shadow_loss import OVERLAP_RULE
+    from lusee_sim.shadow_loss import OVERLAP_RULE
 
     rows = s.get("attribution_by_group")
     if not rows:
@@ -1046,10 +1051,11 @@ def _attribution_rows(rows: Any) -> list[tuple[str, str]]:
 
 
 def _margins(scenario, cl, power, days) -> dict[str, Any]:
-    """Battery and daylight margins (:mod:`sim.margins`), or why they are missing."""
+    """Battery and daylight margins (:mod:`lusee_sim.margins`), or why they are missing."""
+    from lusee_sim.loads import constant_loads
+    from lusee_sim.margins import battery_margins, daylight_margins
+
     from lusee.params import battery_parameters
-    from sim.loads import constant_loads
-    from sim.margins import battery_margins, daylight_margins
 
     out: dict[str, Any] = {}
     if isinstance(cl, dict):
@@ -1312,7 +1318,7 @@ def _report(summary: dict[str, Any], out: Path) -> str:
             "`playback.rrd`: open with `rerun playback.rrd` (3D views of the shadows over the "
             "window beside power, SOC, mode, data and temperature; docs/playback.md)."
         )
-        from viz.playback_view import report_lines
+        from lusee_viz.playback_view import report_lines
 
         lines += report_lines(pb.get("screenshots"))
     lines += [

@@ -15,7 +15,7 @@ Trades override the scenario's ``time.step`` with ``step`` (default
 Energies use the rectangle rule ``sum(P) x step``.
 
 Metrics (per case, from the total PV power ``P(t)`` after the whole model
-chain of :func:`sim.power.run_power`)
+chain of :func:`lusee_sim.power.run_power`)
 ------------------------------------------------------------------------
 The scenario's window is split into lunar days by the ephemeris
 (:func:`lusee_geom.sun.lunar_days`, disk centre rise and set); the window
@@ -94,10 +94,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from lusee_sim.power import DAY_MARGIN_H  # a lunar day's energy window, defined once
 
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import jsonable
-from sim.power import DAY_MARGIN_H  # a lunar day's energy window, defined once
 
 __all__ = [
     "DEFAULT_STEP",
@@ -201,8 +201,8 @@ class TradeResult:
         return write_table(self.frame, path, field="trade table")
 
     def plot(self, path: str | Path) -> Path:
-        """Draw the trade's figure to a PNG (:func:`viz.figures.trade_figure`)."""
-        from viz.figures import trade_figure
+        """Draw the trade's figure to a PNG (:func:`lusee_viz.figures.trade_figure`)."""
+        from lusee_viz.figures import trade_figure
 
         return trade_figure(self, path)
 
@@ -305,8 +305,8 @@ def _panel_day_energies(
 
 
 def _shadow_losses(table, layout) -> dict[str, float]:
-    """Sunlight blocked in total and on the top panel (:mod:`sim.shadow_loss`)."""
-    from sim.shadow_loss import sunlight_lost_fraction
+    """Sunlight blocked in total and on the top panel (:mod:`lusee_sim.shadow_loss`)."""
+    from lusee_sim.shadow_loss import sunlight_lost_fraction
 
     return {
         "shadow_loss": sunlight_lost_fraction(table, layout, by="all")["all"],
@@ -471,7 +471,7 @@ def _run_lut_chunk(chunk: _LutChunk, lut=None) -> dict[str, Any]:
 
 
 def _stacked_shadow_losses(lit, cos, beam, area_m2, top) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`sim.shadow_loss.sunlight_lost_fraction` (all cells, top cells) of every
+    """:func:`lusee_sim.shadow_loss.sunlight_lost_fraction` (all cells, top cells) of every
     attitude at once: ``lit, cos`` (B, n_day, n_cells), ``beam`` (n_day,) the unshaded
     normal-incidence irradiance ``S (1 au / r)^2 x disk``."""
     e0 = beam[None, :, None] * np.clip(cos, 0.0, 1.0) * area_m2  # (B, n_day, n_cells)
@@ -489,8 +489,8 @@ def _run_lut_batch(chunk: _LutChunk, lut=None) -> dict[str, Any]:
     """Every attitude of ``chunk`` through the model chain's models at once.
 
     The same models as :func:`_run_lut_chunk` (LUT lit fraction and exact
-    incidence, :func:`sim.power.cell_irradiance_W_m2`, the panel energy balance
-    :func:`sim.panel_thermal.cell_temperature_C`, :func:`sim.power.run_power`
+    incidence, :func:`lusee_sim.power.cell_irradiance_W_m2`, the panel energy balance
+    :func:`lusee_sim.panel_thermal.cell_temperature_C`, :func:`lusee_sim.power.run_power`
     with its string MPP), evaluated for all attitudes in one call each: the
     sun-up steps of every attitude are stacked into one step-indexed table, the
     panels of every attitude into one temperature run (panel ``p`` of attitude
@@ -498,12 +498,13 @@ def _run_lut_batch(chunk: _LutChunk, lut=None) -> dict[str, Any]:
     largest over the batch, a difference of at most a few mK), and night steps
     (no sun above the horizon: no power) are not evaluated.
     """
+    from lusee_sim.panel_thermal import cell_temperature_C
+    from lusee_sim.power import beam_irradiance_W_m2, cell_irradiance_W_m2, run_power
+    from lusee_sim.shadow_loss import step_h_of
+
     from lusee.params import pv_config
     from lusee_geom.frames import az_el_from_vector, body_from_enu, enu_from_body
     from lusee_geom.tables import ShadingTable
-    from sim.panel_thermal import cell_temperature_C
-    from sim.power import beam_irradiance_W_m2, cell_irradiance_W_m2, run_power
-    from sim.shadow_loss import step_h_of
 
     lut = chunk.lut if lut is None else lut
     level = chunk.scenario
@@ -684,7 +685,7 @@ def _run(
     frame = _frame(rows, cases, variants)
     times = base.times()
     hours = _hours(times, days["sunrise_utc"].iloc[0])
-    from sim.loads import constant_loads
+    from lusee_sim.loads import constant_loads
 
     loads = constant_loads(base["loads.margin"], base["loads.component_power_W"])
     meta = {
@@ -1079,8 +1080,8 @@ def _misalignment_lut(
             sun_disk=level["shading.sun_disk"],
         )
         t_lut = time.perf_counter() - t
-    from sim.power import temperature_depends_on_irradiance
-    from sim.temperature import surface_temperature_K
+    from lusee_sim.power import temperature_depends_on_irradiance
+    from lusee_sim.temperature import surface_temperature_K
 
     chain = ModelChain(level)
     pos = chain.sun.position

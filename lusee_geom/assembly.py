@@ -810,7 +810,7 @@ class Assembly:
 
 def _resolve(path_or_builtin: str | Path) -> Path:
     if isinstance(path_or_builtin, str) and path_or_builtin.startswith(BUILTIN_PREFIX):
-        from meshes import BUILTIN_MANIFESTS
+        from lusee_meshes import BUILTIN_MANIFESTS
 
         key = path_or_builtin[len(BUILTIN_PREFIX) :]
         if key not in BUILTIN_MANIFESTS:

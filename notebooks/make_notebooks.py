@@ -101,8 +101,8 @@ NB01 = [
         from lusee import pipeline
         from lusee.chain import ModelChain
         from lusee.scenario import load_scenario
-        from sim.shadow_loss import shading_hours_per_cell, sunlight_lost_fraction
-        from viz import figures
+        from lusee_sim.shadow_loss import shading_hours_per_cell, sunlight_lost_fraction
+        from lusee_viz import figures
 
         scenario = load_scenario(None).with_overrides({"time.step": STEP}, source="settings")
         print(f"scenario {scenario.name!r}: {scenario.source_label}")
@@ -211,7 +211,7 @@ NB01 = [
         ## Shadow loss per panel
 
         The fraction of each panel's direct-sun energy that is lost to shadow over the
-        window (`sim.shadow_loss.sunlight_lost_fraction`): `sum((1 - lit) cos_i A d / r^2)
+        window (`lusee_sim.shadow_loss.sunlight_lost_fraction`): `sum((1 - lit) cos_i A d / r^2)
         / sum(cos_i A d / r^2)` with `A` the cell areas, `d` the disk fraction above the
         horizon and `r` the sun distance. This is sunlight, before the
         electrical mismatch a shadow causes in a string (see the power notebook).
@@ -288,14 +288,14 @@ NB02 = [
 
         From the shading table to operations, on the built-in default scenario:
 
-        1. **PV power** of every string and panel (`sim.power.run_power`: single-diode
+        1. **PV power** of every string and panel (`lusee_sim.power.run_power`: single-diode
            cells in series strings with bypass diodes, each string at its maximum power
            point, derated for dust and radiation, through the converter), and the
            **energy per lunar day**;
-        2. the paper's **constant-load analysis** (`sim.constant_loads`): battery draw
+        2. the paper's **constant-load analysis** (`lusee_sim.constant_loads`): battery draw
            at night, runtime to the 30 % floor, whether continuous night science fits,
            daytime recharge, and the runtime-against-minimum-SOC figure;
-        3. a **ConOps run** (`sim.conops.run_conops`): modes, the planner's ConOps
+        3. a **ConOps run** (`lusee_sim.conops.run_conops`): modes, the planner's ConOps
            table, relay passes, battery, SSD and enclosure temperature, with the
            four-panel figure, the per-phase table and the switch log;
         4. how to **edit a component's power** in the scenario and see the planner's
@@ -343,8 +343,8 @@ NB02 = [
         from lusee.chain import ModelChain
         from lusee.params import mode_set
         from lusee.scenario import load_scenario
-        from sim.conops import format_conops
-        from viz import figures
+        from lusee_sim.conops import format_conops
+        from lusee_viz import figures
 
         scenario = load_scenario(None).with_overrides({"time.step": STEP}, source="settings")
         chain = ModelChain(scenario)  # sun -> shading -> irradiance -> temperature -> power
@@ -412,7 +412,7 @@ NB02 = [
         """
         ## Constant loads: the paper's power balance
 
-        Night and day loads are constant (`sim.loads.constant_loads`, 10 % margin
+        Night and day loads are constant (`lusee_sim.loads.constant_loads`, 10 % margin
         included, from `loads.component_power_W`), the night length comes from the
         ephemeris (pass `night_hours=328` for the paper's figure) and the SOC is
         integrated over the window with the PV power above. `min_soc` is the floor the

@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from lusee_sim.loads import constant_loads
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
-from sim.loads import constant_loads
 
 __all__ = [
     "OCV_TABLE",
@@ -578,7 +578,7 @@ def constant_load_analysis(
         Defaults to ``BatteryParameters()``.
     loads : dict, optional
         ``night_load_W`` and ``day_load_W`` at the bus, margin included [W];
-        defaults to :func:`sim.loads.constant_loads`.
+        defaults to :func:`lusee_sim.loads.constant_loads`.
     pv_power_W : array_like, shape (n_t,), optional
         PV power at the bus over the lunar day [W], starting at the time
         charging can begin (dawn), one value per ``step_h``.

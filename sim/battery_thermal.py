@@ -1,7 +1,7 @@
 """Battery thermal node: heat capacity, conductance to the enclosure, a thermostat heater.
 
 The battery (50 kg of the instrument's 128 kg, design brief) is one
-isothermal node coupled to the enclosure (:mod:`sim.thermal`) through a
+isothermal node coupled to the enclosure (:mod:`lusee_sim.thermal`) through a
 conductance ``G``::
 
     C dT/dt = P_heater + P_diss - G (T - T_enc)
@@ -13,7 +13,7 @@ heater switched by a thermostat with hysteresis: on when ``T`` falls to
 is the exact exponential relaxation toward ``T_eq = T_enc + (P_h + P_d) / G``
 with time constant ``tau = C / G``; a thermostat switch inside a step is
 placed at its exact time, so the result does not depend on the step size
-(as :func:`sim.thermal.enclosure_temperature_C`). Out-of-range time (below
+(as :func:`lusee_sim.thermal.enclosure_temperature_C`). Out-of-range time (below
 ``min_C`` or above ``max_C``) is measured exactly inside each exponential
 segment.
 
@@ -22,7 +22,7 @@ Defaults (:class:`BatteryThermalParameters`): heat capacity 50 kg x
 [1]_); conductance 0.5 W/K, a placeholder for a battery on isolating mounts
 inside the enclosure (tau = 27.8 h); heater 8 W, on below 0 C and off above
 5 C, so with the enclosure at its 0 W night equilibrium (-10 C,
-:mod:`sim.thermal`) the heater can hold ``-10 + 8 / 0.5 = +6 C`` and cycles;
+:mod:`lusee_sim.thermal`) the heater can hold ``-10 + 8 / 0.5 = +6 C`` and cycles;
 operating range -5 to 30 C (the paper).
 
 References
@@ -345,7 +345,7 @@ def battery_temperature(
     ----------
     enclosure_temperature_C : (n_t,) float [C]
         Enclosure temperature held over each step (e.g. the first ``n_t``
-        values of :func:`sim.thermal.enclosure_temperature_C`).
+        values of :func:`lusee_sim.thermal.enclosure_temperature_C`).
     step_s : float [s]
         Step length, > 0.
     params : BatteryThermalParameters
@@ -353,7 +353,7 @@ def battery_temperature(
         Internal loss power, >= 0 (added to ``I**2 R`` when both are given).
     current_A, resistance_ohm : (n_t,) float [A], [ohm], optional
         Battery current and internal resistance (e.g.
-        :func:`sim.battery.internal_resistance_ohm` of the SOC) for
+        :func:`lusee_sim.battery.internal_resistance_ohm` of the SOC) for
         ``I**2 R``.
     heater_enabled : bool or (n_t,) bool
         Whether the thermostat may switch the heater on (e.g. Powersave).

@@ -1,8 +1,8 @@
 """Concept of operations: the DCB's rules, safe modes and multi-cycle runs.
 
-The parts it runs live beside it: the modes (:mod:`sim.modes`), the ConOps
-table and the lunar cycles (:mod:`sim.conops_table`) and the planner
-(:mod:`sim.planner`); :func:`operate_conops` plans (unless given a table),
+The parts it runs live beside it: the modes (:mod:`lusee_sim.modes`), the ConOps
+table and the lunar cycles (:mod:`lusee_sim.conops_table`) and the planner
+(:mod:`lusee_sim.planner`); :func:`operate_conops` plans (unless given a table),
 simulates and verifies.
 
 The instrument's flight computer (DCB) switches between modes by a table
@@ -27,9 +27,9 @@ from sunset by night), and overrides it by rule:
   logged with its reason.
 
 Each step (length ``dt``) is decided from the state at its start, then the
-battery (:func:`sim.battery.battery_step`), the enclosure temperature (exact
-exponential relaxation, :mod:`sim.thermal`) and the SSD
-(:func:`sim.thermal.storage_step`) advance. Energy is conserved exactly at
+battery (:func:`lusee_sim.battery.battery_step`), the enclosure temperature (exact
+exponential relaxation, :mod:`lusee_sim.thermal`) and the SSD
+(:func:`lusee_sim.thermal.storage_step`) advance. Energy is conserved exactly at
 the bus and in the store; the run is deterministic for the same input.
 
 The bus load is ``(1 + loads.margin)`` times the sum of the component powers
@@ -49,16 +49,16 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from lusee_sim.battery import SOC_FLOOR
+from lusee_sim.conops_table import ConOpsTable, LunarCycles
+from lusee_sim.instrument import MODE_NAMES
+from lusee_sim.modes import ModeSet
+from lusee_sim.planner import Plan, PlannerSettings, plan_conops
+from lusee_sim.thermal import DataRates
 from numpy.typing import NDArray
 
 from lusee_geom.fileio import jsonable
 from lusee_geom.times import iso_utc_seconds
-from sim.battery import SOC_FLOOR
-from sim.conops_table import ConOpsTable, LunarCycles
-from sim.instrument import MODE_NAMES
-from sim.modes import ModeSet
-from sim.planner import Plan, PlannerSettings, plan_conops
-from sim.thermal import DataRates
 
 __all__ = [
     "ConOpsLimits",
@@ -114,7 +114,7 @@ class _Run:
     heater_W: NDArray[np.float64]  # mean thermostat heater power per step (no margin)
     heater_enabled: NDArray[np.bool_]
     heater_on: NDArray[np.bool_]  # thermostat state at the end of each step
-    out_of_range: list | None  # sim.battery_thermal.OutOfRange stretches (with the node)
+    out_of_range: list | None  # lusee_sim.battery_thermal.OutOfRange stretches (with the node)
 
 
 def simulate_conops(
@@ -145,14 +145,14 @@ def simulate_conops(
     pass_fraction : (n_t,) float [-]
         Fraction of each step inside a relay pass.
     modes : ModeSet
-    battery : sim.battery.BatteryParameters, optional
-    thermal : sim.thermal.EnclosureThermal, optional
+    battery : lusee_sim.battery.BatteryParameters, optional
+    thermal : lusee_sim.thermal.EnclosureThermal, optional
     limits : ConOpsLimits, optional
     data : DataRates, optional
     soc0 : float [-]
     temperature0_C : float, optional [C]
         Default: the equilibrium of the first step's mode.
-    battery_thermal : sim.battery_thermal.BatteryThermalParameters, optional
+    battery_thermal : lusee_sim.battery_thermal.BatteryThermalParameters, optional
         The battery's own thermal node (heat capacity, conductance to the
         enclosure, thermostat): the modes with the ``heater`` component on
         enable the thermostat, which draws that component's power (margin
@@ -163,8 +163,8 @@ def simulate_conops(
     battery_temperature0_C : float, optional [C]
         Default: the enclosure's start temperature.
     """
-    from sim.battery import BatteryParameters, battery_step, self_discharge_fraction
-    from sim.thermal import EnclosureThermal, storage_step
+    from lusee_sim.battery import BatteryParameters, battery_step, self_discharge_fraction
+    from lusee_sim.thermal import EnclosureThermal, storage_step
 
     bat = battery or BatteryParameters()
     th = thermal or EnclosureThermal()
@@ -199,7 +199,7 @@ def simulate_conops(
     if node is not None:
         from dataclasses import replace
 
-        from sim.battery_thermal import RangeTracker, battery_thermal_step
+        from lusee_sim.battery_thermal import RangeTracker, battery_thermal_step
 
         tracker = RangeTracker(node.min_C, node.max_C, node.time_constant_s)
         node_params = [replace(node, heater_power_W=max(w, 0.0)) for w in heater_nominal]
@@ -472,16 +472,16 @@ def operate_conops(
         The relay passes (for the planner's check-ins and the summary).
     modes, battery, thermal, limits, data, planner
         The models' parameters (:class:`ModeSet`,
-        :class:`sim.battery.BatteryParameters`,
-        :class:`sim.thermal.EnclosureThermal`, :class:`ConOpsLimits`,
-        :class:`sim.thermal.DataRates`, :class:`PlannerSettings`).
+        :class:`lusee_sim.battery.BatteryParameters`,
+        :class:`lusee_sim.thermal.EnclosureThermal`, :class:`ConOpsLimits`,
+        :class:`lusee_sim.thermal.DataRates`, :class:`PlannerSettings`).
     soc0 : float [-]
         SOC at the start.
     table : ConOpsTable, optional
         The ConOps table; default: the planner's.
     name : str
         The scenario's name, for the summary.
-    battery_thermal : sim.battery_thermal.BatteryThermalParameters, optional
+    battery_thermal : lusee_sim.battery_thermal.BatteryThermalParameters, optional
         The battery's thermal node and heater thermostat (see
         :func:`simulate_conops`); default: the battery at the enclosure
         temperature.
@@ -639,7 +639,7 @@ def _plan_mission(lc, passes, modes, bat, limits, rates, planner, pv, frac, soc0
     """Solve the mission plan, simulate it, correct and re-solve until the simulation keeps
     every constraint (dawn SOC, no safe mode, SSD below full) with the dawns close to the
     target; returns the feasible plan that returned the most data (else the last)."""
-    from sim.planner import MissionCorrections, MissionInputs, plan_mission
+    from lusee_sim.planner import MissionCorrections, MissionInputs, plan_mission
 
     n = lc.n_cycles
     cap = float(bat.capacity_Wh)
@@ -726,7 +726,7 @@ def _dawn_soc(run: _Run, lc: LunarCycles, capacity_Wh: float) -> NDArray[np.floa
 
 
 def _series(lc, run: _Run, modes: ModeSet, pv, sun_up, frac, bat) -> pd.DataFrame:
-    from sim.battery import loaded_bus_voltage_V
+    from lusee_sim.battery import loaded_bus_voltage_V
 
     soc = run.stored_Wh / bat.capacity_Wh
     comp = modes.component_power_W(run.mode, run.tx_fraction)

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from lusee_sim.instrument import MODE_NAMES
 from numpy.typing import NDArray
 
 from lusee_geom.errors import InputError
-from sim.instrument import MODE_NAMES
 
 __all__ = ["TABLE_COLUMNS", "ConOpsTable", "LunarCycles", "lunar_cycles", "read_conops_table"]
 
@@ -265,7 +265,7 @@ def read_conops_table(path: str | Path) -> ConOpsTable:
     Columns ``cycles`` (``all``, ``first`` or a 1-based cycle number), ``from`` (``sunrise`` or
     ``sunset``), ``start_h``, ``end_h`` (hours from that event; ``end_h`` may
     be ``end``: until the next sunset or sunrise) and ``mode`` (one of
-    :data:`sim.instrument.MODE_NAMES`). Lines starting with ``#`` are
+    :data:`lusee_sim.instrument.MODE_NAMES`). Lines starting with ``#`` are
     comments. Within each (cycles, from) group the rows must be sorted,
     start at hour 0, and neither overlap nor leave gaps; ``all`` rows are
     needed for both sunrise and sunset.

@@ -1,9 +1,9 @@
 """The paper's constant-load power balance on a PV power series.
 
-Night loads and day loads are constant (:func:`sim.loads.constant_loads`,
+Night loads and day loads are constant (:func:`lusee_sim.loads.constant_loads`,
 10 % margin included); the night length comes from the ephemeris (the first
 complete night in the scenario's window) unless given (the paper's 328 h, say);
-the PV power comes from the power model (:func:`sim.power.run_power`). The run
+the PV power comes from the power model (:func:`lusee_sim.power.run_power`). The run
 answers the paper's questions (battery draw, whether continuous night science
 is possible, runtime to a minimum SOC, the runtime curve, daytime recharge
 hours) and integrates the SOC over the window with the constant loads: the
@@ -18,9 +18,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from lusee_sim.battery import SOC_FLOOR
 from numpy.typing import NDArray
-
-from sim.battery import SOC_FLOOR
 
 __all__ = ["ConstantLoadRun", "constant_load_run"]
 
@@ -79,14 +78,14 @@ def constant_load_run(
 
     Parameters
     ----------
-    power : sim.power.PowerResult
+    power : lusee_sim.power.PowerResult
         PV power over the window (``total_power_W`` (n_t,) [W], ``step_h`` [h]).
     sun_up : (n_t,) bool
         Day loads where True, night loads elsewhere.
     loads : dict
-        :func:`sim.loads.constant_loads` (``night_load_W``, ``day_load_W`` [W], margin
+        :func:`lusee_sim.loads.constant_loads` (``night_load_W``, ``day_load_W`` [W], margin
         included).
-    battery : sim.battery.BatteryParameters
+    battery : lusee_sim.battery.BatteryParameters
     night_hours : float [h]
         Night length for the runtime analysis.
     night_length_source : str
@@ -100,7 +99,7 @@ def constant_load_run(
     -------
     ConstantLoadRun
     """
-    from sim.battery import constant_load_analysis, integrate_soc
+    from lusee_sim.battery import constant_load_analysis, integrate_soc
 
     day = np.asarray(sun_up, dtype=bool)
     load = np.where(day, loads["day_load_W"], loads["night_load_W"])

@@ -14,7 +14,7 @@ tracker reaches and what the window costs:
    ``[I(max_input_V), min(I(min_input_V), max_input_A)]``;
 2. the global maximum of ``P = I V(I)`` on that interval (a uniform current
    grid, then golden-section refinement of the best point's bracket, as in
-   :func:`sim.string.string_mpp`); when the MPP lies above ``max_input_V``
+   :func:`lusee_sim.string.string_mpp`); when the MPP lies above ``max_input_V``
    the result is the curve's power at the window edge;
 3. above ``max_input_W`` the tracker moves along the curve until ``P`` equals
    the limit, toward lower current first (higher voltage), else toward
@@ -27,7 +27,7 @@ the unconstrained MPP, and :func:`window_losses` sums the energy lost and the
 hours by reason.
 
 Curves come either as sampled arrays (the ``voltage_V`` and ``power_W`` of
-:func:`sim.string.string_iv_curve`, interpolated linearly in current), as a
+:func:`lusee_sim.string.string_iv_curve`, interpolated linearly in current), as a
 callable ``V(I)``, or straight from the cell model
 (:func:`track_string_in_window`, exact single-diode voltages).
 """
@@ -323,7 +323,7 @@ def track_in_window(
     ----------
     voltage_V, power_W : (..., n_points) float [V], [W]
         One curve per leading index (e.g. ``(n_t, n_strings, n_points)``):
-        :func:`sim.string.string_iv_curve`'s ``voltage_V`` and ``power_W``.
+        :func:`lusee_sim.string.string_iv_curve`'s ``voltage_V`` and ``power_W``.
         The current ``P / V`` is taken at points with ``V > 0``; between
         points the curve is linear in current (V(I) interpolated), so use
         enough points (200, the default of ``string_iv_curve``, keeps the
@@ -420,19 +420,19 @@ def track_string_in_window(
 ) -> ConverterResult:
     """Operating point inside the window for series strings of the cell model.
 
-    The unconstrained MPP is :func:`sim.string.string_mpp`; only the steps
+    The unconstrained MPP is :func:`lusee_sim.string.string_mpp`; only the steps
     whose MPP leaves the window are searched again, on the exact string
-    voltage (:func:`sim.string.string_voltage`).
+    voltage (:func:`lusee_sim.string.string_voltage`).
 
     Parameters
     ----------
-    cell : sim.cell.SingleDiodeParameters or CellParameters or None
+    cell : lusee_sim.cell.SingleDiodeParameters or CellParameters or None
     irradiance_W_m2 : (..., n_cells) float [W m-2]
-        As for :func:`sim.string.string_mpp` (leading axes: time, strings).
+        As for :func:`lusee_sim.string.string_mpp` (leading axes: time, strings).
     temperature_C : (..., n_cells) float [C]
     window : ConverterWindow
     bypass_diodes, bypass_vf_V
-        As for :func:`sim.string.string_mpp`.
+        As for :func:`lusee_sim.string.string_mpp`.
     n_grid, n_refine : int
 
     Returns
@@ -440,8 +440,8 @@ def track_string_in_window(
     ConverterResult
         Arrays of the leading shape ``(...)``.
     """
-    from sim.cell import CellParameters, diode_parameters_at, fit_single_diode
-    from sim.string import string_mpp, string_voltage
+    from lusee_sim.cell import CellParameters, diode_parameters_at, fit_single_diode
+    from lusee_sim.string import string_mpp, string_voltage
 
     _check_grid(n_grid, n_refine)
     sdp = fit_single_diode(cell) if cell is None or isinstance(cell, CellParameters) else cell

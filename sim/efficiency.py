@@ -6,7 +6,7 @@ end-of-life (EOL) power fraction beside it; read from CSV, interpolated
 bilinearly and *clamped* at the edges (never extrapolated).
 :func:`default_efficiency_table` builds the built-in grid (saturating cold
 gain), :class:`SingleDiodeCorrection` makes the single-diode cell model
-(:mod:`sim.cell`) follow a table, and :class:`Derates` holds the paper's
+(:mod:`lusee_sim.cell`) follow a table, and :class:`Derates` holds the paper's
 dust and radiation derates.
 
 CSV formats (:meth:`EfficiencyTable.from_csv` reads both)
@@ -52,7 +52,7 @@ Built-in default
   (0.72 of the 28 C value).
 * ``f_G`` (:data:`INTENSITY_FACTOR`) is the relative efficiency against
   irradiance at 28 C from the toolkit's own single-diode fit of the 3G30C
-  (:func:`sim.cell.fit_single_diode`; three junctions with ideality 1):
+  (:func:`lusee_sim.cell.fit_single_diode`; three junctions with ideality 1):
   0.98 at 0.5 sun, 0.93 at 0.1 sun, 0.86 at 0.01 sun, the "modest loss at
   low irradiance" of a good III-V cell; cells not optimised for low
   intensity and low temperature (LILT) show a flat spot in the I-V curve
@@ -188,7 +188,7 @@ INTENSITY_IRRADIANCE_W_M2: tuple[float, ...] = (
 )
 
 #: Efficiency relative to 1361 W m-2 at 28 C, from the 3G30C single-diode fit of
-#: :mod:`sim.cell` (``tests/test_cell_efficiency.py`` recomputes it) [-].
+#: :mod:`lusee_sim.cell` (``tests/test_cell_efficiency.py`` recomputes it) [-].
 INTENSITY_FACTOR: tuple[float, ...] = (
     0.86063,
     0.88283,
@@ -347,7 +347,7 @@ class EfficiencyTable:
     first temperature the first row's values, below the first irradiance the
     first column's, and so on (never a linear extrapolation). The
     single-diode model is evaluated inside the table's temperature range for
-    the same reason (:func:`sim.power.electrical_inputs`).
+    the same reason (:func:`lusee_sim.power.electrical_inputs`).
     """
 
     temperature_C: NDArray[np.float64]
@@ -820,7 +820,7 @@ def efficiency_table(name: str = "builtin") -> EfficiencyTable:
 class SingleDiodeCorrection:
     """Photocurrent factor that makes the single-diode cell follow an efficiency table.
 
-    DeSoto's translation (:func:`sim.cell.diode_parameters_at`) extrapolates
+    DeSoto's translation (:func:`lusee_sim.cell.diode_parameters_at`) extrapolates
     the data-sheet coefficients: at -150 C the 3G30C model gives 1.35x its
     28 C power, the default table 1.25x. The cold saturation of GaInP/GaAs/Ge
     cells comes from the sub-cell currents (the band gaps widen as the cell
@@ -857,15 +857,15 @@ class SingleDiodeCorrection:
         ----------
         table : EfficiencyTable, optional
             Default :func:`default_efficiency_table`.
-        cell : sim.cell.CellParameters or SingleDiodeParameters, optional
+        cell : lusee_sim.cell.CellParameters or SingleDiodeParameters, optional
             Default the 3G30C.
 
         Returns
         -------
         SingleDiodeCorrection
         """
-        from sim.cell import CellParameters, fit_single_diode
-        from sim.string import cell_mpp
+        from lusee_sim.cell import CellParameters, fit_single_diode
+        from lusee_sim.string import cell_mpp
 
         tab = default_efficiency_table() if table is None else table
         if cell is None or isinstance(cell, CellParameters):
@@ -965,7 +965,7 @@ class Derates:
 
     Notes
     -----
-    Why radiation is dropped with the EOL curve: see :mod:`sim.efficiency`.
+    Why radiation is dropped with the EOL curve: see :mod:`lusee_sim.efficiency`.
     """
 
     dust: float | Mapping[str, float] | ArrayLike = 0.05

@@ -1,7 +1,7 @@
 """Incidence-angle modifier (IAM) of the PV cells: losses beyond the cosine.
 
 The direct beam on a cell is ``E = S (1 au / r)**2 f_disk f_lit cos(aoi)``
-(:mod:`sim.irradiance`). The coverglass reflects more, and the cell stack
+(:mod:`lusee_sim.irradiance`). The coverglass reflects more, and the cell stack
 absorbs differently, at grazing incidence, so the light that reaches the
 junctions is ``E_eff = IAM(aoi) E``. :func:`iam` returns that factor,
 *relative to the cosine* (1 at normal incidence, 0 at 90 deg), from either

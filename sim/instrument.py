@@ -7,7 +7,7 @@ component's nominal power it draws (1 = on, 0 or absent = off); the PFPS
 share that runs the spectrometer is two thirds of the PFPS's 6 W (a
 modelling choice: Powersave turns the spectrometer "and its PFPS share" off).
 
-Mode semantics (the simulator in :mod:`sim.conops` relies on them):
+Mode semantics (the simulator in :mod:`lusee_sim.conops` relies on them):
 
 * a mode with the PPT on has the peak power tracker running, so the PV array
   can feed the bus and charge the battery; with the PPT off (Science by day:

@@ -212,7 +212,7 @@ def simple_power_W(
     """Paper-level PV power: irradiance x area x efficiency x derate.
 
     Each cell delivers its own share; there is no series-string mismatch, no
-    bypass-diode loss and no MPPT loss (see :mod:`sim.string` for those).
+    bypass-diode loss and no MPPT loss (see :mod:`lusee_sim.string` for those).
 
     Parameters
     ----------
@@ -222,9 +222,9 @@ def simple_power_W(
         Active area of each cell (or panel, if columns are panels).
     efficiency : float, (n_cells,) or (n_t, n_cells) float
         Conversion efficiency (fraction), e.g. from
-        :meth:`sim.efficiency.EfficiencyTable.at` at the PV temperature.
+        :meth:`lusee_sim.efficiency.EfficiencyTable.at` at the PV temperature.
     derate : float, (n_cells,) or (n_t, n_cells) float
-        Extra multiplier, e.g. :meth:`sim.efficiency.Derates.factor`.
+        Extra multiplier, e.g. :meth:`lusee_sim.efficiency.Derates.factor`.
 
     Returns
     -------

@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from lusee_sim.instrument import COMPONENT_POWER_W
+
 from lusee_geom.errors import InputError
-from sim.instrument import COMPONENT_POWER_W
 
 __all__ = [
     "COMPONENT_POWER_W",

@@ -24,10 +24,10 @@ def battery_margins(run, battery) -> dict[str, Any]:
 
     Parameters
     ----------
-    run : sim.constant_loads.ConstantLoadRun
+    run : lusee_sim.constant_loads.ConstantLoadRun
         Its summary (``night_energy_needed_Wh``, ``usable_energy_Wh``,
         ``min_soc``) and series (``soc``, ``spilled_Wh``, ``unserved_Wh``).
-    battery : sim.battery.BatteryParameters
+    battery : lusee_sim.battery.BatteryParameters
 
     Returns
     -------
@@ -63,7 +63,7 @@ def daylight_margins(
 
     Parameters
     ----------
-    power : sim.power.PowerResult
+    power : lusee_sim.power.PowerResult
         Time-indexed (``total_power_W`` (n_t,) [W]).
     sunrise_utc, sunset_utc : datetime64
         The lunar day.

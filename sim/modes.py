@@ -1,9 +1,9 @@
 """Operating modes: component powers and each mode's fraction of them.
 
 A :class:`ModeSet` holds the components' nominal powers and, per mode of
-:data:`sim.instrument.MODE_NAMES`, the fraction of each it draws; the bus load
-is ``(1 + margin)`` times the sum. Defaults: :mod:`sim.instrument` (the
-paper's component list and the modes) and :data:`sim.loads.LOAD_MARGIN`.
+:data:`lusee_sim.instrument.MODE_NAMES`, the fraction of each it draws; the bus load
+is ``(1 + margin)`` times the sum. Defaults: :mod:`lusee_sim.instrument` (the
+paper's component list and the modes) and :data:`lusee_sim.loads.LOAD_MARGIN`.
 """
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from lusee_sim.instrument import MODE_NAMES
+from lusee_sim.loads import LOAD_MARGIN
 from numpy.typing import NDArray
 
 from lusee_geom.errors import InputError
-from sim.instrument import MODE_NAMES
-from sim.loads import LOAD_MARGIN
 
 __all__ = ["ModeSet"]
 
@@ -35,7 +35,7 @@ class ModeSet:
     components : tuple of str
     nominal_W : (n_comp,) float [W]
     fractions : (n_modes, n_comp) float [-]
-        Row ``i`` is mode :data:`sim.instrument.MODE_NAMES` ``[i]``.
+        Row ``i`` is mode :data:`lusee_sim.instrument.MODE_NAMES` ``[i]``.
     margin : float [-]
         Load margin: bus load = ``(1 + margin)`` x component sum.
     """
@@ -59,10 +59,10 @@ class ModeSet:
         Parameters
         ----------
         component_power_W : mapping of str to float [W]
-            Merged over the defaults (:data:`sim.instrument.COMPONENT_POWER_W`
+            Merged over the defaults (:data:`lusee_sim.instrument.COMPONENT_POWER_W`
             and the battery heater).
         mode_fractions : mapping of mode name to (component -> fraction [-])
-            One entry per mode of :data:`sim.instrument.MODE_NAMES`; a mode
+            One entry per mode of :data:`lusee_sim.instrument.MODE_NAMES`; a mode
             left out keeps its default.
         margin : float [-]
         source : str, optional
@@ -74,7 +74,7 @@ class ModeSet:
             A mode naming an unknown component (names ``modes.NAME``), or a
             component power naming an unknown component (``loads.component_power_W``).
         """
-        from sim.instrument import BATTERY_HEATER_W, COMPONENT_POWER_W, MODE_COMPONENTS
+        from lusee_sim.instrument import BATTERY_HEATER_W, COMPONENT_POWER_W, MODE_COMPONENTS
 
         defaults = {**COMPONENT_POWER_W, "heater": BATTERY_HEATER_W}
         powers = {**defaults, **component_power_W}

@@ -11,9 +11,9 @@ temperature ``T``)::
               + back(T)
 
 with ``E`` the plane-of-array irradiance after incidence losses
-(:func:`sim.iam.iam`), ``alpha`` the solar absorptance, ``P_el`` the
+(:func:`lusee_sim.iam.iam`), ``alpha`` the solar absorptance, ``P_el`` the
 electrical power taken out [W m-2], ``T_g`` the regolith temperature
-(:func:`sim.temperature.lunar_surface_temperature_K`), ``eps_g`` its infrared
+(:func:`lusee_sim.temperature.lunar_surface_temperature_K`), ``eps_g`` its infrared
 emittance, ``T_sp`` the sky (space) temperature and ``C`` the areal heat
 capacity [J m-2 K-1]. The back side is one of
 
@@ -28,7 +28,7 @@ A face whose outward normal has elevation ``e`` above the local horizontal
 sees an infinite flat ground with ``F_g = (1 - sin e) / 2`` and the sky with
 ``F_s = (1 + sin e) / 2`` (Howell et al., catalogue configuration of a
 tilted plane and an infinite plane [1]_; ``sin e = cos(tilt)``, the
-``(1 - cos beta) / 2`` of :func:`sim.irradiance.ground_view_factor`). The back
+``(1 - cos beta) / 2`` of :func:`lusee_sim.irradiance.ground_view_factor`). The back
 face has elevation ``-e``. Assumptions: the regolith is an infinite plane at
 one temperature (the lander's own shadow on the ground, the lander's
 structure and its infrared are not seen), the ground is grey with emittance
@@ -83,10 +83,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from lusee_sim.temperature import STEFAN_BOLTZMANN_W_M2_K4
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
-from sim.temperature import STEFAN_BOLTZMANN_W_M2_K4
 
 __all__ = [
     "BACK_SIDES",
@@ -430,7 +430,7 @@ def panel_temperature_K(
         >= 0. Sets the output shape.
     regolith_temperature_K : (n_t,) or (n_t, n_p) float [K]
         Regolith temperature seen by the panels (e.g.
-        :func:`sim.temperature.surface_temperature_K`); an (n_t,) vector is
+        :func:`lusee_sim.temperature.surface_temperature_K`); an (n_t,) vector is
         broadcast over the panels.
     normal_elevation_deg : float or (n_p,) float [deg]
         Elevation of each panel's front normal above the local horizontal:

@@ -11,7 +11,7 @@ Perturbations (:func:`parse_perturbation`), each ``NAME=VALUE``:
 The constraints (:func:`constraint_breaks`) are the mission planner's: every dawn at
 or above the SOC target, no safe mode, the SSD below its safe-mode fill, the battery
 above its minimum at night (the heater's job; the day's heat carried past sunset is
-reported with the out-of-range stretches, :func:`sim.conops.operate_conops`).
+reported with the out-of-range stretches, :func:`lusee_sim.conops.operate_conops`).
 """
 
 from __future__ import annotations

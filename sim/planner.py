@@ -4,7 +4,7 @@ Day: Maintenance with Science windows; night: Science for a duty cycle of
 every period, then Powersave; a conservative first night with check-in
 contacts in the relay passes. The duty comes from the energy budget of a
 battery full at dusk over the longest night (:func:`plan_conops`); the
-simulator (:func:`sim.conops.operate_conops`) verifies it by rerunning.
+simulator (:func:`lusee_sim.conops.operate_conops`) verifies it by rerunning.
 """
 
 from __future__ import annotations
@@ -14,10 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-
-from sim.battery import SOC_FLOOR
-from sim.conops_table import TABLE_COLUMNS, ConOpsTable, LunarCycles
-from sim.modes import ModeSet
+from lusee_sim.battery import SOC_FLOOR
+from lusee_sim.conops_table import TABLE_COLUMNS, ConOpsTable, LunarCycles
+from lusee_sim.modes import ModeSet
 
 __all__ = [
     "MissionCorrections",
@@ -182,7 +181,7 @@ def plan_conops(
     passes : pandas.DataFrame
         Relay passes (``start_utc``, ``end_utc``).
     modes : ModeSet
-    battery : sim.battery.BatteryParameters
+    battery : lusee_sim.battery.BatteryParameters
     soc_floor : float [-]
         The ConOps SOC floor (``ConOpsLimits.soc_floor``).
     settings : PlannerSettings, optional
@@ -257,7 +256,7 @@ class MissionInputs:
         PV power at the bus with the tracker running.
     pass_fraction : (n_t,) float [-]
         Fraction of each step inside a relay pass.
-    data : sim.thermal.DataRates
+    data : lusee_sim.thermal.DataRates
     storage_full_fraction : float [-]
         The SSD fill at which the DCB enters a safe mode.
     tx_min_soc : float [-]

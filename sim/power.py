@@ -1,8 +1,8 @@
 """The PV power model chain: shading table -> watts per cell, string, panel and total.
 
-Three layers, as in pvlib: plain functions (:mod:`sim.irradiance`,
-:mod:`sim.temperature`, :mod:`sim.efficiency`, :mod:`sim.cell`,
-:mod:`sim.string`), a configuration object (:class:`PVConfig`, read from the
+Three layers, as in pvlib: plain functions (:mod:`lusee_sim.irradiance`,
+:mod:`lusee_sim.temperature`, :mod:`lusee_sim.efficiency`, :mod:`lusee_sim.cell`,
+:mod:`lusee_sim.string`), a configuration object (:class:`PVConfig`, read from the
 scenario's ``[pv]``, ``[pv.cell]`` and ``[pv.string]`` tables), and one chain
 (:func:`run_power`) that does the whole job:
 
@@ -11,10 +11,10 @@ scenario's ``[pv]``, ``[pv.cell]`` and ``[pv.string]`` tables), and one chain
 2. PV temperature: each panel's transient energy balance (or the lunar
    surface temperature, a user table, or a fixed value);
 3. the electrical model: single-diode cells (currents scaled to each cell's
-   area) that follow the efficiency table (:mod:`sim.efficiency`) in
+   area) that follow the efficiency table (:mod:`lusee_sim.efficiency`) in
    temperature and irradiance, in series strings with a bypass diode per cell
    or none, each string at its global maximum power point inside the
-   converter's input window (:mod:`sim.converter`; or a perturb-and-observe
+   converter's input window (:mod:`lusee_sim.converter`; or a perturb-and-observe
    tracker), derated for dust and radiation, through the converter's
    efficiency; or the simple model: ``area x efficiency(T, G) x irradiance x
    derates``, no mismatch;
@@ -33,10 +33,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from lusee_sim.converter import STATUS, ConverterWindow
 from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
-from sim.converter import STATUS, ConverterWindow
 
 __all__ = [
     "DAY_MARGIN_H",
@@ -79,20 +79,20 @@ class PVConfig:
     temperature_csv, efficiency_csv : str
         Optional user tables (resolved paths, or empty). A temperature table
         is the PV temperature itself (it replaces ``temperature_model``); an
-        efficiency table (either CSV format of :mod:`sim.efficiency`)
+        efficiency table (either CSV format of :mod:`lusee_sim.efficiency`)
         replaces the built-in one.
     efficiency_model : {"table", "datasheet"}
         ``table``: the efficiency table (built-in: saturating cold gain,
-        :func:`sim.efficiency.default_efficiency_table`, or
+        :func:`lusee_sim.efficiency.default_efficiency_table`, or
         ``efficiency_csv``) sets the simple model's efficiency and, through
-        :class:`sim.efficiency.SingleDiodeCorrection`, the single-diode
+        :class:`lusee_sim.efficiency.SingleDiodeCorrection`, the single-diode
         cells' power against temperature and irradiance; the cells are
         evaluated inside the table's temperature range. ``datasheet``: the
         data sheet's coefficients alone (the linear law; DeSoto's
         translation, no correction): the model before the table.
     converter_window : bool
         Track each string inside its converter channel's input window
-        (:class:`sim.converter.ConverterWindow`: ``min_input_V``,
+        (:class:`lusee_sim.converter.ConverterWindow`: ``min_input_V``,
         ``max_input_V``, ``max_input_A``, ``max_input_W``); False for an
         unlimited converter. Applies to the global string tracker
         (``mpp = "string"``, ``tracker = "global"``).
@@ -100,20 +100,20 @@ class PVConfig:
         The window per channel (defaults: the 20-33.6 V bus, current and
         power open).
     iam_model : str
-        Incidence-angle modifier (:func:`sim.iam.iam`): ``"measured"`` (the
+        Incidence-angle modifier (:func:`lusee_sim.iam.iam`): ``"measured"`` (the
         team's panels: 0.956 of the cosine at 70 deg, 0.833 at 80, 0.68 at
         85), ``"cosine"`` (none), or a pvlib model (``"physical"``,
         ``"ashrae"``, ``"martin_ruiz"``, ...).
     temperature_model : {"panel", "regolith"}
         PV temperature from each panel's transient energy balance
-        (:func:`sim.panel_thermal.cell_temperature_C`: absorbed sun, IR to the
+        (:func:`lusee_sim.panel_thermal.cell_temperature_C`: absorbed sun, IR to the
         regolith and to space, its back side, its heat capacity), or the
         regolith's surface temperature (the paper's simplification).
     panel_back : dict
         Back-side coupling per panel for the ``panel`` model (``insulated``,
         ``radiating`` or ``enclosure``; a panel not named is ``insulated``).
         Default: the top cells conduct to the enclosure (they sit on its top
-        face; 1 W m-2 K-1 to 20 C, :class:`sim.panel_thermal.PanelThermalParameters`),
+        face; 1 W m-2 K-1 to 20 C, :class:`lusee_sim.panel_thermal.PanelThermalParameters`),
         the side panels have an insulated back (mounted over the walls' blankets:
         the hot, conservative bound for power).
     """
@@ -206,8 +206,8 @@ def cell_irradiance_W_m2(
     -------
     (n_t, n_cells) float [W m-2]
     """
-    from sim.iam import aoi_deg_from_cos, iam
-    from sim.irradiance import plane_of_array_irradiance
+    from lusee_sim.iam import aoi_deg_from_cos, iam
+    from lusee_sim.irradiance import plane_of_array_irradiance
 
     config = config or PVConfig()
     if irradiance_W_m2 is None:
@@ -250,7 +250,7 @@ class PowerResult:
         what the tracker reaches inside the window, after the converter
         efficiency); None when the window is not modelled.
     window_status : (n_t, n_strings) int, optional
-        Why (:data:`sim.converter.STATUS`: 0 ``ok``, 1 ``above_max_voltage``, ...).
+        Why (:data:`lusee_sim.converter.STATUS`: 0 ``ok``, 1 ``above_max_voltage``, ...).
     """
 
     index_name: str
@@ -436,9 +436,9 @@ def pv_temperature_C(
 
     ``config.temperature_csv`` if set (the PV temperature itself); else
     ``temperature_model = "panel"``: each panel's transient energy balance
-    (:func:`sim.panel_thermal.cell_temperature_C`) driven by ``irradiance_W_m2``
+    (:func:`lusee_sim.panel_thermal.cell_temperature_C`) driven by ``irradiance_W_m2``
     and the regolith's surface temperature; ``"regolith"``: the surface
-    temperature itself (:func:`sim.temperature.pv_temperature_K`).
+    temperature itself (:func:`lusee_sim.temperature.pv_temperature_K`).
 
     Parameters
     ----------
@@ -464,8 +464,9 @@ def pv_temperature_C(
     InputError
         An unknown model, or the ``panel`` model without irradiance.
     """
+    from lusee_sim.temperature import TemperatureTable, pv_temperature_K, surface_temperature_K
+
     from lusee_geom.sun import DEFAULT_SITE
-    from sim.temperature import TemperatureTable, pv_temperature_K, surface_temperature_K
 
     config = config or PVConfig()
     site = site or DEFAULT_SITE
@@ -480,7 +481,7 @@ def pv_temperature_C(
             f"expected one of {', '.join(TEMPERATURE_MODELS)}, got {config.temperature_model!r}",
             field="pv.temperature_model",
         )
-    from sim.panel_thermal import cell_temperature_C
+    from lusee_sim.panel_thermal import cell_temperature_C
 
     if irradiance_W_m2 is None:
         raise InputError("the panel model needs the irradiance", field="irradiance_W_m2")
@@ -538,7 +539,7 @@ def run_power(
     InputError
         The table's cells do not match the layout; bad tables or parameters.
     """
-    from sim.efficiency import Derates
+    from lusee_sim.efficiency import Derates
 
     config = config or PVConfig()
     table.check_matches(layout)
@@ -607,7 +608,7 @@ def _step_h(table) -> float:
 
 
 def pv_efficiency_table(config: PVConfig):
-    """The efficiency table of a PV configuration (:class:`sim.efficiency.EfficiencyTable`):
+    """The efficiency table of a PV configuration (:class:`lusee_sim.efficiency.EfficiencyTable`):
     the user's ``efficiency_csv``, else the built-in saturating table, or the data
     sheet's linear law with ``efficiency_model = "datasheet"``.
 
@@ -617,7 +618,7 @@ def pv_efficiency_table(config: PVConfig):
         An unknown efficiency model, a ``datasheet`` model with an
         ``efficiency_csv``, or a bad CSV (naming the file, line and column).
     """
-    from sim.efficiency import efficiency_table
+    from lusee_sim.efficiency import efficiency_table
 
     if config.efficiency_model not in EFFICIENCY_MODELS:
         raise InputError(
@@ -649,8 +650,8 @@ def converter_window(config: PVConfig) -> ConverterWindow | None:
 
 @lru_cache(maxsize=16)
 def _correction(table, cell_items: tuple):
-    from sim.cell import CellParameters
-    from sim.efficiency import SingleDiodeCorrection
+    from lusee_sim.cell import CellParameters
+    from lusee_sim.efficiency import SingleDiodeCorrection
 
     cell = CellParameters.from_mapping(dict(cell_items), source="[pv.cell]")
     return SingleDiodeCorrection.fit(table, cell)
@@ -670,7 +671,7 @@ def electrical_inputs(
     effect in III-V cells: an approximation that leaves the voltages at their
     BOL values). With the ``table`` efficiency model the cells are evaluated
     inside the table's temperature range (never extrapolated) and their
-    photocurrent is scaled by :class:`sim.efficiency.SingleDiodeCorrection`
+    photocurrent is scaled by :class:`lusee_sim.efficiency.SingleDiodeCorrection`
     so that their MPP power follows the table in temperature and irradiance;
     with ``datasheet`` the temperature only stops at
     :data:`ELECTRICAL_MODEL_MIN_C`.
@@ -687,7 +688,7 @@ def electrical_inputs(
     -------
     irradiance_W_m2, temperature_C : (n_t, n_cells) float [W m-2], [C]
     """
-    from sim.efficiency import Derates
+    from lusee_sim.efficiency import Derates
 
     irr = np.asarray(irradiance_W_m2, dtype=float)
     temp = np.asarray(temperature_C, dtype=float)
@@ -716,11 +717,11 @@ def _electrical(irr, temp, layout, strings, config: PVConfig):
     single-diode model, scaled to the string's mean cell area; a cell of
     another area sees its irradiance scaled by its area ratio. With the
     converter window (global tracker per string), each string's operating point
-    is :func:`sim.converter.track_string_in_window`'s.
+    is :func:`lusee_sim.converter.track_string_in_window`'s.
     """
-    from sim.cell import CellParameters
-    from sim.converter import track_string_in_window
-    from sim.string import perturb_and_observe, string_iv_curve, string_mpp
+    from lusee_sim.cell import CellParameters
+    from lusee_sim.converter import track_string_in_window
+    from lusee_sim.string import perturb_and_observe, string_iv_curve, string_mpp
 
     base = CellParameters.from_mapping(config.cell, source="[pv.cell]")
     n_t = irr.shape[0]

@@ -27,9 +27,10 @@ from numpy.typing import NDArray
 from lusee_geom.errors import InputError
 
 if TYPE_CHECKING:
+    from lusee_sim.power import PowerResult
+
     from lusee_geom.layout import Layout
     from lusee_geom.tables import ShadingTable
-    from sim.power import PowerResult
 
 __all__ = [
     "OVERLAP_RULE",
@@ -131,7 +132,7 @@ def shading_hours_per_cell(
 
 def _beam_from_power(t: ShadingTable, layout: Layout, power: PowerResult) -> NDArray[np.float64]:
     """Per-step normal-incidence irradiance [W m-2] the power run used
-    (:attr:`sim.power.PowerResult.beam_W_m2`)."""
+    (:attr:`lusee_sim.power.PowerResult.beam_W_m2`)."""
     if power.index_name != t.index_name or not np.array_equal(power.index, t.index):
         raise InputError("the power run's time steps differ from the shading table's",
                          field="power")  # fmt: skip
@@ -153,7 +154,7 @@ def sunlight_lost_per_cell(
 
     ``lost_Wh = sum_t (1 - lit) x E0 x A x dt``, with ``E0`` the unshaded
     plane-of-array irradiance on the cell
-    (:func:`sim.irradiance.plane_of_array_irradiance` with ``lit = 1``:
+    (:func:`lusee_sim.irradiance.plane_of_array_irradiance` with ``lit = 1``:
     ``S (1 au / r)^2 x disk_fraction x max(cos i, 0)``), ``A`` the cell area
     and ``dt`` the step. This is incident optical energy, not electrical
     energy (multiply by about 0.27 for the electrical loss of an unshaded
@@ -163,7 +164,7 @@ def sunlight_lost_per_cell(
     ----------
     table : lusee_geom.tables.ShadingTable
     layout : lusee_geom.layout.Layout
-    power : sim.power.PowerResult, optional
+    power : lusee_sim.power.PowerResult, optional
         A power run on this table and layout: its irradiance (after shading)
         gives the per-step beam it used (e.g. a fixed ``irradiance_W_m2`` for
         a sun-CSV run) and its step; by default the beam comes from the table.
@@ -184,7 +185,7 @@ def sunlight_lost_per_cell(
     InputError
         Cells or steps of the table, layout and power run do not match.
     """
-    from sim.irradiance import plane_of_array_irradiance
+    from lusee_sim.irradiance import plane_of_array_irradiance
 
     t = table.reordered_to(layout)
     if power is not None:
@@ -243,7 +244,7 @@ def electrical_loss_fraction(power, unshaded, by: str = "panel") -> dict[str, fl
 
     Parameters
     ----------
-    power, unshaded : sim.power.PowerResult
+    power, unshaded : lusee_sim.power.PowerResult
         The PV power with the shading, and of the same cells fully lit
         (``lusee.chain.ModelChain.unshaded``), on the same steps.
     by : {"panel", "string", "all"}
@@ -328,7 +329,7 @@ def sunlight_lost_shares(
     InputError
         No occluders, or tables whose steps or cells differ.
     """
-    from sim.irradiance import plane_of_array_irradiance
+    from lusee_sim.irradiance import plane_of_array_irradiance
 
     if not alone:
         raise InputError("expected at least one occluder", field="alone")

@@ -4,7 +4,7 @@ A string is ``N`` cells in series, each with its own irradiance and temperature
 (arrays ``(..., N)``, typically ``(n_t, N)`` or ``(n_t, n_strings, N)``). All
 cells carry the string current ``I``; the string voltage is the sum of the cell
 voltages at that current, each from the inverse of the cell's single-diode
-equation (:func:`sim.cell.cell_voltage_from_current`, forward and reverse bias).
+equation (:func:`lusee_sim.cell.cell_voltage_from_current`, forward and reverse bias).
 With a bypass diode across every cell (``bypass_diodes = "per-cell"``) a cell
 whose voltage would fall below ``-bypass_vf_V`` is clamped there: the diode
 carries the current the cell cannot. Without bypass diodes (``"none"``) a cell
@@ -46,8 +46,7 @@ import numpy as np
 if TYPE_CHECKING:  # NamedTuple fields: a module name any reader (pdoc, get_type_hints) imports
     import numpy
 
-from lusee_geom.errors import InputError
-from sim.cell import (
+from lusee_sim.cell import (
     CellParameters,
     DiodeState,
     SingleDiodeParameters,
@@ -56,6 +55,8 @@ from sim.cell import (
     diode_parameters_at,
     fit_single_diode,
 )
+
+from lusee_geom.errors import InputError
 
 __all__ = [
     "BYPASS_MODES",

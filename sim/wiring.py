@@ -9,7 +9,7 @@ bypass diode across every cell.
 
 Bypass arrangement
 ------------------
-:mod:`sim.string` models a bypass diode per cell or none. With a diode per cell
+:mod:`lusee_sim.string` models a bypass diode per cell or none. With a diode per cell
 every cell's voltage at any string current is ``max(v_cell(I), -vf) >= v_cell(I)``,
 so the string power at every current, and hence its MPP, is at least the MPP
 without diodes, for every wiring: the best arrangement among those modelled is
@@ -31,7 +31,7 @@ iteration); a string's power per step is then a sum over its members and a
 maximum over its members' candidates: exact arithmetic on a current grid,
 vectorised over steps, and cheap to update when two cells swap. With the default
 candidates (``1 - f`` geometric from 0.002 to 0.06 in 10 values, plus
-:data:`TAIL_GAPS`) it never exceeds :func:`sim.string.string_mpp` and falls short
+:data:`TAIL_GAPS`) it never exceeds :func:`lusee_sim.string.string_mpp` and falls short
 of it by at most about 0.04 % of a string's power at a step and 1e-4 in energy on
 the default case (``tests/test_wiring.py`` demands 1 % per step and 0.1 % in
 energy); the reported energies are always those of the full model.
@@ -46,7 +46,7 @@ strings), optionally random assignments, and simulated-annealing runs over
 random swaps from random assignments (the swap neighbourhood has many local
 optima within 0.1 % of each other; annealing crosses them). The search runs on
 every ``search_stride``-th lit step; the wiring of each start is then evaluated
-by :func:`sim.string.string_mpp` on every step. The evidence of optimality is the
+by :func:`lusee_sim.string.string_mpp` on every step. The evidence of optimality is the
 agreement of the starts (how many reach the best energy), an upper bound (every
 cell at its own MPP: no mismatch at all, summed over steps) and a reference (the
 wiring re-sorted by irradiance at every step).
@@ -61,10 +61,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from lusee_sim.cell import CellParameters, DiodeState, SingleDiodeParameters, diode_parameters_at
 from numpy.typing import NDArray
 
 from lusee_geom.errors import InputError
-from sim.cell import CellParameters, DiodeState, SingleDiodeParameters, diode_parameters_at
 
 __all__ = [
     "WiringOptions",
@@ -368,7 +368,7 @@ class _Table:
 
 
 def _as_sdp(cell: SingleDiodeParameters | CellParameters | None) -> SingleDiodeParameters:
-    from sim.string import _as_sdp as as_sdp
+    from lusee_sim.string import _as_sdp as as_sdp
 
     return as_sdp(cell)
 
@@ -384,7 +384,7 @@ def fast_string_power_W(
     """MPP power of series strings with a bypass diode per cell, by the fast evaluator.
 
     The maximum of ``I * sum max(v_i(I), -vf)`` over currents just below every
-    cell's photocurrent (module notes); compare :func:`sim.string.string_mpp`.
+    cell's photocurrent (module notes); compare :func:`lusee_sim.string.string_mpp`.
 
     Parameters
     ----------
@@ -631,9 +631,14 @@ def _shapes(options: WiringOptions, drawn: list[np.ndarray], n: int) -> list[tup
 
 
 def _effective(table: Any, layout: Any, config: Any, temperature_C: Any) -> tuple:
-    """Irradiance and temperature the electrical model sees, as in ``sim.power``:
+    """Irradiance and temperature the electrical model sees, as in ``lusee_sim.power``:
     (n_t, n_cells) each, plus the step [h]."""
-    from sim.power import _given_temperature_C, _step_h, cell_irradiance_W_m2, electrical_inputs
+    from lusee_sim.power import (
+        _given_temperature_C,
+        _step_h,
+        cell_irradiance_W_m2,
+        electrical_inputs,
+    )
 
     table.check_matches(layout)
     table = table.reordered_to(layout)
@@ -645,7 +650,7 @@ def _effective(table: Any, layout: Any, config: Any, temperature_C: Any) -> tupl
 
 def _full_energy(cell, g, t, groups, bypass, vf) -> float:
     """Sum over strings and steps of the string MPP power (full model) [W x steps]."""
-    from sim.string import string_mpp
+    from lusee_sim.string import string_mpp
 
     total = 0.0
     by_len: dict[int, list[np.ndarray]] = {}
@@ -693,9 +698,9 @@ def optimise_wiring(
         The shading table (matched to the layout by ``cell_id``).
     layout : lusee_geom.layout.Layout
         The cells and the drawn wiring (``string_id``).
-    config : sim.power.PVConfig, optional
+    config : lusee_sim.power.PVConfig, optional
         The PV settings (cell, derates, converter, ``bypass_vf_V``); default
-        :class:`sim.power.PVConfig`. ``config.model`` must be ``"electrical"``.
+        :class:`lusee_sim.power.PVConfig`. ``config.model`` must be ``"electrical"``.
     temperature_C : float or (n_t,) or (n_t, n_cells) float
         PV temperature [C] in the layout's cell order (e.g.
         ``ModelChain.pv_temperature_C``).
@@ -716,10 +721,11 @@ def optimise_wiring(
         Unknown panel or cells, strings cut by the set, cells of different
         areas, a shape that does not wire the cells, or the simple model.
     """
+    from lusee_sim.cell import CellParameters
+    from lusee_sim.power import PVConfig
+    from lusee_sim.string import StringOptions, cell_mpp, string_mpp
+
     from lusee_geom.layout import Layout
-    from sim.cell import CellParameters
-    from sim.power import PVConfig
-    from sim.string import StringOptions, cell_mpp, string_mpp
 
     t_start = time.perf_counter()
     config = config or PVConfig()

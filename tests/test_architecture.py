@@ -1,5 +1,7 @@
 """The layers: imports run one way (meshes <- lusee_geom <- sim <- viz <- lusee), no cycles.
 
+The folders meshes/, sim/ and viz/ install as lusee_meshes, lusee_sim and lusee_viz.
+
 Every import counts, at module level or inside a function: a function-level
 import against the direction is still a dependency of the lower layer on the
 upper one.
@@ -15,16 +17,21 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 #: The packages in data-flow order: a package may import only those before it (and itself).
-LAYERS = ("meshes", "lusee_geom", "sim", "viz", "lusee")
+LAYERS = ("lusee_meshes", "lusee_geom", "lusee_sim", "lusee_viz", "lusee")
+
+#: The repository folder of each import package (pyproject's package-dir).
+FOLDERS = {"lusee_meshes": "meshes", "lusee_sim": "sim", "lusee_viz": "viz"}
+PACKAGES = {folder: name for name, folder in FOLDERS.items()}
 
 #: Scripts inside the packages that are run, never imported, and may look upward:
 #: ``python meshes/regenerate.py`` writes meshes/ from the parametric parts.
-SCRIPTS = {"meshes.regenerate"}
+SCRIPTS = {"lusee_meshes.regenerate"}
 
 
 def _module_name(path: Path, root: Path = ROOT) -> str:
     rel = path.relative_to(root).with_suffix("")
     parts = list(rel.parts)
+    parts[0] = PACKAGES.get(parts[0], parts[0])
     if parts[-1] == "__init__":
         parts = parts[:-1]
     return ".".join(parts)
@@ -73,7 +80,7 @@ def _imports(path: Path, root: Path = ROOT, *, runtime_only: bool = False) -> se
 def _project_modules() -> dict[str, Path]:
     mods = {}
     for layer in LAYERS:
-        for path in sorted((ROOT / layer).rglob("*.py")):
+        for path in sorted((ROOT / FOLDERS.get(layer, layer)).rglob("*.py")):
             if _module_name(path) not in SCRIPTS:
                 mods[_module_name(path)] = path
     return mods
@@ -103,8 +110,9 @@ def test_imports_follow_the_data_flow():
         for dep in deps
         if rank[dep.split(".")[0]] > rank[mod.split(".")[0]]
     ]
-    assert bad == [], "imports against meshes <- lusee_geom <- sim <- viz <- lusee:\n" + "\n".join(
-        bad
+    assert bad == [], (
+        "imports against lusee_meshes <- lusee_geom <- lusee_sim <- lusee_viz <- lusee:\n"
+        + "\n".join(bad)
     )
 
 
@@ -144,8 +152,13 @@ def test_the_checker_sees_upward_and_relative_imports(tmp_path):
     # the checker itself: an absolute import inside a function and a relative one
     pkg = tmp_path / "sim"
     pkg.mkdir()
-    (pkg / "a.py").write_text("def f():\n    from viz.figures import x\nfrom . import b\n")
-    assert _imports(pkg / "a.py", tmp_path) == {"viz.figures", "viz.figures.x", "sim", "sim.b"}
+    (pkg / "a.py").write_text("def f():\n    from lusee_viz.figures import x\nfrom . import b\n")
+    assert _imports(pkg / "a.py", tmp_path) == {
+        "lusee_viz.figures",
+        "lusee_viz.figures.x",
+        "lusee_sim",
+        "lusee_sim.b",
+    }
 
 
 def test_command_line_help_imports_no_models():
@@ -153,8 +166,8 @@ def test_command_line_help_imports_no_models():
     # ephemeris, plotting or model code
     code = (
         "import sys; from lusee.cli import build_parser; build_parser().format_help();"
-        "heavy = ['astropy', 'trimesh', 'matplotlib', 'rerun', 'scipy', 'pandas', 'sim',"
-        " 'viz', 'lusee_geom.shading', 'lusee.scenario'];"
+        "heavy = ['astropy', 'trimesh', 'matplotlib', 'rerun', 'scipy', 'pandas', 'lusee_sim',"
+        " 'lusee_viz', 'lusee_geom.shading', 'lusee.scenario'];"
         "bad = [m for m in heavy if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -6,9 +6,9 @@ import dataclasses
 import hashlib
 
 import pytest
+from lusee_sim.battery import BatteryParameters
 
 from lusee.scenario import load_scenario, schema_default
-from sim.battery import BatteryParameters
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def test_assumptions_name_every_source(scenario, tmp_path):
     # a default read from its model, with the model's value
     row = t.loc["battery.capacity_Wh"]
     field = {f.name: f for f in dataclasses.fields(BatteryParameters)}["capacity_Wh"]
-    assert row["origin"] == "sim.battery.BatteryParameters.capacity_Wh"
+    assert row["origin"] == "lusee_sim.battery.BatteryParameters.capacity_Wh"
     assert float(row["value"]) == field.default == schema_default("battery.capacity_Wh")
     assert row["source"] == "default"
     assert t.loc["time.step", "source"] == "override" and t.loc["time.step", "value"] == "2h"

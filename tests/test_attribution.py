@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from lusee_sim.shadow_loss import sunlight_lost_per_cell, sunlight_lost_shares
 
 from lusee.chain import ModelChain
 from lusee.scenario import load_scenario
-from sim.shadow_loss import sunlight_lost_per_cell, sunlight_lost_shares
 
 #: Two days around the first 2026 sunrise, 2 h steps: small and quick.
 WINDOW = {"time.start": "2026-01-10T12:00", "time.stop": "2026-01-12T12:00", "time.step": "2h"}

@@ -6,9 +6,7 @@ import math
 
 import numpy as np
 import pytest
-
-from lusee_geom.errors import InputError
-from sim.battery import (
+from lusee_sim.battery import (
     OCV_TABLE,
     BatteryParameters,
     bus_voltage_V,
@@ -19,7 +17,9 @@ from sim.battery import (
     ocv_V,
     soc_at_voltage,
 )
-from sim.loads import COMPONENT_POWER_W, DAY_COMPONENTS, NIGHT_COMPONENTS, constant_loads
+from lusee_sim.loads import COMPONENT_POWER_W, DAY_COMPONENTS, NIGHT_COMPONENTS, constant_loads
+
+from lusee_geom.errors import InputError
 
 NO_SD = BatteryParameters(self_discharge_per_day=0.0)
 
@@ -249,7 +249,7 @@ def test_bad_integration_inputs():
 
 
 def test_temperature_input_blocks_cold_charging_and_flags_range() -> None:
-    from sim.battery import BatteryParameters, integrate_soc
+    from lusee_sim.battery import BatteryParameters, integrate_soc
 
     p = BatteryParameters(self_discharge_per_day=0.0)
     net = np.array([100.0, 100.0, -50.0, 100.0])

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from lusee_sim.battery_thermal import BatteryThermalParameters, battery_temperature
 
 from lusee_geom.errors import InputError
-from sim.battery_thermal import BatteryThermalParameters, battery_temperature
 
 P = BatteryThermalParameters()
 TAU = P.heat_capacity_J_K / P.conductance_W_K

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from lusee_geom.errors import InputError
-from sim.cell import fit_single_diode
-from sim.efficiency import (
+from lusee_sim.cell import fit_single_diode
+from lusee_sim.efficiency import (
     INTENSITY_FACTOR,
     INTENSITY_IRRADIANCE_W_M2,
     EfficiencyTable,
@@ -15,7 +13,9 @@ from sim.efficiency import (
     cold_saturating_temperature_factor,
     default_efficiency_table,
 )
-from sim.string import cell_mpp
+from lusee_sim.string import cell_mpp
+
+from lusee_geom.errors import InputError
 
 TAB = default_efficiency_table()
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from lusee_sim.power import run_power
 
 from lusee.chain import ModelChain
 from lusee.params import pv_config
 from lusee.scenario import load_scenario
 from lusee_geom.errors import InputError
 from lusee_geom.table_io import read_shading_table, write_shading_table
-from sim.power import run_power
 
 #: Two days around the first 2026 sunrise, 2 h steps: small and quick.
 WINDOW = {"time.start": "2026-01-10T12:00", "time.stop": "2026-01-12T12:00", "time.step": "2h"}
@@ -133,7 +133,7 @@ def test_shadow_losses_electrical_against_sunlight(scenario):
     assert e["all"] == pytest.approx(float((by_string * w).sum() / w.sum()), rel=1e-12)
     # no shadow, no loss: the unshaded chain against itself
     full = chain.unshaded()
-    from sim.shadow_loss import electrical_loss_fraction
+    from lusee_sim.shadow_loss import electrical_loss_fraction
 
     assert electrical_loss_fraction(full.power, full.power, "all")["all"] == 0.0
 

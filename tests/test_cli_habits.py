@@ -92,8 +92,8 @@ def test_quiet_and_verbose_set_the_log_level(tmp_path) -> None:
         assert root.level == logging.DEBUG and console.progress_enabled()
         err_stream = io.StringIO()
         console.configure_logging(0, prefix="lusee x", stream=err_stream)
-        logging.getLogger("sim.power").info("hello")
-        logging.getLogger("sim.power").debug("hidden")
+        logging.getLogger("lusee_sim.power").info("hello")
+        logging.getLogger("lusee_sim.power").debug("hidden")
         logging.getLogger("lusee_geom.cache").warning("careful")
         assert err_stream.getvalue().splitlines() == [
             "lusee x: hello",

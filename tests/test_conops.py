@@ -10,19 +10,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from lusee_sim.battery import BatteryParameters
+from lusee_sim.conops import ConOpsLimits, simulate_conops
+from lusee_sim.conops_table import ConOpsTable, LunarCycles, read_conops_table
+from lusee_sim.instrument import MODE_NAMES
+from lusee_sim.planner import plan_conops
+from lusee_sim.relay import pass_fraction
+from lusee_sim.thermal import DataRates, EnclosureThermal
 
 from lusee.chain import ModelChain
 from lusee.cli import main
 from lusee.params import battery_parameters, mode_set
 from lusee.scenario import load_scenario
 from lusee_geom.errors import InputError
-from sim.battery import BatteryParameters
-from sim.conops import ConOpsLimits, simulate_conops
-from sim.conops_table import ConOpsTable, LunarCycles, read_conops_table
-from sim.instrument import MODE_NAMES
-from sim.planner import plan_conops
-from sim.relay import pass_fraction
-from sim.thermal import DataRates, EnclosureThermal
 
 HOURLY = {"time.step": "1h"}
 T0 = np.datetime64("2030-01-01T00:00", "ns")
@@ -331,7 +331,7 @@ def test_pass_file_is_honoured_exactly(tmp_path: Path) -> None:
     )
     path = tmp_path / "passes.csv"
     path.write_text(text)
-    from sim.relay import read_pass_file
+    from lusee_sim.relay import read_pass_file
 
     passes = read_pass_file(path)
     run, modes, frac = _run(lc, _table(), passes=passes, soc0=1.0)

@@ -4,11 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.optimize import brentq
-
-from lusee_geom.errors import InputError
-from sim.cell import diode_parameters_at, fit_single_diode
-from sim.converter import (
+from lusee_sim.cell import diode_parameters_at, fit_single_diode
+from lusee_sim.converter import (
     STATUS,
     ConverterWindow,
     track_callable_in_window,
@@ -16,7 +13,10 @@ from sim.converter import (
     track_string_in_window,
     window_losses,
 )
-from sim.string import string_iv_curve, string_mpp, string_voltage
+from lusee_sim.string import string_iv_curve, string_mpp, string_voltage
+from scipy.optimize import brentq
+
+from lusee_geom.errors import InputError
 
 SDP = fit_single_diode()
 N = 13

@@ -14,16 +14,14 @@ import pvlib
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from lusee_geom.errors import InputError
-from sim.cell import (
+from lusee_sim.cell import (
     CellParameters,
     cell_iv,
     cell_voltage_from_current,
     diode_parameters_at,
     fit_single_diode,
 )
-from sim.string import (
+from lusee_sim.string import (
     StringOptions,
     cell_mpp,
     perturb_and_observe,
@@ -31,6 +29,8 @@ from sim.string import (
     string_mpp,
     string_voltage,
 )
+
+from lusee_geom.errors import InputError
 
 G_REF = 1361.0
 T_REF = 28.0

@@ -1,18 +1,22 @@
-"""PNG figures (viz.figures): valid, non-blank files, and the numbers they draw."""
+"""PNG figures (lusee_viz.figures): valid, non-blank files, and the numbers they draw."""
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 import pytest
+from lusee_sim.power import PVConfig, run_power
+from lusee_sim.shadow_loss import (
+    shading_hours_per_cell,
+    sunlight_lost_fraction,
+    sunlight_lost_per_cell,
+)
+from lusee_viz import figures
 
 from lusee.chain import ModelChain
 from lusee.scenario import load_scenario
 from lusee_geom.constants import SOLAR_CONSTANT_W_M2
 from lusee_geom.errors import InputError
-from sim.power import PVConfig, run_power
-from sim.shadow_loss import shading_hours_per_cell, sunlight_lost_fraction, sunlight_lost_per_cell
-from viz import figures
 
 STEP = "2h"
 STEP_H = 2.0
@@ -112,7 +116,7 @@ def test_sun_track_figure_and_hours_from_sunrise(scenario, tmp_path):
 
 
 def test_surface_temperature_figure(scenario, tmp_path):
-    from sim.efficiency import POWER_TEMPERATURE_COEFFICIENT_PER_K, REFERENCE_TEMPERATURE_C
+    from lusee_sim.efficiency import POWER_TEMPERATURE_COEFFICIENT_PER_K, REFERENCE_TEMPERATURE_C
 
     times = scenario.times()
     out = figures.surface_temperature_figure(times, scenario.site(), tmp_path / "temp.png")
@@ -166,7 +170,7 @@ def test_panel_power_figure_aligned_and_misaligned(scenario, power, misaligned, 
 
 
 def test_power_consumption_figure_and_table(constant_run, tmp_path):
-    from sim.loads import constant_loads
+    from lusee_sim.loads import constant_loads
 
     table = figures.power_consumption_table()
     night_raw = 0.1 + 6 + 2 + 9.25 + 0.86  # PDU, PFPS, DCB, spectrometer, preamps

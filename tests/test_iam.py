@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from lusee_sim.iam import MEASURED_AOI_DEG, MEASURED_IAM, aoi_deg_from_cos, iam, measured_iam
 
 from lusee_geom.errors import InputError
-from sim.iam import MEASURED_AOI_DEG, MEASURED_IAM, aoi_deg_from_cos, iam, measured_iam
 
 pvlib_iam = pytest.importorskip("pvlib.iam")
 

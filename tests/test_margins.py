@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-
-from sim.battery import BatteryParameters
-from sim.constant_loads import ConstantLoadRun
-from sim.margins import battery_margins, daylight_margins
+from lusee_sim.battery import BatteryParameters
+from lusee_sim.constant_loads import ConstantLoadRun
+from lusee_sim.margins import battery_margins, daylight_margins
 
 
 def test_battery_margins_by_hand():

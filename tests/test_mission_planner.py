@@ -8,6 +8,10 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from lusee_sim.battery_thermal import battery_temperature
+from lusee_sim.conops import operate_conops
+from lusee_sim.conops_table import ConOpsTable, read_conops_table
+from lusee_sim.relay import pass_fraction
 
 from lusee.params import (
     battery_parameters,
@@ -19,10 +23,6 @@ from lusee.params import (
     planner_settings,
 )
 from lusee.scenario import load_scenario
-from sim.battery_thermal import battery_temperature
-from sim.conops import operate_conops
-from sim.conops_table import ConOpsTable, read_conops_table
-from sim.relay import pass_fraction
 from tests.test_conops import _cycles, _pv
 
 NS = 3_600_000_000_000
@@ -219,7 +219,7 @@ def test_colder_night_needs_the_heater() -> None:
 
 
 def test_node_in_the_conops_is_the_standalone_node() -> None:
-    # the ConOps steps the same node as sim.battery_thermal.battery_temperature
+    # the ConOps steps the same node as lusee_sim.battery_thermal.battery_temperature
     lc = _cycles(1)
     sc = load_scenario(None)
     res = _operate(lc, _night_passes(lc, 1, [50.0], 3.0), sc)
@@ -242,9 +242,10 @@ def test_node_in_the_conops_is_the_standalone_node() -> None:
 
 
 def test_perturbations_name_the_first_broken_constraint(tmp_path) -> None:
+    from lusee_sim.perturb import apply_perturbation, constraint_breaks, parse_perturbation
+    from lusee_viz.figures import season_figure
+
     from lusee_geom.errors import InputError
-    from sim.perturb import apply_perturbation, constraint_breaks, parse_perturbation
-    from viz.figures import season_figure
 
     lc = _cycles(3)
     passes = _night_passes(lc, 2, [50.0, 100.0, 150.0, 200.0], 3.0)

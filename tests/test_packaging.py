@@ -14,6 +14,16 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("lusee", "lusee_geom", "sim", "viz", "meshes")
+#: The import name each folder installs as (pyproject's package-dir).
+INSTALLED = {"sim": "lusee_sim", "viz": "lusee_viz", "meshes": "lusee_meshes"}
+
+
+def _installed(rel: str) -> str:
+    """The wheel path of a repository file: sim/power.py -> lusee_sim/power.py."""
+    head, _, tail = rel.partition("/")
+    return f"{INSTALLED.get(head, head)}/{tail}"
+
+
 #: Files of the package folders that belong in the wheel.
 SHIPPED = ("*.py", "py.typed", "*.toml", "*.stl")
 
@@ -41,11 +51,11 @@ def test_wheel_holds_every_module_and_data_file(tmp_path) -> None:
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     (wheel,) = (tmp_path / "dist").glob("*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
-    missing = [f for f in _package_files() if f not in names]
+    missing = [f for f in _package_files() if _installed(f) not in names]
     assert missing == []
     assert (
-        "meshes/lusee_night/assembly.toml" in names
-        and "meshes/crossed_plates/enclosure.stl" in names
+        "lusee_meshes/lusee_night/assembly.toml" in names
+        and "lusee_meshes/crossed_plates/enclosure.stl" in names
     )
     assert not [n for n in names if n.startswith(("tests/", "bench/", "notebooks/"))]
     (meta_name,) = [n for n in names if n.endswith(".dist-info/METADATA")]
@@ -64,7 +74,7 @@ def test_every_package_folder_is_declared() -> None:
     otherwise drop it, or warn that it is an undeclared namespace)."""
     conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     declared = set(conf["packages"])
-    folders = {Path(f).parent.as_posix().replace("/", ".") for f in _package_files()}
+    folders = {Path(_installed(f)).parent.as_posix().replace("/", ".") for f in _package_files()}
     assert folders <= declared, folders - declared
 
 
@@ -82,12 +92,12 @@ def test_api_reference_builds_with_warnings_as_errors(tmp_path) -> None:
     expected = set()  # every module's page: lusee_geom/sun.py -> lusee_geom/sun.html
     for f in _package_files():
         if f.endswith(".py") and not f.startswith("meshes/") and not f.endswith("__main__.py"):
-            expected.add(f.removesuffix("/__init__.py").removesuffix(".py") + ".html")
+            expected.add(_installed(f).removesuffix("/__init__.py").removesuffix(".py") + ".html")
     assert len(expected) > 60 and expected - names == set()
-    for page in ("lusee/chain.html", "lusee_geom/shading.html", "sim/power.html",
-                 "viz/figures.html", "lusee/scenario.html"):  # fmt: skip
+    for page in ("lusee/chain.html", "lusee_geom/shading.html", "lusee_sim/power.html",
+                 "lusee_viz/figures.html", "lusee/scenario.html"):  # fmt: skip
         assert page in names
     chain = (tmp_path / "api" / "lusee" / "chain.html").read_text()
     assert "ModelChain" in chain and "from_shading" in chain
-    power = (tmp_path / "api" / "sim" / "power.html").read_text()
+    power = (tmp_path / "api" / "lusee_sim" / "power.html").read_text()
     assert "<h6" in power or "Parameters" in power  # numpydoc sections rendered

@@ -4,19 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
-
-from lusee_geom.errors import InputError
-from sim.panel_thermal import (
+from lusee_sim.panel_thermal import (
     PanelThermalParameters,
     face_view_factors,
     panel_steady_temperature_K,
     panel_temperature_K,
     panel_time_constant_s,
 )
-from sim.temperature import STEFAN_BOLTZMANN_W_M2_K4 as SIGMA
-from sim.temperature import panel_energy_balance_temperature_K
+from lusee_sim.temperature import STEFAN_BOLTZMANN_W_M2_K4 as SIGMA
+from lusee_sim.temperature import panel_energy_balance_temperature_K
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from lusee_geom.errors import InputError
 
 S = 1361.0
 ETA = 0.28  # electrical efficiency at the operating point (3G30C at about 30-90 C)

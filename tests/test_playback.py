@@ -1,4 +1,4 @@
-"""``viz.playback``: rerun recordings of the instrument, read back headless."""
+"""``lusee_viz.playback``: rerun recordings of the instrument, read back headless."""
 
 from __future__ import annotations
 
@@ -11,6 +11,13 @@ import pandas as pd
 import pytest
 
 rr = pytest.importorskip("rerun")
+from lusee_viz import playback  # noqa: E402
+from lusee_viz.playback import (  # noqa: E402
+    default_sunrise,
+    lit_colors,
+    record_playback,
+    shadow_outlines,
+)
 from rerun.chunk import RrdReader  # noqa: E402
 
 from lusee.chain import ModelChain, lunar_day_window  # noqa: E402
@@ -18,13 +25,6 @@ from lusee.scenario import load_scenario  # noqa: E402
 from lusee_geom.errors import InputError  # noqa: E402
 from lusee_geom.frames import vector_from_az_el  # noqa: E402
 from lusee_geom.times import iso_utc_seconds  # noqa: E402
-from viz import playback  # noqa: E402
-from viz.playback import (  # noqa: E402
-    default_sunrise,
-    lit_colors,
-    record_playback,
-    shadow_outlines,
-)
 
 # the first sunrise of 2026 at the site is at 2026-01-10T20:51:51 UTC
 WINDOW = {"time.start": "2026-01-10T19:00", "time.stop": "2026-01-11T03:00", "time.step": "1h"}
@@ -494,9 +494,8 @@ def pixels_near(image, rgb, tol=30.0):
 
 
 def test_headless_screenshots_show_the_recording_as_rerun_draws_it(tmp_path, exact):
+    from lusee_viz.playback_view import screenshot_playback
     from PIL import Image
-
-    from viz.playback_view import screenshot_playback
 
     assembly, layout, table = exact
     out = tmp_path / "run.rrd"
@@ -537,7 +536,7 @@ def test_serve_web_serves_the_web_viewer(tmp_path, exact):
     import time
     import urllib.request
 
-    from viz.playback_view import serve_web, stop_server, web_url
+    from lusee_viz.playback_view import serve_web, stop_server, web_url
 
     assembly, layout, table = exact
     out = tmp_path / "run.rrd"
@@ -570,7 +569,7 @@ def test_serve_web_serves_the_web_viewer(tmp_path, exact):
 
 
 def test_screenshots_without_a_vulkan_adapter_say_what_to_install(tmp_path, exact, monkeypatch):
-    from viz.playback_view import report_lines, report_screenshots, screenshot_playback
+    from lusee_viz.playback_view import report_lines, report_screenshots, screenshot_playback
 
     assembly, layout, table = exact
     out = tmp_path / "run.rrd"

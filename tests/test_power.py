@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from lusee_sim.converter import STATUS
+from lusee_sim.power import PVConfig, run_power
 
 from lusee.cli import main
 from lusee.scenario import default_scenario
@@ -13,8 +15,6 @@ from lusee_geom.errors import InputError
 from lusee_geom.layout_generators import default_layout
 from lusee_geom.shading import ShadowScene, compute_shading
 from lusee_geom.tables import ShadingTable
-from sim.converter import STATUS
-from sim.power import PVConfig, run_power
 
 
 def step_table(layout, s_body, assembly="builtin:crossed_plates") -> ShadingTable:

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from lusee_sim import efficiency, irradiance, temperature
 
 from lusee_geom import sun
 from lusee_geom.errors import InputError
-from sim import efficiency, irradiance, temperature
 
 SITE = sun.DEFAULT_SITE
 HOUR = np.timedelta64(3600, "s")

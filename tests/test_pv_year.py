@@ -8,15 +8,15 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from lusee_sim.cell import CellParameters, cell_iv, fit_single_diode
+from lusee_sim.converter import STATUS
+from lusee_sim.efficiency import SingleDiodeCorrection, default_efficiency_table
+from lusee_sim.power import PVConfig, run_power, year_summary
 
 from lusee import study
 from lusee.chain import ModelChain
 from lusee.scenario import default_scenario
 from lusee_geom.errors import InputError
-from sim.cell import CellParameters, cell_iv, fit_single_diode
-from sim.converter import STATUS
-from sim.efficiency import SingleDiodeCorrection, default_efficiency_table
-from sim.power import PVConfig, run_power, year_summary
 
 TABLE = default_efficiency_table()
 

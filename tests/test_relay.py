@@ -1,4 +1,4 @@
-"""Tests of the relay orbit and pass model (:mod:`sim.relay`)."""
+"""Tests of the relay orbit and pass model (:mod:`lusee_sim.relay`)."""
 
 from __future__ import annotations
 
@@ -8,11 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-
-from lusee_geom import kernels
-from lusee_geom.errors import InputError
-from lusee_geom.sun import DEFAULT_SITE, time_grid
-from sim.relay import (
+from lusee_sim.relay import (
     RelayOrbit,
     _me_from_inertial,
     in_pass,
@@ -21,6 +17,10 @@ from sim.relay import (
     relay_passes,
     relay_position_me_m,
 )
+
+from lusee_geom import kernels
+from lusee_geom.errors import InputError
+from lusee_geom.sun import DEFAULT_SITE, time_grid
 
 SYNODIC_MONTH_D = 29.530589
 START = pd.Timestamp("2026-01-10")

@@ -38,7 +38,8 @@ def test_ruff_clean():
 def test_import_lusee_geom_is_light():
     code = (
         "import sys, lusee_geom, lusee_geom.frames, lusee_geom.layout, lusee_geom.tables;"
-        "bad = [m for m in ('sim', 'viz', 'lusee', 'rerun', 'pvlib') if m in sys.modules];"
+        "heavy = ('lusee_sim', 'lusee_viz', 'lusee', 'rerun', 'pvlib');"
+        "bad = [m for m in heavy if m in sys.modules];"
         "print(bad); sys.exit(1 if bad else 0)"
     )
     import sys

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from lusee_sim.thermal import EnclosureThermal, data_volume, enclosure_temperature_C
 
 from lusee_geom.errors import InputError
-from sim.thermal import EnclosureThermal, data_volume, enclosure_temperature_C
 
 
 def test_equilibria_are_the_design_points():

@@ -1,4 +1,5 @@
-"""The string-wiring optimiser (sim.wiring): fast evaluator, planted optimum, CSV, invariance."""
+"""The string-wiring optimiser (lusee_sim.wiring): fast evaluator, planted optimum, CSV,
+invariance."""
 
 from __future__ import annotations
 
@@ -6,14 +7,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+from lusee_sim.cell import CellParameters
+from lusee_sim.power import PVConfig, run_power
+from lusee_sim.string import string_mpp
+from lusee_sim.wiring import WiringOptions, fast_string_power_W, optimise_wiring
 
 from lusee_geom.errors import InputError
 from lusee_geom.layout import Layout, read_layout
 from lusee_geom.tables import ShadingTable
-from sim.cell import CellParameters
-from sim.power import PVConfig, run_power
-from sim.string import string_mpp
-from sim.wiring import WiringOptions, fast_string_power_W, optimise_wiring
 
 #: The optimiser's energy is each string's MPP (no converter window).
 MPP_ONLY = PVConfig(converter_window=False)
@@ -206,10 +207,11 @@ def test_lusee_wiring_command_writes_a_layout_that_reproduces_its_energy(tmp_pat
     import subprocess
     import sys
 
+    from lusee_sim.power import run_power
+
     from lusee.chain import ModelChain
     from lusee.scenario import load_scenario
     from lusee_geom.layout import read_layout
-    from sim.power import run_power
 
     window = ["--start", "2026-01-10T18:00", "--stop", "2026-01-12T06:00", "--step", "3h"]
     out, summary = tmp_path / "w.csv", tmp_path / "w.json"

@@ -6,25 +6,31 @@ written. Figures use matplotlib's object API on the Agg canvas
 (:class:`matplotlib.figure.Figure` + ``FigureCanvasAgg``; no pyplot global
 state) and are written atomically by :func:`write_png`.
 
-=============================  ============================================  ==================
-function                       input                                         paper figure
-=============================  ============================================  ==================
-:func:`sun_track_figure`       ``ModelChain.sun_track`` and                  solar track
+=============================  ==================================================  ================
+function                       input                                               paper figure
+=============================  ==================================================  ================
+:func:`sun_track_figure`       ``ModelChain.sun_track`` and                        solar track
                                ``ModelChain.sun_events``
-:func:`surface_temperature_    UTC times and a :class:`~lusee_geom.sun.Site`  lunar temperature,
-figure`                                                                      PV efficiency
-:func:`panel_power_figure`     :class:`sim.power.PowerResult` (aligned, and  panel power,
-                               optionally misaligned)                        misaligned lander
-:func:`power_consumption_      :func:`sim.loads.constant_loads`              power consumption
+:func:`surface_temperature_    UTC times and a :class:`~lusee_geom.sun.Site`       lunar
+                                                                                   temperature,
+figure`                                                                            PV efficiency
+:func:`panel_power_figure`     :class:`lusee_sim.power.PowerResult` (aligned, and  panel power,
+                               optionally misaligned)                              misaligned
+                                                                                   lander
+:func:`power_consumption_      :func:`lusee_sim.loads.constant_loads`              power
+                                                                                   consumption
 figure`
-:func:`constant_load_soc_      :class:`sim.constant_loads.ConstantLoadRun`   SOC
+:func:`constant_load_soc_      :class:`lusee_sim.constant_loads.ConstantLoadRun`   SOC
 figure`
-:func:`runtime_figure`         :class:`sim.constant_loads.ConstantLoadRun`   runtime vs min SOC
-:func:`trade_figure`           :class:`lusee.trades.TradeResult`               side fraction, tilt
-:func:`conops_figure`          ConOps time series (:data:`CONOPS_COLUMNS`)   ConOps four panels
-:func:`layout_shading_map`     :class:`~lusee_geom.tables.ShadingTable` and  (new) per-cell
-                               :class:`~lusee_geom.layout.Layout`            shading map
-=============================  ============================================  ==================
+:func:`runtime_figure`         :class:`lusee_sim.constant_loads.ConstantLoadRun`   runtime vs min
+                                                                                   SOC
+:func:`trade_figure`           :class:`lusee.trades.TradeResult`                   side fraction,
+                                                                                   tilt
+:func:`conops_figure`          ConOps time series (:data:`CONOPS_COLUMNS`)         ConOps four
+                                                                                   panels
+:func:`layout_shading_map`     :class:`~lusee_geom.tables.ShadingTable` and        (new) per-cell
+                               :class:`~lusee_geom.layout.Layout`                  shading map
+=============================  ==================================================  ================
 
 The numbers a figure draws come from pure functions that tests and notebooks
 can call on their own: :func:`hours_from_sunrise`,
@@ -46,6 +52,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+from lusee_sim.conops import ConOpsLimits
+from lusee_sim.instrument import MODE_NAMES, SAFE_MODES
+from lusee_sim.shadow_loss import (
+    shading_hours_per_cell,
+    step_h_of,
+    sunlight_lost_per_cell,
+)
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
@@ -53,24 +66,17 @@ from numpy.typing import ArrayLike, NDArray
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import atomic_path
 from lusee_geom.times import utc_vector
-from sim.conops import ConOpsLimits
-from sim.instrument import MODE_NAMES, SAFE_MODES
-from sim.shadow_loss import (
-    shading_hours_per_cell,
-    step_h_of,
-    sunlight_lost_per_cell,
-)
 
 if TYPE_CHECKING:
+    from lusee_sim.constant_loads import ConstantLoadRun
+    from lusee_sim.efficiency import EfficiencyTable
+    from lusee_sim.power import PowerResult
+    from lusee_sim.temperature import TemperatureTable
     from matplotlib.axes import Axes
 
     from lusee_geom.layout import Layout
     from lusee_geom.sun import Site
     from lusee_geom.tables import ShadingTable
-    from sim.constant_loads import ConstantLoadRun
-    from sim.efficiency import EfficiencyTable
-    from sim.power import PowerResult
-    from sim.temperature import TemperatureTable
 
 __all__ = [
     "BUS_FLOOR_SOC",
@@ -407,10 +413,10 @@ def surface_temperature_frame(
     times : (n_t,) datetime64 (UTC)
     site : lusee_geom.sun.Site, optional
         Default: the LuSEE-Night site.
-    efficiency : sim.efficiency.EfficiencyTable, optional
-        Default :func:`sim.efficiency.default_efficiency_table`.
+    efficiency : lusee_sim.efficiency.EfficiencyTable, optional
+        Default :func:`lusee_sim.efficiency.default_efficiency_table`.
     life : {"bol", "eol"}
-    temperature_table : sim.temperature.TemperatureTable, optional
+    temperature_table : lusee_sim.temperature.TemperatureTable, optional
         A user curve instead of the analytic model.
 
     Returns
@@ -419,12 +425,13 @@ def surface_temperature_frame(
         ``time_utc``, ``hours_from_sunrise_h`` [h], ``sun_up`` (disk fraction
         > 0), ``surface_temperature_K`` [K], ``pv_temperature_C`` [C],
         ``thermal_factor`` [-] (efficiency relative to 28 C,
-        :meth:`~sim.efficiency.EfficiencyTable.thermal_factor`). The
+        :meth:`~lusee_sim.efficiency.EfficiencyTable.thermal_factor`). The
         frame's ``attrs["sunrise_utc"]`` is the hour-0 time.
     """
+    from lusee_sim.efficiency import default_efficiency_table
+    from lusee_sim.temperature import pv_temperature_K
+
     from lusee_geom.sun import DEFAULT_SITE, sun_events, sun_position
-    from sim.efficiency import default_efficiency_table
-    from sim.temperature import pv_temperature_K
 
     site = site or DEFAULT_SITE
     t = utc_vector(np.asarray(times), "time_utc", "times")
@@ -462,7 +469,7 @@ def surface_temperature_figure(
 
     The paper's lunar-temperature figure: the surface temperature (solid
     blue, left axis; analytic Hurley et al. / Diviner stand-in of
-    :mod:`sim.temperature`, or ``temperature_table``) and the resulting PV
+    :mod:`lusee_sim.temperature`, or ``temperature_table``) and the resulting PV
     thermal efficiency factor (dashed red, right axis; 1 at 28 C). Night is
     shaded. Parameters as :func:`surface_temperature_frame`, plus ``path``
     (PNG file), and ``caption``: the window and model choices (:func:`caption_line`).
@@ -546,11 +553,11 @@ def panel_power_figure(
 
     Parameters
     ----------
-    power : sim.power.PowerResult
-        The aligned run (:meth:`~sim.power.PowerResult.panels_frame`).
+    power : lusee_sim.power.PowerResult
+        The aligned run (:meth:`~lusee_sim.power.PowerResult.panels_frame`).
     path : path-like
         PNG file.
-    misaligned : sim.power.PowerResult, optional
+    misaligned : lusee_sim.power.PowerResult, optional
         E.g. the worst misalignment (10 deg in each axis), overlaid dashed in
         the same colours.
     labels : (str, str)
@@ -608,18 +615,18 @@ def power_consumption_table(loads: Mapping[str, float] | None = None) -> pd.Data
     Parameters
     ----------
     loads : mapping, optional
-        :func:`sim.loads.constant_loads` (``night_load_W``, ``day_load_W``,
+        :func:`lusee_sim.loads.constant_loads` (``night_load_W``, ``day_load_W``,
         margin included); default ``constant_loads()`` (10 % margin).
 
     Returns
     -------
     pandas.DataFrame
-        Index: the components of :data:`sim.loads.COMPONENT_POWER_W`, then
+        Index: the components of :data:`lusee_sim.loads.COMPONENT_POWER_W`, then
         ``margin`` and ``total``; columns ``night_W`` and ``day_W`` (0 for a
         component off in that period). ``margin`` is the total less the sum
         of the components.
     """
-    from sim.loads import COMPONENT_POWER_W, DAY_COMPONENTS, NIGHT_COMPONENTS, constant_loads
+    from lusee_sim.loads import COMPONENT_POWER_W, DAY_COMPONENTS, NIGHT_COMPONENTS, constant_loads
 
     loads = dict(loads) if loads is not None else constant_loads()
     for key in ("night_load_W", "day_load_W"):
@@ -656,10 +663,10 @@ def power_consumption_figure(
     path : path-like
         PNG file.
     loads : mapping, optional
-        :func:`sim.loads.constant_loads` output (default: 10 % margin).
+        :func:`lusee_sim.loads.constant_loads` output (default: 10 % margin).
     series : pandas.DataFrame, optional
         With columns ``time_utc`` and ``load_W``, e.g.
-        :attr:`sim.constant_loads.ConstantLoadRun.series`.
+        :attr:`lusee_sim.constant_loads.ConstantLoadRun.series`.
     caption : str, optional
         The window and model choices (:func:`caption_line`).
 
@@ -758,7 +765,7 @@ def constant_load_soc_figure(
 
     Parameters
     ----------
-    run : sim.constant_loads.ConstantLoadRun
+    run : lusee_sim.constant_loads.ConstantLoadRun
         Uses ``series`` (``time_utc``, ``soc``, ``bus_voltage_V``,
         ``pv_power_W``, ``load_W``) and ``summary`` (``day_load_W``,
         ``runtime_h_to_min_soc``, ``night_length_h``).
@@ -828,7 +835,7 @@ def runtime_figure(
 
     Parameters
     ----------
-    run : sim.constant_loads.ConstantLoadRun
+    run : lusee_sim.constant_loads.ConstantLoadRun
         Uses ``runtime_curve`` (``min_soc`` [-], ``runtime_h`` [h],
         ``bus_voltage_V``, ``ocv_V`` [V]) and ``summary["night_length_h"]``.
     path : path-like
@@ -1260,7 +1267,7 @@ def layout_shading_map(
     layout : lusee_geom.layout.Layout
     path : path-like
         PNG file.
-    power : sim.power.PowerResult, optional
+    power : lusee_sim.power.PowerResult, optional
         Passed to :func:`sunlight_lost_per_cell`.
     step_h : float, optional [h]
     lit_tol : float [-]
@@ -1318,7 +1325,7 @@ def layout_comparison_figure(
     One row per layout, one column per panel name (West to East); each panel drawn in
     its plane as :func:`layout_shading_map` draws it, cells coloured by the fraction of
     their sunlight that shadows block (``lost_fraction`` of
-    :func:`sim.shadow_loss.sunlight_lost_per_cell`), the occluders' footprints on the
+    :func:`lusee_sim.shadow_loss.sunlight_lost_per_cell`), the occluders' footprints on the
     panel plane (``lusee.compare.part_footprints``) as grey outlines over them.
 
     Parameters
@@ -1534,7 +1541,7 @@ def season_figure(
     Parameters
     ----------
     seasons : pandas.DataFrame
-        :func:`sim.conops.seasonal_view` (:data:`SEASON_COLUMNS`).
+        :func:`lusee_sim.conops.seasonal_view` (:data:`SEASON_COLUMNS`).
     path : path-like
         PNG file.
     target_dawn_soc : float [-], optional

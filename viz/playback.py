@@ -66,7 +66,7 @@ colour bar, beside the time-series plots (power, SOC, data, temperature, mode,
 then tabs for the rest), every plot over the whole window (unbounded visible
 time ranges and time axis) with its legend kept off the data
 (:func:`legend_room`); it plays a lunar day in about a minute. Headless
-screenshots and the web viewer: :mod:`viz.playback_view`; docs/playback.md.
+screenshots and the web viewer: :mod:`lusee_viz.playback_view`; docs/playback.md.
 """
 
 from __future__ import annotations
@@ -92,11 +92,11 @@ if TYPE_CHECKING:
     import pandas as pd
     import rerun as rr
     import rerun.blueprint as rrb
+    from lusee_sim.power import PowerResult
 
     from lusee_geom.assembly import Assembly
     from lusee_geom.layout import Layout
     from lusee_geom.tables import CellMasks, ShadingTable
-    from sim.power import PowerResult
 
 __all__ = [
     "APPLICATION_ID",
@@ -957,7 +957,7 @@ def record_playback(
     turntable_deg : float [deg]
         Turntable angle of the geometry; must match the table's
         ``turntable_deg`` metadata when it has one.
-    series : pandas.DataFrame or sim.power.PowerResult, optional
+    series : pandas.DataFrame or lusee_sim.power.PowerResult, optional
         Time series to plot: a ``time_utc`` column (or a DatetimeIndex, or a
         ``step`` column for a step-indexed table), else exactly one row per
         table step. Numeric and boolean columns become scalar series, text
@@ -1389,7 +1389,7 @@ def write_playback(
         ``.rrd`` file.
     assembly, layout, table, turntable_deg
         As in :func:`record_playback`.
-    power : sim.power.PowerResult, optional
+    power : lusee_sim.power.PowerResult, optional
         Its per-panel and total power join the series.
     series : pandas.DataFrame, optional
         More series (e.g. ConOps), see :func:`record_playback`.

@@ -250,7 +250,7 @@ def screenshot_playback(
     Parameters
     ----------
     rrd_path : str or path-like
-        A recording of :func:`viz.playback.record_playback`.
+        A recording of :func:`lusee_viz.playback.record_playback`.
     out_dir : str or path-like
         Folder of the PNG files (made if missing).
     times_utc : sequence of str, numpy.datetime64 or datetime

@@ -21,11 +21,11 @@ import sys
 import numpy as np
 import pandas as pd
 import pvlib
+from lusee_sim.string import string_mpp
 
 from lusee_geom.exports import pvlib_string_shading
 from lusee_geom.layout import Layout
 from lusee_geom.tables import ShadingTable
-from sim.string import string_mpp
 
 SOLAR_W_M2 = 1361.0  # AM0 at 1 au
 CELL_T_C = 28.0
