@@ -1222,6 +1222,7 @@ class ModelChain:
         series: pd.DataFrame | None = None,
         outlines: bool = True,
         spawn: bool = False,
+        year: pd.DataFrame | None = None,
     ) -> dict[str, Any]:
         """The ``lusee playback`` job: a rerun recording of the chain's shading and power.
 
@@ -1239,6 +1240,9 @@ class ModelChain:
             More series (e.g. ConOps), see :func:`lusee_viz.playback.record_playback`.
         outlines, spawn : bool
             Exact shadow outlines; start the viewer when there is a display.
+        year : pandas.DataFrame, optional
+            One row per lunation (the ConOps seasonal view), drawn per lunation over
+            the whole year, see :func:`lusee_viz.playback.record_playback`.
 
         Returns
         -------
@@ -1265,6 +1269,7 @@ class ModelChain:
             spawn=spawn,
             progress=self.progress,
             from_cache=bool(chain.results.shading_info.get("cache_hit")),
+            year=year,
         )
 
     # ---- the whole chain ---------------------------------------------------------------

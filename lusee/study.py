@@ -777,8 +777,12 @@ def _year_figure(conops, d: Path, scenario, skipped: dict[str, str], caption: st
 def _playback(chain, out: Path, conops) -> dict[str, Any]:
     if not chain.scenario["report.playback"]:
         return {"skipped": "report.playback = false"}
+    import pandas as pd
+
     series = None if isinstance(conops, dict) else conops.series
-    res = chain.playback(out / "playback.rrd", series=series)
+    seasons = None if isinstance(conops, dict) else conops.summary.get("seasons")
+    year = pd.DataFrame(seasons) if seasons else None
+    res = chain.playback(out / "playback.rrd", series=series, year=year)
     res.pop("path", None)
     from lusee_viz.playback_view import report_screenshots
 

@@ -429,6 +429,52 @@ def test_blueprint_shows_the_whole_window_and_the_3d_spans_it(tmp_path, exact):
     assert bar, "colour bar logged as a static image"
 
 
+def test_the_year_by_lunation_spans_the_year_beyond_the_3d_window(tmp_path, exact):
+    from lusee_viz.playback import year_group
+
+    assembly, layout, table = exact
+    starts = np.datetime64("2026-01-03T00:00") + np.arange(13) * np.timedelta64(708, "h")
+    year = pd.DataFrame(
+        {
+            "cycle": np.arange(1, 14),
+            "start_utc": starts,
+            "data_returned_GB": np.linspace(9.0, 4.9, 13),
+            "night_pass_h": np.linspace(61.0, 206.0, 13),
+            "dawn_soc": np.full(13, 0.352),
+            "worst": ["no"] * 13,  # text: not a series
+        }
+    )
+    out = tmp_path / "year.rrd"
+    record_playback(out, assembly=assembly, layout=layout, table=table, year=year)
+    verify(out)
+    found = chunks(out)
+    for col, group in (
+        ("data_returned_GB", "data"),
+        ("night_pass_h", "hours"),
+        ("dawn_soc", "other"),
+    ):
+        assert year_group(col) == group
+        batches = temporal(found, f"/year/{group}/{col}")
+        t = times_of(batches)
+        np.testing.assert_array_equal(np.sort(t), starts.astype("datetime64[ns]"))
+        assert t.max() > np.asarray(table.index).max(), "the year runs past the 3D window"
+        values = np.asarray(column(batches, "Scalars:scalars"), dtype=float).ravel()
+        np.testing.assert_allclose(values, year[col].to_numpy(), rtol=0, atol=1e-12)
+    assert not [e for e in found if e.startswith("/year/") and "worst" in e]
+    views = blueprint_views(out)
+    by_origin = {
+        str(c.get("ViewBlueprint:space_origin")): str(c.get("ViewBlueprint:display_name"))
+        for c in views.values()
+    }
+    for group, title in (("data", "data [GB]"), ("hours", "hours [h]"), ("other", "other")):
+        (name,) = [n for o, n in by_origin.items() if o.strip("[]'\"/").endswith(f"year/{group}")]
+        assert f"year by lunation: {title}" in name
+    with pytest.raises(InputError, match="start_utc"):
+        record_playback(
+            out, assembly=assembly, layout=layout, table=table, year=year.drop(columns="start_utc")
+        )
+
+
 def test_legend_room_keeps_the_legend_above_the_data():
     rising = np.linspace(0.0, 10.0, 60)
     corner, (lo, hi) = playback.legend_room([rising, rising / 2])

@@ -816,7 +816,12 @@ def _blueprint(
     power = [view(g) for g in ("power", "power_parts") if g in present]
     if power:
         rows.insert(0, power[0] if len(power) == 1 else rrb.Tabs(*power))
-    rows.append(rrb.Tabs(shading, sun_el, *[view(g) for g in present if g not in main]))
+    year = [
+        plot(f"year/{g}", f"year by lunation: {_YEAR_TITLES[g]}")
+        for g in _YEAR_TITLES
+        if f"year/{g}" in plots
+    ]
+    rows.append(rrb.Tabs(shading, sun_el, *year, *[view(g) for g in present if g not in main]))
     grid = rrb.LineGrid3D(
         visible=True, spacing=0.5, plane=rr.components.Plane3D([0.0, 0.0, 1.0], ground_z_m)
     )
@@ -917,6 +922,62 @@ def _send_scalars(
     rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
 
 
+#: Plot titles of the year-by-lunation groups (:func:`year_group`).
+_YEAR_TITLES: dict[str, str] = {"data": "data [GB]", "hours": "hours [h]", "other": "other"}
+
+
+def year_group(column: str) -> str:
+    """The year plot of a per-lunation column: ``data`` ([GB]), ``hours`` ([h]) or
+    ``other`` (SOC, temperatures, counts)."""
+    name = column.lower()
+    if name.endswith("_gb"):
+        return "data"
+    if name.endswith("_h"):
+        return "hours"
+    return "other"
+
+
+def _year_columns(year: pd.DataFrame) -> list[tuple[str, str, NDArray[Any], NDArray[Any]]]:
+    """(group, column, lunation start times, values) of every numeric column."""
+    import pandas as pd
+
+    if "start_utc" not in year.columns:
+        raise InputError(
+            "expected a start_utc column (one row per lunation)", source="year", field="start_utc"
+        )
+    times = utc_vector(year["start_utc"], "start_utc", "year")
+    out = []
+    for col in year.columns:
+        name = str(col)
+        if name in ("start_utc", "cycle") or not pd.api.types.is_numeric_dtype(year[col]):
+            continue
+        if pd.api.types.is_bool_dtype(year[col]):
+            continue
+        values = year[col].to_numpy(dtype=float, na_value=np.nan)
+        out.append((year_group(name), name, times, values))
+    return out
+
+
+def _log_year(
+    rec: rr.RecordingStream,
+    columns: list[tuple[str, str, NDArray[Any], NDArray[Any]]],
+    sunrise: np.datetime64 | None,
+) -> None:
+    """Per-lunation points, one series per column, at each lunation's start."""
+    import rerun as rr
+
+    for k, (group, name, times, values) in enumerate(columns):
+        path = f"year/{group}/{_entity_part(name)}"
+        color = _SERIES_RGB[k % len(_SERIES_RGB)]
+        rec.log(path, rr.SeriesPoints(names=name, colors=color, marker_sizes=4.0), static=True)
+        rec.log(path, rr.SeriesLines(names=name, colors=color, widths=1.0), static=True)
+        rec.send_columns(
+            path,
+            indexes=_step_indexes(times, None, sunrise),
+            columns=rr.Scalars.columns(scalars=values),
+        )
+
+
 def record_playback(
     out_path: str | os.PathLike[str],
     *,
@@ -931,6 +992,7 @@ def record_playback(
     spawn: bool = False,
     progress: bool = False,
     max_mask_points: int = MAX_MASK_POINTS,
+    year: pd.DataFrame | None = None,
 ) -> Path:
     """Write a rerun recording (``.rrd``) of the instrument over the table's window.
 
@@ -983,6 +1045,12 @@ def record_playback(
         A progress bar (stages) on stderr.
     max_mask_points : int
         Budget of mask sample points per step (>= 1).
+    year : pandas.DataFrame, optional
+        One row per lunation (e.g. the ConOps seasonal view, ``OUT.seasons.csv``):
+        a ``start_utc`` column and numeric columns, drawn as points per lunation
+        under ``year/<group>/<column>`` (:func:`year_group`: data [GB], hours [h],
+        other) in their own plots, over the whole year even when the 3D covers
+        less. Time-indexed tables only.
 
     Returns
     -------
@@ -1060,8 +1128,12 @@ def record_playback(
         series_cols = _series_columns(frame)
 
     table_series = _table_series(table, layout)
+    year_cols = _year_columns(year) if year is not None and has_time else []
+    plots = _plot_values(table_series, series_cols)
+    for group, _, _, values in year_cols:
+        plots.setdefault(f"year/{group}", []).append(values)
     blueprint = _blueprint(
-        _plot_values(table_series, series_cols),
+        plots,
         timelines=[c.timeline_name() for c in indexes],
         ground_z_m=float(assembly.bounds_m[0, 2]),
     )
@@ -1088,6 +1160,7 @@ def record_playback(
                 _log_table_series(rec, table_series, indexes)
                 bar.update()
                 _log_series(rec, series_cols, series_rows)
+                _log_year(rec, year_cols, sunrise)
                 bar.update()
                 rec.flush()
             finally:
@@ -1380,6 +1453,7 @@ def write_playback(
     spawn: bool = False,
     progress: bool = True,
     from_cache: bool = False,
+    year: pd.DataFrame | None = None,
 ) -> dict[str, Any]:
     """Write the recording of computed results: the ``lusee playback`` job's last step.
 
@@ -1397,6 +1471,8 @@ def write_playback(
         As in :func:`record_playback`.
     from_cache : bool
         Whether the shading came from the cache (reported).
+    year : pandas.DataFrame, optional
+        One row per lunation, see :func:`record_playback`.
 
     Returns
     -------
@@ -1433,6 +1509,7 @@ def write_playback(
         outlines=outlines,
         spawn=False,
         progress=progress,
+        year=year,
     )
     spawned = _spawn_viewer(path) if spawn else False
     elapsed = time.perf_counter() - t0
