@@ -13,8 +13,9 @@ default scenario's first lunar day (2026-01), each a set of ``pv.*`` overrides:
 
 Prints one Markdown table per quantity: energy per lunar day per panel, East power 1 h
 after sunrise and in the first 24 h, the window's losses, and the side-fraction
-(f = 0.2, 0.5, 1) and tilt (0, 90 deg) trades' energy per lunar day and mean dawn power
-over the first 24 h. The output is pasted in ``docs/validation.md``.
+(f = 0.2, 0.5, 1) and tilt (from horizontal: 90 = vertical, 0 = flat) trades' energy
+per lunar day and mean dawn power over the first 24 h. The output is pasted in
+``docs/validation.md``.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ STEPS: tuple[tuple[str, dict[str, object]], ...] = (
 )  # fmt: skip
 
 FRACTIONS = (0.2, 0.5, 1.0)
-TILTS_DEG = (0.0, 90.0)
+TILTS_DEG = (90.0, 0.0)  # side panels from horizontal: vertical (the default), flat
 
 
 def main() -> int:
