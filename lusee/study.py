@@ -809,7 +809,14 @@ def _year(chain, out: Path, progress: bool = False) -> dict[str, Any]:
     write_table(frame, out / "year.csv")
     write_text_atomic(out / "year_summary.json", json.dumps(jsonable(summary), indent=2) + "\n")
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    year_figure(frame, out / "figures" / "year.png")
+    from lusee.params import model_choices_caption
+
+    caption = model_choices_caption(sc).split(";", 1)[1].strip()  # the year, not the window
+    year_figure(
+        frame,
+        out / "figures" / "year.png",
+        caption=f"every lunation from {sc['time.start']} UTC at {sc['time.step']}; {caption}",
+    )
     return {"lunations": frame, "summary": summary}
 
 

@@ -447,13 +447,37 @@ def test_figures_state_their_caption_and_keep_legends_off_the_data(
     figures.runtime_figure(constant_run, tmp_path / "d.png", caption=cap)
     figures.conops_figure(conops_series(), tmp_path / "e.png", caption=cap)
     figures.power_consumption_figure(tmp_path / "f.png", caption=cap)
-    assert len(seen) == 6
+    n = 13
+    seasons = pd.DataFrame(
+        {
+            "cycle": np.arange(1, n + 1),
+            "start_utc": pd.date_range("2026-01-10", periods=n, freq="708h"),
+            **{c: np.linspace(1.0, 9.0, n) for c in figures.SEASON_COLUMNS
+               if c not in ("cycle", "start_utc")},
+        }
+    )  # fmt: skip
+    seasons["dawn_soc"] = np.linspace(0.35, 0.53, n)
+    figures.season_figure(
+        seasons, tmp_path / "g.png", target_dawn_soc=0.35, battery_min_C=-5.0, caption=cap
+    )
+    year = pd.DataFrame(
+        {
+            "lunation": np.arange(1, n + 1),
+            "sunrise_utc": pd.date_range("2026-01-10", periods=n, freq="708h"),
+            "energy_total_Wh": np.linspace(28600.0, 26200.0, n),
+            "energy_total_eol_Wh": np.linspace(26400.0, 24200.0, n),
+            "night_h": np.linspace(352.9, 356.9, n),
+        }
+    )
+    figures.year_figure(year, tmp_path / "h.png", caption=cap)
+    assert len(seen) == 8
     for fig in seen:
         assert fig._supxlabel is not None and fig._supxlabel.get_text() == cap
         renderer = fig.canvas.get_renderer()
         fig.draw_without_rendering()
         boxes = [ax.get_window_extent(renderer) for ax in fig.axes]
-        assert all(ax.get_legend() is None for ax in fig.axes)  # no legend inside an axes
-        for leg in fig.legends:
+        # every legend (the figure's, or an axes' placed beside it) clear of every axes
+        legends = [*fig.legends, *(ax.get_legend() for ax in fig.axes if ax.get_legend())]
+        for leg in legends:
             box = leg.get_window_extent(renderer)
             assert not any(_overlaps(box, b) for b in boxes), fig.axes[0].get_title()

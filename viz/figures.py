@@ -1460,7 +1460,9 @@ def dominant_occluder_map(
 # --------------------------------------------------------------------------------------
 
 
-def year_figure(lunations: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
+def year_figure(
+    lunations: pd.DataFrame, path: str | os.PathLike[str], *, caption: str | None = None
+) -> Path:
     """Energy per lunar day (BOL and EOL) and night length over a year of lunations.
 
     Parameters
@@ -1470,6 +1472,8 @@ def year_figure(lunations: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
         ``sunrise_utc``, ``energy_total_Wh``, ``energy_total_eol_Wh``, ``night_h``).
     path : path-like
         PNG file.
+    caption : str, optional
+        The caption line (:func:`caption_line`).
 
     Returns
     -------
@@ -1500,11 +1504,10 @@ def year_figure(lunations: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     ax2 = ax.twinx()
     ax2.plot(x, f["night_h"].to_numpy(dtype=float), "^:", color="tab:gray", label="night length")
     ax2.set_ylabel("night length [h]", color="tab:gray")
-    lines = ax.get_legend_handles_labels()
-    more = ax2.get_legend_handles_labels()
-    ax.legend(lines[0] + more[0], lines[1] + more[1], loc="upper center", fontsize=8)
+    _legend_right(ax, ax2, pad=0.08)
     ax.grid(alpha=0.3)
     ax.set_title("LuSEE-Night: every lunation of the year")
+    caption_line(fig, caption)
     return write_png(fig, path)
 
 
@@ -1521,6 +1524,22 @@ SEASON_COLUMNS: tuple[str, ...] = (
     "dawn_soc",
     "min_night_battery_temperature_C",
 )
+
+
+def _legend_right(ax: Axes, *more: Axes, pad: float = 0.01) -> None:
+    """One legend for ``ax`` (and its twins ``more``) just right of the axes, never over
+    the data; ``pad`` [axes fraction] clears a twin's right-hand labels."""
+    handles, labels = [], []
+    for a in (ax, *more):
+        for h, lab in zip(*a.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    if handles:
+        ax.legend(
+            handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.0 + pad, 1.0),
+            borderaxespad=0.0,
+        )  # fmt: skip
 
 
 def season_figure(
@@ -1562,14 +1581,14 @@ def season_figure(
     a.bar(x + w / 2, s["night_pass_h"], w, label="by night", color="#35478c")
     a.set_ylabel("relay in view [h]")
     a.set_title("a) Lunar Pathfinder pass hours per lunar day and night", fontsize=10)
-    a.legend(fontsize=7)
+    _legend_right(a)
     b = axes[1]
     b.bar(x - w / 2, s["data_produced_GB"], w, label="produced", color="#999999")
     b.bar(x + w / 2, s["data_returned_GB"], w, label="returned", color="#2a9d8f")
     b.plot(x, s["stored_end_GB"], "o-", color="#c0392b", label="on the SSD at the next sunrise")
     b.set_ylabel("data [GB]")
     b.set_title("b) data per lunation", fontsize=10)
-    b.legend(fontsize=7)
+    _legend_right(b)
     c = axes[2]
     c.bar(x, s["night_science_h"], 0.6, color="#6c5ce7", label="night science")
     c.set_ylabel("night science [h]")
@@ -1579,12 +1598,12 @@ def season_figure(
         c2.axhline(100 * target_dawn_soc, color="#c0392b", ls="--", lw=1, label="target")
     c2.set_ylabel("dawn SOC [%]")
     c.set_title("c) night science hours and the SOC at the next dawn", fontsize=10)
-    c2.legend(fontsize=7, loc="lower right")
+    _legend_right(c, c2, pad=0.09)
     d = axes[3]
     d.plot(x, s["min_night_battery_temperature_C"], "o-", color="#0984e3")
     if battery_min_C is not None:
         d.axhline(battery_min_C, color="#c0392b", ls="--", lw=1, label="battery minimum")
-        d.legend(fontsize=7)
+        _legend_right(d)
     d.set_ylabel("battery min at night [°C]")
     d.set_title("d) the lowest battery temperature at night", fontsize=10)
     d.set_xticks(x, labels, fontsize=7)
