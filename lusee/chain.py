@@ -401,19 +401,9 @@ class ModelChain:
         return self.results.shading
 
     def _shade(self):
-        from lusee_geom import (
-            exact,
-            frames,
-            proxies,
-            raytrace,
-            sampled,
-            shading,
-            shadow_geometry,
-            silhouette,
-        )
-        from lusee_geom.cache import ResultCache, content_key, source_digest
+        from lusee_geom.cache import ResultCache, content_key
         from lusee_geom.frames import az_el_from_vector
-        from lusee_geom.shading import ShadowScene, compute_shading
+        from lusee_geom.shading import ShadowScene, compute_shading, engine_source_digest
         from lusee_geom.tables import CellMasks, ShadingTable
 
         t0 = time.perf_counter()
@@ -436,9 +426,7 @@ class ModelChain:
             resolution_mm=resolution,
             sun_disk=sun_disk,
             backend=sc["shading.backend"] if method == "rays" else None,
-            code=source_digest(
-                frames, raytrace, shading, shadow_geometry, proxies, sampled, exact, silhouette
-            ),
+            code=engine_source_digest(),
         )
         cache = ResultCache()
         hit = cache.get(key, "shading") if self.use_cache else None

@@ -840,22 +840,9 @@ def _shading_code_digest() -> str:
     """SHA-256 of the sources a table depends on (this module and the shadow engines)."""
     import sys
 
-    from lusee_geom import (
-        exact,
-        frames,
-        proxies,
-        raytrace,
-        sampled,
-        shading,
-        shadow_geometry,
-        silhouette,
-    )
-    from lusee_geom.cache import source_digest
+    from lusee_geom.shading import engine_source_digest
 
-    here = sys.modules[__name__]
-    return source_digest(
-        here, frames, raytrace, shading, shadow_geometry, proxies, sampled, exact, silhouette
-    )
+    return engine_source_digest(sys.modules[__name__])
 
 
 def lut_cache_key(

@@ -61,6 +61,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -99,6 +100,7 @@ __all__ = [
     "auto_method",
     "compute_shading",
     "disk_directions",
+    "engine_source_digest",
     "sample_grid",
     "sample_uv",
     "shadow_polygons",
@@ -534,6 +536,28 @@ def _solid_shadow(solid, plane: _Plane, s: NDArray[np.float64]):
 # --------------------------------------------------------------------------------------
 # Sun directions
 # --------------------------------------------------------------------------------------
+
+
+def engine_source_digest(*more: object) -> str:
+    """SHA-256 of the shadow engine's sources (frames, ray tracing, this module, the
+    shadow geometry, proxies and the sampled, exact and silhouette engines), after
+    those of ``more`` modules: the ``code`` part of every cached shading result, so
+    an edited engine never reuses results that older code computed."""
+    from lusee_geom import (
+        exact,
+        frames,
+        proxies,
+        raytrace,
+        sampled,
+        shadow_geometry,
+        silhouette,
+    )
+    from lusee_geom.cache import source_digest
+
+    here = sys.modules[__name__]
+    return source_digest(
+        *more, frames, raytrace, here, shadow_geometry, proxies, sampled, exact, silhouette
+    )
 
 
 def unit_sun_vectors(sun_body: ArrayLike, field: str = "sun_body") -> NDArray[np.float64]:
