@@ -16,7 +16,6 @@ the inputs with their content hashes.
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import inspect
 import json
@@ -46,28 +45,8 @@ MODEL_CONSTANTS: tuple[str, ...] = (
     "lusee.compare:SIDE_NORMAL_Z_MAX",
 )
 
-#: Scenario keys whose value names a file (its SHA-256 goes into the table).
-_FILE_KEYS = (
-    "site.horizon_csv",
-    "shading.sun_csv",
-    "pv.temperature_csv",
-    "pv.efficiency_csv",
-    "conops.table",
-    "relay.pass_file",
-    "layout.file",
-    "assembly.manifest",
-)
-_FILE_LIST_KEYS = ("report.layout_files",)
 
 COLUMNS = ("category", "name", "value", "unit", "source", "origin", "description")
-
-
-def _sha256(path: Path) -> str:
-    try:
-        with open(path, "rb") as fh:
-            return hashlib.file_digest(fh, "sha256").hexdigest()
-    except OSError:
-        return "missing"
 
 
 def constant_source(spec: str) -> tuple[Any, str]:
@@ -123,7 +102,13 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
         or ``input:layout``, ``input:assembly``, ``input:part``, ``input:file``; for
         inputs ``value`` is the SHA-256 of the content.
     """
-    from lusee.scenario import SCHEMA, default_origins
+    from lusee.scenario import (
+        PATH_KEYS,
+        PATH_LIST_KEYS,
+        SCHEMA,
+        default_origins,
+        input_file_digest,
+    )
 
     origins = default_origins()
     for key in SCHEMA:  # schema defaults that are documented constants
@@ -198,7 +183,7 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
             {
                 "category": "input:file",
                 "name": str(assembly.source),
-                "value": _sha256(Path(assembly.source)),
+                "value": input_file_digest(Path(assembly.source)),
                 "unit": "sha256",
                 "source": "assembly.manifest",
                 "origin": scenario["assembly.manifest"],
@@ -211,14 +196,14 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
             {
                 "category": "input:part",
                 "name": part.name,
-                "value": _sha256(src) if src else "",
+                "value": input_file_digest(src) if src else "",
                 "unit": "sha256" if src else "",
                 "source": "assembly.manifest",
                 "origin": str(src or "built in"),
                 "description": f"group {part.group}, {len(part.mesh.faces)} triangles",
             }
         )
-    for path_key in (*_FILE_KEYS, *_FILE_LIST_KEYS):
+    for path_key in (*PATH_KEYS, "assembly.manifest", *PATH_LIST_KEYS):
         value = scenario[path_key]
         names = value if isinstance(value, list) else [value]
         for text in names:
@@ -229,7 +214,7 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
                 {
                     "category": "input:file",
                     "name": str(p),
-                    "value": _sha256(p),
+                    "value": input_file_digest(p),
                     "unit": "sha256",
                     "source": path_key,
                     "origin": str(text),
@@ -241,7 +226,7 @@ def assumptions_table(scenario: Any, *, layout: Any = None, assembly: Any = None
             {
                 "category": "input:file",
                 "name": str(scenario.source),
-                "value": _sha256(Path(scenario.source)),
+                "value": input_file_digest(Path(scenario.source)),
                 "unit": "sha256",
                 "source": "scenario",
                 "origin": str(scenario.source),

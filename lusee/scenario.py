@@ -1134,6 +1134,33 @@ def _same_sequence(a: Any, b: Any) -> bool:
     return isinstance(a, list | tuple) and isinstance(b, list | tuple) and list(a) == list(b)
 
 
+#: Keys whose value is a path to an input file: its content (SHA-256) enters the
+#: study's stage keys and the assumptions table.
+PATH_KEYS: tuple[str, ...] = (
+    "site.horizon_csv",
+    "shading.sun_csv",
+    "pv.temperature_csv",
+    "pv.efficiency_csv",
+    "conops.table",
+    "relay.pass_file",
+    "layout.file",
+)
+
+#: Keys whose value is a list of paths to input files (their contents count too).
+PATH_LIST_KEYS: tuple[str, ...] = ("report.layout_files",)
+
+
+def input_file_digest(path: str | Path) -> str:
+    """SHA-256 of an input file a scenario names, or ``"missing"`` when it cannot
+    be read (the run itself then reports the file)."""
+    from lusee_geom.fileio import file_sha256
+
+    try:
+        return file_sha256(path)
+    except OSError:
+        return "missing"
+
+
 def default_origins() -> dict[str, str]:
     """Key path -> the model field or parameter its default is read from
     (``"lusee_sim.battery.BatteryParameters.capacity_Wh"``); keys whose default is written in

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import hashlib
 import json
 import logging
 import math
@@ -42,7 +41,13 @@ from typing import Any
 
 from lusee_geom import __version__
 from lusee_geom.errors import InputError
-from lusee_geom.fileio import atomic_path, jsonable, write_table, write_text_atomic
+from lusee_geom.fileio import (
+    atomic_path,
+    file_sha256,
+    jsonable,
+    write_table,
+    write_text_atomic,
+)
 
 __all__ = ["STAGES", "StageCache", "run_study", "stage_key"]
 
@@ -65,27 +70,6 @@ STAGES: dict[str, tuple[str, ...]] = {
     "playback": ("report.playback",),
     "year": ("site", "time", "assembly", "attitude", "layout", "shading", "pv", "report.year"),
 }
-
-#: Keys whose value is a path: their file contents enter the stage keys.
-_PATH_KEYS = (
-    "site.horizon_csv",
-    "shading.sun_csv",
-    "pv.temperature_csv",
-    "pv.efficiency_csv",
-    "conops.table",
-    "relay.pass_file",
-    "layout.file",
-)
-
-#: Keys whose value is a list of paths (their file contents enter the stage keys too).
-_PATH_LIST_KEYS = ("report.layout_files",)
-
-
-def _file_digest(path: Path) -> str:
-    try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError:
-        return "missing"
 
 
 def source_digest() -> str:
@@ -117,6 +101,7 @@ def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), *
     upstream : iterable of str
         Keys of the stages this one uses.
     """
+    from lusee.scenario import PATH_KEYS, PATH_LIST_KEYS, input_file_digest
     from lusee_geom.cache import content_key
 
     sections = tuple(sections)
@@ -124,10 +109,12 @@ def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), *
     for path, value in sorted(scenario.values.items()):
         if any(path == s or path.startswith(f"{s}.") for s in sections):
             values[path] = value
-            if path in _PATH_KEYS and value:
-                values[f"{path}#sha256"] = _file_digest(scenario.resolve_path(value))
-            if path in _PATH_LIST_KEYS:
-                values[f"{path}#sha256"] = [_file_digest(scenario.resolve_path(v)) for v in value]
+            if path in PATH_KEYS and value:
+                values[f"{path}#sha256"] = input_file_digest(scenario.resolve_path(value))
+            if path in PATH_LIST_KEYS:
+                values[f"{path}#sha256"] = [
+                    input_file_digest(scenario.resolve_path(v)) for v in value
+                ]
             if path == "assembly.manifest" and not str(value).startswith("builtin:"):
                 values[f"{path}#content"] = scenario.assembly().content_hash()
     return content_key(
@@ -137,12 +124,6 @@ def stage_key(scenario, sections: Iterable[str], upstream: Iterable[str] = (), *
         upstream=list(upstream),
         **extra,
     )
-
-
-def file_sha256(path: str | Path) -> str:
-    """SHA-256 (hex) of a file's bytes."""
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 #: Names in DIR that belong to the run machinery, never to the visible results.

@@ -13,6 +13,7 @@ refused before it is read.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import stat
 import tempfile
@@ -29,6 +30,7 @@ __all__ = [
     "check_input_file",
     "checked_suffix",
     "csv_text_times",
+    "file_sha256",
     "netcdf_attribute",
     "netcdf_metadata",
     "prepare_netcdf",
@@ -42,6 +44,12 @@ __all__ = [
 MAX_TOML_BYTES: int = 256 * 2**20
 #: Largest CSV input read [bytes] (also refused above a quarter of the memory).
 MAX_CSV_BYTES: int = 1024 * 2**20
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 (hex) of a file's bytes, read in blocks."""
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def _kind(mode: int) -> str:
