@@ -1225,14 +1225,24 @@ def _panel_frames(layout: Layout) -> list[tuple[str, Any, Any, Any, Any]]:
 
 
 def _draw_cells(
-    ax: Axes, verts: Any, values: Any, cmap: Any, norm: Any, right: Any, up: Any
+    ax: Axes,
+    verts: Any,
+    values: Any,
+    cmap: Any,
+    norm: Any,
+    right: Any,
+    up: Any,
+    *,
+    facecolors: Any = None,
 ) -> None:
-    """The cells of one panel as coloured rectangles on ``ax``, axes in metres."""
+    """The cells of one panel as coloured rectangles on ``ax``, axes in metres:
+    ``values`` through ``cmap`` and ``norm``, or fixed ``facecolors`` (then
+    ``values``, ``cmap`` and ``norm`` are None)."""
     from matplotlib.collections import PolyCollection
 
-    coll = PolyCollection(verts, array=values, cmap=cmap, norm=norm, edgecolors="k",
-                          linewidths=0.4)  # fmt: skip
-    ax.add_collection(coll)
+    colours = {"facecolors": facecolors} if facecolors is not None else {
+        "array": values, "cmap": cmap, "norm": norm}  # fmt: skip
+    ax.add_collection(PolyCollection(verts, edgecolors="k", linewidths=0.4, **colours))
     ax.autoscale_view()
     ax.set_aspect("equal")
     ax.margins(0.04)
@@ -1418,7 +1428,6 @@ def dominant_occluder_map(
     -------
     pathlib.Path
     """
-    from matplotlib.collections import PolyCollection
     from matplotlib.patches import Patch
 
     _require_columns(shares, ("cell_id", "occluder", "share_Wh", "incident_Wh"), "shares")
@@ -1437,13 +1446,7 @@ def dominant_occluder_map(
     axes = fig.subplots(1, len(frames), squeeze=False, width_ratios=widths)[0]
     for ax, (p, sel, verts, right, up) in zip(axes, frames, strict=True):
         face = [colours.get(top.iloc[i], "0.9") for i in sel]
-        ax.add_collection(PolyCollection(verts, facecolors=face, edgecolors="k", linewidths=0.4))
-        ax.autoscale_view()
-        ax.set_aspect("equal")
-        ax.margins(0.04)
-        ax.set_xlabel(_axis_label(right), fontsize=8)
-        ax.set_ylabel(_axis_label(up), fontsize=8)
-        ax.tick_params(labelsize=7)
+        _draw_cells(ax, verts, None, None, None, right, up, facecolors=face)
         worst = float(frac.iloc[sel].max()) if sel.size else 0.0
         ax.set_title(f"{p}: largest single share {worst:.1%}", fontsize=9)
     handles = [Patch(facecolor=colours[n], edgecolor="k", label=n) for n in names]
