@@ -207,17 +207,24 @@ def caption_line(fig: Figure, caption: str | None) -> None:
         fig.supxlabel(caption, fontsize=7, color="0.3", wrap=True)
 
 
-def legend_outside(fig: Figure, *axes: Axes, fontsize: float = 8, **kwargs: Any) -> None:
-    """One legend for the labelled artists of ``axes``, outside the axes (right of them).
-
-    Repeated labels are shown once. ``kwargs`` go to ``Figure.legend`` (e.g. ``ncol``).
-    """
-    handles, labels = [], []
+def _legend_entries(*axes: Axes) -> tuple[list[Any], list[str]]:
+    """The labelled artists of ``axes`` (handles, labels), each label once."""
+    handles: list[Any] = []
+    labels: list[str] = []
     for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
             if lab not in labels:
                 handles.append(h)
                 labels.append(lab)
+    return handles, labels
+
+
+def legend_outside(fig: Figure, *axes: Axes, fontsize: float = 8, **kwargs: Any) -> None:
+    """One legend for the labelled artists of ``axes``, outside the axes (right of them).
+
+    Repeated labels are shown once. ``kwargs`` go to ``Figure.legend`` (e.g. ``ncol``).
+    """
+    handles, labels = _legend_entries(*axes)
     if handles:
         kwargs.setdefault("loc", "outside right upper")
         fig.legend(handles, labels, fontsize=fontsize, **kwargs)
@@ -1532,12 +1539,7 @@ SEASON_COLUMNS: tuple[str, ...] = (
 def _legend_right(ax: Axes, *more: Axes, pad: float = 0.01) -> None:
     """One legend for ``ax`` (and its twins ``more``) just right of the axes, never over
     the data; ``pad`` [axes fraction] clears a twin's right-hand labels."""
-    handles, labels = [], []
-    for a in (ax, *more):
-        for h, lab in zip(*a.get_legend_handles_labels(), strict=True):
-            if lab not in labels:
-                handles.append(h)
-                labels.append(lab)
+    handles, labels = _legend_entries(ax, *more)
     if handles:
         ax.legend(
             handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.0 + pad, 1.0),
