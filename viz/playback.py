@@ -970,11 +970,8 @@ def _log_year(
         path = f"year/{group}/{_entity_part(name)}"
         color = _SERIES_RGB[k % len(_SERIES_RGB)]
         rec.log(path, rr.SeriesPoints(names=name, colors=color, marker_sizes=4.0), static=True)
-        rec.log(path, rr.SeriesLines(names=name, colors=color, widths=1.0), static=True)
-        rec.send_columns(
-            path,
-            indexes=_step_indexes(times, None, sunrise),
-            columns=rr.Scalars.columns(scalars=values),
+        _send_scalars(
+            rec, path, _step_indexes(times, None, sunrise), values, name=name, color=color
         )
 
 
