@@ -6,15 +6,19 @@ scene, :attr:`lusee_geom.shading.ShadowScene.part_kinds`):
 ``convex``
     Verified convex (:func:`lusee_geom.silhouette.convex_hull_mesh`, open
     meshes included): its hull's silhouette loop.
-``solid`` / ``filled``
-    Closed and oriented (watertight, or closed again: sliver holes,
-    :func:`lusee_geom.shading._closed_solid`, or small holes,
-    :func:`lusee_geom.silhouette.fill_holes`): silhouette loops of the closed
-    surface; multi-body parts need no split (the loops of every body add).
+``solid``
+    Closed and oriented (watertight, or closed again where only zero-area
+    sliver faces are missing: :func:`lusee_geom.shading._closed_solid`):
+    silhouette loops of the closed surface; multi-body parts need no split
+    (the loops of every body add).
 ``open``
-    Anything else: one piece per triangle, but only for the triangles whose
-    projected bounding box reaches the cells' bounding rectangle (a
-    vectorised test per chunk of steps, before any polygon is built).
+    Anything else (faces missing, non-manifold or inconsistently wound), shaded
+    as it is: light through a hole passes. Its candidate edges
+    (:func:`lusee_geom.silhouette.open_surface`: fold and boundary edges, not
+    the edges inside flat regions) enter the loops as often as the faces
+    projected over them say, so the loops' winding number is the number of
+    triangles over a point. The cost is set by the silhouette and the
+    boundary, as for a solid, not by the triangle count.
 
 A part that crosses a cell plane is trimmed there first (manifold3d for
 closed ones, the convex clip of :func:`lusee_geom.shading._clip_convex` for
@@ -53,7 +57,9 @@ from lusee_geom.silhouette import (
     ClosedSurface,
     chain_loops,
     closed_surface,
+    hole_fans,
     is_closed_oriented,
+    open_surface,
     silhouette_edges,
 )
 
@@ -78,26 +84,54 @@ class PlaneGeometry:
     Attributes
     ----------
     surface : ClosedSurface or None
-        All closed surfaces in front of the plane (convex hulls, solids,
-        filled and trimmed parts), merged.
+        All surfaces in front of the plane (convex hulls, solids, trimmed
+        solids and open parts' triangles), merged.
     pieces : list of _Piece
         Convex pieces clipped by the plane (convex parts and triangles that
         cross it).
-    tri_x2d : (n, 3, 2) float [m]
-        Open-part triangles wholly in front of the plane: in-plane coordinates.
-    tri_d : (n, 3) float [m]
-        Their vertex heights.
+    fans : HoleFans or None
+        The fans that closed open parts for :attr:`surface`, to subtract.
     """
 
     surface: ClosedSurface | None
     pieces: list[_Piece]
-    tri_x2d: NDArray[np.float64]
-    tri_d: NDArray[np.float64]
+    fans: HoleFans | None = None
 
 
-def _plane_coords(v: NDArray[np.float64], plane: _Plane):
-    rel = v - plane.origin
-    return np.stack([rel @ plane.e1, rel @ plane.e2], axis=-1), rel @ plane.normal
+@dataclass
+class HoleFans:
+    """The triangles that close the holes of open parts, in one plane's coordinates.
+
+    An open part wholly in front of the plane whose holes close by fans
+    (:func:`lusee_geom.silhouette.hole_fans`) is shaded as the closed surface
+    (its silhouette loops twice, in :attr:`PlaneGeometry.surface`: winding
+    number the number of its faces over a point) less its fans: each projected
+    fan triangle, clockwise, takes one off the winding number, which is then
+    the number of the part's own triangles over a point. Along
+    the line from a point of the plane to the sun the closed surface is entered
+    (through a face turned away from the sun) as often as it is left (through
+    one facing it), so light passes only where every crossing is a fan, with
+    fans of both facings over the point: a fan triangle is subtracted at a step
+    only where its projected bounding box meets one of a fan of the same body
+    facing the other way (:func:`_fan_loops`). Elsewhere the winding stays
+    positive with or without it.
+
+    Attributes
+    ----------
+    x2d : (n, 3, 2) float [m]
+        In-plane coordinates of the fan triangles' vertices.
+    d : (n, 3) float [m]
+        Their heights above the plane.
+    normal : (n, 3) float
+        Unit normals as the closed surface orients them.
+    body : (n,) int
+        The closed body of each.
+    """
+
+    x2d: NDArray[np.float64]
+    d: NDArray[np.float64]
+    normal: NDArray[np.float64]
+    body: NDArray[np.int64]
 
 
 def plane_geometry(scene: ShadowScene, p: int) -> PlaneGeometry:
@@ -105,29 +139,37 @@ def plane_geometry(scene: ShadowScene, p: int) -> PlaneGeometry:
     plane = scene.planes[p]
     surfaces: list[ClosedSurface] = []
     pieces: list[_Piece] = []
-    tri_x, tri_d = [], []
     args = (plane.origin, plane.normal, plane.e1, plane.e2)
 
     def triangles(k: int, v: NDArray[np.float64], f: NDArray[np.int64]) -> None:
-        x2, d = _plane_coords(v[f], plane)  # (n, 3, 2), (n, 3)
-        front = (d > PLANE_TOL_M).all(axis=1) & (d.max(axis=1) > CLIP_HEIGHT_M)
-        tri_x.append(x2[front])
-        tri_d.append(d[front])
+        d = ((v - plane.origin) @ plane.normal)[f]  # (n, 3)
+        # in front: none below the plane (standing on it casts from the foot)
+        front = (d >= -PLANE_TOL_M).all(axis=1) & (d.max(axis=1) > CLIP_HEIGHT_M)
+        if front.any():
+            surfaces.append(open_surface(v, f[front], *args))
         cross = (d > PLANE_TOL_M).any(axis=1) & ~front & (d.max(axis=1) > CLIP_HEIGHT_M)
         for t in v[f[cross]]:
             got = _clip_convex(t, _TRI_EDGES, plane)
             if got is not None:
                 pieces.append(_Piece(k, *got))
 
+    fans: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
     for k in range(len(scene.meshes)):
         for kind, body in scene.part_components(k):
             v = np.asarray(body.vertices, dtype=float)
             f = np.asarray(body.faces, dtype=np.int64)
-            if kind == "open":
-                triangles(k, v, f)
-                continue
             d = (v - plane.origin) @ plane.normal
             if d.max() <= CLIP_HEIGHT_M:
+                continue
+            if kind == "open":
+                closed = hole_fans(body) if d.min() >= -PLANE_TOL_M else None
+                if closed is None:
+                    triangles(k, v, f)
+                else:
+                    cv = np.asarray(closed[0].vertices, dtype=float)
+                    cf = np.asarray(closed[0].faces, dtype=np.int64)
+                    surfaces.append(closed_surface(cv, cf, *args, layers=2))
+                    fans.append((cv, cf[closed[1] :]))
                 continue
             if d.min() > CLIP_HEIGHT_M:
                 surfaces.append(closed_surface(v, f, *args))
@@ -146,13 +188,98 @@ def plane_geometry(scene: ShadowScene, p: int) -> PlaneGeometry:
                         surfaces.append(closed_surface(tv, tf, *args))
                         continue
                 if solid is None or trimmed is not None:
-                    triangles(k, v, f)  # manifold3d refused it: one piece per triangle
-    return PlaneGeometry(
-        ClosedSurface.concatenate(surfaces),
-        pieces,
-        np.concatenate(tri_x) if tri_x else np.zeros((0, 3, 2)),
-        np.concatenate(tri_d) if tri_d else np.zeros((0, 3)),
+                    triangles(k, v, f)  # manifold3d refused it: shaded as open
+    return PlaneGeometry(ClosedSurface.concatenate(surfaces), pieces, _hole_fans(fans, plane))
+
+
+def _hole_fans(fans, plane: _Plane) -> HoleFans | None:
+    tris = [(v[f], j) for j, (v, f) in enumerate(fans) if len(f)]
+    if not tris:
+        return None
+    t = np.concatenate([x for x, _ in tris])  # (n, 3, 3)
+    rel = t - plane.origin
+    normal = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    norm = np.linalg.norm(normal, axis=1)
+    normal = normal / np.where(norm > 0, norm, 1.0)[:, None]
+    return HoleFans(
+        np.stack([rel @ plane.e1, rel @ plane.e2], axis=-1),
+        rel @ plane.normal,
+        normal,
+        np.concatenate([np.full(len(x), j) for x, j in tris]),
     )
+
+
+#: A fan triangle whose projected bounding box covers more than this many cells
+#: of the overlap grid of :func:`_fan_loops` is subtracted without the test.
+_FAN_GRID_MAX_CELLS = 16
+
+
+def _fan_loops(
+    fans: HoleFans, plane: _Plane, s, k1, k2, steps: NDArray[np.intp], out: _Loops
+) -> None:
+    """Clockwise projected fan triangles at ``steps``, those that can matter (see
+    :class:`HoleFans`): facing the sun or away from it, over the cells'
+    bounding rectangle, and with a bounding box that meets one of a fan triangle
+    of the same body facing the other way (tested on a grid: conservative)."""
+    lo_c = plane.bbox[:, :2].min(axis=0)
+    hi_c = plane.bbox[:, 2:].max(axis=0)
+    facing = fans.normal @ s[steps].T  # (n, T)
+    px = fans.x2d[:, None, :, 0] - fans.d[:, None, :] * k1[steps][None, :, None]  # (n, T, 3)
+    py = fans.x2d[:, None, :, 1] - fans.d[:, None, :] * k2[steps][None, :, None]
+    lo_x, hi_x = px.min(axis=2), px.max(axis=2)
+    lo_y, hi_y = py.min(axis=2), py.max(axis=2)
+    cand = (
+        (facing != 0.0) & (lo_x < hi_c[0]) & (hi_x > lo_c[0]) & (lo_y < hi_c[1]) & (hi_y > lo_c[1])
+    )
+    fi, ti = np.nonzero(cand)
+    if fi.size == 0:
+        return
+    front = facing[fi, ti] > 0.0
+    group = ti.astype(np.int64) * (int(fans.body.max()) + 1) + fans.body[fi]
+    # only groups with fans of both facings can let light through
+    both = np.zeros(int(group.max()) + 1, dtype=np.int8)
+    np.bitwise_or.at(both, group, np.where(front, 1, 2).astype(np.int8))
+    keep = both[group] == 3
+    fi, ti, front, group = fi[keep], ti[keep], front[keep], group[keep]
+    if fi.size == 0:
+        return
+    # the grid: cells about the median box size, boxes clipped to the cells' rectangle
+    x0 = np.clip(lo_x[fi, ti], lo_c[0], hi_c[0]) - lo_c[0]
+    x1 = np.clip(hi_x[fi, ti], lo_c[0], hi_c[0]) - lo_c[0]
+    y0 = np.clip(lo_y[fi, ti], lo_c[1], hi_c[1]) - lo_c[1]
+    y1 = np.clip(hi_y[fi, ti], lo_c[1], hi_c[1]) - lo_c[1]
+    size = np.maximum(x1 - x0, y1 - y0)
+    g = max(float(np.median(size)), 1e-9 * float(np.max(hi_c - lo_c)), 1e-12)
+    n_x = int(np.ceil(float(hi_c[0] - lo_c[0]) / g)) + 1
+    n_y = int(np.ceil(float(hi_c[1] - lo_c[1]) / g)) + 1
+    gx0, gx1 = (x0 // g).astype(np.int64), (x1 // g).astype(np.int64)
+    gy0, gy1 = (y0 // g).astype(np.int64), (y1 // g).astype(np.int64)
+    wx = gx1 - gx0 + 1
+    n_cells = wx * (gy1 - gy0 + 1)
+    wide = n_cells > _FAN_GRID_MAX_CELLS
+    take = wide.copy()
+    narrow = np.flatnonzero(~wide)
+    if narrow.size:
+        cnt = n_cells[narrow]
+        rep = np.repeat(narrow, cnt)
+        j = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        cx = gx0[rep] + j % wx[rep]
+        cy = gy0[rep] + j // wx[rep]
+        key = (group[rep] * n_y + cy) * n_x + cx
+        uk, inv = np.unique(key, return_inverse=True)
+        face = np.zeros(len(uk), dtype=np.int8)
+        np.bitwise_or.at(face, inv, np.where(front[rep], 1, 2).astype(np.int8))
+        hit = np.zeros(len(fi), dtype=bool)
+        np.logical_or.at(hit, rep, face[inv] == 3)
+        take |= hit
+    fi, ti = fi[take], ti[take]
+    if fi.size == 0:
+        return
+    q = np.stack([px[fi, ti], py[fi, ti]], axis=-1)  # (m, 3, 2)
+    e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+    ccw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] > 0
+    q = np.where(ccw[:, None, None], q[:, [0, 2, 1]], q)  # clockwise: winding -1
+    out.add(q.reshape(-1, 2), np.arange(0, 3 * len(q) + 1, 3), steps[ti])
 
 
 @dataclass
@@ -217,38 +344,6 @@ def _piece_loops(pieces, plane: _Plane, s, steps: NDArray[np.intp], out: _Loops)
     cw = np.repeat(signed < 0, n)
     src = np.where(cw, start + np.repeat(n, n) - 1 - pos, np.arange(len(coords)))
     out.add(coords[src], ptr, st)
-
-
-def _triangle_loops(
-    tri_x2d, tri_d, plane: _Plane, k1, k2, steps: NDArray[np.intp], out: _Loops
-) -> None:
-    """Counter-clockwise projected triangles at ``steps``, only those whose
-    projected bounding box meets the cells' bounding rectangle."""
-    if len(tri_x2d) == 0:
-        return
-    lo_c = plane.bbox[:, :2].min(axis=0)
-    hi_c = plane.bbox[:, 2:].max(axis=0)
-    per = max(1, EXACT_CHUNK_ELEMENTS // max(1, len(steps)))
-    for a in range(0, len(tri_x2d), per):
-        x, d = tri_x2d[a : a + per], tri_d[a : a + per]
-        px = x[:, None, :, 0] - d[:, None, :] * k1[None, :, None]  # (n, T, 3)
-        py = x[:, None, :, 1] - d[:, None, :] * k2[None, :, None]
-        hit = (
-            (px.min(axis=2) < hi_c[0])
-            & (px.max(axis=2) > lo_c[0])
-            & (py.min(axis=2) < hi_c[1])
-            & (py.max(axis=2) > lo_c[1])
-        )
-        ti, si = np.nonzero(hit)
-        if ti.size == 0:
-            continue
-        q = np.stack([px[ti, si], py[ti, si]], axis=-1)  # (m, 3, 2)
-        e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
-        signed = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-        nz = signed != 0
-        q, si, signed = q[nz], si[nz], signed[nz]
-        q = np.where((signed < 0)[:, None, None], q[:, [0, 2, 1]], q)
-        out.add(q.reshape(-1, 2), np.arange(0, 3 * len(q) + 1, 3), steps[si])
 
 
 #: Plane coordinates are scaled by this before the winding fill [-]: manifold3d's
@@ -387,7 +482,8 @@ def exact_lit_fraction(
                     _surface_loops(geo.surface, s, k1, k2, steps, loops)
                 if geo.pieces:
                     _piece_loops(geo.pieces, plane, s, steps, loops)
-                _triangle_loops(geo.tri_x2d, geo.tri_d, plane, k1[steps], k2[steps], steps, loops)
+                if geo.fans is not None:
+                    _fan_loops(geo.fans, plane, s, k1, k2, steps, loops)
                 _fill_areas(loops, plane, cell_cs, 0, shadow)
         frac = np.clip(1.0 - shadow / area[None, :], 0.0, 1.0)
         frac[c <= COS_MIN] = 0.0

@@ -119,21 +119,21 @@ BURIED_LIFT_M = 1e-3
 
 #: ``method="auto"`` compares estimated costs [s] of the fast exact engine and of
 #: ``sampled`` (calibrated on bench/cad.py here, 2 cores; see :func:`auto_method`).
-#: Exact, per sun-up step: a base, per triangle of closed (solid or filled)
-#: bodies, per triangle of open bodies (one piece each), per non-convex body.
+#: Exact, per sun-up step: a base, per triangle of closed bodies, per triangle of
+#: open bodies (their holes' fans, subtracted where fans of both facings overlap:
+#: about 1.7e-6 CPU-s per triangle and step on open-100000), per non-convex body.
 AUTO_EXACT_S_PER_STEP = 3e-4
 AUTO_EXACT_S_PER_CLOSED_TRIANGLE = 2e-8
-AUTO_EXACT_S_PER_OPEN_TRIANGLE = 1e-5
+AUTO_EXACT_S_PER_OPEN_TRIANGLE = 2e-6
 AUTO_EXACT_S_PER_BODY = 4e-5
-#: ... and once: route preparation per triangle (hull test, hole fill, silhouette
+#: ... and once: route preparation per triangle (hull test, hole fans, silhouette
 #: candidates).
 AUTO_EXACT_PREP_S_PER_TRIANGLE = 1e-5
 #: Sampled, per sun-up step: a base, per body (connected component: each small
 #: body adds its own shadow edges to refine), per triangle (BVH depth).
 #: Recalibrated after the BVH was kept between calls (issue 11), in CPU seconds
-#: per lunar day here: open-1000000 (19 bodies) about 18 s, where the fast exact
-#: engine (filled holes) takes about 45 s; 500 bolts about 100 s, as one part or
-#: as 500 (exact: about 30 s).
+#: per lunar day here: open-1000000 (19 bodies) about 18 s; 500 bolts about
+#: 100 s, as one part or as 500 (exact: about 30 s).
 AUTO_SAMPLED_S_PER_STEP = 5e-3
 AUTO_SAMPLED_S_PER_BODY = 1.4e-4
 AUTO_SAMPLED_S_PER_TRIANGLE = 7e-9
@@ -258,10 +258,10 @@ class ShadowScene:
         open meshes included: the silhouette of its hull,
         :func:`lusee_geom.silhouette.convex_hull_mesh`), ``"solid"`` (closed and
         oriented: its silhouette loops; includes solids closed again after intake
-        dropped zero-area sliver faces, see :func:`_closed_solid`), ``"filled"``
-        (open with small holes, closed by :func:`lusee_geom.silhouette.fill_holes`
-        and then a solid) or ``"open"`` (one piece per triangle, culled)."""
-        order = ("convex", "solid", "filled", "open")
+        dropped zero-area sliver faces, see :func:`_closed_solid`) or ``"open"``
+        (anything else, shaded as it is, holes letting light through: the
+        silhouette and boundary edges of :func:`lusee_geom.silhouette.open_surface`)."""
+        order = ("convex", "solid", "open")
         return [
             max((kind for kind, _ in self.part_components(k)), key=order.index)
             for k in range(len(self.meshes))
@@ -451,12 +451,12 @@ def _body_route(mesh: trimesh.Trimesh, convex_tested: bool) -> tuple[str, trimes
             return "convex", hull
     if silhouette.is_closed_oriented(np.asarray(mesh.faces, dtype=np.int64), len(mesh.vertices)):
         return "solid", mesh
-    filled = silhouette.fill_holes(mesh)
-    if filled is None:
-        return "open", mesh
-    # holes that span no area (zero-area sliver faces dropped by an intake): a solid
-    sliver = float(filled.area) - float(mesh.area) <= SLIVER_HOLE_AREA_M2
-    return ("solid" if sliver else "filled"), filled
+    got = silhouette.hole_fans(mesh)
+    # holes that span no area (zero-area sliver faces dropped by an intake): a solid;
+    # any other hole lets light through and the part is shaded as it is
+    if got is not None and float(got[0].area) - float(mesh.area) <= SLIVER_HOLE_AREA_M2:
+        return "solid", got[0]
+    return "open", mesh
 
 
 def _closed_solid(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:

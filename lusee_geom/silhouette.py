@@ -20,14 +20,21 @@ parts. Facts it rests on:
 * Faces in one plane (adjacent, normals within :data:`FLAT_COS_TOL`) share a
   front/back state, so edges inside a flat region are never silhouette and
   are dropped once, up front: on a tessellated CAD part most edges are.
-* Convex parts (:func:`convex_hull_mesh`, a verified test that also accepts
-  open meshes whose faces all lie on the hull) are replaced by their convex
-  hull (:func:`scipy.spatial.ConvexHull`): its silhouette is one loop.
-* Open parts whose holes are small (:data:`HOLE_FILL_MAX_FRACTION`) are
-  closed by fans over each boundary loop (:func:`fill_holes`), verified closed
-  and oriented. The filled part is taken as the solid (what an exporter that
-  dropped faces started from); light that would pass through two holes is
-  not modelled.
+* Convex parts (:func:`convex_hull_mesh`, a verified test: every face on the
+  hull, and the faces covering it) are replaced by their convex hull
+  (:func:`scipy.spatial.ConvexHull`): its silhouette is one loop.
+* Any other triangle set, open (faces missing), non-manifold or
+  inconsistently wound (:func:`open_surface`): each projected triangle
+  oriented counter-clockwise, the winding number at a point is the number of
+  triangles over it. Edges between two faces cancel unless the projection
+  folds there, so the loops are the fold (silhouette) edges, twice, and the
+  boundary edges, once: the cost is set by the silhouette and the holes, not
+  the triangle count, and light through a hole passes, as between the
+  triangles themselves. Where the part can be closed by fans over its holes
+  (:func:`hole_fans`), its shadow is that of the closed surface (its
+  silhouette) less the fans: a fan's triangle is subtracted only where it
+  could matter, over a fan facing the other way (see
+  :mod:`lusee_geom.exact`).
 * Parts that cross a cell plane are trimmed there by manifold3d first
   (:func:`lusee_geom.shading._trim_solid`).
 
@@ -50,16 +57,15 @@ from scipy.sparse import csgraph
 __all__ = [
     "CONVEX_REL_TOL",
     "FLAT_COS_TOL",
-    "HOLE_FILL_MAX_AREA_FRACTION",
-    "HOLE_FILL_MAX_FRACTION",
     "OPEN_CONVEX_MAX_MISSING",
     "ClosedSurface",
     "chain_loops",
     "closed_surface",
     "components",
     "convex_hull_mesh",
-    "fill_holes",
+    "hole_fans",
     "is_closed_oriented",
+    "open_surface",
     "silhouette_edges",
 ]
 
@@ -70,16 +76,11 @@ __all__ = [
 #: times the shadow's perimeter.
 CONVEX_REL_TOL = 1e-7
 
-#: An open mesh that passes the convexity test is taken as its hull only when
-#: its faces cover at least ``1 - OPEN_CONVEX_MAX_MISSING`` of the hull's area
-#: (faces dropped by an exporter; a tube without caps is not its hull).
-OPEN_CONVEX_MAX_MISSING = 0.05
-
-#: Holes are filled only when every boundary loop spans at most this fraction of
-#: the part's largest principal extent [-] ...
-HOLE_FILL_MAX_FRACTION = 0.5
-#: ... and the fans together cover at most this fraction of the part's area [-].
-HOLE_FILL_MAX_AREA_FRACTION = 0.1
+#: A mesh that passes the convexity test is taken as its hull only when its faces
+#: cover the hull's area to within this fraction [-] (rounding): a convex part with
+#: faces missing lets light through its holes and is shaded as it is (an open
+#: part, :func:`open_surface`), not as its hull; a tube without caps is not its hull.
+OPEN_CONVEX_MAX_MISSING = 1e-9
 
 #: Adjacent faces whose unit normals satisfy ``1 - n0 . n1 <= FLAT_COS_TOL`` are one
 #: flat region (one front/back state) [-]: angle <= 1.4e-6 rad. A face within
@@ -151,8 +152,8 @@ def convex_hull_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     Convex means: every vertex and every face centroid is within
     :data:`CONVEX_REL_TOL` times the bounding-box diagonal of the hull's
     boundary (so every face lies on the hull), and the faces cover at least
-    ``1 - OPEN_CONVEX_MAX_MISSING`` of the hull's area (all of it, to rounding,
-    for a closed mesh).
+    ``1 - OPEN_CONVEX_MAX_MISSING`` of the hull's area (all of it, to rounding:
+    a convex mesh with faces missing is not its hull).
 
     Parameters
     ----------
@@ -241,8 +242,8 @@ def is_closed_oriented(faces: NDArray[np.int64], n_vertices: int) -> bool:
     return bool((ks[pos] == twin).all())
 
 
-def fill_holes(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
-    """``mesh`` closed by a fan over every boundary loop, when its holes are small.
+def hole_fans(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int] | None:
+    """``mesh`` closed by a fan over every boundary loop, whatever the holes' size.
 
     Boundary edges (directed edges without a reverse) are chained into loops
     (:func:`chain_loops`; at a vertex where two holes touch, any pairing gives
@@ -250,17 +251,15 @@ def fill_holes(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     triangular hole gets its reversed triangle, a longer loop ``l0 .. lk`` a
     fan ``(c, l[i+1], l[i])`` around a new vertex ``c`` at its centroid (these
     contain the reverses of its edges and add no chord that could repeat an
-    existing edge). Kept only
-    when every loop spans at most :data:`HOLE_FILL_MAX_FRACTION` of the part's
-    largest principal extent, the fans cover at most
-    :data:`HOLE_FILL_MAX_AREA_FRACTION` of its area, and the result is closed and
-    oriented
-    (:func:`is_closed_oriented`).
+    existing edge).
 
     Returns
     -------
-    trimesh.Trimesh or None
-        The closed mesh (``mesh`` itself when already closed), or None.
+    (trimesh.Trimesh, int) or None
+        The closed, oriented mesh (:func:`is_closed_oriented`; ``mesh`` itself
+        when already closed), its faces being ``mesh``'s followed by the fans,
+        and the number of ``mesh``'s faces; None when the mesh cannot be closed
+        so (a directed edge twice, or the fans do not close it).
     """
     v = np.asarray(mesh.vertices, dtype=float)
     f = np.asarray(mesh.faces, dtype=np.int64)
@@ -277,39 +276,23 @@ def fill_holes(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     pos = np.minimum(np.searchsorted(ks, twin), len(ks) - 1)
     open_ = ks[pos] != twin
     if not open_.any():
-        return mesh
+        return mesh, len(f)
     a, b = he[open_, 0], he[open_, 1]
     if not np.array_equal(np.sort(a), np.sort(b)):
         return None
     seq, ptr = chain_loops(a, b)
-    c = v - v.mean(axis=0)
-    _, vecs = np.linalg.eigh(c.T @ c)
-    ext = np.ptp(v @ vecs, axis=0)
-    limit = HOLE_FILL_MAX_FRACTION * float(ext.max())
     loops = [s for i in range(len(ptr) - 1) for s in _simple_loops(a[seq[ptr[i] : ptr[i + 1]]])]
-    new_v: list[NDArray[np.float64]] = []
-    added = []
-    for loop in loops:
-        pts = v[loop]
-        if float(np.max(np.ptp(pts, axis=0))) > limit:
-            return None
-        if len(loop) == 3:
-            added.append(loop[[0, 2, 1]][None, :])
-            continue
-        centre = nv + len(new_v)  # a fan around the loop's centroid: no new chords
-        new_v.append(pts.mean(axis=0))
-        nxt = np.roll(loop, -1)
-        added.append(np.stack([np.full(len(loop), centre), nxt, loop], axis=1))
-    v2 = np.concatenate([v, np.array(new_v).reshape(-1, 3)])
-    fan = np.concatenate(added)
-    tri = v2[fan]
-    fan_area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    if fan_area.sum() > HOLE_FILL_MAX_AREA_FRACTION * float(mesh.area):
-        return None
-    closed_f = np.concatenate([f, fan])
+    tri_holes = [lp for lp in loops if len(lp) == 3]
+    big = [lp for lp in loops if len(lp) > 3]
+    added = [np.array(tri_holes, dtype=np.int64).reshape(-1, 3)[:, [0, 2, 1]]]
+    centres = np.array([v[lp].mean(axis=0) for lp in big]).reshape(-1, 3)
+    for j, lp in enumerate(big):  # a fan around the loop's centroid: no new chords
+        added.append(np.stack([np.full(len(lp), nv + j), np.roll(lp, -1), lp], axis=1))
+    closed_f = np.concatenate([f, *added])
+    v2 = np.concatenate([v, centres])
     if not is_closed_oriented(closed_f, len(v2)):
         return None
-    return trimesh.Trimesh(v2, closed_f, process=False)
+    return trimesh.Trimesh(v2, closed_f, process=False), len(f)
 
 
 def _simple_loops(loop: NDArray[np.int64]) -> list[NDArray[np.int64]]:
@@ -396,8 +379,15 @@ def chain_loops(
 
 @dataclass(frozen=True)
 class ClosedSurface:
-    """A closed oriented surface (possibly several parts) reduced to its
-    candidate silhouette edges, in one plane's coordinates.
+    """A triangle surface (possibly several parts) reduced to its candidate
+    silhouette edges, in one plane's coordinates.
+
+    Closed oriented parts (:func:`closed_surface`) and open ones
+    (:func:`open_surface`) share this form. Each candidate edge joins vertices
+    ``a`` and ``b`` and sits between flat regions ``g0`` and ``g1``; at a sun
+    vector where ``f0``, ``f1`` say whether those regions face the sun (1) or
+    not (0), the edge enters the shadow loops ``m = c0 * f0 + c1 * f1 + c2``
+    times, as ``a -> b`` when ``m > 0`` and as ``b -> a`` when ``m < 0``.
 
     Attributes
     ----------
@@ -408,9 +398,13 @@ class ClosedSurface:
     normals : (G, 3) float
         Unit normal of each flat region (body frame).
     a, b : (E,) int
-        Candidate edges: ``a -> b`` is the directed edge of a face of region
-        ``g0``, ``b -> a`` of a face of region ``g1`` (``g0 != g1``).
+        Candidate edges.
     g0, g1 : (E,) int
+        The regions on either side (``g1 = g0`` for an edge of one face only).
+    c0, c1, c2 : (E,) int8
+        The edge's multiplicity rule. A closed surface (``a -> b`` an edge of a
+        face of ``g0``, ``b -> a`` of ``g1``) has ``(1, -1, 0)``: its
+        silhouette, oriented as the boundary of the front faces.
     """
 
     x2d: NDArray[np.float64]
@@ -420,6 +414,9 @@ class ClosedSurface:
     b: NDArray[np.int64]
     g0: NDArray[np.int64]
     g1: NDArray[np.int64]
+    c0: NDArray[np.int8]
+    c1: NDArray[np.int8]
+    c2: NDArray[np.int8]
 
     @property
     def n_vertices(self) -> int:
@@ -434,15 +431,18 @@ class ClosedSurface:
             return items[0]
         voff = np.cumsum([0] + [it.n_vertices for it in items])
         goff = np.cumsum([0] + [len(it.normals) for it in items])
+
+        def cat(name: str, off=None):
+            if off is None:
+                return np.concatenate([getattr(it, name) for it in items])
+            return np.concatenate(
+                [getattr(it, name) + o for it, o in zip(items, off, strict=False)]
+            )
+
         return ClosedSurface(
-            np.concatenate([it.x2d for it in items]),
-            np.concatenate([it.d for it in items]),
-            np.concatenate([it.normals for it in items]),
-            np.concatenate([it.a + o for it, o in zip(items, voff, strict=False)]),
-            np.concatenate([it.b + o for it, o in zip(items, voff, strict=False)]),
-            np.concatenate([it.g0 + o for it, o in zip(items, goff, strict=False)]),
-            np.concatenate([it.g1 + o for it, o in zip(items, goff, strict=False)]),
-        )
+            cat("x2d"), cat("d"), cat("normals"), cat("a", voff), cat("b", voff),
+            cat("g0", goff), cat("g1", goff), cat("c0"), cat("c1"), cat("c2"),
+        )  # fmt: skip
 
 
 def closed_surface(
@@ -452,6 +452,7 @@ def closed_surface(
     normal: NDArray[np.float64],
     e1: NDArray[np.float64],
     e2: NDArray[np.float64],
+    layers: int = 1,
 ) -> ClosedSurface:
     """Prepare a closed oriented mesh (:func:`is_closed_oriented`) for one plane.
 
@@ -462,6 +463,11 @@ def closed_surface(
     origin, normal, e1, e2 : (3,) float
         The plane: a point [m], its unit normal (sun side) and in-plane axes.
 
+    layers : {1, 2}
+        1: the loops' winding number is the number of front faces over a
+        point; 2: the number of all faces (front and back, each silhouette
+        edge twice), to subtract faces from (:class:`lusee_geom.exact.HoleFans`).
+
     Returns
     -------
     ClosedSurface
@@ -469,10 +475,7 @@ def closed_surface(
     v = np.asarray(vertices, dtype=float)
     f = np.asarray(faces, dtype=np.int64)
     nv = len(v)
-    tri = v[f]
-    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(fn, axis=1)
-    fn = np.where(norm[:, None] > 0, fn / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
+    fn = _unit_face_normals(v, f)
     he = _halfedges(f)
     face_of = np.repeat(np.arange(len(f)), 3)
     key = he[:, 0] * nv + he[:, 1]
@@ -489,32 +492,140 @@ def closed_surface(
     _, rep = np.unique(group, return_index=True)
     g0, g1 = group[f0], group[f1]
     keep = g0 != g1
-    rel = v - origin
+    n_e = int(keep.sum())
+    x2d, d = _plane_coordinates(v, origin, normal, e1, e2)
     return ClosedSurface(
-        np.stack([rel @ e1, rel @ e2], axis=1),
-        rel @ normal,
+        x2d,
+        d,
         fn[rep],
         he[one[keep], 0],
         he[one[keep], 1],
         g0[keep],
         g1[keep],
+        np.full(n_e, layers, dtype=np.int8),
+        np.full(n_e, -layers, dtype=np.int8),
+        np.zeros(n_e, dtype=np.int8),
+    )
+
+
+def _plane_coordinates(v, origin, normal, e1, e2) -> tuple[NDArray, NDArray]:
+    rel = v - origin
+    return np.stack([rel @ e1, rel @ e2], axis=1), rel @ normal
+
+
+def _unit_face_normals(v: NDArray[np.float64], f: NDArray[np.int64]) -> NDArray[np.float64]:
+    """(F, 3) unit normals by the right-hand rule, 0 for a zero-area face."""
+    tri = v[f]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(fn, axis=1)
+    return np.where(norm[:, None] > 0, fn / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
+
+
+def open_surface(
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    origin: NDArray[np.float64],
+    normal: NDArray[np.float64],
+    e1: NDArray[np.float64],
+    e2: NDArray[np.float64],
+) -> ClosedSurface:
+    """Prepare any triangle set (open, non-manifold, inconsistently wound) for one plane.
+
+    The shadow of a set of triangles is where at least one of them lies
+    between the point and the sun. Orient every projected triangle
+    counter-clockwise (a face keeps its vertex order when it faces the sun,
+    ``sigma = +1``, and is reversed when it does not, ``sigma = -1``): the
+    winding number of all their boundaries at a point is then the number of
+    triangles over it, >= 0, and the shadow is where it is positive. Edges
+    shared by two faces cancel unless the faces' projections fold over the
+    edge, so only these are kept, with the multiplicity the faces give them:
+    an undirected edge ``lo -> hi`` taken in direction ``w = +-1`` by each
+    face it bounds enters ``sum(w * sigma)`` times (silhouette edges twice,
+    edges of one face once, never for a flat interior edge). Coplanar faces
+    that meet with consistent winding are one flat region (one state, as in
+    :func:`closed_surface`); every other edge of two faces, and every edge of
+    one or of three or more faces, is a candidate. Nothing is filled or
+    repaired: light through a hole passes, exactly as it would between the
+    triangles of the mesh as given.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float [m]
+    faces : (F, 3) int
+    origin, normal, e1, e2 : (3,) float
+        The plane: a point [m], its unit normal (sun side) and in-plane axes.
+
+    Returns
+    -------
+    ClosedSurface
+        With each edge's rule ``m = c0 f0 + c1 f1 + c2`` (``sigma = 2 f - 1``).
+    """
+    v = np.asarray(vertices, dtype=float)
+    f = np.asarray(faces, dtype=np.int64)
+    nv = len(v)
+    fn = _unit_face_normals(v, f)
+    he = _halfedges(f)
+    face_of = np.repeat(np.arange(len(f)), 3)
+    lo, hi = np.minimum(he[:, 0], he[:, 1]), np.maximum(he[:, 0], he[:, 1])
+    w = np.where(he[:, 0] < he[:, 1], 1, -1).astype(np.int8)
+    key = lo * nv + hi
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    first = np.concatenate([[True], ks[1:] != ks[:-1]])
+    start = np.flatnonzero(first)
+    count = np.diff(np.concatenate([start, [len(ks)]]))
+    pair = start[count == 2]
+    h0, h1 = order[pair], order[pair + 1]
+    f0, f1 = face_of[h0], face_of[h1]
+    flat = (w[h0] != w[h1]) & (np.einsum("ij,ij->i", fn[f0], fn[f1]) >= 1.0 - FLAT_COS_TOL)
+    g = sp.csr_matrix(
+        (np.ones(int(flat.sum()), dtype=np.int8), (f0[flat], f1[flat])), shape=(len(f), len(f))
+    )
+    _, group = csgraph.connected_components(g, directed=False)
+    _, rep = np.unique(group, return_index=True)
+    # edges of two faces in different regions (or folded within one): the pair rule
+    g0, g1 = group[f0], group[f1]
+    w0, w1 = w[h0], w[h1]
+    keep = (g0 != g1) | (w0 == w1)
+    single = order[np.repeat(count != 2, count)]  # edges of one face, or of 3 or more
+    ws = w[single]
+    gs = group[face_of[single]]
+    x2d, d = _plane_coordinates(v, origin, normal, e1, e2)
+    return ClosedSurface(
+        x2d,
+        d,
+        fn[rep],
+        np.concatenate([lo[h0[keep]], lo[single]]),
+        np.concatenate([hi[h0[keep]], hi[single]]),
+        np.concatenate([g0[keep], gs]),
+        np.concatenate([g1[keep], gs]),
+        np.concatenate([2 * w0[keep], 2 * ws]).astype(np.int8),
+        np.concatenate([2 * w1[keep], np.zeros(len(ws), dtype=np.int8)]).astype(np.int8),
+        np.concatenate([-(w0[keep] + w1[keep]), -ws]).astype(np.int8),
     )
 
 
 def silhouette_edges(
     surf: ClosedSurface, s: NDArray[np.float64]
 ) -> tuple[NDArray[np.intp], NDArray[np.int64], NDArray[np.int64]]:
-    """Oriented silhouette edges of ``surf`` for each sun vector of ``s`` (T, 3).
+    """Oriented shadow-boundary edges of ``surf`` for each sun vector of ``s`` (T, 3).
 
     Returns
     -------
     step, start, end : (n,) int
         The step (row of ``s``) of each edge and its start and end vertices,
-        oriented as the boundary of the front-facing faces.
+        each edge repeated as often as its rule says (:class:`ClosedSurface`):
+        for a closed surface, the silhouette oriented as the boundary of the
+        front-facing faces.
     """
-    front = (surf.normals @ s.T) > 0.0  # (G, T)
-    f0, f1 = front[surf.g0], front[surf.g1]
-    e, t = np.nonzero(f0 != f1)
-    fwd = f0[e, t]
+    front = ((surf.normals @ s.T) > 0.0).view(np.int8)  # (G, T)
+    m = surf.c0[:, None] * front[surf.g0] + surf.c1[:, None] * front[surf.g1]
+    m += surf.c2[:, None]
+    e, t = np.nonzero(m)
+    mult = m[e, t]
+    rep = np.abs(mult)
+    if (rep > 1).any():
+        e, t, mult = np.repeat(e, rep), np.repeat(t, rep), np.repeat(mult, rep)
+    fwd = mult > 0
     a, b = surf.a[e], surf.b[e]
     return t, np.where(fwd, a, b), np.where(fwd, b, a)

@@ -255,10 +255,10 @@ def _exact(scene, s, engine):
 @pytest.mark.parametrize("drop", [0.0, 0.04])
 def test_silhouette_of_a_convex_cylinder_matches_the_reference(drop):
     lay = _ring_layout()
-    closed = ShadowScene([_cylinder()], lay)
     scene = ShadowScene([_cylinder(drop)], lay)
-    assert scene.part_kinds == ["convex"]  # open (faces dropped) and still its hull
-    ref = _exact(closed, SUN, "reference")
+    # closed: its hull; faces dropped: shaded as it is (light through the holes)
+    assert scene.part_kinds == (["convex"] if drop == 0 else ["open"])
+    ref = _exact(ShadowScene([_soup(_cylinder(drop))], lay), SUN, "reference")
     assert (ref < 0.999).sum() >= 5
     np.testing.assert_allclose(_exact(scene, SUN, "silhouette"), ref, atol=1e-9)
 
@@ -295,20 +295,54 @@ def test_multi_body_part_is_split_into_its_bodies():
     np.testing.assert_allclose(_exact(scene, SUN, "silhouette"), ref, atol=1e-9)
 
 
-def test_hole_fill_route_equals_the_solid_it_came_from():
+def test_open_route_is_the_shadow_of_the_mesh_as_it_is():
     lay = _ring_layout()
-    wt = _open_deck(drop=0.0)
-    scene = ShadowScene(_open_deck(), lay)
-    assert "filled" in scene.part_kinds
-    ref = _exact(ShadowScene([_soup(m) for m in wt], lay), SUN, "reference")
-    # the filled holes are planar here (a face of the original each), so the
-    # filled parts are the solids
+    parts = _open_deck()
+    scene = ShadowScene(parts, lay)
+    assert scene.part_kinds[:2] == ["open", "open"]
+    # the reference: every triangle its own piece (exact in double precision);
+    # light through the dropped faces passes in both
+    ref = _exact(ShadowScene([_soup(m) for m in parts], lay), SUN, "reference")
+    solid = _exact(ShadowScene(_open_deck(drop=0.0), lay), SUN, "silhouette")
+    assert np.abs(ref - solid).max() > 1e-4  # the holes matter here
     np.testing.assert_allclose(_exact(scene, SUN, "silhouette"), ref, atol=1e-9)
 
 
-def test_culled_triangle_route_equals_the_full_per_triangle_path():
-    from lusee_geom.silhouette import fill_holes
+def test_open_route_takes_any_winding_and_non_manifold_edges():
+    lay = _ring_layout()
+    parts = _open_deck()
+    rng = np.random.default_rng(5)
+    messy = []
+    for m in parts[:2]:
+        f = np.asarray(m.faces).copy()
+        flip = rng.random(len(f)) < 0.3  # inconsistent winding
+        f[flip] = f[flip][:, [0, 2, 1]]
+        # a fin on an existing edge: three faces on one edge
+        a, b = f[0, 0], f[0, 1]
+        v = np.vstack([m.vertices, 0.5 * (m.vertices[a] + m.vertices[b]) + [0.0, 0.0, 0.03]])
+        f = np.vstack([f, [[a, b, len(v) - 1]]])
+        messy.append(trimesh.Trimesh(v, f, process=False))
+    messy.append(parts[2])
+    scene = ShadowScene(messy, lay)
+    assert scene.part_kinds[:2] == ["open", "open"]
+    ref = _exact(ShadowScene([_soup(m) for m in messy], lay), SUN, "reference")
+    np.testing.assert_allclose(_exact(scene, SUN, "silhouette"), ref, atol=1e-9)
 
+
+def test_open_surface_keeps_only_fold_and_boundary_edges():
+    from lusee_geom.silhouette import open_surface
+
+    # a flat 10 x 10 grid sheet: 200 triangles, 320 edges, 40 of them on its boundary
+    x, y = np.meshgrid(np.linspace(0, 1, 11), np.linspace(0, 1, 11))
+    v = np.stack([x.ravel(), y.ravel(), np.full(121, 0.1)], axis=1)
+    i = (np.arange(10)[None, :] + 11 * np.arange(10)[:, None]).ravel()
+    f = np.concatenate([np.stack([i, i + 1, i + 11], 1), np.stack([i + 1, i + 12, i + 11], 1)])
+    o, n = np.zeros(3), np.array([0.0, 0.0, 1.0])
+    surf = open_surface(v, f, o, n, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
+    assert len(surf.a) == 40 and len(surf.normals) == 1
+
+
+def test_culled_triangle_route_equals_the_full_per_triangle_path():
     lay = _ring_layout()
     # a wavy open sheet: not convex, holes too big to fill
     x, y = np.meshgrid(np.linspace(-0.35, 0.35, 30), np.linspace(-0.1, 0.1, 10))
@@ -318,7 +352,6 @@ def test_culled_triangle_route_equals_the_full_per_triangle_path():
     i = i.ravel()
     f = np.concatenate([np.stack([i, i + 1, i + 30], 1), np.stack([i + 1, i + 31, i + 30], 1)])
     sheet = trimesh.Trimesh(v, f, process=False)
-    assert fill_holes(sheet) is None
     scene = ShadowScene([sheet], lay)
     assert scene.part_kinds == ["open"]
     ref = _exact(scene, SUN, "reference")
@@ -503,7 +536,8 @@ def test_convexity_pretest_never_rejects_a_convex_part_and_catches_pockets():
     for m in (sphere, cyl, flipped, opened, box([0, 0, 0], [1.0, 0.5, 0.01])):
         v, f = np.asarray(m.vertices), np.asarray(m.faces)
         assert not _clearly_not_convex(v, v[f])
-        assert convex_hull_mesh(m) is not None
+        # a convex part with faces missing is not its hull (light passes its holes)
+        assert (convex_hull_mesh(m) is None) == (m is opened)
     pocket = _manifold_mesh(
         manifold3d.Manifold.cube((0.2, 0.2, 0.1))
         - manifold3d.Manifold.cube((0.1, 0.1, 0.08)).translate((0.05, 0.05, -0.01))
