@@ -88,6 +88,47 @@ power. Above 5 deg the elevation step dominates the error, below 5 deg the
 azimuth step does as much (a finer azimuth step costs build time in
 proportion).
 
+Node error
+----------
+``method="exact"`` (default) nodes are the direct exact computation, bit for
+bit. ``method="sampled"`` (or ``"auto"`` when it picks ``sampled``: CAD-scale
+open assemblies) computes the nodes with :mod:`lusee_geom.sampled` at a
+coarser node resolution than the engine's defaults,
+:data:`LUT_SAMPLED_GRID_MM` (4 mm initial grid, against 2 mm) and
+:data:`LUT_SAMPLED_EDGE_TOL_MM` (0.02 mm edge tolerance, against 1e-3 mm):
+about a third of the rays and of the time (``open-1000000``, 820 661
+triangles: 6 200 against 20 000 rays per direction; the whole default table
+cold in 65 s wall, 36 s CPU, at a load average of 3 to 4 on 2 cores, against
+about 215 s for the engine's defaults). The nodes are deterministic (same
+inputs, same bits). Their error, ``|node - exact|`` in lit-fraction units
+over 603 directions (every 40 deg of azimuth from 20 deg, all 67
+elevations) x 104 cells, against ``compute_shading(method="exact")``, with
+the engine's defaults in brackets:
+
+==============  ================  ===================  ===================
+case            max               RMS                  99.9th percentile
+==============  ================  ===================  ===================
+builtin         4.5e-3 (1.3e-3)   2.8e-5 (7.0e-6)      2.2e-4 (1.6e-5)
+wt-1000000      5.9e-3 (5.9e-3)   3.9e-5 (3.2e-5)      2.1e-4 (2.5e-5)
+==============  ================  ===================  ===================
+
+(builtin: ``builtin:lusee_night``; wt-1000000: the watertight CAD-like deck
+of ``bench/cad_meshes.py``, 1 M triangles). On ``open-1000000`` (azimuths
+0, 40, ..., 320 deg) against the engine's defaults: max 3.9e-3, RMS 3.8e-5,
+99.9th percentile 3.1e-4. So the RMS node error is about 1/200 of the
+interpolation RMS (0.007) and 99.9 % of the nodes are within 3e-4; the few
+larger ones (a handful per 60 000, up to 6e-3 with either resolution) come
+from shadow features narrower than the grid or shadow edges that run along
+a grid line, which the sampled engine's ``lit_error_bound`` does not
+see. Against the exact method on open (non-watertight) meshes both
+resolutions differ by up to 0.05 (``open-1000000``) or 0.1
+(``open-10000``): rays pass through dropped faces, which the exact
+silhouette engine fills (its reference engine, one polygon per triangle,
+agrees with the rays); that is a modelling choice between the engines, not
+a node error. ``metadata`` records ``sampled_grid_mm``,
+``sampled_edge_tol_mm``, the largest ``lit_error_bound`` of the build
+(``sampled_error_bound_max``) and ``node_error`` (:data:`SAMPLED_NODE_ERROR`).
+
 Sun model: tables default to the shadow engine's point sun. For this
 instrument the solar disk matters more than the engine's docstring
 suggests: a 12 mm monopole more than about 1.3 m away is narrower than the
@@ -147,7 +188,10 @@ if TYPE_CHECKING:
 
 __all__ = [
     "LUT_FORMAT",
+    "LUT_SAMPLED_EDGE_TOL_MM",
+    "LUT_SAMPLED_GRID_MM",
     "OUT_OF_RANGE",
+    "SAMPLED_NODE_ERROR",
     "ShadingLUT",
     "build_lut",
     "build_lut_for_assembly",
@@ -171,6 +215,21 @@ _EL_TOL_DEG = 1e-9
 
 #: Queries are interpolated in chunks of this many directions (bounds memory).
 _CHUNK = 4096
+
+#: Initial grid [mm] of the ``sampled`` method for table nodes (the engine's
+#: default, :data:`lusee_geom.sampled.GRID_MM`, is 2 mm); see "Node error".
+LUT_SAMPLED_GRID_MM = 4.0
+#: Shadow-edge tolerance [mm] of the ``sampled`` method for table nodes (the
+#: engine's default, :data:`lusee_geom.sampled.EDGE_TOL_MM`, is 1e-3 mm).
+LUT_SAMPLED_EDGE_TOL_MM = 0.02
+#: The measured node error of ``sampled`` tables (``metadata["node_error"]``; see
+#: "Node error" in the module docstring for the cases and the reference).
+SAMPLED_NODE_ERROR = (
+    "|node - exact| in lit fraction over 603 directions x 104 cells: builtin max 4.5e-3, "
+    "RMS 2.8e-5, 99.9th percentile 2.2e-4; wt-1000000 max 5.9e-3, RMS 3.9e-5, 99.9th "
+    "percentile 2.1e-4; open meshes: rays see light through dropped faces that exact "
+    "(silhouette engine) fills, up to 0.05 (open-1000000); deterministic"
+)
 
 #: Positive elevations of the default grid [deg]; see :func:`default_elevation_grid_deg`.
 _DEFAULT_EL_POSITIVE = (
@@ -303,7 +362,9 @@ class ShadingLUT:
     metadata : dict of str to str
         Provenance: ``format``, ``lusee_version``, ``method``, ``sun_disk``,
         ``scene_geometry_sha256`` (:func:`scene_geometry_hash`),
-        ``layout_sha256``, ``grid``, ``interpolation``, and when known
+        ``layout_sha256``, ``grid``, ``interpolation``, for ``sampled``
+        tables ``sampled_grid_mm``, ``sampled_edge_tol_mm``,
+        ``sampled_error_bound_max`` and ``node_error``, and when known
         ``assembly_sha256``, ``assembly``, ``turntable_deg``.
 
     Raises
@@ -676,6 +737,13 @@ def _sun_kwargs(
     return kw
 
 
+def _node_kwargs(method: str) -> dict[str, Any]:
+    """The ``sampled`` resolution of table nodes for ``method`` (none for exact)."""
+    if method == "exact":
+        return {}
+    return {"grid_mm": LUT_SAMPLED_GRID_MM, "edge_tol_mm": LUT_SAMPLED_EDGE_TOL_MM}
+
+
 def build_lut(
     scene: ShadowScene,
     az_deg: ArrayLike | None = None,
@@ -727,10 +795,11 @@ def build_lut(
     method : {"exact", "auto", "sampled"}
         Shadow method of :func:`compute_shading`. ``"exact"`` (default) makes
         every node bit-identical to a direct exact computation; ``"auto"`` or
-        ``"sampled"`` suit CAD-scale (e.g. million-triangle, open) assemblies,
-        whose exact shadows cost one polygon per triangle: nodes are then
-        within the sampled method's error bound. ``metadata["method"]`` is
-        the method used.
+        ``"sampled"`` suit CAD-scale (e.g. million-triangle, open) assemblies:
+        ``sampled`` nodes use the table's node resolution
+        (:data:`LUT_SAMPLED_GRID_MM`, :data:`LUT_SAMPLED_EDGE_TOL_MM`) and
+        carry the measured error of "Node error" in the module docstring.
+        ``metadata["method"]`` is the method used.
 
     Returns
     -------
@@ -761,6 +830,7 @@ def build_lut(
         s,
         progress=progress,
         **_sun_kwargs(sun_disk, angular_radius_deg, disk_samples, method),
+        **_node_kwargs(method),
     )
     lit = shaded.lit_fraction
     n_cells = scene.layout.n_cells
@@ -786,6 +856,11 @@ def build_lut(
     if sun_disk == "disk":
         meta["angular_radius_deg"] = repr(float(angular_radius_deg))
         meta["disk_samples"] = str(int(disk_samples))
+    if shaded.method == "sampled":
+        meta["sampled_grid_mm"] = repr(LUT_SAMPLED_GRID_MM)
+        meta["sampled_edge_tol_mm"] = repr(LUT_SAMPLED_EDGE_TOL_MM)
+        meta["sampled_error_bound_max"] = repr(float(np.max(shaded.lit_error_bound, initial=0.0)))
+        meta["node_error"] = SAMPLED_NODE_ERROR
     if metadata:
         meta.update({str(k): str(v) for k, v in metadata.items()})
     return ShadingLUT(
@@ -861,7 +936,9 @@ def lut_cache_key(
     A SHA-256 (:func:`lusee_geom.cache.content_key`) of the posed occluder
     geometry (:func:`scene_geometry_hash`: every vertex and face, so the
     turntable angle is in it), the cells (:meth:`Layout.content_hash`), the
-    grids, the shadow method and sun model, the extra metadata, and the
+    grids, the shadow method (with the ``sampled`` node resolution, so a
+    table of another resolution is another entry) and sun model, the extra
+    metadata, and the
     sources of this module and the shadow engines (an edited engine never
     reuses an old table).
     """
@@ -878,6 +955,7 @@ def lut_cache_key(
         az_deg=az,
         el_deg=el,
         method=str(method),
+        nodes=_node_kwargs(str(method)) or None,
         sun_disk=str(sun_disk),
         angular_radius_deg=float(angular_radius_deg) if disk else None,
         disk_samples=int(disk_samples) if disk else None,
