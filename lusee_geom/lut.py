@@ -91,19 +91,20 @@ proportion).
 Node error
 ----------
 ``method="exact"`` (default) nodes are the direct exact computation, bit for
-bit. ``method="sampled"`` (or ``"auto"`` when it picks ``sampled``: CAD-scale
-open assemblies) computes the nodes with :mod:`lusee_geom.sampled` at a
-coarser node resolution than the engine's defaults,
+bit. ``method="sampled"`` (or ``"auto"`` when it picks ``sampled``:
+CAD-scale open assemblies) computes the nodes with :mod:`lusee_geom.sampled`
+at a coarser node resolution than the engine's defaults,
 :data:`LUT_SAMPLED_GRID_MM` (4 mm initial grid, against 2 mm) and
 :data:`LUT_SAMPLED_EDGE_TOL_MM` (0.02 mm edge tolerance, against 1e-3 mm):
 about a third of the rays and of the time (``open-1000000``, 820 661
-triangles: 6 200 against 20 000 rays per direction; the whole default table
-cold in 65 s wall, 36 s CPU, at a load average of 3 to 4 on 2 cores, against
-about 215 s for the engine's defaults). The nodes are deterministic (same
-inputs, same bits). Their error, ``|node - exact|`` in lit-fraction units
-over 603 directions (every 40 deg of azimuth from 20 deg, all 67
-elevations) x 104 cells, against ``compute_shading(method="exact")``, with
-the engine's defaults in brackets:
+triangles, ``bench/lut.py``: 6 500 against 19 900 rays per direction, 3.0
+times less wall and 3.2 times less CPU time on every 10th azimuth; the whole
+default table cold in 62 s wall (min of 2), 36 s CPU, at a load average of
+4.5 to 6 on 2 cores, where the engine's defaults take about 180 s). The
+nodes are deterministic (same inputs, same bits). Their absolute
+error in lit-fraction units over 603 directions (every 40 deg of azimuth
+from 20 deg, all 67 elevations) x 104 cells, against
+``compute_shading(method="exact")``, with the engine's defaults in brackets:
 
 ==============  ================  ===================  ===================
 case            max               RMS                  99.9th percentile
