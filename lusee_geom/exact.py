@@ -420,11 +420,6 @@ def _fill_areas(loops: _Loops, plane: _Plane, cell_cs: list, first: int, shadow)
     li, ci = np.nonzero(near)
     if li.size == 0:
         return
-    k = len(plane.cells)
-    key = (step[li] - first) * k + ci
-    o = np.argsort(key, kind="stable")
-    key, li = key[o], li[o]
-    bounds = np.flatnonzero(np.diff(key)) + 1
     scaled = pts * _FILL_SCALE
     inv_area = 1.0 / _FILL_SCALE**2
     box_lo = cb[:, :2].min(axis=0) - _FAR_M
@@ -436,11 +431,20 @@ def _fill_areas(loops: _Loops, plane: _Plane, cell_cs: list, first: int, shadow)
             return scaled[ptr[j] : ptr[j + 1]]
         return _clip_to_box(pts[ptr[j] : ptr[j + 1]], box_lo, box_hi) * _FILL_SCALE
 
-    for grp in np.split(np.arange(len(key)), bounds):
-        kk = int(key[grp[0]])
-        paths = [q for q in (path(j) for j in li[grp]) if len(q) >= 3]
+    # one fill per step over the loops that meet any cell, then its area in each
+    # cell those loops meet (loops are in step order: li ascends with the step)
+    o = np.argsort(step[li], kind="stable")
+    li, ci = li[o], ci[o]
+    st = step[li]
+    bounds = np.flatnonzero(np.diff(st)) + 1
+    for grp in np.split(np.arange(len(li)), bounds):
+        paths = [q for q in (path(j) for j in np.unique(li[grp])) if len(q) >= 3]
+        if not paths:
+            continue
         fill = manifold3d.CrossSection(paths, manifold3d.FillRule.Positive)
-        shadow[kk // k, kk % k] = (fill ^ cell_cs[kk % k]).area() * inv_area
+        row = int(st[grp[0]]) - first
+        for c in np.unique(ci[grp]).tolist():
+            shadow[row, c] = (fill ^ cell_cs[c]).area() * inv_area
 
 
 def exact_lit_fraction(

@@ -19,9 +19,9 @@ layout:
     up to floating point. That is the *reference* engine
     (``exact_engine="reference"``); the default engine (:mod:`lusee_geom.exact`,
     :mod:`lusee_geom.silhouette`) projects only silhouette loops (of verified
-    convex hulls, closed bodies and hole-filled open bodies) into one
-    positive-winding fill per cell, and triangles only for open bodies that
-    cannot be closed, culled against the cells first.
+    convex hulls and closed bodies) and, for open bodies shaded as they are
+    (light through their holes passes), their fold and boundary edges or the
+    fans over their holes, into one positive-winding fill per cell.
 ``rays``
     Occlusion rays (embree through embreex by default; open3d or trimesh's
     numpy engine as options) from a regular sample grid on every cell toward
@@ -1071,7 +1071,8 @@ def compute_shading(
     exact_engine : {"auto", "silhouette", "reference"}
         ``exact`` only: ``"silhouette"`` is the fast engine
         (:mod:`lusee_geom.exact`: hull silhouettes for convex parts, silhouette
-        loops for closed and hole-filled parts, culled triangles for the rest);
+        loops for closed parts, open parts as they are by their fold and
+        boundary edges or their hole fans);
         ``"reference"`` the original one (hull of all vertices per convex part,
         a manifold3d projection per solid, one piece per triangle otherwise;
         kept as the reference of the tests); ``"auto"``: the fast engine (also
