@@ -212,6 +212,33 @@ def _hole_fans(fans, plane: _Plane) -> HoleFans | None:
 #: A fan triangle whose projected bounding box covers more than this many cells
 #: of the overlap grid of :func:`_fan_loops` is subtracted without the test.
 _FAN_GRID_MAX_CELLS = 16
+#: At most this many (front, back) fan pairs are tested per chunk; past it every
+#: fan of a shared grid cell is subtracted (the same shadow, more loops).
+_FAN_PAIRS_MAX = 1 << 24
+
+
+def _ranges(start: NDArray[np.intp], length: NDArray[np.intp]) -> NDArray[np.intp]:
+    """``start[i] .. start[i] + length[i] - 1`` for every i, concatenated."""
+    length = np.asarray(length, dtype=np.int64)
+    return np.repeat(np.asarray(start, dtype=np.int64) - np.cumsum(length) + length, length) + (
+        np.arange(int(length.sum()))
+    )
+
+
+def _triangles_overlap(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Whether triangles ``a[i]`` and ``b[i]`` (each (n, 3, 2)) meet, touching
+    included: no edge normal of either separates them (separating axes).
+    Degenerate triangles count as meeting whenever no axis of the other
+    separates them (conservative)."""
+    out = np.ones(len(a), dtype=bool)
+    for tri in (a, b):
+        for k in range(3):
+            e = tri[:, (k + 1) % 3] - tri[:, k]
+            n = np.stack([-e[:, 1], e[:, 0]], axis=1)  # (n, 2)
+            pa = np.einsum("ijk,ik->ij", a, n)
+            pb = np.einsum("ijk,ik->ij", b, n)
+            out &= ~((pa.max(axis=1) < pb.min(axis=1)) | (pb.max(axis=1) < pa.min(axis=1)))
+    return out
 
 
 def _fan_loops(
@@ -219,8 +246,9 @@ def _fan_loops(
 ) -> None:
     """Clockwise projected fan triangles at ``steps``, those that can matter (see
     :class:`HoleFans`): facing the sun or away from it, over the cells'
-    bounding rectangle, and with a bounding box that meets one of a fan triangle
-    of the same body facing the other way (tested on a grid: conservative)."""
+    bounding rectangle, and meeting a fan triangle of the same body facing the
+    other way (candidates by a grid over their bounding boxes, then the
+    triangles themselves, :func:`_triangles_overlap`)."""
     lo_c = plane.bbox[:, :2].min(axis=0)
     hi_c = plane.bbox[:, 2:].max(axis=0)
     facing = fans.normal @ s[steps].T  # (n, T)
@@ -266,12 +294,41 @@ def _fan_loops(
         cx = gx0[rep] + j % wx[rep]
         cy = gy0[rep] + j // wx[rep]
         key = (group[rep] * n_y + cy) * n_x + cx
-        uk, inv = np.unique(key, return_inverse=True)
-        face = np.zeros(len(uk), dtype=np.int8)
-        np.bitwise_or.at(face, inv, np.where(front[rep], 1, 2).astype(np.int8))
-        hit = np.zeros(len(fi), dtype=bool)
-        np.logical_or.at(hit, rep, face[inv] == 3)
-        take |= hit
+        # every (front, back) pair sharing a grid cell, tested exactly
+        o = np.lexsort((~front[rep], key))  # by grid cell, its front fans first
+        key_s, ent = key[o], rep[o]
+        _, start, count = np.unique(key_s, return_index=True, return_counts=True)
+        n_front = np.add.reduceat(front[ent].astype(np.int64), start)
+        n_back = count - n_front
+        kk = np.flatnonzero((n_front > 0) & (n_back > 0))
+        n_pairs = n_front[kk] * n_back[kk]
+        if int(n_pairs.sum()) > _FAN_PAIRS_MAX:  # too many to test: take them all
+            take[ent[_ranges(start[kk], count[kk])]] = True
+        elif kk.size:
+            nf, nb = n_front[kk], n_back[kk]
+            a_pos = np.repeat(_ranges(start[kk], nf), np.repeat(nb, nf))
+            b_pos = _ranges(np.repeat(start[kk] + nf, nf), np.repeat(nb, nf))
+            a, b = ent[a_pos], ent[b_pos]
+            qa = np.stack([px[fi[a], ti[a]], py[fi[a], ti[a]]], axis=-1)
+            qb = np.stack([px[fi[b], ti[b]], py[fi[b], ti[b]]], axis=-1)
+            hit = _triangles_overlap(qa, qb)
+            take[a[hit]] = True
+            take[b[hit]] = True
+    wide_at = np.flatnonzero(wide)
+    if wide_at.size:  # a wide fan against every fan of its group facing the other way
+        og = np.argsort(group, kind="stable")
+        gs = group[og]
+        lo = np.searchsorted(gs, group[wide_at], "left")
+        n = np.searchsorted(gs, group[wide_at], "right") - lo
+        if int(n.sum()) > _FAN_PAIRS_MAX:
+            take |= np.isin(group, group[wide_at])
+        else:
+            a, b = np.repeat(wide_at, n), og[_ranges(lo, n)]
+            opp = front[a] != front[b]
+            a, b = a[opp], b[opp]
+            qa = np.stack([px[fi[a], ti[a]], py[fi[a], ti[a]]], axis=-1)
+            qb = np.stack([px[fi[b], ti[b]], py[fi[b], ti[b]]], axis=-1)
+            take[b[_triangles_overlap(qa, qb)]] = True
     fi, ti = fi[take], ti[take]
     if fi.size == 0:
         return

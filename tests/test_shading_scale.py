@@ -562,3 +562,49 @@ def test_merged_runs_are_the_union_of_the_runs_once_each():
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(merge_runs(np.array([4, 0]), np.array([2, 4])), np.arange(6))
     assert merge_runs(np.zeros(0, np.int64), np.zeros(0, np.int64)).size == 0
+
+
+def test_triangles_overlap_matches_shapely():
+    import shapely
+
+    from lusee_geom.exact import _triangles_overlap
+
+    rng = np.random.default_rng(11)
+    a = rng.uniform(0, 1, (4000, 3, 2))
+    b = rng.uniform(0, 1, (4000, 3, 2)) * rng.uniform(0.05, 1, (4000, 1, 1)) + 0.3
+    b[:10] = a[:10]  # identical triangles meet
+    b[10:20] = a[10:20] + np.array([2.0, 0.0])  # far apart: they do not
+    got = _triangles_overlap(a, b)
+    want = shapely.intersects(shapely.polygons(a), shapely.polygons(b))
+    assert got[:10].all() and not got[10:20].any()
+    assert 100 < want.sum() < 3900
+    np.testing.assert_array_equal(got, want)
+
+
+def test_open_cad_deck_matches_the_triangles_where_stretched_fans_meet_small_ones():
+    """The bench's 10 k-triangle open deck (bench/cad_meshes.py: manifold3d
+    booleans, 3 % of the faces dropped) on steps where a fan stretched across
+    many grid cells meets only small fans of the other facing (each such pair
+    must be kept: leaving them out lit 0.045 of a cell that is dark)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import cad_meshes
+
+    from lusee_geom.layout_generators import default_layout
+
+    parts = cad_meshes.drop_faces(cad_meshes.assembly(10000))
+    lay = default_layout()
+    # default scenario's sun (2026, 15 min) at steps 88 ... 1216, body frame
+    sun = frames.vector_from_az_el(
+        np.array([87.358, 86.941, 86.521, 86.099, 19.428, 283.037, 282.005, 281.006]),
+        np.array([8.864, 9.79, 10.715, 11.64, 66.067, 29.215, 27.4, 25.579]),
+    )
+    scene = ShadowScene(parts, lay)
+    assert set(scene.part_kinds) == {"open"}
+    got = _exact(scene, sun, "silhouette")
+    # the reference: each triangle its own piece, only those that reach the cells
+    ref = _exact(ShadowScene([_soup(m) for m in parts], lay), sun, "reference")
+    assert ((ref > 1e-3) & (ref < 0.999)).sum() >= 10
+    np.testing.assert_allclose(got, ref, atol=1e-9)
