@@ -74,8 +74,6 @@ EXACT_CHUNK_STEPS = 64
 #: (bounds the chunk's memory to a few hundred MB).
 EXACT_CHUNK_ELEMENTS = 1 << 24
 
-_TRI_EDGES = np.array([[0, 1], [1, 2], [2, 0]])
-
 
 @dataclass
 class PlaneGeometry:
@@ -142,16 +140,11 @@ def plane_geometry(scene: ShadowScene, p: int) -> PlaneGeometry:
     args = (plane.origin, plane.normal, plane.e1, plane.e2)
 
     def triangles(k: int, v: NDArray[np.float64], f: NDArray[np.int64]) -> None:
-        d = ((v - plane.origin) @ plane.normal)[f]  # (n, 3)
-        # in front: none below the plane (standing on it casts from the foot)
-        front = (d >= -PLANE_TOL_M).all(axis=1) & (d.max(axis=1) > CLIP_HEIGHT_M)
-        if front.any():
-            surfaces.append(open_surface(v, f[front], *args))
-        cross = (d > PLANE_TOL_M).any(axis=1) & ~front & (d.max(axis=1) > CLIP_HEIGHT_M)
-        for t in v[f[cross]]:
-            got = _clip_convex(t, _TRI_EDGES, plane)
-            if got is not None:
-                pieces.append(_Piece(k, *got))
+        d = (v - plane.origin) @ plane.normal
+        f = f[d[f].max(axis=1) > CLIP_HEIGHT_M]  # rising above the lift: they can cast
+        v2, f2 = _trim_triangles(v, f, d)  # standing on the plane casts from the foot
+        if len(f2):
+            surfaces.append(open_surface(v2, f2, *args))
 
     fans: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
     for k in range(len(scene.meshes)):
@@ -190,6 +183,55 @@ def plane_geometry(scene: ShadowScene, p: int) -> PlaneGeometry:
                 if solid is None or trimmed is not None:
                     triangles(k, v, f)  # manifold3d refused it: shaded as open
     return PlaneGeometry(ClosedSurface.concatenate(surfaces), pieces, _hole_fans(fans, plane))
+
+
+def _trim_triangles(
+    v: NDArray[np.float64], f: NDArray[np.int64], d: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """The triangles' part in front of a plane (vertex heights ``d`` [m]).
+
+    Triangles with no vertex below the plane (``d >= -PLANE_TOL_M``) are kept,
+    those with none above it dropped, and the others cut along the plane into
+    one or two triangles (in their own orientation). The crossing point of an
+    edge is computed once per edge, from its lower-numbered vertex, and shared
+    by the triangles on either side, so the cut surface keeps its connectivity.
+
+    Returns
+    -------
+    vertices : (V', 3) float [m]
+        ``v`` followed by the crossing points.
+    faces : (F', 3) int
+    """
+    below = d < -PLANE_TOL_M
+    above = d > PLANE_TOL_M
+    fb = below[f]
+    keep = ~fb.any(axis=1)
+    cut = np.flatnonzero(fb.any(axis=1) & above[f].any(axis=1))
+    if cut.size == 0:
+        return v, f[keep]
+    new_v: list[NDArray[np.float64]] = []
+    at: dict[tuple[int, int], int] = {}
+
+    def crossing(a: int, b: int) -> int:
+        lo, hi = (a, b) if a < b else (b, a)
+        if (lo, hi) not in at:
+            t = d[lo] / (d[lo] - d[hi])
+            at[(lo, hi)] = len(v) + len(new_v)
+            new_v.append(v[lo] + t * (v[hi] - v[lo]))
+        return at[(lo, hi)]
+
+    out = []
+    for tri in f[cut].tolist():
+        ring = []
+        for j in range(3):
+            a, b = tri[j], tri[(j + 1) % 3]
+            if not below[a]:
+                ring.append(a)
+            if (above[a] and below[b]) or (below[a] and above[b]):
+                ring.append(crossing(a, b))
+        out.extend([ring[0], ring[i], ring[i + 1]] for i in range(1, len(ring) - 1))
+    v2 = np.concatenate([v, np.asarray(new_v).reshape(-1, 3)])
+    return v2, np.concatenate([f[keep], np.asarray(out, dtype=np.int64).reshape(-1, 3)])
 
 
 def _hole_fans(fans, plane: _Plane) -> HoleFans | None:

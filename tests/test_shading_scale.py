@@ -608,3 +608,19 @@ def test_open_cad_deck_matches_the_triangles_where_stretched_fans_meet_small_one
     ref = _exact(ShadowScene([_soup(m) for m in parts], lay), sun, "reference")
     assert ((ref > 1e-3) & (ref < 0.999)).sum() >= 10
     np.testing.assert_allclose(got, ref, atol=1e-9)
+
+
+def test_open_part_crossing_the_plane_is_cut_there():
+    lay = _ring_layout()
+    sunk = []
+    for m in _open_deck()[:2]:  # the open turntable and deployer, sunk 3 cm into the deck
+        sunk.append(trimesh.Trimesh(m.vertices - [0.0, 0.0, 0.03], m.faces, process=False))
+    scene = ShadowScene(sunk, lay)
+    assert scene.part_kinds == ["open", "open"]
+    geo = scene.fast_plane_geometry(0)
+    assert not geo.pieces and geo.fans is None  # cut into the open surface, no fans
+    ref = _exact(ShadowScene([_soup(m) for m in sunk], lay), SUN, "reference")
+    assert ((ref > 1e-3) & (ref < 0.999)).sum() >= 3
+    # one (step, cell) differs by 6.8e-8 (2e-10 m2): the winding fill of the cut
+    # walls' loops against shapely's union of the same cut triangles (not the cut)
+    np.testing.assert_allclose(_exact(scene, SUN, "silhouette"), ref, atol=1e-7)
