@@ -86,7 +86,7 @@ from lusee_geom.shadow_geometry import (
     _project_pieces,
     _rings,
     _trim_solid,
-    merge_runs,
+    merged_runs,
     sample_grid,
 )
 
@@ -841,6 +841,70 @@ class _RayStats:
     rays_brute_force: int
 
 
+def _trace_runs(
+    tracer: Callable[[NDArray[np.float32], NDArray[np.float32]], NDArray[np.bool_]],
+    origins12: NDArray[np.void],
+    dirs: NDArray[np.float32],
+    first: NDArray[np.int64],
+    count: NDArray[np.int64],
+    n_s: int,
+    offsets: NDArray[np.int64],
+    block: NDArray[np.uint8],
+) -> NDArray[np.int64]:
+    """Trace the samples of a block of steps given as runs, and clear the bits of
+    the occluded ones in the block's packed masks (in place).
+
+    Parameters
+    ----------
+    tracer : callable
+        ``occluded(origins (n, 3) float32 [m], directions (n, 3) float32) -> (n,) bool``.
+    origins12 : (n_s,) void12
+        The ray origin of each sample [m], three float32 viewed as one item.
+    dirs : (k, 3) float32
+        Unit sun vector of each step of the block.
+    first, count : (r,) int64
+        Disjoint runs of flat indices ``step * n_s + sample``, increasing
+        (:func:`~lusee_geom.shadow_geometry.merged_runs`), none crossing a step.
+    n_s : int
+        Samples per step.
+    offsets : (n_cells + 1,) int
+        First sample of each cell.
+    block : (k, n_bytes) uint8
+        The block's packed masks (little bit order), modified in place.
+
+    Returns
+    -------
+    (k, n_cells) int64
+        Occluded samples per step and cell.
+    """
+    n_blk, n_bytes = block.shape
+    row = first // n_s  # the step of each run (sorted)
+    before = np.cumsum(count) - count
+    n_rays = int(before[-1] + count[-1])
+    idx = np.repeat(first - row * n_s - before, count) + np.arange(n_rays)  # sample per ray
+    run_ptr = np.searchsorted(row, np.arange(n_blk + 1))
+    ray_ptr = np.append(before, n_rays)[run_ptr]  # rays of step j: ray_ptr[j] : ray_ptr[j + 1]
+    o = np.take(origins12, idx).view(np.float32).reshape(n_rays, 3)
+    d = np.repeat(dirs, np.diff(ray_ptr), axis=0)
+    hit = np.flatnonzero(tracer(o, d))
+    del o, d
+    # bit index of each occluded sample in the block (sorted), its byte and bit
+    n_bits = n_bytes * 8
+    hit_ptr = np.searchsorted(hit, ray_ptr)
+    key = np.take(idx, hit) + np.repeat(np.arange(n_blk) * n_bits, np.diff(hit_ptr))
+    bounds = (np.arange(n_blk)[:, None] * n_bits + offsets[None, :]).ravel()
+    dark = np.diff(np.searchsorted(key, bounds).reshape(n_blk, -1), axis=1)
+    if key.size:
+        byte = key >> 3
+        bit = np.left_shift(np.uint8(1), (key & 7).astype(np.uint8))
+        new = np.ones(len(byte), dtype=bool)
+        new[1:] = byte[1:] != byte[:-1]
+        at = np.flatnonzero(new)
+        flat = block.reshape(-1)  # a view (the block is a contiguous row range)
+        flat[byte[at]] &= ~np.bitwise_or.reduceat(bit, at)
+    return dark
+
+
 def _rays(
     scene: ShadowScene,
     s: NDArray[np.float64],
@@ -868,7 +932,6 @@ def _rays(
             plane_mask[p, offsets[i] : offsets[i + 1]] = True
     plane_count = plane_mask.sum(axis=1)
     plane_bits = np.packbits(plane_mask, axis=1, bitorder="little")  # (n_planes, n_bytes)
-    n_bytes = plane_bits.shape[1]
     centre2d = np.empty((layout.n_cells, 2))
     u2d = np.empty((layout.n_cells, 2))
     v2d = np.empty((layout.n_cells, 2))
@@ -889,13 +952,14 @@ def _rays(
     per_cell = np.diff(offsets).astype(float)
     lit_fraction = np.zeros((len(s), layout.n_cells))
     s32 = s.astype(np.float32)
-    keep_none = np.zeros(0, dtype=np.int64)
+    origins12 = origins.view(np.dtype((np.void, 12))).ravel()  # one 12-byte item per sample
     # steps go in blocks so that one threaded tracer call sees many rays; every
     # array operation is over the whole block (no per-step or per-sample loop)
     for first in range(0, len(s), STEPS_PER_BATCH):
         steps = np.arange(first, min(first + STEPS_PER_BATCH, len(s)))
-        # brute force: a dense mask of the samples to trace; culled: runs of them
-        keep = None if cull else np.zeros((len(steps), n_s), dtype=bool)
+        # the samples to trace, as runs (first, count) of flat indices
+        # step_in_block * n_s + sample: every sample of the sun-facing planes
+        # (brute force) or the candidates inside the culling shadows
         runs: list[tuple[NDArray[np.int64], NDArray[np.int64]]] = []
         block = packed[first : first + len(steps)]  # a view: filled in place
         for p, plane in enumerate(scene.planes):
@@ -906,8 +970,10 @@ def _rays(
             brute += int(on.sum()) * int(plane_count[p])
             lit_fraction[np.ix_(steps[on], plane.cells)] = 1.0
             block[rows] |= plane_bits[p]  # lit, until a ray says otherwise
-            if keep is not None:
-                keep[rows] |= plane_mask[p]
+            if not cull:
+                cell_first = (rows[:, None] * n_s + offsets[plane.cells][None, :]).ravel()
+                cell_count = np.tile(np.diff(offsets)[plane.cells], len(rows))
+                runs.append((cell_first, cell_count))
                 continue
             rings, ring_step, ring_margin = [], [], []
             if cull == "exact":
@@ -931,26 +997,14 @@ def _rays(
                 plane, rings, np.asarray(ring_step, dtype=np.intp), np.asarray(ring_margin),
                 offsets, cell_frames, shapes, None, runs=runs, n_samples=n_s,
             )  # fmt: skip
-        if keep is not None:
-            flat = np.flatnonzero(keep)  # step after step
-        else:  # the same order: sorted, each sample once
-            flat = keep_none
-            if runs:
-                flat = merge_runs(np.concatenate([a for a, _ in runs]),
-                                  np.concatenate([n for _, n in runs]))  # fmt: skip
-        if flat.size:
-            row, idx = np.divmod(flat, n_s)
-            hit = tracer(origins[idx], s32[first + row])
-            traced += int(flat.size)
-            # clear the bits of the occluded samples (distinct bits of a byte add up)
-            byte = row[hit] * n_bytes + (idx[hit] >> 3)
-            bit = np.left_shift(1, idx[hit] & 7)
-            clear = np.bincount(byte, weights=bit, minlength=len(steps) * n_bytes)
-            block &= ~clear.astype(np.uint8).reshape(len(steps), n_bytes)
-            dark = np.bincount(
-                row[hit] * layout.n_cells + cell_of[idx[hit]],
-                minlength=len(steps) * layout.n_cells,
-            ).reshape(len(steps), layout.n_cells)
+        if runs:
+            r_first, r_count = merged_runs(
+                np.concatenate([a for a, _ in runs]), np.concatenate([n for _, n in runs])
+            )
+            dark = _trace_runs(
+                tracer, origins12, s32[steps], r_first, r_count, n_s, offsets, block
+            )
+            traced += int(r_count.sum())
             lit_fraction[steps] -= dark / per_cell
         if progress is not None:
             progress(len(steps))

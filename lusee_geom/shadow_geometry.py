@@ -388,18 +388,39 @@ def _mark_candidates(
     keep.reshape(-1)[np.repeat(first - before, count) + np.arange(total)] = True
 
 
-def merge_runs(first: NDArray[np.int64], count: NDArray[np.int64]) -> NDArray[np.int64]:
-    """The sorted distinct indices covered by runs ``[first, first + count)``
-    (overlapping runs merged first, so no index is expanded twice)."""
+def merged_runs(
+    first: NDArray[np.int64], count: NDArray[np.int64]
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Runs ``[first, first + count)`` merged where they overlap.
+
+    Parameters
+    ----------
+    first, count : (n,) int
+        Run starts and lengths (``count >= 1``), in any order; they may overlap.
+
+    Returns
+    -------
+    starts, counts : (m,) int64
+        Disjoint runs in increasing order covering the same indices. Runs that
+        only touch (one ends where the next starts) are kept apart, so a run
+        never crosses a boundary that no input run crosses.
+    """
     if len(first) == 0:
-        return np.zeros(0, dtype=np.int64)
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     order = np.argsort(first, kind="stable")
     a, e = first[order], first[order] + count[order]
     reach = np.maximum.accumulate(e)
     new = np.ones(len(a), dtype=bool)
     new[1:] = a[1:] >= reach[:-1]  # starts past everything before it
-    starts = a[new]
+    starts = a[new].astype(np.int64)
     ends = np.maximum.reduceat(e, np.flatnonzero(new))
-    n = ends - starts
+    return starts, (ends - starts).astype(np.int64)
+
+
+def merge_runs(first: NDArray[np.int64], count: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The sorted distinct indices covered by runs ``[first, first + count)``
+    (overlapping runs merged first by :func:`merged_runs`, so no index is
+    expanded twice)."""
+    starts, n = merged_runs(first, count)
     before = np.cumsum(n) - n
     return np.repeat(starts - before, n) + np.arange(int(n.sum()))
