@@ -5,7 +5,9 @@ Run from the repository root::
     python bench/cad.py            # full run (every case, 3 repeats)
     python bench/cad.py --quick    # a reduced run (~1-2 min): small cases, 1 repeat
 
-Options: ``--repeats N``, ``--case NAME`` (repeatable; names below), ``--threads T``.
+Options: ``--repeats N``, ``--case NAME`` (repeatable; names below), ``--threads T``,
+``--masks-only`` (the 1 mm masks and their raw-embreex baseline alone: no lit
+fractions, no exact reference, no 2 mm masks).
 
 Cases (meshes from bench/cad_meshes.py, cached under bench/results/meshes/):
 ``builtin`` (the 16-part 704-triangle assembly), ``wt-N`` (the deck as watertight
@@ -26,7 +28,8 @@ Measured per case (min / median of the repeats):
 * raw embreex (``embreex.rtcore_scene`` OCCLUDED, float32 contiguous, its own thread
   pool, same chunking): (a) the brute-force rays of every k-th sun-up step,
   extrapolated to the day; (b) the rays the toolkit actually traced (captured from
-  its run, up to 20 M, extrapolated by count). Ratios: toolkit / raw.
+  its run, up to 60 M, extrapolated by count). Ratios: toolkit / raw, in wall
+  seconds and in CPU seconds of the process (all threads), min over the repeats.
 
 Prints a table and writes bench/results/cad.json (not in git). Speed never changes
 the exit status; a mask that differs from brute force does (exit 1).
@@ -72,7 +75,7 @@ EXACT_STRIDE = {
     "open-10000": 32, "open-1000000": 256, "bolts-500": 16, "bolts-one": 32,
 }  # fmt: skip
 #: Rays captured for the raw replay (b), and brute-force rays for (a).
-CAPTURE_RAYS = 20_000_000
+CAPTURE_RAYS = 60_000_000
 BRUTE_RAYS = 20_000_000
 
 
@@ -198,14 +201,7 @@ def _maxrss_gb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 
 
-def worker(case: str, quick: bool, repeats: int, threads: int) -> dict:
-    from lusee_geom.shading import (
-        RAY_LIFT_M,
-        _grid_shapes,
-        _sample_points,
-        compute_shading,
-    )
-
+def worker(case: str, quick: bool, repeats: int, threads: int, masks_only: bool = False) -> dict:
     out: dict = {"case": case}
     s = _sun(quick)
     t0 = time.perf_counter()
@@ -215,6 +211,20 @@ def worker(case: str, quick: bool, repeats: int, threads: int) -> dict:
     out["watertight"] = all(m.is_watertight for m in scene.meshes)
     out["scene_s"] = time.perf_counter() - t0
     out["n_steps"] = len(s)
+    if not masks_only:
+        _lit(out, case, scene, s, repeats, threads)
+    # masks
+    res_list = (1.0,) if masks_only else (2.0,) if quick else (2.0, 1.0)
+    ok = _masks(out, scene, s, res_list, repeats, threads)
+    out["peak_gb"] = _maxrss_gb()
+    out["ok"] = ok
+    return out
+
+
+def _lit(out: dict, case: str, scene, s, repeats: int, threads: int) -> None:
+    """The lit fractions (auto), their error against exact, and sampled if not chosen."""
+    from lusee_geom.shading import compute_shading
+
     # lit fractions (auto): run once to warm (proxies, BVH), then time
     ts, res = _times(lambda: compute_shading(scene, s, threads=threads), repeats)
     out["lit"] = _stat(ts) | {"path": res.info["path"], "rays": res.rays_traced}
@@ -240,8 +250,11 @@ def worker(case: str, quick: bool, repeats: int, threads: int) -> dict:
         e2 = np.abs(r2.lit_fraction[sub] - exact)
         out["sampled"] = _stat(ts2) | {"max_err": float(e2.max()), "rays": r2.rays_traced}
     del exact
-    # masks
-    res_list = (2.0,) if quick else (2.0, 1.0)
+
+
+def _masks(out: dict, scene, s, res_list, repeats: int, threads: int) -> bool:
+    from lusee_geom.shading import RAY_LIFT_M, _grid_shapes, _sample_points, compute_shading
+
     layout = scene.layout
     raw = _raw_embreex(scene.ray_mesh, threads)
     up_steps = np.flatnonzero((s @ layout.normal.T > 1e-9).any(axis=1))
@@ -259,6 +272,8 @@ def worker(case: str, quick: bool, repeats: int, threads: int) -> dict:
         o, d = np.concatenate(cap.o), np.concatenate(cap.d)
         raw_ts, _ = _times(lambda o=o, d=d: raw(o, d), max(1, repeats))
         raw_needed = min(raw_ts) * cap.rays / max(1, len(o))
+        raw_needed_cpu = min(raw_ts.cpu) * cap.rays / max(1, len(o))
+        n_captured = len(o)
         del o, d
         # (a) brute force: every k-th sun-up step
         shapes = _grid_shapes(layout, r_mm)
@@ -284,20 +299,24 @@ def worker(case: str, quick: bool, repeats: int, threads: int) -> dict:
             "rays_traced": m.rays_traced,
             "rays_brute_force": m.rays_brute_force,
             "raw_needed_s": raw_needed,
+            "raw_needed_cpu_s": raw_needed_cpu,
+            "raw_needed_runs_s": list(raw_ts),
+            "raw_needed_cpu_runs_s": raw_ts.cpu,
+            "raw_captured_rays": n_captured,
+            "ratio_cpu_vs_raw_needed": min(ts.cpu) / raw_needed_cpu,
             "raw_brute_s": raw_brute,
             "ratio_vs_raw_needed": min(ts) / raw_needed,
             "ratio_vs_raw_brute": min(ts) / raw_brute,
             "identical_to_brute_force": same,
             "identical_checked_steps": len(sub_m),
         }
-    out["peak_gb"] = _maxrss_gb()
-    out["ok"] = ok
-    return out
+    return ok
 
 
 def _run_case(case: str, args) -> dict:
     cmd = [sys.executable, __file__, "--worker", case, "--repeats", str(args.repeats)]
     cmd += ["--threads", str(args.threads)] + (["--quick"] if args.quick else [])
+    cmd += ["--masks-only"] if args.masks_only else []
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
@@ -316,29 +335,32 @@ def _fmt(x: float | None, unit: str = "s") -> str:
 def _table(results: list[dict]) -> str:
     head = (
         "case", "tris", "parts", "lit path", "lit min/med", "lit max err", "exact day(est)",
-        "1mm min/med", "1mm/raw(b)", "1mm/raw(a)", "2mm min/med", "2mm/raw(b)", "masks==bf",
-        "peak GB(lit/all)",
+        "1mm min/med", "1mm CPU-s", "1mm/raw(b)", "CPU/raw(b)", "1mm/raw(a)", "2mm min/med",
+        "2mm/raw(b)", "masks==bf", "peak GB(lit/all)",
     )  # fmt: skip
     rows = [head]
     for r in results:
         if "error" in r:
             rows.append((r["case"], "ERROR", *[""] * (len(head) - 2)))
             continue
-        lit = r["lit"]
+        lit = r.get("lit")
         m1, m2 = r.get("masks_1mm"), r.get("masks_2mm")
 
         def mm(m):
             return f"{m['min_s']:.2f}/{m['median_s']:.2f}s" if m else "-"
 
         rows.append((
-            r["case"], str(r["triangles"]), str(r["parts"]), lit["path"],
-            f"{lit['min_s']:.2f}/{lit['median_s']:.2f}s", f"{lit['max_err']:.1e}",
-            _fmt(r["exact_day_est_s"]), mm(m1),
+            r["case"], str(r["triangles"]), str(r["parts"]), lit["path"] if lit else "-",
+            f"{lit['min_s']:.2f}/{lit['median_s']:.2f}s" if lit else "-",
+            f"{lit['max_err']:.1e}" if lit else "-",
+            _fmt(r.get("exact_day_est_s")), mm(m1),
+            f"{min(m1['cpu_s']):.2f}" if m1 else "-",
             _fmt(m1["ratio_vs_raw_needed"], "x") if m1 else "-",
+            _fmt(m1.get("ratio_cpu_vs_raw_needed"), "x") if m1 else "-",
             _fmt(m1["ratio_vs_raw_brute"], "x") if m1 else "-",
             mm(m2), _fmt(m2["ratio_vs_raw_needed"], "x") if m2 else "-",
             "yes" if r["ok"] else "NO",
-            f"{r['peak_gb_after_lit']:.2f}/{r['peak_gb']:.2f}",
+            f"{r.get('peak_gb_after_lit', float('nan')):.2f}/{r['peak_gb']:.2f}",
         ))  # fmt: skip
     widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
@@ -353,27 +375,30 @@ def _goals(results: list[dict]) -> list[str]:
     def line(name, value, goal, ok):
         out.append(f"{'PASS' if ok else 'MISS'}  {name}: {value} (goal {goal})")
 
-    if "builtin" in by:
+    if "builtin" in by and "lit" in by["builtin"]:
         t = by["builtin"]["lit"]["min_s"]
         line("built-in lit fractions", f"{t:.2f} s", f"<= {GOAL_BUILTIN_S} s", t <= GOAL_BUILTIN_S)
     big = by.get("open-1000000")
     if big:
-        lit = big["lit"]
-        line("1M open lit fractions", f"{lit['min_s']:.1f} s", f"<= {GOAL_LIT_S} s",
-             lit["min_s"] <= GOAL_LIT_S)  # fmt: skip
-        line("1M open lit max error", f"{lit['max_err']:.1e}", f"<= {GOAL_LIT_ERR}",
-             lit["max_err"] <= GOAL_LIT_ERR)  # fmt: skip
+        lit = big.get("lit")
+        if lit:
+            line("1M open lit fractions", f"{lit['min_s']:.1f} s", f"<= {GOAL_LIT_S} s",
+                 lit["min_s"] <= GOAL_LIT_S)  # fmt: skip
+            line("1M open lit max error", f"{lit['max_err']:.1e}", f"<= {GOAL_LIT_ERR}",
+                 lit["max_err"] <= GOAL_LIT_ERR)  # fmt: skip
         m1 = big.get("masks_1mm")
         if m1:
             line("1M open 1 mm masks", f"{m1['min_s']:.1f} s", f"<= {GOAL_MASK_1MM_S} s",
                  m1["min_s"] <= GOAL_MASK_1MM_S)  # fmt: skip
-            r = m1["ratio_vs_raw_needed"]
-            line("1M open 1 mm masks / raw embreex on needed rays", f"{r:.2f}x",
-                 f"<= {GOAL_MASK_RAW_RATIO}x", r <= GOAL_MASK_RAW_RATIO)  # fmt: skip
-        gb = big["peak_gb_after_lit"]  # the day's lit fractions (the rest is the bench's rays)
-        line("1M open peak memory (lit fractions)", f"{gb:.2f} GB (all: {big['peak_gb']:.2f})",
-             f"< {GOAL_PEAK_GB} GB", gb < GOAL_PEAK_GB)  # fmt: skip
-    if "bolts-500" in by and "bolts-one" in by:
+            for what, r in (("wall", m1["ratio_vs_raw_needed"]),
+                            ("CPU", m1["ratio_cpu_vs_raw_needed"])):  # fmt: skip
+                line(f"1M open 1 mm masks / raw embreex on needed rays ({what})", f"{r:.2f}x",
+                     f"<= {GOAL_MASK_RAW_RATIO}x", r <= GOAL_MASK_RAW_RATIO)  # fmt: skip
+        if "peak_gb_after_lit" in big:  # the day's lit fractions (the rest is the bench's rays)
+            gb = big["peak_gb_after_lit"]
+            line("1M open peak memory (lit fractions)", f"{gb:.2f} GB (all: {big['peak_gb']:.2f})",
+                 f"< {GOAL_PEAK_GB} GB", gb < GOAL_PEAK_GB)  # fmt: skip
+    if "lit" in by.get("bolts-500", {}) and "lit" in by.get("bolts-one", {}):
         a, b = by["bolts-500"]["lit"]["min_s"], by["bolts-one"]["lit"]["min_s"]
         line("500 parts vs one part (lit)", f"{a / b:.2f}x", "<= 2x", a / b <= 2.0)
     return out
@@ -385,12 +410,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=None)
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--case", action="append")
+    ap.add_argument("--masks-only", action="store_true")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.repeats is None:
         args.repeats = 1 if args.quick else 3
     if args.worker:
-        print(json.dumps(worker(args.worker, args.quick, args.repeats, args.threads)))
+        got = worker(args.worker, args.quick, args.repeats, args.threads, args.masks_only)
+        print(json.dumps(got))
         return 0
     cases = args.case or (QUICK_CASES if args.quick else FULL_CASES)
     print(f"bench/cad.py: {len(cases)} cases, {args.repeats} repeats, {args.threads} threads, "
@@ -398,6 +425,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     RESULTS.mkdir(exist_ok=True)
     path = RESULTS / ("cad-quick.json" if args.quick else "cad.json")
+    if args.masks_only:
+        path = path.with_name(path.stem + "-masks.json")
     for case in cases:
         r = _run_case(case, args)
         results.append(r)
