@@ -841,6 +841,40 @@ class _RayStats:
     rays_brute_force: int
 
 
+#: Rows per block copy in :func:`_repeat_rows`.
+_REPEAT_TILE = 1024
+
+
+def _repeat_rows(rows: NDArray[np.float32], counts: NDArray[np.int64]) -> NDArray[np.float32]:
+    """``numpy.repeat(rows, counts, axis=0)`` for few rows repeated many times
+    (the sun vector of each step, once per ray): each row is copied as blocks of
+    :data:`_REPEAT_TILE` copies, not one short copy per output row.
+
+    Parameters
+    ----------
+    rows : (k, 3) float32
+    counts : (k,) int
+        Repeats of each row, >= 0.
+
+    Returns
+    -------
+    (counts.sum(), 3) float32
+    """
+    out = np.empty((int(counts.sum()), rows.shape[1]), dtype=rows.dtype)
+    pos = 0
+    for row, n in zip(rows, counts.tolist(), strict=True):
+        if n == 0:
+            continue
+        tile = np.tile(row, (min(n, _REPEAT_TILE), 1))
+        seg = out[pos : pos + n]
+        full = n // _REPEAT_TILE
+        if full:
+            seg[: full * _REPEAT_TILE].reshape(full, _REPEAT_TILE, -1)[:] = tile
+        seg[full * _REPEAT_TILE :] = tile[: n - full * _REPEAT_TILE]
+        pos += n
+    return out
+
+
 def _trace_runs(
     tracer: Callable[[NDArray[np.float32], NDArray[np.float32]], NDArray[np.bool_]],
     origins12: NDArray[np.void],
@@ -885,7 +919,7 @@ def _trace_runs(
     run_ptr = np.searchsorted(row, np.arange(n_blk + 1))
     ray_ptr = np.append(before, n_rays)[run_ptr]  # rays of step j: ray_ptr[j] : ray_ptr[j + 1]
     o = np.take(origins12, idx).view(np.float32).reshape(n_rays, 3)
-    d = np.repeat(dirs, np.diff(ray_ptr), axis=0)
+    d = _repeat_rows(dirs, np.diff(ray_ptr))
     hit = np.flatnonzero(tracer(o, d))
     del o, d
     # bit index of each occluded sample in the block (sorted), its byte and bit
@@ -924,7 +958,6 @@ def _rays(
     cell_of = np.repeat(np.arange(layout.n_cells), np.diff(offsets))
     origins = (pts + RAY_LIFT_M * layout.normal[cell_of]).astype(np.float32)
     tracer = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
-    packed = np.zeros((len(s), (n_s + 7) // 8), dtype=np.uint8)
     # samples of each plane (as a mask over all samples) and the exact shadows per step
     plane_mask = np.zeros((len(scene.planes), n_s), dtype=bool)
     for p, plane in enumerate(scene.planes):
@@ -947,10 +980,24 @@ def _rays(
             order = np.argsort(sh.hull_step, kind="stable")
             bounds = np.searchsorted(sh.hull_step[order], np.arange(len(s) + 1))
             shadows_by_step.append((sh.hulls[order], bounds))
-    traced = brute = 0
     cos = s @ np.array([plane.normal for plane in scene.planes]).T  # (n_t, n_planes)
-    per_cell = np.diff(offsets).astype(float)
+    sun_on = cos > COS_MIN
+    # every sample of a sun-facing plane is lit until a ray says otherwise: the
+    # packed masks start as the union of those planes' samples (one per combination)
+    combos, which = np.unique(sun_on, axis=0, return_inverse=True)
+    base = np.zeros((len(combos), plane_bits.shape[1]), dtype=np.uint8)
+    for c, combo in enumerate(combos):
+        if combo.any():
+            base[c] = np.bitwise_or.reduce(plane_bits[combo], axis=0)
+    packed = np.take(base, which.reshape(-1), axis=0)  # (n_t, n_bytes)
+    plane_of_cell = np.full(layout.n_cells, -1)
+    for p, plane in enumerate(scene.planes):
+        plane_of_cell[plane.cells] = p
+    in_plane = plane_of_cell >= 0
     lit_fraction = np.zeros((len(s), layout.n_cells))
+    lit_fraction[:, in_plane] = sun_on[:, plane_of_cell[in_plane]]
+    traced, brute = 0, int(sun_on.sum(axis=0) @ plane_count)
+    per_cell = np.diff(offsets).astype(float)
     s32 = s.astype(np.float32)
     origins12 = origins.view(np.dtype((np.void, 12))).ravel()  # one 12-byte item per sample
     # steps go in blocks so that one threaded tracer call sees many rays; every
@@ -963,13 +1010,10 @@ def _rays(
         runs: list[tuple[NDArray[np.int64], NDArray[np.int64]]] = []
         block = packed[first : first + len(steps)]  # a view: filled in place
         for p, plane in enumerate(scene.planes):
-            on = cos[steps, p] > COS_MIN
+            on = sun_on[steps, p]
             if not on.any():
                 continue
             rows = np.flatnonzero(on)
-            brute += int(on.sum()) * int(plane_count[p])
-            lit_fraction[np.ix_(steps[on], plane.cells)] = 1.0
-            block[rows] |= plane_bits[p]  # lit, until a ray says otherwise
             if not cull:
                 cell_first = (rows[:, None] * n_s + offsets[plane.cells][None, :]).ravel()
                 cell_count = np.tile(np.diff(offsets)[plane.cells], len(rows))
