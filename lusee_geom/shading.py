@@ -59,6 +59,7 @@ real sun blurs into a wide, faint one: use ``"disk"`` when that matters
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 import os
 import sys
@@ -148,8 +149,14 @@ EXACT_ENGINES = ("auto", "silhouette", "reference")
 #: Default number of directions sampled over the solar disk for ``sun_disk="disk"``.
 DISK_SAMPLES = 16
 
-#: Time steps whose rays go to the tracer in one (threaded) call.
+#: Time steps whose candidate samples are found in one pass (whole-block array
+#: operations over the steps of a block).
 STEPS_PER_BATCH = 32
+
+#: At most this many rays per tracer call (a block's steps are split into
+#: groups below it; one step is never split): bounds the per-ray buffers
+#: (about 45 bytes a ray) whatever the grid, brute force included.
+RAYS_PER_CALL = 1 << 22
 
 #: Refuse a rays run whose masks would take more than this fraction of memory.
 MEMORY_FRACTION_LIMIT = 0.5
@@ -814,7 +821,7 @@ def _available_memory_bytes() -> int:
 def _check_memory(n_t: int, n_samples: int, resolution_mm: float) -> None:
     # packed masks, per-sample arrays (points, origins, plane coordinates, indices)
     # and the per-batch boolean work arrays
-    need = n_t * n_samples / 8 + 120 * n_samples + 4 * STEPS_PER_BATCH * n_samples
+    need = n_t * n_samples / 8 + 120 * n_samples + 48 * (RAYS_PER_CALL + n_samples)
     have = _available_memory_bytes()
     if need > MEMORY_FRACTION_LIMIT * have:
         raise InputError(
@@ -1045,11 +1052,28 @@ def _rays(
             r_first, r_count = merged_runs(
                 np.concatenate([a for a, _ in runs]), np.concatenate([n for _, n in runs])
             )
-            dark = _trace_runs(
-                tracer, origins12, s32[steps], r_first, r_count, n_s, offsets, block
-            )
+            # groups of whole steps of at most RAYS_PER_CALL rays (one step at least)
+            run_row = r_first // n_s
+            per_step = np.bincount(run_row, weights=r_count, minlength=len(steps))
+            cum = np.concatenate([[0], np.cumsum(per_step)])
+            cuts = [0]
+            while cuts[-1] < len(steps):
+                a = cuts[-1]
+                cuts.append(
+                    max(a + 1, int(np.searchsorted(cum, cum[a] + RAYS_PER_CALL, "right")) - 1)
+                )
+            run_at = np.searchsorted(run_row, cuts)
+            for (a, b), (ra, rb) in zip(
+                itertools.pairwise(cuts), itertools.pairwise(run_at), strict=True
+            ):
+                if rb == ra:
+                    continue
+                dark = _trace_runs(
+                    tracer, origins12, s32[steps[a:b]], r_first[ra:rb] - a * n_s,
+                    r_count[ra:rb], n_s, offsets, block[a:b],
+                )  # fmt: skip
+                lit_fraction[steps[a:b]] -= dark / per_cell
             traced += int(r_count.sum())
-            lit_fraction[steps] -= dark / per_cell
         if progress is not None:
             progress(len(steps))
     return packed, shapes, offsets, lit_fraction, _RayStats(traced, brute)
