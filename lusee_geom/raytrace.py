@@ -79,19 +79,45 @@ def _pool(threads: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lusee-rays")
 
 
-def _chunked(fn, origins, dirs, threads: int) -> NDArray[np.bool_]:
+def _submit(fn, origins, dirs, threads: int) -> Callable[[], NDArray[np.bool_]]:
+    """Start ``fn`` on ``CHUNK_RAYS``-ray chunks in the shared pool; the returned
+    function waits for them and gives the ``(n,) bool`` answers. One thread (or
+    one chunk) runs at once, in the caller."""
     n = len(origins)
     if threads == 1 or n <= CHUNK_RAYS:
-        return fn(origins, dirs)
+        out = fn(origins, dirs)
+        return lambda: out
     bounds = [*range(0, n, CHUNK_RAYS), n]
-    out = np.empty(n, dtype=bool)
     pool = _pool(threads)
     futures = [
         (a, b, pool.submit(fn, origins[a:b], dirs[a:b])) for a, b in itertools.pairwise(bounds)
     ]
-    for a, b, f in futures:
-        out[a:b] = f.result()
-    return out
+
+    def result() -> NDArray[np.bool_]:
+        out = np.empty(n, dtype=bool)
+        for a, b, f in futures:
+            out[a:b] = f.result()
+        return out
+
+    return result
+
+
+class _Tracer:
+    """``occluded(origins, directions) -> (n,) bool``; ``submit(origins,
+    directions)`` starts the same call and returns a function that waits for its
+    answers, so that the caller can work while the pool's threads trace (the
+    arrays must not change until then)."""
+
+    def __init__(self, fn: Callable, threads: int) -> None:
+        self._fn, self._threads = fn, threads
+
+    def submit(
+        self, origins: NDArray[np.float32], dirs: NDArray[np.float32]
+    ) -> Callable[[], NDArray[np.bool_]]:
+        return _submit(self._fn, origins, dirs, self._threads)
+
+    def __call__(self, origins: NDArray[np.float32], dirs: NDArray[np.float32]):
+        return self.submit(origins, dirs)()
 
 
 def _embreex(mesh: trimesh.Trimesh):
@@ -161,7 +187,10 @@ def make_occlusion_tracer(
     -------
     callable
         ``origins : (n, 3) float32 [m]``, ``directions : (n, 3) float32``
-        (unit) -> ``(n,) bool``, True where the ray hits a triangle.
+        (unit) -> ``(n,) bool``, True where the ray hits a triangle. Its
+        ``submit(origins, directions)`` starts the call and returns a
+        function that waits for the answers (the arrays must stay unchanged
+        until then).
 
     Raises
     ------
@@ -183,4 +212,4 @@ def make_occlusion_tracer(
         ) from None
     # open3d threads itself; trimesh's rtree index is not thread-safe (segfaults)
     n_threads = _threads(threads) if name == "embreex" else 1
-    return lambda o, d: _chunked(fn, o, d, n_threads)
+    return _Tracer(fn, n_threads)

@@ -58,6 +58,7 @@ real sun blurs into a wide, faint one: use ``"disk"`` when that matters
 
 from __future__ import annotations
 
+import collections
 import functools
 import itertools
 import math
@@ -882,36 +883,77 @@ def _repeat_rows(rows: NDArray[np.float32], counts: NDArray[np.int64]) -> NDArra
     return out
 
 
-def _trace_runs(
+def _submit_runs(
     tracer: Callable[[NDArray[np.float32], NDArray[np.float32]], NDArray[np.bool_]],
     origins12: NDArray[np.void],
     dirs: NDArray[np.float32],
     first: NDArray[np.int64],
     count: NDArray[np.int64],
     n_s: int,
-    offsets: NDArray[np.int64],
-    block: NDArray[np.uint8],
-) -> NDArray[np.int64]:
-    """Trace the samples of a block of steps given as runs, and clear the bits of
-    the occluded ones in the block's packed masks (in place).
+) -> tuple[NDArray[np.int64], NDArray[np.int64], Callable[[], NDArray[np.bool_]]]:
+    """Start tracing the samples of a group of steps given as runs.
 
     Parameters
     ----------
     tracer : callable
-        ``occluded(origins (n, 3) float32 [m], directions (n, 3) float32) -> (n,) bool``.
+        ``occluded(origins (n, 3) float32 [m], directions (n, 3) float32) -> (n,) bool``
+        (:func:`lusee_geom.raytrace.make_occlusion_tracer`); with a ``submit``
+        method it traces in the background while the caller goes on.
     origins12 : (n_s,) void12
         The ray origin of each sample [m], three float32 viewed as one item.
     dirs : (k, 3) float32
-        Unit sun vector of each step of the block.
+        Unit sun vector of each step of the group.
     first, count : (r,) int64
         Disjoint runs of flat indices ``step * n_s + sample``, increasing
         (:func:`~lusee_geom.shadow_geometry.merged_runs`), none crossing a step.
     n_s : int
         Samples per step.
+
+    Returns
+    -------
+    idx : (n_rays,) int64
+        The sample of each ray, step after step.
+    ray_ptr : (k + 1,) int64
+        The rays of step ``j`` are ``ray_ptr[j] : ray_ptr[j + 1]``.
+    result : callable
+        Waits for the tracer; returns ``(n_rays,) bool``, True where occluded.
+    """
+    n_blk = len(dirs)
+    row = first // n_s  # the step of each run (sorted)
+    before = np.cumsum(count) - count
+    n_rays = int(before[-1] + count[-1])
+    idx = np.repeat(first - row * n_s - before, count) + np.arange(n_rays)  # sample per ray
+    run_ptr = np.searchsorted(row, np.arange(n_blk + 1))
+    ray_ptr = np.append(before, n_rays)[run_ptr]
+    o = np.take(origins12, idx).view(np.float32).reshape(n_rays, 3)
+    d = _repeat_rows(dirs, np.diff(ray_ptr))
+    submit = getattr(tracer, "submit", None)
+    if submit is None:
+        hit = tracer(o, d)
+        return idx, ray_ptr, lambda: hit
+    return idx, ray_ptr, submit(o, d)  # o and d stay referenced by the tracer's calls
+
+
+def _finish_runs(
+    idx: NDArray[np.int64],
+    ray_ptr: NDArray[np.int64],
+    occluded: NDArray[np.bool_],
+    offsets: NDArray[np.int64],
+    block: NDArray[np.uint8],
+) -> NDArray[np.int64]:
+    """Clear the bits of the occluded samples of a group of steps in its packed
+    masks (in place) and count them per cell.
+
+    Parameters
+    ----------
+    idx, ray_ptr : arrays
+        As from :func:`_submit_runs`.
+    occluded : (n_rays,) bool
+        The tracer's answers.
     offsets : (n_cells + 1,) int
         First sample of each cell.
     block : (k, n_bytes) uint8
-        The block's packed masks (little bit order), modified in place.
+        The group's packed masks (little bit order), modified in place.
 
     Returns
     -------
@@ -919,16 +961,7 @@ def _trace_runs(
         Occluded samples per step and cell.
     """
     n_blk, n_bytes = block.shape
-    row = first // n_s  # the step of each run (sorted)
-    before = np.cumsum(count) - count
-    n_rays = int(before[-1] + count[-1])
-    idx = np.repeat(first - row * n_s - before, count) + np.arange(n_rays)  # sample per ray
-    run_ptr = np.searchsorted(row, np.arange(n_blk + 1))
-    ray_ptr = np.append(before, n_rays)[run_ptr]  # rays of step j: ray_ptr[j] : ray_ptr[j + 1]
-    o = np.take(origins12, idx).view(np.float32).reshape(n_rays, 3)
-    d = _repeat_rows(dirs, np.diff(ray_ptr))
-    hit = np.flatnonzero(tracer(o, d))
-    del o, d
+    hit = np.flatnonzero(occluded)
     # bit index of each occluded sample in the block (sorted), its byte and bit
     n_bits = n_bytes * 8
     hit_ptr = np.searchsorted(hit, ray_ptr)
@@ -1007,6 +1040,13 @@ def _rays(
     per_cell = np.diff(offsets).astype(float)
     s32 = s.astype(np.float32)
     origins12 = origins.view(np.dtype((np.void, 12))).ravel()  # one 12-byte item per sample
+    # groups of steps being traced: ((idx, ray_ptr, result), steps, packed rows)
+    in_flight: collections.deque = collections.deque()
+
+    def _finish(started, st, blk) -> None:
+        idx, ray_ptr, result = started
+        lit_fraction[st] -= _finish_runs(idx, ray_ptr, result(), offsets, blk) / per_cell
+
     # steps go in blocks so that one threaded tracer call sees many rays; every
     # array operation is over the whole block (no per-step or per-sample loop)
     for first in range(0, len(s), STEPS_PER_BATCH):
@@ -1068,14 +1108,20 @@ def _rays(
             ):
                 if rb == ra:
                     continue
-                dark = _trace_runs(
+                started = _submit_runs(
                     tracer, origins12, s32[steps[a:b]], r_first[ra:rb] - a * n_s,
-                    r_count[ra:rb], n_s, offsets, block[a:b],
+                    r_count[ra:rb], n_s,
                 )  # fmt: skip
-                lit_fraction[steps[a:b]] -= dark / per_cell
+                in_flight.append((started, steps[a:b], block[a:b]))
             traced += int(r_count.sum())
+        # the tracer works on this block while the previous one is finished
+        # (and the next one's candidates are found)
+        while in_flight and in_flight[0][1][0] < first:
+            _finish(*in_flight.popleft())
         if progress is not None:
             progress(len(steps))
+    while in_flight:
+        _finish(*in_flight.popleft())
     return packed, shapes, offsets, lit_fraction, _RayStats(traced, brute)
 
 
