@@ -974,7 +974,8 @@ def _finish_runs(
         new = np.ones(len(byte), dtype=bool)
         new[1:] = byte[1:] != byte[:-1]
         at = np.flatnonzero(new)
-        flat = block.reshape(-1)  # a view (the block is a contiguous row range)
+        flat = block.view()
+        flat.shape = (-1,)  # a view or an error, never a copy (the block is a row range)
         flat[byte[at]] &= ~np.bitwise_or.reduceat(bit, at)
     return dark
 
