@@ -58,7 +58,9 @@ real sun blurs into a wide, faint one: use ``"disk"`` when that matters
 
 from __future__ import annotations
 
+import collections
 import functools
+import itertools
 import math
 import os
 import sys
@@ -86,7 +88,7 @@ from lusee_geom.shadow_geometry import (
     _project_pieces,
     _rings,
     _trim_solid,
-    merge_runs,
+    merged_runs,
     sample_grid,
 )
 
@@ -148,8 +150,14 @@ EXACT_ENGINES = ("auto", "silhouette", "reference")
 #: Default number of directions sampled over the solar disk for ``sun_disk="disk"``.
 DISK_SAMPLES = 16
 
-#: Time steps whose rays go to the tracer in one (threaded) call.
+#: Time steps whose candidate samples are found in one pass (whole-block array
+#: operations over the steps of a block).
 STEPS_PER_BATCH = 32
+
+#: At most this many rays per tracer call (a block's steps are split into
+#: groups below it; one step is never split): bounds the per-ray buffers
+#: (about 45 bytes a ray) whatever the grid, brute force included.
+RAYS_PER_CALL = 1 << 22
 
 #: Refuse a rays run whose masks would take more than this fraction of memory.
 MEMORY_FRACTION_LIMIT = 0.5
@@ -814,7 +822,7 @@ def _available_memory_bytes() -> int:
 def _check_memory(n_t: int, n_samples: int, resolution_mm: float) -> None:
     # packed masks, per-sample arrays (points, origins, plane coordinates, indices)
     # and the per-batch boolean work arrays
-    need = n_t * n_samples / 8 + 120 * n_samples + 4 * STEPS_PER_BATCH * n_samples
+    need = n_t * n_samples / 8 + 120 * n_samples + 48 * (RAYS_PER_CALL + n_samples)
     have = _available_memory_bytes()
     if need > MEMORY_FRACTION_LIMIT * have:
         raise InputError(
@@ -841,6 +849,137 @@ class _RayStats:
     rays_brute_force: int
 
 
+#: Rows per block copy in :func:`_repeat_rows`.
+_REPEAT_TILE = 1024
+
+
+def _repeat_rows(rows: NDArray[np.float32], counts: NDArray[np.int64]) -> NDArray[np.float32]:
+    """``numpy.repeat(rows, counts, axis=0)`` for few rows repeated many times
+    (the sun vector of each step, once per ray): each row is copied as blocks of
+    :data:`_REPEAT_TILE` copies, not one short copy per output row.
+
+    Parameters
+    ----------
+    rows : (k, 3) float32
+    counts : (k,) int
+        Repeats of each row, >= 0.
+
+    Returns
+    -------
+    (counts.sum(), 3) float32
+    """
+    out = np.empty((int(counts.sum()), rows.shape[1]), dtype=rows.dtype)
+    pos = 0
+    for row, n in zip(rows, counts.tolist(), strict=True):
+        if n == 0:
+            continue
+        tile = np.tile(row, (min(n, _REPEAT_TILE), 1))
+        seg = out[pos : pos + n]
+        full = n // _REPEAT_TILE
+        if full:
+            seg[: full * _REPEAT_TILE].reshape(full, _REPEAT_TILE, -1)[:] = tile
+        seg[full * _REPEAT_TILE :] = tile[: n - full * _REPEAT_TILE]
+        pos += n
+    return out
+
+
+def _submit_runs(
+    tracer: Callable[[NDArray[np.float32], NDArray[np.float32]], NDArray[np.bool_]],
+    origins12: NDArray[np.void],
+    dirs: NDArray[np.float32],
+    first: NDArray[np.int64],
+    count: NDArray[np.int64],
+    n_s: int,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], Callable[[], NDArray[np.bool_]]]:
+    """Start tracing the samples of a group of steps given as runs.
+
+    Parameters
+    ----------
+    tracer : callable
+        ``occluded(origins (n, 3) float32 [m], directions (n, 3) float32) -> (n,) bool``
+        (:func:`lusee_geom.raytrace.make_occlusion_tracer`); with a ``submit``
+        method it traces in the background while the caller goes on.
+    origins12 : (n_s,) void12
+        The ray origin of each sample [m], three float32 viewed as one item.
+    dirs : (k, 3) float32
+        Unit sun vector of each step of the group.
+    first, count : (r,) int64
+        Disjoint runs of flat indices ``step * n_s + sample``, increasing
+        (:func:`~lusee_geom.shadow_geometry.merged_runs`), none crossing a step.
+    n_s : int
+        Samples per step.
+
+    Returns
+    -------
+    idx : (n_rays,) int64
+        The sample of each ray, step after step.
+    ray_ptr : (k + 1,) int64
+        The rays of step ``j`` are ``ray_ptr[j] : ray_ptr[j + 1]``.
+    result : callable
+        Waits for the tracer; returns ``(n_rays,) bool``, True where occluded.
+    """
+    n_blk = len(dirs)
+    row = first // n_s  # the step of each run (sorted)
+    before = np.cumsum(count) - count
+    n_rays = int(before[-1] + count[-1])
+    idx = np.repeat(first - row * n_s - before, count) + np.arange(n_rays)  # sample per ray
+    run_ptr = np.searchsorted(row, np.arange(n_blk + 1))
+    ray_ptr = np.append(before, n_rays)[run_ptr]
+    o = np.take(origins12, idx).view(np.float32).reshape(n_rays, 3)
+    d = _repeat_rows(dirs, np.diff(ray_ptr))
+    submit = getattr(tracer, "submit", None)
+    if submit is None:
+        hit = tracer(o, d)
+        return idx, ray_ptr, lambda: hit
+    return idx, ray_ptr, submit(o, d)  # o and d stay referenced by the tracer's calls
+
+
+def _finish_runs(
+    idx: NDArray[np.int64],
+    ray_ptr: NDArray[np.int64],
+    occluded: NDArray[np.bool_],
+    offsets: NDArray[np.int64],
+    block: NDArray[np.uint8],
+) -> NDArray[np.int64]:
+    """Clear the bits of the occluded samples of a group of steps in its packed
+    masks (in place) and count them per cell.
+
+    Parameters
+    ----------
+    idx, ray_ptr : arrays
+        As from :func:`_submit_runs`.
+    occluded : (n_rays,) bool
+        The tracer's answers.
+    offsets : (n_cells + 1,) int
+        First sample of each cell.
+    block : (k, n_bytes) uint8
+        The group's packed masks (little bit order), modified in place.
+
+    Returns
+    -------
+    (k, n_cells) int64
+        Occluded samples per step and cell.
+    """
+    n_blk, n_bytes = block.shape
+    hit = np.flatnonzero(occluded)
+    # bit index of each occluded sample in the block (sorted), its byte and bit
+    n_bits = n_bytes * 8
+    hit_ptr = np.searchsorted(hit, ray_ptr)
+    key = np.take(idx, hit) + np.repeat(np.arange(n_blk) * n_bits, np.diff(hit_ptr))
+    bounds = (np.arange(n_blk)[:, None] * n_bits + offsets[None, :]).ravel()
+    dark = np.diff(np.searchsorted(key, bounds).reshape(n_blk, -1), axis=1)
+    if key.size:
+        byte = key >> 3
+        bit = np.left_shift(np.uint8(1), (key & 7).astype(np.uint8))
+        new = np.ones(len(byte), dtype=bool)
+        new[1:] = byte[1:] != byte[:-1]
+        at = np.flatnonzero(new)
+        flat = block.view()
+        flat.shape = (-1,)  # a view or an error, never a copy (the block is a row range)
+        flat[byte[at]] &= ~np.bitwise_or.reduceat(bit, at)
+    return dark
+
+
 def _rays(
     scene: ShadowScene,
     s: NDArray[np.float64],
@@ -860,7 +999,6 @@ def _rays(
     cell_of = np.repeat(np.arange(layout.n_cells), np.diff(offsets))
     origins = (pts + RAY_LIFT_M * layout.normal[cell_of]).astype(np.float32)
     tracer = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
-    packed = np.zeros((len(s), (n_s + 7) // 8), dtype=np.uint8)
     # samples of each plane (as a mask over all samples) and the exact shadows per step
     plane_mask = np.zeros((len(scene.planes), n_s), dtype=bool)
     for p, plane in enumerate(scene.planes):
@@ -868,7 +1006,6 @@ def _rays(
             plane_mask[p, offsets[i] : offsets[i + 1]] = True
     plane_count = plane_mask.sum(axis=1)
     plane_bits = np.packbits(plane_mask, axis=1, bitorder="little")  # (n_planes, n_bytes)
-    n_bytes = plane_bits.shape[1]
     centre2d = np.empty((layout.n_cells, 2))
     u2d = np.empty((layout.n_cells, 2))
     v2d = np.empty((layout.n_cells, 2))
@@ -884,30 +1021,51 @@ def _rays(
             order = np.argsort(sh.hull_step, kind="stable")
             bounds = np.searchsorted(sh.hull_step[order], np.arange(len(s) + 1))
             shadows_by_step.append((sh.hulls[order], bounds))
-    traced = brute = 0
     cos = s @ np.array([plane.normal for plane in scene.planes]).T  # (n_t, n_planes)
-    per_cell = np.diff(offsets).astype(float)
+    sun_on = cos > COS_MIN
+    # every sample of a sun-facing plane is lit until a ray says otherwise: the
+    # packed masks start as the union of those planes' samples (one per combination)
+    combos, which = np.unique(sun_on, axis=0, return_inverse=True)
+    base = np.zeros((len(combos), plane_bits.shape[1]), dtype=np.uint8)
+    for c, combo in enumerate(combos):
+        if combo.any():
+            base[c] = np.bitwise_or.reduce(plane_bits[combo], axis=0)
+    packed = np.take(base, which.reshape(-1), axis=0)  # (n_t, n_bytes)
+    plane_of_cell = np.full(layout.n_cells, -1)
+    for p, plane in enumerate(scene.planes):
+        plane_of_cell[plane.cells] = p
+    in_plane = plane_of_cell >= 0
     lit_fraction = np.zeros((len(s), layout.n_cells))
+    lit_fraction[:, in_plane] = sun_on[:, plane_of_cell[in_plane]]
+    traced, brute = 0, int(sun_on.sum(axis=0) @ plane_count)
+    per_cell = np.diff(offsets).astype(float)
     s32 = s.astype(np.float32)
-    keep_none = np.zeros(0, dtype=np.int64)
+    origins12 = origins.view(np.dtype((np.void, 12))).ravel()  # one 12-byte item per sample
+    # groups of steps being traced: ((idx, ray_ptr, result), steps, packed rows)
+    in_flight: collections.deque = collections.deque()
+
+    def _finish(started, st, blk) -> None:
+        idx, ray_ptr, result = started
+        lit_fraction[st] -= _finish_runs(idx, ray_ptr, result(), offsets, blk) / per_cell
+
     # steps go in blocks so that one threaded tracer call sees many rays; every
     # array operation is over the whole block (no per-step or per-sample loop)
     for first in range(0, len(s), STEPS_PER_BATCH):
         steps = np.arange(first, min(first + STEPS_PER_BATCH, len(s)))
-        # brute force: a dense mask of the samples to trace; culled: runs of them
-        keep = None if cull else np.zeros((len(steps), n_s), dtype=bool)
+        # the samples to trace, as runs (first, count) of flat indices
+        # step_in_block * n_s + sample: every sample of the sun-facing planes
+        # (brute force) or the candidates inside the culling shadows
         runs: list[tuple[NDArray[np.int64], NDArray[np.int64]]] = []
         block = packed[first : first + len(steps)]  # a view: filled in place
         for p, plane in enumerate(scene.planes):
-            on = cos[steps, p] > COS_MIN
+            on = sun_on[steps, p]
             if not on.any():
                 continue
             rows = np.flatnonzero(on)
-            brute += int(on.sum()) * int(plane_count[p])
-            lit_fraction[np.ix_(steps[on], plane.cells)] = 1.0
-            block[rows] |= plane_bits[p]  # lit, until a ray says otherwise
-            if keep is not None:
-                keep[rows] |= plane_mask[p]
+            if not cull:
+                cell_first = (rows[:, None] * n_s + offsets[plane.cells][None, :]).ravel()
+                cell_count = np.tile(np.diff(offsets)[plane.cells], len(rows))
+                runs.append((cell_first, cell_count))
                 continue
             rings, ring_step, ring_margin = [], [], []
             if cull == "exact":
@@ -931,29 +1089,40 @@ def _rays(
                 plane, rings, np.asarray(ring_step, dtype=np.intp), np.asarray(ring_margin),
                 offsets, cell_frames, shapes, None, runs=runs, n_samples=n_s,
             )  # fmt: skip
-        if keep is not None:
-            flat = np.flatnonzero(keep)  # step after step
-        else:  # the same order: sorted, each sample once
-            flat = keep_none
-            if runs:
-                flat = merge_runs(np.concatenate([a for a, _ in runs]),
-                                  np.concatenate([n for _, n in runs]))  # fmt: skip
-        if flat.size:
-            row, idx = np.divmod(flat, n_s)
-            hit = tracer(origins[idx], s32[first + row])
-            traced += int(flat.size)
-            # clear the bits of the occluded samples (distinct bits of a byte add up)
-            byte = row[hit] * n_bytes + (idx[hit] >> 3)
-            bit = np.left_shift(1, idx[hit] & 7)
-            clear = np.bincount(byte, weights=bit, minlength=len(steps) * n_bytes)
-            block &= ~clear.astype(np.uint8).reshape(len(steps), n_bytes)
-            dark = np.bincount(
-                row[hit] * layout.n_cells + cell_of[idx[hit]],
-                minlength=len(steps) * layout.n_cells,
-            ).reshape(len(steps), layout.n_cells)
-            lit_fraction[steps] -= dark / per_cell
+        if runs:
+            r_first, r_count = merged_runs(
+                np.concatenate([a for a, _ in runs]), np.concatenate([n for _, n in runs])
+            )
+            # groups of whole steps of at most RAYS_PER_CALL rays (one step at least)
+            run_row = r_first // n_s
+            per_step = np.bincount(run_row, weights=r_count, minlength=len(steps))
+            cum = np.concatenate([[0], np.cumsum(per_step)])
+            cuts = [0]
+            while cuts[-1] < len(steps):
+                a = cuts[-1]
+                cuts.append(
+                    max(a + 1, int(np.searchsorted(cum, cum[a] + RAYS_PER_CALL, "right")) - 1)
+                )
+            run_at = np.searchsorted(run_row, cuts)
+            for (a, b), (ra, rb) in zip(
+                itertools.pairwise(cuts), itertools.pairwise(run_at), strict=True
+            ):
+                if rb == ra:
+                    continue
+                started = _submit_runs(
+                    tracer, origins12, s32[steps[a:b]], r_first[ra:rb] - a * n_s,
+                    r_count[ra:rb], n_s,
+                )  # fmt: skip
+                in_flight.append((started, steps[a:b], block[a:b]))
+            traced += int(r_count.sum())
+        # the tracer works on this block while the previous one is finished
+        # (and the next one's candidates are found)
+        while in_flight and in_flight[0][1][0] < first:
+            _finish(*in_flight.popleft())
         if progress is not None:
             progress(len(steps))
+    while in_flight:
+        _finish(*in_flight.popleft())
     return packed, shapes, offsets, lit_fraction, _RayStats(traced, brute)
 
 
