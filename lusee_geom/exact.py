@@ -269,17 +269,28 @@ def _ranges(start: NDArray[np.intp], length: NDArray[np.intp]) -> NDArray[np.int
 
 def _triangles_overlap(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.bool_]:
     """Whether triangles ``a[i]`` and ``b[i]`` (each (n, 3, 2)) meet, touching
-    included: no edge normal of either separates them (separating axes).
-    Degenerate triangles count as meeting whenever no axis of the other
-    separates them (conservative)."""
-    out = np.ones(len(a), dtype=bool)
-    for tri in (a, b):
+    included: their bounding boxes meet and no edge normal of either separates
+    them (separating axes). Degenerate triangles count as meeting whenever no
+    axis of the other separates them (conservative)."""
+    out = (
+        (a[:, :, 0].min(axis=1) <= b[:, :, 0].max(axis=1))
+        & (b[:, :, 0].min(axis=1) <= a[:, :, 0].max(axis=1))
+        & (a[:, :, 1].min(axis=1) <= b[:, :, 1].max(axis=1))
+        & (b[:, :, 1].min(axis=1) <= a[:, :, 1].max(axis=1))
+    )
+    idx = np.flatnonzero(out)
+    a, b = a[idx], b[idx]
+    for which in (0, 1):
         for k in range(3):
+            tri = a if which == 0 else b
             e = tri[:, (k + 1) % 3] - tri[:, k]
-            n = np.stack([-e[:, 1], e[:, 0]], axis=1)  # (n, 2)
-            pa = np.einsum("ijk,ik->ij", a, n)
-            pb = np.einsum("ijk,ik->ij", b, n)
-            out &= ~((pa.max(axis=1) < pb.min(axis=1)) | (pb.max(axis=1) < pa.min(axis=1)))
+            nx, ny = -e[:, 1:2], e[:, 0:1]
+            pa = a[:, :, 0] * nx + a[:, :, 1] * ny  # (m, 3)
+            pb = b[:, :, 0] * nx + b[:, :, 1] * ny
+            keep = (pa.max(axis=1) >= pb.min(axis=1)) & (pb.max(axis=1) >= pa.min(axis=1))
+            idx, a, b = idx[keep], a[keep], b[keep]
+    out[:] = False
+    out[idx] = True
     return out
 
 
@@ -313,6 +324,22 @@ def _fan_loops(
     fi, ti, front, group = fi[keep], ti[keep], front[keep], group[keep]
     if fi.size == 0:
         return
+    box = np.stack([lo_x[fi, ti], hi_x[fi, ti], lo_y[fi, ti], hi_y[fi, ti]])  # (4, m)
+
+    def meet(a: NDArray[np.intp], b: NDArray[np.intp]) -> NDArray[np.bool_]:
+        """Whether entries ``a[i]`` and ``b[i]`` meet: boxes first, then triangles."""
+        out = (
+            (box[0, a] <= box[1, b])
+            & (box[0, b] <= box[1, a])
+            & (box[2, a] <= box[3, b])
+            & (box[2, b] <= box[3, a])
+        )
+        at = np.flatnonzero(out)
+        qa = np.stack([px[fi[a[at]], ti[a[at]]], py[fi[a[at]], ti[a[at]]]], axis=-1)
+        qb = np.stack([px[fi[b[at]], ti[b[at]]], py[fi[b[at]], ti[b[at]]]], axis=-1)
+        out[at] = _triangles_overlap(qa, qb)
+        return out
+
     # the grid: cells about the median box size, boxes clipped to the cells' rectangle
     x0 = np.clip(lo_x[fi, ti], lo_c[0], hi_c[0]) - lo_c[0]
     x1 = np.clip(hi_x[fi, ti], lo_c[0], hi_c[0]) - lo_c[0]
@@ -351,9 +378,7 @@ def _fan_loops(
             a_pos = np.repeat(_ranges(start[kk], nf), np.repeat(nb, nf))
             b_pos = _ranges(np.repeat(start[kk] + nf, nf), np.repeat(nb, nf))
             a, b = ent[a_pos], ent[b_pos]
-            qa = np.stack([px[fi[a], ti[a]], py[fi[a], ti[a]]], axis=-1)
-            qb = np.stack([px[fi[b], ti[b]], py[fi[b], ti[b]]], axis=-1)
-            hit = _triangles_overlap(qa, qb)
+            hit = meet(a, b)
             take[a[hit]] = True
             take[b[hit]] = True
     wide_at = np.flatnonzero(wide)
@@ -368,9 +393,7 @@ def _fan_loops(
             a, b = np.repeat(wide_at, n), og[_ranges(lo, n)]
             opp = front[a] != front[b]
             a, b = a[opp], b[opp]
-            qa = np.stack([px[fi[a], ti[a]], py[fi[a], ti[a]]], axis=-1)
-            qb = np.stack([px[fi[b], ti[b]], py[fi[b], ti[b]]], axis=-1)
-            take[b[_triangles_overlap(qa, qb)]] = True
+            take[b[meet(a, b)]] = True
     fi, ti = fi[take], ti[take]
     if fi.size == 0:
         return

@@ -122,11 +122,13 @@ BURIED_LIFT_M = 1e-3
 #: ``method="auto"`` compares estimated costs [s] of the fast exact engine and of
 #: ``sampled`` (calibrated on bench/cad.py here, 2 cores; see :func:`auto_method`).
 #: Exact, per sun-up step: a base, per triangle of closed bodies, per triangle of
-#: open bodies (their holes' fans, subtracted where fans of both facings overlap:
-#: about 1.7e-6 CPU-s per triangle and step on open-100000), per non-convex body.
+#: open bodies (their fold and boundary edges, or their holes' fans, subtracted
+#: where fans of both facings meet: 1.5e-7, 3.8e-7 and 6.7e-7 CPU-s per triangle
+#: and step on open-100000, open-1000000 and a 14 k-triangle wavy sheet, whose
+#: every fold is a silhouette), per non-convex body.
 AUTO_EXACT_S_PER_STEP = 3e-4
 AUTO_EXACT_S_PER_CLOSED_TRIANGLE = 2e-8
-AUTO_EXACT_S_PER_OPEN_TRIANGLE = 2e-6
+AUTO_EXACT_S_PER_OPEN_TRIANGLE = 7e-7
 AUTO_EXACT_S_PER_BODY = 4e-5
 #: ... and once: route preparation per triangle (hull test, hole fans, silhouette
 #: candidates).
