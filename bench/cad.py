@@ -22,7 +22,7 @@ Measured per case (min / median of the repeats):
 * ``lit``: ``compute_shading(scene, sun)`` with the default ``method="auto"``, and
   the path it chose; its agreement with the exact polygon method (max |lit - exact|
   per cell and step, on every k-th step where exact is affordable; for ``open-N``
-  the exact reference is the watertight original, noted ``ref=wt``).
+  exact shades the open mesh as it is, light passing through its holes).
 * ``masks 2 mm`` / ``masks 1 mm``: ``method="rays"`` (proxy-culled); rays traced;
   masks identical to brute force (``cull=False``) on a step subset.
 * raw embreex (``embreex.rtcore_scene`` OCCLUDED, float32 contiguous, its own thread
@@ -72,7 +72,7 @@ GOAL_PEAK_GB = 2.0
 #: Steps between exact-reference steps, per case (exact is linear in triangles).
 EXACT_STRIDE = {
     "builtin": 1, "wt-1000": 4, "wt-10000": 16, "wt-100000": 64, "wt-1000000": 256,
-    "open-10000": 32, "open-1000000": 256, "bolts-500": 16, "bolts-one": 32,
+    "open-10000": 16, "open-1000000": 32, "bolts-500": 16, "bolts-one": 32,
 }  # fmt: skip
 #: Rays captured for the raw replay (b), and brute-force rays for (a).
 CAPTURE_RAYS = 60_000_000
@@ -233,11 +233,10 @@ def _lit(out: dict, case: str, scene, s, repeats: int, threads: int) -> None:
     out["peak_gb_after_lit"] = _maxrss_gb()
     stride = EXACT_STRIDE.get(case, 64)
     sub = np.arange(0, len(s), stride)
-    ref_scene, ref = scene, "exact"
-    if case.startswith("open-") and int(case.split("-")[1]) > 20000:
-        ref_scene, ref = _scene("wt-" + case.split("-")[1]), "exact(ref=wt)"
+    # the exact method shades open meshes as they are (light through the holes)
+    ref = "exact"
     t0 = time.perf_counter()
-    exact = compute_shading(ref_scene, s[sub], method="exact").lit_fraction
+    exact = compute_shading(scene, s[sub], method="exact").lit_fraction
     out["exact_subset_s"] = time.perf_counter() - t0
     out["exact_day_est_s"] = out["exact_subset_s"] * len(s) / len(sub)
     err = np.abs(res.lit_fraction[sub] - exact)
