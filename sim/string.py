@@ -36,9 +36,11 @@ Field names of :class:`StringOptions` are the keys of the scenario table
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -242,6 +244,9 @@ def _string_v_rows(
 
     ``weights`` (R, N) counts how many identical cells each column stands for.
     """
+    kernels = _compiled_kernels()
+    if kernels is not None:
+        return _string_v_kernel(kernels, st, current_A, bypass, vf, weights)
     st3 = st.map(lambda x: x[:, :, None])
     v = cell_voltage_from_current(st3, current_A[:, None, :], v_min_V=-vf if bypass else None)
     if weights is not None:
@@ -352,6 +357,12 @@ def string_voltage(
     st_rows = state.map(lambda x: np.reshape(x, (-1, n)))
     cur2 = cur.reshape(-1, cur.shape[-1])
     out = np.empty(cur2.shape)
+    kernels = _compiled_kernels()
+    if kernels is not None:
+        out[:] = _string_v_kernel(
+            kernels, st_rows, cur2, bypass_diodes == "per-cell", float(bypass_vf_V), None
+        )
+        return out.reshape(cur.shape)
     for sl in _chunks(cur2.shape[0], n * cur2.shape[1]):
         out[sl] = _string_v_rows(
             st_rows.map(lambda x, sl=sl: x[sl]),
@@ -360,6 +371,455 @@ def string_voltage(
             float(bypass_vf_V),
         )
     return out.reshape(cur.shape)
+
+
+# --------------------------------------------------------------------------- compiled kernel
+
+
+#: The compiled cell solve stops once a Newton step on the diode voltage is below
+#: this [V] (the step is taken, leaving an error of order its square).
+_VD_STEP_V = 1e-12
+
+
+def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> SimpleNamespace:
+    """The interval-Newton string MPP and the string voltage as scalar-loop kernels.
+
+    ``jit`` is ``numba.njit(...)`` (compiled) or the identity (the same code run by
+    Python, as the tests do on a few rows). Every cell is given by ``il`` [A],
+    ``lg = ln I0``, ``i0 = I0`` [A], ``gsh = 1/Rsh`` [S], ``a = nNsVth`` [V] and
+    ``rs`` [ohm]; ``vbr, bf, m`` are Bishop's breakdown parameters.
+    """
+
+    @jit
+    def diode(vd, il, lg, i0, gsh, a, vbr, bf, m):  # pragma: no cover - compiled
+        # Bishop's equation (lusee_sim.cell._current_at_vd): I(Vd), dI/dVd, d2I/dVd2.
+        e = math.exp(lg + vd / a)
+        i = il - (e - i0) - gsh * vd
+        d1 = -e / a - gsh
+        d2 = -e / (a * a)
+        if bf > 0.0:
+            t = 1.0 - vd / vbr
+            tm = 1.0 / (t * t * t) if m == 3.0 else t**-m
+            i -= bf * gsh * vd * tm
+            d1 -= bf * gsh * tm * (1.0 + m * vd / (vbr * t))
+            d2 -= bf * gsh * (m / vbr) * tm / t * (2.0 + (m + 1.0) * vd / (vbr * t))
+        return i, d1, d2
+
+    @jit
+    def solve_vd(cur, il, lg, i0, gsh, a, vbr, bf, m, vd0, tol):  # pragma: no cover
+        # Diode voltage at which the cell carries ``cur`` and dI/dVd, d2I/dVd2 there:
+        # the bracketed Newton of lusee_sim.cell._solve_vd_for_current (same starts),
+        # warm-started at vd0 when vd0 lies inside the bracket; converged when a
+        # Newton step is below _VD_STEP_V (it is then taken) or the current residual
+        # below tol (|cur| + il) (the rounding floor of the equation).
+        d = il - cur
+        if d > 0.0:
+            hi = a * (math.log(d + i0) - lg)
+            lo = 0.0
+            vd = a * (math.log(max(d - gsh * hi, 0.0) + i0) - lg)
+        else:
+            hi = 0.0
+            lo = vbr * (1.0 - 1e-12) if bf > 0.0 else -math.inf
+            c = -d / gsh
+            vd = -c
+            if bf > 0.0:
+                y_c = c / -vbr
+                y_u = max(0.5, 1.0 - (bf / (2.0 * max(y_c, 1e-300))) ** (1.0 / m))
+                y0 = min(y_c, y_u)
+                if y_c > 2.0:
+                    y1 = 1.0 - (bf * y0 / max(y_c - y0, 1e-300)) ** (1.0 / m)
+                    vd = vbr * min(max(y1, 0.0), 1.0 - 1e-12)
+                else:
+                    vd = vbr * y0
+        if vd0 > lo and vd0 < hi:
+            vd = vd0
+        limit = tol * (abs(cur) + il)
+        for _ in range(80):
+            i, d1, d2 = diode(vd, il, lg, i0, gsh, a, vbr, bf, m)
+            r = i - cur
+            if abs(r) <= limit:
+                break
+            dv = r / d1
+            if abs(dv) <= _VD_STEP_V:
+                vd -= dv  # the last Newton step: the error is now O(dv^2)
+                break
+            if r > 0.0:
+                lo = max(lo, vd)
+            else:
+                hi = min(hi, vd)
+            step = vd - dv
+            if not (step > lo and step < hi):
+                if math.isfinite(lo):
+                    step = 0.5 * (lo + hi)
+                else:
+                    step = hi - max(1.0, abs(hi))
+            if step == vd:
+                break
+            vd = step
+        return vd, d1, d2
+
+    @jit
+    def cell_v(cur, il, lg, i0, gsh, a, rs, vbr, bf, m, bypass, vf, vd0, tol):  # pragma: no cover
+        # Terminal voltage of one cell at ``cur``, dV/dI and d2V/dI2, and the diode
+        # voltage (the next warm start). A cell clamped by its bypass diode (only
+        # possible in reverse bias, cur > il) has V = -vf, V' = V'' = 0.
+        if bypass and cur > il:
+            vd_f = -vf + cur * rs
+            if bf > 0.0:
+                vd_f = max(vd_f, vbr * (1.0 - 1e-12))
+            i_f, _d1, _d2 = diode(vd_f, il, lg, i0, gsh, a, vbr, bf, m)
+            if i_f <= cur:
+                return -vf, 0.0, 0.0, vd0
+        vd, d1, d2 = solve_vd(cur, il, lg, i0, gsh, a, vbr, bf, m, vd0, tol)
+        v = vd - cur * rs
+        if bypass and v < -vf:
+            return -vf, 0.0, 0.0, vd
+        return v, 1.0 / d1 - rs, -d2 / (d1 * d1 * d1), vd
+
+    @jit
+    def string_g(
+        cur, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
+    ):  # pragma: no cover
+        # String voltage g(I) = sum_j w_j V_j(I) and its first two derivatives;
+        # updates the warm starts vds in place.
+        g = 0.0
+        g1 = 0.0
+        g2 = 0.0
+        for j in range(il.size):
+            v, v1, v2, vd = cell_v(
+                cur, il[j], lg[j], i0[j], gsh[j], a[j], rs[j], vbr, bf, m, bypass, vf, vds[j], tol
+            )
+            vds[j] = vd
+            g += w[j] * v
+            g1 += w[j] * v1
+            g2 += w[j] * v2
+        return g, g1, g2
+
+    @jit
+    def clamp_current(il, lg, i0, gsh, a, rs, vbr, bf, m, vf):  # pragma: no cover
+        # Current at which a cell's terminal voltage reaches -vf (its bypass diode
+        # takes over): fixed-point passes of Vd = -vf + I Rs (Rs / Rsh << 1).
+        cur = il
+        for _ in range(4):
+            vd = -vf + cur * rs
+            if bf > 0.0:
+                vd = max(vd, vbr * (1.0 - 1e-12))
+            cur, _d1, _d2 = diode(vd, il, lg, i0, gsh, a, vbr, bf, m)
+        return cur
+
+    @jit
+    def mpp_row(il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, ptol, work):  # pragma: no cover
+        # Global MPP (I, V, P) of one string of c distinct cells (arrays (c,), w the
+        # cell counts). P(I) = I g(I) with g non-increasing. The distinct
+        # photocurrents cut [0, max IL] into intervals; in each, the cells whose
+        # photocurrent is exceeded pass through their bypass transition (segment
+        # [prev, clamp current]) and are then clamped at -vf (segment [clamp
+        # current, upper]). Segments are searched best upper bound first, hi * sum_j
+        # w_j Vup_j(lo) with Vup the shunt-free diode voltage (no solve), and
+        # skipped once that bound is at or below the best power found; a searched
+        # segment is a safeguarded Newton on dP/dI = 0 (bisection whenever a step
+        # leaves the bracket or d2P/dI2 >= 0), stopped when the Newton step would
+        # gain less than ptol of the power.
+        c = il.size
+        tol = 1e-15
+        vds = work[0]
+        lows = work[1]
+        highs = work[2]
+        bounds = work[3]
+        order = work[4]
+        # the distinct photocurrents in ascending order (insertion sort, c is small)
+        for j in range(c):
+            x = il[j]
+            k = j
+            while k > 0 and order[k - 1] > x:
+                order[k] = order[k - 1]
+                k -= 1
+            order[k] = x
+        n_seg = 0
+        prev = 0.0
+        for q in range(c):
+            upper = order[q]
+            if upper <= prev or upper <= 0.0:
+                continue
+            low = prev
+            if bypass:
+                for j in range(c):
+                    if il[j] <= prev:
+                        ic = clamp_current(
+                            il[j], lg[j], i0[j], gsh[j], a[j], rs[j], vbr, bf, m, vf
+                        )
+                        low = max(low, ic)
+            low = min(low, upper)
+            for s in range(2):
+                lo_s = prev if s == 0 else low
+                hi_s = low if s == 0 else upper
+                if hi_s <= lo_s:
+                    continue
+                ub = 0.0
+                for j in range(c):
+                    if il[j] > lo_s:
+                        vup = a[j] * (math.log(il[j] - lo_s + i0[j]) - lg[j])
+                        ub += w[j] * (vup - lo_s * rs[j])
+                    elif bypass and s == 1:
+                        ub -= w[j] * vf
+                lows[n_seg] = lo_s
+                highs[n_seg] = hi_s
+                bounds[n_seg] = hi_s * ub
+                n_seg += 1
+            prev = upper
+        best_p = 0.0
+        best_i = 0.0
+        best_v = 0.0
+        for _k in range(n_seg):
+            kk = 0
+            for k in range(1, n_seg):
+                if bounds[k] > bounds[kk]:
+                    kk = k
+            bound = bounds[kk]
+            bounds[kk] = -math.inf  # searched
+            if bound <= best_p:
+                break
+            lo = lows[kk]
+            hi = highs[kk]
+            for j in range(c):
+                vds[j] = math.nan
+            g, g1, g2 = string_g(lo, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol)
+            x = lo
+            if g + lo * g1 > 0.0:
+                # dP/dI > 0 at lo: a maximum inside (or at hi)
+                x = max(0.96 * hi, 0.5 * (lo + hi))
+                for _ in range(100):
+                    g, g1, g2 = string_g(
+                        x, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
+                    )
+                    d1 = g + x * g1
+                    d2 = 2.0 * g1 + x * g2
+                    if d2 < 0.0 and d1 * d1 <= -2.0 * d2 * ptol * abs(x * g):
+                        break  # a Newton step would gain less than ptol P
+                    if d1 > 0.0:
+                        lo = x
+                    else:
+                        hi = x
+                    xn = x - d1 / d2 if d2 < 0.0 else 0.5 * (lo + hi)
+                    if not (xn > lo and xn < hi):
+                        xn = 0.5 * (lo + hi)
+                    if xn == x or hi - lo <= 1e-15 * highs[kk]:
+                        break
+                    x = xn
+            p = x * g
+            if p > best_p:
+                best_p, best_i, best_v = p, x, g
+        if best_p <= 0.0:
+            # no positive power point: the string works at open circuit
+            for j in range(c):
+                vds[j] = math.nan
+            g, _g1, _g2 = string_g(
+                0.0, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
+            )
+            best_p, best_i, best_v = 0.0, 0.0, g
+        return best_i, best_v, best_p
+
+    @jit
+    def mpp_rows(il, lg, rsh, a, rs, vbr, bf, m, bypass, vf, ptol, out):  # pragma: no cover
+        # Global MPP of rows of cells (R, N): the distinct cells of each row (equal
+        # parameters) are found first and weighted by their counts.
+        n_rows, n = il.shape
+        cls = np.empty((8, n))
+        work = np.empty((5, 2 * n))
+        for r in range(n_rows):
+            c = 0
+            for j in range(n):
+                k = 0
+                while k < c:
+                    if (
+                        cls[0, k] == il[r, j]
+                        and cls[1, k] == lg[r, j]
+                        and cls[7, k] == rsh[r, j]
+                        and cls[4, k] == a[r, j]
+                        and cls[5, k] == rs[r, j]
+                    ):
+                        break
+                    k += 1
+                if k == c:
+                    cls[0, c] = il[r, j]
+                    cls[1, c] = lg[r, j]
+                    cls[2, c] = math.exp(lg[r, j])
+                    cls[3, c] = 1.0 / rsh[r, j]
+                    cls[7, c] = rsh[r, j]
+                    cls[4, c] = a[r, j]
+                    cls[5, c] = rs[r, j]
+                    cls[6, c] = 1.0
+                    c += 1
+                else:
+                    cls[6, k] += 1.0
+            i_b, v_b, p_b = mpp_row(
+                cls[0, :c], cls[1, :c], cls[2, :c], cls[3, :c], cls[4, :c], cls[5, :c],
+                cls[6, :c], vbr, bf, m, bypass, vf, ptol, work,
+            )  # fmt: skip
+            out[r, 0] = i_b
+            out[r, 1] = v_b
+            out[r, 2] = p_b
+        return out
+
+    @jit
+    def voltage_rows(il, lg, rsh, a, rs, w, cur, vbr, bf, m, bypass, vf, out):  # pragma: no cover
+        # String voltage sum_j w_j V_j of rows (R, N) at currents (R, M): identical
+        # cells of a row solved once, each warm-started at its root for the previous
+        # current.
+        n_rows, n = il.shape
+        rep = np.empty(n, dtype=np.int64)
+        vds = np.empty(n)
+        vcell = np.empty(n)
+        i0 = np.empty(n)
+        gsh = np.empty(n)
+        for r in range(n_rows):
+            for j in range(n):
+                rep[j] = j
+                for k in range(j):
+                    if (
+                        rep[k] == k
+                        and il[r, k] == il[r, j]
+                        and lg[r, k] == lg[r, j]
+                        and rsh[r, k] == rsh[r, j]
+                        and a[r, k] == a[r, j]
+                        and rs[r, k] == rs[r, j]
+                    ):
+                        rep[j] = k
+                        break
+                if rep[j] == j:
+                    i0[j] = math.exp(lg[r, j])
+                    gsh[j] = 1.0 / rsh[r, j]
+                vds[j] = math.nan
+            for q in range(cur.shape[1]):
+                s = 0.0
+                for j in range(n):
+                    if rep[j] == j:
+                        v, _v1, _v2, vd = cell_v(
+                            cur[r, q], il[r, j], lg[r, j], i0[j], gsh[j], a[r, j],
+                            rs[r, j], vbr, bf, m, bypass, vf, vds[j], 1e-15,
+                        )  # fmt: skip
+                        vds[j] = vd
+                        vcell[j] = v
+                    s += w[r, j] * vcell[rep[j]]
+                out[r, q] = s
+        return out
+
+    return SimpleNamespace(
+        mpp_rows=mpp_rows, voltage_rows=voltage_rows, cell_v=cell_v, diode=diode
+    )
+
+
+#: Environment variable that selects the string kernels: ``"numpy"`` keeps the
+#: vectorised NumPy path even when numba is installed; unset or ``"auto"`` compiles
+#: the scalar kernels with numba when it can be imported (never with numba's
+#: on-disk cache, whose index is a pickle).
+BACKEND_ENV = "LUSEE_SIM_BACKEND"
+
+_KERNELS: dict[str, Any] = {}
+
+
+def _compiled_kernels() -> SimpleNamespace | None:
+    """The numba-compiled kernels, or None (numba missing or ``LUSEE_SIM_BACKEND=numpy``)."""
+    choice = os.environ.get(BACKEND_ENV, "auto").strip().lower()
+    if choice not in ("auto", "numba", "numpy"):
+        raise InputError(f"expected 'auto', 'numba' or 'numpy', got {choice!r}", field=BACKEND_ENV)
+    if choice == "numpy":
+        return None
+    if "numba" not in _KERNELS:
+        try:
+            import numba
+        except ImportError:
+            if choice == "numba":
+                raise InputError("numba is not installed", field=BACKEND_ENV) from None
+            _KERNELS["numba"] = None
+        else:
+            _KERNELS["numba"] = _build_kernels(numba.njit(cache=False, nogil=True))
+    return _KERNELS["numba"]
+
+
+def string_backend() -> str:
+    """Which implementation :func:`string_mpp` and :func:`string_voltage` use.
+
+    Returns
+    -------
+    str
+        ``"numba"`` (compiled scalar kernels) or ``"numpy"`` (vectorised fallback).
+    """
+    return "numpy" if _compiled_kernels() is None else "numba"
+
+
+def _kernel_args(st: DiodeState) -> tuple[np.ndarray, ...]:
+    """Contiguous (R, N) arrays IL, ln I0, Rsh, nNsVth, Rs of a state."""
+    return tuple(
+        np.ascontiguousarray(x, dtype=float)
+        for x in (
+            st.photocurrent_A,
+            st.log_saturation_current,
+            st.resistance_shunt_ohm,
+            st.nNsVth_V,
+            st.resistance_series_ohm,
+        )
+    )
+
+
+def _string_v_kernel(
+    kernels: SimpleNamespace,
+    st: DiodeState,
+    current_A: np.ndarray,
+    bypass: bool,
+    vf: float,
+    weights: np.ndarray | None,
+) -> np.ndarray:
+    """:func:`_string_v_rows` by the compiled kernel: st (R, N), current (R, M) -> (R, M)."""
+    il, lg, rsh, a, rs = _kernel_args(st)
+    w = np.ones(il.shape) if weights is None else np.ascontiguousarray(weights, dtype=float)
+    cur = np.ascontiguousarray(np.broadcast_to(current_A, (il.shape[0], np.shape(current_A)[-1])))
+    out = np.empty(cur.shape)
+    kernels.voltage_rows(
+        il,
+        lg,
+        rsh,
+        a,
+        rs,
+        w,
+        cur.astype(float, copy=False),
+        float(st.breakdown_voltage_V),
+        float(st.breakdown_factor),
+        float(st.breakdown_exp),
+        bool(bypass),
+        float(vf),
+        out,
+    )
+    return out
+
+
+def _mpp_kernel_rows(
+    kernels: SimpleNamespace, st: DiodeState, bypass: bool, vf: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Global MPP of rows of cells by the interval-Newton kernel: st (R, N) -> (I, V, P)."""
+    il, lg, rsh, a, rs = _kernel_args(st)
+    out = np.empty((il.shape[0], 3))
+    kernels.mpp_rows(
+        il,
+        lg,
+        rsh,
+        a,
+        rs,
+        float(st.breakdown_voltage_V),
+        float(st.breakdown_factor),
+        float(st.breakdown_exp),
+        bool(bypass),
+        float(vf),
+        _MPP_PTOL,
+        out,
+    )
+    return out[:, 0], out[:, 1], out[:, 2]
+
+
+#: The kernel's Newton iteration on dP/dI stops when a further step would gain
+#: less than this fraction of the power (the power error is quadratic in the
+#: current error: the reported power is then within this of the segment's peak).
+_MPP_PTOL = 1e-14
 
 
 # --------------------------------------------------------------------------- global MPP
@@ -513,8 +973,19 @@ def string_mpp(
     lit = np.nonzero(st2.photocurrent_A.max(axis=1) > 0.0)[0]
     bypass = bypass_diodes == "per-cell"
     vf = float(bypass_vf_V)
+    kernels = _compiled_kernels()
+    if kernels is not None and (bypass or n == 1):
+        # the kernel finds the distinct cells of each row itself
+        res = _mpp_kernel_rows(kernels, st2.map(lambda x: x[lit]), bypass, vf)
+        i_out[lit], v_out[lit], p_out[lit] = res
+        return OperatingPoint(i_out.reshape(lead), v_out.reshape(lead), p_out.reshape(lead))
     for rows_c, st_u, w_u, inverse in _distinct_strings(g2, t2, st2, lit):
         c = w_u.shape[1]
+        if kernels is not None and c == 1:
+            # identical cells: no bypass transition, the kernel applies
+            res = _mpp_kernel_rows(kernels, st2.map(lambda x, r=rows_c: x[r]), bypass, vf)
+            i_out[rows_c], v_out[rows_c], p_out[rows_c] = res
+            continue
         res = _in_chunks(
             _mpp_rows,
             st_u,

@@ -46,7 +46,9 @@ def test_cold_dawn_string_is_held_at_the_window_edge():
     res = track_string_in_window(SDP, g, t, WINDOW)
     want = _edge_power(1361.0, -180.0, 33.6)
     assert res.status[0] == 1 and STATUS[1] == "above_max_voltage"
-    assert res.voltage_V[0] == pytest.approx(33.6, abs=1e-9)
+    # 44 halvings of the current leave 0.52 A / 2**44 = 3e-14 A; near Isc dV/dI is about
+    # -13 Rsh = -5e4 V/A, so the edge voltage is resolved to about 1.5e-9 V
+    assert res.voltage_V[0] == pytest.approx(33.6, abs=5e-9)
     assert res.power_W[0] == pytest.approx(want, rel=1e-9)
     assert res.mpp_power_W[0] == pytest.approx(mpp.power_W[0], rel=1e-12)
     assert res.lost_W[0] == pytest.approx(mpp.power_W[0] - want, rel=1e-9)

@@ -340,9 +340,11 @@ def test_night_and_dark_cells_give_no_nan(sdp):
         assert np.all(np.isfinite(curve.voltage_V))
         assert np.all(curve.power_W[0] == 0.0)
     # one lit cell: with bypass diodes the 12 dark ones cost 12 x vf, and the
-    # string cannot deliver power (12 x 0.4 V > one cell's voltage)
+    # string cannot deliver power (12 x 0.4 V > one cell's voltage) but for a peak
+    # of P = V^2 / (4 * 12 Rsh) < 1 uW at microamps, before the dark cells' bypass
+    # diodes conduct (their shunts carry the current)
     op = string_mpp(sdp, g[2:3, :1], t[2:3, :1])
-    assert op.power_W[0, 0] == 0.0
+    assert 0.0 <= op.power_W[0, 0] < 1e-6
     # dark cells with bypass: 9 lit cells deliver about 9 cells minus 4 diode drops
     op = string_mpp(sdp, g[3:4, :1], t[3:4, :1])
     p1 = float(cell_mpp(sdp, G_REF, 60.0)[2])
