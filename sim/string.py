@@ -498,14 +498,15 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
     @jit
     def clamp_current(il, lg, i0, gsh, a, rs, vbr, bf, m, vf):  # pragma: no cover
         # Current at which a cell's terminal voltage reaches -vf (its bypass diode
-        # takes over): fixed-point passes of Vd = -vf + I Rs (Rs / Rsh << 1).
+        # takes over), from above: fixed-point passes of Vd = -vf + I Rs.
         cur = il
-        for _ in range(4):
+        for _ in range(2):  # each pass shrinks the error by about Rs / Rsh (1e-5)
             vd = -vf + cur * rs
             if bf > 0.0:
                 vd = max(vd, vbr * (1.0 - 1e-12))
             cur, _d1, _d2 = diode(vd, il, lg, i0, gsh, a, vbr, bf, m)
-        return cur
+        # just above: the segment that starts here must see the cell clamped
+        return cur * (1.0 + 1e-10) + 1e-18
 
     @jit
     def mpp_row(il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, ptol, work):  # pragma: no cover
@@ -620,13 +621,14 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         return best_i, best_v, best_p
 
     @jit
-    def mpp_rows(il, lg, rsh, a, rs, vbr, bf, m, bypass, vf, ptol, out):  # pragma: no cover
-        # Global MPP of rows of cells (R, N): the distinct cells of each row (equal
-        # parameters) are found first and weighted by their counts.
-        n_rows, n = il.shape
+    def mpp_rows(il, lg, rsh, a, rs, rows, vbr, bf, m, bypass, vf, ptol, out):  # pragma: no cover
+        # Global MPP of the rows ``rows`` of cells (R, N) into out[rows]: the distinct
+        # cells of each row (equal parameters) are found first and weighted by their
+        # counts.
+        n = il.shape[1]
         cls = np.empty((8, n))
         work = np.empty((5, 2 * n))
-        for r in range(n_rows):
+        for r in rows:
             c = 0
             for j in range(n):
                 k = 0
@@ -794,17 +796,26 @@ def _string_v_kernel(
 
 
 def _mpp_kernel_rows(
-    kernels: SimpleNamespace, st: DiodeState, bypass: bool, vf: float
+    kernels: SimpleNamespace,
+    st: DiodeState,
+    bypass: bool,
+    vf: float,
+    rows: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Global MPP of rows of cells by the interval-Newton kernel: st (R, N) -> (I, V, P)."""
+    """Global MPP of rows of cells by the interval-Newton kernel.
+
+    ``st`` is (R, N); returns (I, V, P), each (R,), for ``rows`` (indices, default
+    all) and zeros elsewhere.
+    """
     il, lg, rsh, a, rs = _kernel_args(st)
-    out = np.empty((il.shape[0], 3))
+    out = np.zeros((il.shape[0], 3))
     kernels.mpp_rows(
         il,
         lg,
         rsh,
         a,
         rs,
+        np.arange(il.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64),
         float(st.breakdown_voltage_V),
         float(st.breakdown_factor),
         float(st.breakdown_exp),
@@ -976,8 +987,7 @@ def string_mpp(
     kernels = _compiled_kernels()
     if kernels is not None and (bypass or n == 1):
         # the kernel finds the distinct cells of each row itself
-        res = _mpp_kernel_rows(kernels, st2.map(lambda x: x[lit]), bypass, vf)
-        i_out[lit], v_out[lit], p_out[lit] = res
+        i_out, v_out, p_out = _mpp_kernel_rows(kernels, st2, bypass, vf, lit)
         return OperatingPoint(i_out.reshape(lead), v_out.reshape(lead), p_out.reshape(lead))
     for rows_c, st_u, w_u, inverse in _distinct_strings(g2, t2, st2, lit):
         c = w_u.shape[1]

@@ -1,0 +1,118 @@
+"""The interval-Newton string MPP against the grid-and-golden-section search and a
+20 001-point brute force, and the compiled kernels against the same code run by
+Python and against the vectorised NumPy path."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+from lusee_sim import string as S
+from lusee_sim.cell import CellParameters, diode_parameters_at, fit_single_diode
+
+from lusee_geom.errors import InputError
+
+SDP = fit_single_diode(CellParameters())
+N = 13
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+PY_KERNELS = S._build_kernels(lambda f: f)  # the kernels' code, run by Python
+
+
+def _shaded_strings(n_rows: int, seed: int, g_min: float = 0.0):
+    """Random partial shading: 1-4 cells of each string at their own irradiance."""
+    rng = np.random.default_rng(seed)
+    g_full = rng.uniform(max(g_min, 300.0), 1361.0, (n_rows, 1))
+    g = np.repeat(g_full, N, axis=1)
+    t = np.repeat(rng.uniform(-150.0, 120.0, (n_rows, 1)), N, axis=1)
+    for r in range(n_rows):
+        k = rng.integers(1, 5)
+        cells = rng.choice(N, k, replace=False)
+        g[r, cells] = rng.uniform(g_min, 1.0, k) * g_full[r, 0]
+        if rng.uniform() < 0.3:  # some strings also see a warmer cell
+            t[r, cells[0]] += 15.0
+    return g, t
+
+
+def _numpy_power(st, current):
+    """I V(I) by the vectorised NumPy cell solver (independent of the kernels)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(S.BACKEND_ENV, "numpy")
+        return current * S.string_voltage(st, current)
+
+
+def _kernel_mpp(kernels, g, t):
+    st = diode_parameters_at(SDP, g, t)
+    return S._mpp_kernel_rows(kernels, st, True, 0.4)
+
+
+def test_interval_newton_against_grid_golden_and_brute_force(monkeypatch):
+    g, t = _shaded_strings(24, seed=11, g_min=0.05)
+    st = diode_parameters_at(SDP, g, t)
+    i_new, v_new, p_new = _kernel_mpp(PY_KERNELS, g, t)
+    monkeypatch.setenv(S.BACKEND_ENV, "numpy")
+    old = S.string_mpp(SDP, g, t)
+    # the reported point lies on the curve (an independent solve at its current)
+    p_at = _numpy_power(st, i_new[:, None])[:, 0]
+    np.testing.assert_allclose(p_new, p_at, rtol=1e-9)
+    np.testing.assert_allclose(i_new * v_new, p_new, rtol=1e-15)
+    # never below the brute force over 20 001 currents from 0 to the largest IL
+    grid = np.linspace(0.0, 1.0, 20_001)[None, :] * st.photocurrent_A.max(axis=1)[:, None]
+    p_brute = _numpy_power(st, grid).max(axis=1)
+    assert np.all(p_new >= p_brute * (1.0 - 1e-9))
+    # and never below the grid-and-golden-section search, equal to 1e-9 where that
+    # search did not miss the peak
+    assert np.all(p_new >= old.power_W * (1.0 - 1e-9))
+    same = p_new <= old.power_W * (1.0 + 1e-6)
+    assert same.mean() > 0.8
+    np.testing.assert_allclose(p_new[same], old.power_W[same], rtol=1e-9)
+
+
+def test_interval_newton_dark_cells_and_one_class(monkeypatch):
+    # dark cells in lit strings, fully lit strings (one class), and a string whose
+    # lit cells cannot beat the diode drops of the dark ones
+    g = np.full((4, N), 1361.0)
+    t = np.full((4, N), 20.0)
+    g[1, :4] = 0.0
+    g[2, 1:] = 0.0
+    g[3, :6] = 20.0
+    i_new, v_new, p_new = _kernel_mpp(PY_KERNELS, g, t)
+    monkeypatch.setenv(S.BACKEND_ENV, "numpy")
+    old = S.string_mpp(SDP, g, t)
+    p1 = float(S.cell_mpp(SDP, 1361.0, 20.0)[2])  # golden section: 4e-12 below
+    assert p_new[0] == pytest.approx(N * p1, rel=1e-10) and p_new[0] >= N * p1
+    np.testing.assert_allclose(p_new[[0, 1, 3]], old.power_W[[0, 1, 3]], rtol=1e-9)
+    # one lit cell and 12 dark ones: only the sub-uW shunt peak before the
+    # bypass diodes conduct (P = V^2 / (4 * 12 Rsh) at microamps)
+    assert 0.0 <= p_new[2] < 1e-6
+    assert np.all(np.isfinite(v_new)) and np.all(i_new >= 0.0)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
+def test_compiled_kernels_match_python_and_numpy(monkeypatch):
+    g, t = _shaded_strings(40, seed=5)
+    monkeypatch.setenv(S.BACKEND_ENV, "numba")
+    assert S.string_backend() == "numba"
+    compiled = S.string_mpp(SDP, g, t)
+    _, _, p_py = _kernel_mpp(PY_KERNELS, g, t)
+    np.testing.assert_allclose(compiled.power_W, p_py, rtol=1e-13)
+    # the string voltage: compiled kernel against the vectorised solver (whose
+    # residual tolerance of 1e-12 A times Rsh allows ~1e-8 V per cell)
+    st = diode_parameters_at(SDP, g, t)
+    cur = np.linspace(0.0, 1.0, 33)[None, :] * st.photocurrent_A.max(axis=1)[:, None]
+    v_fast = S.string_voltage(st, cur)
+    monkeypatch.setenv(S.BACKEND_ENV, "numpy")
+    assert S.string_backend() == "numpy"
+    v_ref = S.string_voltage(st, cur)
+    np.testing.assert_allclose(v_fast, v_ref, rtol=0, atol=N * 2e-8)
+    # and the vectorised MPP search agrees with the compiled one where it finds the peak
+    ref = S.string_mpp(SDP, g, t).power_W
+    assert np.all(compiled.power_W >= ref * (1.0 - 1e-9))
+
+
+def test_backend_choice_is_checked(monkeypatch):
+    monkeypatch.setenv(S.BACKEND_ENV, "fast")
+    with pytest.raises(InputError, match=S.BACKEND_ENV):
+        S.string_backend()
+    monkeypatch.setenv(S.BACKEND_ENV, "numpy")
+    assert S.string_backend() == "numpy"
