@@ -17,10 +17,17 @@ the electrical model and the panel temperature model):
   call again (read and verify).
 * ``per-attitude``: the previous code path (``engine="per-attitude"``: one
   :class:`lusee.chain.ModelChain` per attitude), serial; ``batched``: the default
-  engine, serial, on the same attitudes; their per-attitude times and ratio, and
-  the largest relative difference of ``energy_day_Wh`` between the two.
-* where the batched time goes (one profiled run): string MPP, panel temperature,
-  LUT interpolation, the rest.
+  engine, serial, on the same attitudes; ``batched (numpy)``: the batched engine
+  with ``LUSEE_SIM_BACKEND=numpy``, i.e. the grid-and-golden-section string MPP
+  (``lusee_sim.string._mpp_rows``) and the vectorised cell solver this work
+  replaces when numba is installed. Wall and process CPU seconds per attitude
+  (min / median of the repeats), the ratios, and the largest relative difference
+  of ``energy_day_Wh`` between the engines.
+* the string MPP alone, on the inputs of one batched run (captured): the
+  compiled interval-Newton kernel against ``_mpp_rows``, wall and CPU.
+* where the batched time goes (one profiled run): string MPP, the converter's
+  window search (``lusee_sim.converter._track``, on top of the MPP), panel
+  temperature, the efficiency table, LUT interpolation, the rest.
 * with ``--cad CASE`` (a bench/cad_meshes.py case, e.g. ``open-1000000``): the
   LUT of that assembly (``cached_lut(scene, method=--cad-method)``), cold and cached.
 * the 21^3 sweep: extrapolated from the batched per-attitude time (serial, and
@@ -28,8 +35,9 @@ the electrical model and the panel temperature model):
 
 Prints a table (min / median of the repeats) and writes bench/results/sweep.json
 (not in git). The machine is shared: the load average is printed at the start
-and end. Speed never changes the exit status; an energy difference above 1e-6
-between the two engines does (exit 1).
+and end, and CPU seconds are given beside wall seconds (on a loaded machine the
+wall time is mostly waiting). Speed never changes the exit status; an energy
+difference above 1e-6 between the engines does (exit 1).
 """
 
 from __future__ import annotations
@@ -39,6 +47,7 @@ import cProfile
 import json
 import os
 import pstats
+import resource
 import statistics
 import sys
 import tempfile
@@ -61,6 +70,36 @@ def _stat(ts: list[float]) -> dict:
     return {"min_s": min(ts), "median_s": statistics.median(ts), "runs_s": ts}
 
 
+def _timed(fn):
+    """(result, wall seconds, process CPU seconds) of ``fn()``."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = fn()
+    return res, time.perf_counter() - t0, time.process_time() - c0
+
+
+class _Backend:
+    """``LUSEE_SIM_BACKEND`` set for the duration of a ``with`` block (None: unset)."""
+
+    def __init__(self, value: str | None) -> None:
+        self.value = value
+
+    def __enter__(self):
+        from lusee_sim.string import BACKEND_ENV
+
+        self.key, self.old = BACKEND_ENV, os.environ.get(BACKEND_ENV)
+        if self.value is None:
+            os.environ.pop(self.key, None)
+        else:
+            os.environ[self.key] = self.value
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.old is None:
+            os.environ.pop(self.key, None)
+        else:
+            os.environ[self.key] = self.old
+
+
 def _profile_split(fn) -> dict[str, float]:
     pr = cProfile.Profile()
     pr.enable()
@@ -75,7 +114,9 @@ def _profile_split(fn) -> dict[str, float]:
         cum[key] = max(cum.get(key, 0.0), ct)
     parts = {
         "string MPP": cum.get("sim/string.py:string_mpp", 0.0),
+        "converter window": cum.get("sim/converter.py:_track", 0.0),
         "panel temperature": cum.get("sim/panel_thermal.py:cell_temperature_C", 0.0),
+        "efficiency table": cum.get("sim/efficiency.py:effective_irradiance_W_m2", 0.0),
         "LUT interpolation": cum.get("lusee_geom/lut.py:lit_fraction_at", 0.0),
     }
     parts["rest"] = max(0.0, total - sum(parts.values()))
@@ -152,30 +193,112 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
 
-    # --- the sweep, both engines, same attitudes, serial
+    # --- the sweep, the engines and backends, same attitudes, serial
+    from lusee_sim import string as string_mod
+
+    backend = string_mod.string_backend()
+    out["backend"] = backend
+    _, t_compile, _ = _timed(
+        lambda: string_mod.string_mpp(None, np.full((2, 13), 1000.0), np.full((2, 13), 20.0))
+    )
+    out["first_string_mpp_s"] = t_compile  # numba compiles the kernels here
+    print(f"\nstring backend: {backend} (first call, compiling: {t_compile:.1f} s)", flush=True)
     axes = ((-10.0, 0.0), (0.0, 10.0), (0.0,)) if args.quick else (
         (-10.0, 0.0, 10.0), (-10.0, 0.0, 10.0), (0.0, 10.0))  # fmt: skip
     n_att = len(axes[0]) * len(axes[1]) * len(axes[2])
-    times: dict[str, list[float]] = {"per-attitude": [], "batched": []}
+    runs = {"per-attitude": ("per-attitude", None), "batched": ("batched", None)}
+    if backend == "numba":
+        runs["batched (numpy)"] = ("batched", "numpy")
+    wall: dict[str, list[float]] = {k: [] for k in runs}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
     frames = {}
     for _ in range(repeats):
-        for engine in times:
-            t0 = time.perf_counter()
-            res = trades.misalignment_trade(sc, *axes, lut=lut, step=args.step, engine=engine)
-            times[engine].append((time.perf_counter() - t0) / n_att)
-            frames[engine] = res.frame
+        for name, (engine, be) in runs.items():
+            with _Backend(be):
+                res, w, c = _timed(
+                    lambda engine=engine: trades.misalignment_trade(
+                        sc, *axes, lut=lut, step=args.step, engine=engine
+                    )
+                )
+            wall[name].append(w / n_att)
+            cpu[name].append(c / n_att)
+            frames[name] = res.frame
     a = frames["per-attitude"].set_index("label")["energy_day_Wh"]
-    b = frames["batched"].set_index("label")["energy_day_Wh"].loc[a.index]
-    diff = float(np.max(np.abs(b - a) / np.abs(a)))
+    diffs = {}
+    for name in runs:
+        b = frames[name].set_index("label")["energy_day_Wh"].loc[a.index]
+        diffs[name] = float(np.max(np.abs(b - a) / np.abs(a)))
+    diff = max(diffs.values())
     out["n_attitudes"] = n_att
-    out["per_attitude"] = {k: _stat(v) for k, v in times.items()}
-    ratio = min(times["per-attitude"]) / min(times["batched"])
-    out["speedup_min"] = ratio
-    out["energy_max_rel_diff"] = diff
+    out["per_attitude"] = {k: {"wall": _stat(wall[k]), "cpu": _stat(cpu[k])} for k in runs}
+    out["energy_max_rel_diff_vs_per_attitude"] = diffs
     print(f"\nsweep of {n_att} attitudes at {args.step}, serial, seconds per attitude:")
-    for k, v in times.items():
-        print(f"  {k:13s} min {min(v):6.3f}  median {statistics.median(v):6.3f}", flush=True)
-    print(f"  speed-up (min / min): {ratio:.2f}x; energy max rel. difference {diff:.1e}")
+    print(f"  {'':16s} {'wall min':>9s} {'median':>8s} {'cpu min':>9s} {'median':>8s}  dE/E")
+    for k in runs:
+        print(
+            f"  {k:16s} {min(wall[k]):9.3f} {statistics.median(wall[k]):8.3f} "
+            f"{min(cpu[k]):9.3f} {statistics.median(cpu[k]):8.3f}  {diffs[k]:.1e}",
+            flush=True,
+        )
+    ratios = {}
+    for k in runs:
+        if k != "batched":
+            ratios[k] = {
+                "wall": min(wall[k]) / min(wall["batched"]),
+                "cpu": min(cpu[k]) / min(cpu["batched"]),
+            }
+            print(
+                f"  batched is {ratios[k]['wall']:.1f}x (wall) / {ratios[k]['cpu']:.1f}x (cpu) "
+                f"faster than {k}"
+            )
+    out["ratios_min"] = ratios
+
+    # --- the string MPP alone, on the inputs of one batched run
+    captured = []
+    original = string_mod.string_mpp
+
+    def capture(cell, g, t, **kw):
+        captured.append((cell, np.array(g), np.array(t), kw))
+        return original(cell, g, t, **kw)
+
+    string_mod.string_mpp = capture
+    try:
+        trades.misalignment_trade(sc, *axes, lut=lut, step=args.step)
+    finally:
+        string_mod.string_mpp = original
+    cell, g, t, kw = captured[0]
+    mpp: dict[str, dict] = {}
+    for name, be in (("kernel", None), ("_mpp_rows", "numpy")) if backend == "numba" else (
+            ("_mpp_rows", "numpy"),):  # fmt: skip
+        ws, cs = [], []
+        with _Backend(be):
+            for _ in range(max(3, repeats)):
+                ref, w, c = _timed(lambda be=be: original(cell, g, t, **kw))
+                ws.append(w / n_att)
+                cs.append(c / n_att)
+        mpp[name] = {"wall": _stat(ws), "cpu": _stat(cs), "power_W": ref.power_W}
+    n_rows = int(np.prod(g.shape[:-1]))
+    print(f"\nstring MPP alone ({n_rows} strings of {g.shape[-1]} cells), seconds per attitude:")
+    for k, v in mpp.items():
+        print(
+            f"  {k:10s} wall min {v['wall']['min_s']:.4f} median {v['wall']['median_s']:.4f}  "
+            f"cpu min {v['cpu']['min_s']:.4f} median {v['cpu']['median_s']:.4f}"
+        )
+    if "kernel" in mpp:
+        p_new, p_old = mpp["kernel"]["power_W"], mpp["_mpp_rows"]["power_W"]
+        on = p_old > 0
+        rel = (p_new[on] - p_old[on]) / p_old[on]
+        r_w = mpp["_mpp_rows"]["wall"]["min_s"] / mpp["kernel"]["wall"]["min_s"]
+        r_c = mpp["_mpp_rows"]["cpu"]["min_s"] / mpp["kernel"]["cpu"]["min_s"]
+        out["string_mpp_ratio"] = {"wall": r_w, "cpu": r_c}
+        out["string_mpp_rel_diff"] = {"min": float(rel.min()), "max": float(rel.max())}
+        print(
+            f"  kernel {r_w:.1f}x (wall) / {r_c:.1f}x (cpu) faster; power (kernel - old) / old "
+            f"from {rel.min():.1e} to {rel.max():.1e}"
+        )
+    for v in mpp.values():
+        v.pop("power_W")
+    out["string_mpp_per_attitude"] = mpp
 
     split = _profile_split(lambda: trades.misalignment_trade(sc, *axes, lut=lut, step=args.step))
     out["batched_profile_s"] = split
@@ -184,23 +307,36 @@ def main(argv: list[str] | None = None) -> int:
         if k != "total_s":
             print(f"    {k:18s} {v:6.2f} s  ({v / split['total_s']:.0%})")
 
-    per = min(times["batched"])
-    est_serial = per * N_FULL
-    est_local = est_serial / max(1, args.workers)
-    out["full_estimate_s"] = {"serial": est_serial, f"local_{args.workers}": est_local}
+    per_w, per_c = min(wall["batched"]), min(cpu["batched"])
+    est = {
+        "serial_wall_s": per_w * N_FULL,
+        "serial_cpu_s": per_c * N_FULL,
+        f"local_{args.workers}_cpu_bound_s": per_c * N_FULL / max(1, args.workers),
+    }
+    out["full_estimate_s"] = est
+    local = est[f"local_{args.workers}_cpu_bound_s"]
     print(
-        f"\n21^3 = {N_FULL} attitudes at {args.step}: about {est_serial / 60:.0f} min serial, "
-        f"{est_local / 60:.0f} min on {args.workers} local workers "
-        f"(goal {GOAL_SWEEP_S / 60:.0f} min: {'ok' if est_local <= GOAL_SWEEP_S else 'MISS'})"
+        f"\n21^3 = {N_FULL} attitudes at {args.step}: about {est['serial_wall_s'] / 60:.0f} min "
+        f"serial at this load ({est['serial_cpu_s'] / 60:.0f} min of CPU), "
+        f"{local / 60:.1f} min on {args.workers} local workers with a core each "
+        f"(goal {GOAL_SWEEP_S / 60:.0f} min: {'ok' if local <= GOAL_SWEEP_S else 'MISS'})"
     )
     if args.full:
         ax = np.linspace(-10.0, 10.0, 21)
-        t0 = time.perf_counter()
-        res = trades.misalignment_trade(
-            sc, ax, ax, ax, "local", lut=lut, step=args.step, progress=True
+        c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        res, w, c = _timed(
+            lambda: trades.misalignment_trade(
+                sc, ax, ax, ax, "local", lut=lut, step=args.step, progress=True
+            )
         )
-        out["full_s"] = time.perf_counter() - t0
-        print(f"21^3 measured: {out['full_s'] / 60:.1f} min ({len(res.frame)} cases)")
+        c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        child = (c1.ru_utime + c1.ru_stime) - (c0.ru_utime + c0.ru_stime)
+        out["full_s"] = w
+        out["full_cpu_s"] = {"parent": c, "workers": child}
+        print(
+            f"21^3 measured: {w / 60:.1f} min wall, {child / 60:.1f} min of worker CPU "
+            f"({len(res.frame)} cases, load {os.getloadavg()})"
+        )
     out["load_end"] = os.getloadavg()
     print(f"load average at end: {os.getloadavg()}")
     RESULTS.mkdir(parents=True, exist_ok=True)

@@ -12,18 +12,45 @@ driven beyond its photocurrent goes into reverse bias, down to its breakdown
 voltage, and dissipates power.
 
 :func:`string_mpp` finds the GLOBAL maximum power point: a bypassed shaded cell
-leaves two (or more) peaks on the P-V curve. P(I) has one local peak at most
-between two consecutive cell photocurrents (it drops where a cell's current is
-exceeded), just below the upper one. The string is evaluated on a uniform
-current grid plus points at 95, 98 and 99.5 % of every cell's photocurrent; the
-best grid point, and a second local maximum of the grid when it is within 5 %,
-are refined by golden-section search inside their segment. Against a
-20 001-point brute force over random shading the result is never lower by more
-than 1e-11 (relative). Cells of a string with identical irradiance and
-temperature are solved once and weighted, and identical strings once, so a
-fully lit string costs one cell. Everything is vectorised over steps, strings
-and cells; the only Python loops are over iteration counts, memory chunks and
-the number of distinct cells per string.
+leaves two (or more) peaks on the P-V curve. P(I) = I g(I), with g the string
+voltage, non-increasing in I; it has one local peak at most between two
+consecutive distinct cell photocurrents (it drops where a cell's current is
+exceeded and that cell goes through its bypass transition to ``-bypass_vf_V``).
+Two implementations, chosen by :func:`string_backend`:
+
+* ``"numba"`` (when numba is installed; the ``fast`` extra): compiled scalar
+  kernels. Per string, the distinct cells are found, and each interval between
+  consecutive photocurrents is split into the bypass transition of the cells
+  just exceeded and the part where they are clamped. Segments are searched
+  best upper bound first (current times the sum of the shunt-free cell
+  voltages, no solve) and skipped once that bound is below the best power
+  found; a searched segment is a safeguarded Newton iteration on dP/dI = 0
+  with the analytic derivatives of the single-diode cell (dV/dI = 1/(dI/dVd) -
+  Rs, d2V/dI2 = -(d2I/dVd2)/(dI/dVd)^3, 0 for a clamped cell), falling back
+  to bisection when a step leaves the bracket, and stopped when a further step
+  would gain less than 1e-14 of the power. Each cell voltage is a bracketed
+  Newton solve of the diode equation warm-started at the previous root,
+  converged to 1e-12 V in the diode voltage. About 10 string evaluations per
+  string and step; a fully lit string is one segment.
+* ``"numpy"`` (no numba, or ``LUSEE_SIM_BACKEND=numpy``): the vectorised
+  search, on a uniform current grid plus points at 95, 98 and 99.5 % of every
+  cell's photocurrent; the best grid point, and a second local maximum of the
+  grid when it is within 5 %, are refined by golden-section search inside
+  their segment. Cells of a string with identical irradiance and temperature
+  are solved once and weighted, and identical strings once.
+
+``tests/test_string_mpp.py`` checks on random partial shading that the compiled
+search's point lies on the curve (an independent solve at its current gives the
+same power to 1e-9), is never below a 20 001-point brute force nor below the
+grid-and-golden-section search by more than 1e-9 (relative), and equals the
+latter to 1e-9 where that search does not miss the peak (it misses peaks by up
+to a few 1e-3 on some shading patterns; at irradiances below about 1 W/m2 its
+1e-12 A residual tolerance alone moves the power by up to 4e-8). Without bypass
+diodes the compiled kernel is used for strings of identical cells only; mixed
+strings take the vectorised search, whose reverse-bias segments it also
+covers. :func:`string_voltage` (and the curves) use the compiled cell solve
+when available; it agrees with the vectorised solver to the latter's
+tolerance (about 1e-8 V per cell near short circuit).
 
 :func:`perturb_and_observe` models a naive hill-climbing tracker with a fixed
 voltage step that starts from the previous step's operating voltage and can be
@@ -953,10 +980,12 @@ def string_mpp(
     bypass_vf_V : float
         Bypass diode forward drop [V].
     n_grid : int
-        Points of the uniform current grid (the knee points come on top).
+        Points of the uniform current grid (the knee points come on top) of the
+        vectorised search (``string_backend() == "numpy"``, and mixed strings
+        without bypass diodes); the compiled search has no grid.
     n_refine : int
-        Golden-section iterations of the refinement (each shrinks the bracket by
-        0.618).
+        Golden-section iterations of the vectorised search's refinement (each
+        shrinks the bracket by 0.618).
 
     Returns
     -------
@@ -967,8 +996,9 @@ def string_mpp(
     Notes
     -----
     Cells of a string that see identical irradiance and temperature are solved
-    once and weighted, and strings (rows) with identical conditions are solved
-    once: a fully lit string costs one cell, a string with one shaded cell two.
+    once and weighted: a fully lit string costs one cell, a string with one
+    shaded cell two. The vectorised search also solves identical strings once.
+    See the module notes for the two searches and their agreement.
     """
     _check_bypass(bypass_diodes, bypass_vf_V, None)
     if int(n_grid) < 2 or int(n_refine) < 0:
