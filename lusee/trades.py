@@ -1124,6 +1124,13 @@ def _misalignment_lut(
         from lusee.chain import progress_bar
 
         bar = progress_bar(len(tasks), "misalignment") if progress else None
+        if getattr(ex, "kind", None) == "dask":
+            # compile the string kernels on every worker before the tasks: numba's
+            # compilation holds a worker's GIL for seconds, which made Dask fetch the
+            # broadcast table a second time
+            from lusee_sim.string import compile_kernels
+
+            ex.client.run(compile_kernels)
         t_run = time.perf_counter()
         try:
             results = ex.map(

@@ -93,7 +93,9 @@ __all__ = [
     "OperatingPoint",
     "StringOptions",
     "cell_mpp",
+    "compile_kernels",
     "perturb_and_observe",
+    "string_backend",
     "string_iv_curve",
     "string_mpp",
     "string_voltage",
@@ -775,6 +777,27 @@ def string_backend() -> str:
         ``"numba"`` (compiled scalar kernels) or ``"numpy"`` (vectorised fallback).
     """
     return "numpy" if _compiled_kernels() is None else "numba"
+
+
+def compile_kernels() -> str:
+    """Compile the string kernels now (in this process) rather than at first use.
+
+    numba compiles each kernel at its first call in a process (seconds of CPU,
+    mostly holding the GIL); a worker process can call this once before its
+    tasks.
+
+    Returns
+    -------
+    str
+        :func:`string_backend`.
+    """
+    kernels = _compiled_kernels()
+    if kernels is not None:
+        g = np.full((1, 2), 1000.0)
+        t = np.full((1, 2), 20.0)
+        string_mpp(None, g, t)
+        string_voltage(_cells_state(None, g, t)[0], np.zeros((1, 1)))
+    return string_backend()
 
 
 def _kernel_args(st: DiodeState) -> tuple[np.ndarray, ...]:

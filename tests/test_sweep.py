@@ -7,7 +7,6 @@ short; accuracy of the table itself is tests/test_lut.py's business.
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import time
@@ -135,10 +134,11 @@ def test_batched_engine_matches_the_per_attitude_chain(scenario, coarse):
 def dask_cluster(tmp_path_factory):
     """``dask scheduler`` and two single-threaded ``dask worker`` processes on 127.0.0.1."""
     pytest.importorskip("distributed")
-    exe = shutil.which("dask")
+    # the `dask scheduler` / `dask worker` commands of THIS interpreter (a `dask` on
+    # PATH may belong to another environment, with another lusee or string backend)
     py = [sys.executable, "-m"]
-    scheduler = [exe, "scheduler"] if exe else [*py, "distributed.cli.dask_scheduler"]
-    worker = [exe, "worker"] if exe else [*py, "distributed.cli.dask_worker"]
+    scheduler = [*py, "distributed.cli.dask_scheduler"]
+    worker = [*py, "distributed.cli.dask_worker"]
     d = tmp_path_factory.mktemp("dask")
     sched_file = d / "scheduler.json"
     common = ["--no-dashboard"]
