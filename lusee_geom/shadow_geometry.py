@@ -190,7 +190,7 @@ def _project_pieces(
 
 
 def sample_grid(width_m: float, height_m: float, resolution_mm: float) -> tuple[int, int]:
-    """Grid shape ``(n_v, n_u)`` of a cell's sample points at a resolution.
+    """Grid shape ``(n_u, n_v)`` of a cell's sample points at a resolution.
 
     Samples sit at the centres of ``n_u x n_v`` equal sub-rectangles,
     ``n_u = ceil(width / resolution)`` (at least 1), likewise ``n_v``; each
