@@ -259,7 +259,8 @@ def screenshot_playback(
     size : (int, int) [px]
         Viewer window width and height.
     stem : str
-        File names: ``STEM.open.png`` (the whole viewer as it opens, paused),
+        File names: ``STEM.open.png`` (the whole viewer as it opens, paused on
+        the first step),
         ``STEM.3d.png`` (its 3D views then, side by side), ``STEM.3d.<k>.png``
         (the 3D views at ``times_utc[k]``).
     settle_s : float [s]
@@ -295,7 +296,15 @@ def screenshot_playback(
         views_3d = [v for v in state.views if v.view_class == "3D"]
         if not views_3d:
             raise InputError("the recording's blueprint has no 3D view", source=str(rrd))
-        client.set_time(play_state="paused")
+        # the viewer starts playing as it loads: go back to the first step, paused
+        # (else the "open" shots depend on how fast this machine is)
+        start = next(
+            (tl.start for r in state.recordings for tl in r.timelines if tl.name == "time"), None
+        )
+        if start is None:
+            client.set_time(play_state="paused")
+        else:
+            client.set_time("time", timestamp=np.datetime64(int(start), "ns"), play_state="paused")
         time.sleep(settle_s)
         opened = _write_png(out / f"{stem}.open.png", client.take_screenshot())
         first = _write_png(out / f"{stem}.3d.png", _side_by_side(client, views_3d))
