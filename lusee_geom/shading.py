@@ -123,12 +123,17 @@ BURIED_LIFT_M = 1e-3
 #: ``sampled`` (calibrated on bench/cad.py here, 2 cores; see :func:`auto_method`).
 #: Exact, per sun-up step: a base, per triangle of closed bodies, per triangle of
 #: open bodies (their fold and boundary edges, or their holes' fans, subtracted
-#: where fans of both facings meet: 1.5e-7, 3.8e-7 and 6.7e-7 CPU-s per triangle
-#: and step on open-100000, open-1000000 and a 14 k-triangle wavy sheet, whose
-#: every fold is a silhouette), per non-convex body.
+#: where fans of both facings meet: 1.5e-7, 2.9e-7 and 3.8e-7 CPU-s per triangle
+#: and step on open-100000, open-10000 and open-1000000; a wavy sheet, every fold
+#: a silhouette, costs 6.7e-7), per non-convex body.
 AUTO_EXACT_S_PER_STEP = 3e-4
+#: ``auto`` takes ``exact`` unless its estimate is more than this many times
+#: ``sampled``'s: exact is exact, while ``sampled`` misses lit gaps and holes
+#: narrower than its grid (bench/cad.py: up to 2e-2 on open-10000, 5.9e-3 on
+#: open-1000000, where exact would take 6 s and 300 s for the day).
+AUTO_EXACT_PREFERENCE = 3.0
 AUTO_EXACT_S_PER_CLOSED_TRIANGLE = 2e-8
-AUTO_EXACT_S_PER_OPEN_TRIANGLE = 7e-7
+AUTO_EXACT_S_PER_OPEN_TRIANGLE = 3e-7
 AUTO_EXACT_S_PER_BODY = 4e-5
 #: ... and once: route preparation per triangle (hull test, hole fans, silhouette
 #: candidates).
@@ -1361,8 +1366,9 @@ def compute_shading(
 def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, str]:
     """The method ``compute_shading(method="auto")`` uses for ``scene``, and why.
 
-    The cheaper by estimated cost (constants ``AUTO_*`` of this module, fitted
-    on bench/cad.py): the fast exact engine costs, per sun-up step,
+    ``exact`` unless it is estimated to cost more than
+    :data:`AUTO_EXACT_PREFERENCE` times ``sampled`` (constants ``AUTO_*`` of this
+    module, fitted on bench/cad.py): the fast exact engine costs, per sun-up step,
     ``AUTO_EXACT_S_PER_STEP`` plus per triangle of closed bodies, per triangle
     of open bodies and per non-convex body (:attr:`ShadowScene.part_kinds`,
     :meth:`ShadowScene.part_components`), plus a one-off preparation per
@@ -1415,12 +1421,13 @@ def auto_method(scene: ShadowScene, n_steps: int | None = None) -> tuple[str, st
         f"non-convex bodies, {all_bodies} bodies in {len(scene.meshes)} parts, "
         f"{steps} sun-up steps"
     )
-    if exact_s <= sampled_s:
+    if exact_s <= AUTO_EXACT_PREFERENCE * sampled_s:
         return "exact", (
-            f"estimated exact {exact_s:.3g} s <= sampled {sampled_s:.3g} s ({counts}): "
-            "exact polygon shadows are cheaper"
+            f"estimated exact {exact_s:.3g} s <= {AUTO_EXACT_PREFERENCE:g} x sampled "
+            f"{sampled_s:.3g} s ({counts}): exact polygon shadows"
         )
     return "sampled", (
-        f"estimated sampled {sampled_s:.3g} s < exact {exact_s:.3g} s ({counts}): "
-        "adaptive sampling (cost set by the shadow edges, not the triangles)"
+        f"estimated exact {exact_s:.3g} s > {AUTO_EXACT_PREFERENCE:g} x sampled "
+        f"{sampled_s:.3g} s ({counts}): adaptive sampling (cost set by the shadow "
+        "edges, not the triangles; gaps and holes narrower than its grid are missed)"
     )

@@ -182,12 +182,12 @@ def test_auto_picks_exact_for_the_builtin_assembly(lusee):
 
 
 def test_auto_picks_sampled_for_a_big_open_mesh():
-    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.05)  # 20480 triangles
+    sphere = trimesh.creation.icosphere(subdivisions=6, radius=0.05)  # 81920 triangles
     sphere = trimesh.Trimesh(
         sphere.vertices + np.array([0.0, 0.0, 0.1]),
         sphere.faces[np.arange(len(sphere.faces)) % 40 != 0],
     )
-    assert not sphere.is_watertight and len(sphere.faces) > 10000
+    assert not sphere.is_watertight and len(sphere.faces) > 50000
     lay = cells([((0.0, 0.1, 0.0), X, Y, 0.1, 0.1)])
     res = compute_shading(ShadowScene([sphere], lay), frames.vector_from_az_el(180.0, 45.0)[None])
     assert res.method == "sampled" and res.info["path"] == "sampled"
@@ -372,12 +372,15 @@ def test_auto_choice_follows_the_estimated_cost():
     lay = _ring_layout()
     few = ShadowScene(_open_deck(drop=0.0), lay)
     assert auto_method(few, n_steps=1457)[0] == "exact"
-    # a big open mesh that cannot be closed: per-triangle exact is dear
-    x, y = np.meshgrid(np.linspace(-0.35, 0.35, 120), np.linspace(-0.1, 0.1, 60))
+    # a big open mesh (120 k triangles): exact is dear, more than 3 x sampled
+    n_x, n_y = 350, 175
+    x, y = np.meshgrid(np.linspace(-0.35, 0.35, n_x), np.linspace(-0.1, 0.1, n_y))
     z = 0.06 + 0.02 * np.sin(9 * x) * np.cos(7 * y)
     v = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
-    i = (np.arange(119)[None, :] + 120 * np.arange(59)[:, None]).ravel()
-    f = np.concatenate([np.stack([i, i + 1, i + 120], 1), np.stack([i + 1, i + 121, i + 120], 1)])
+    i = (np.arange(n_x - 1)[None, :] + n_x * np.arange(n_y - 1)[:, None]).ravel()
+    f = np.concatenate(
+        [np.stack([i, i + 1, i + n_x], 1), np.stack([i + 1, i + n_x + 1, i + n_x], 1)]
+    )
     sheet = ShadowScene([trimesh.Trimesh(v, f, process=False)], lay)
     method, reason = auto_method(sheet, n_steps=1457)
     assert method == "sampled" and "estimated" in reason
