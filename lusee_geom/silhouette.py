@@ -88,8 +88,10 @@ OPEN_CONVEX_MAX_MISSING = 1e-9
 #: its own normal, which moves the shadow by at most 1.4e-6 of its area.
 FLAT_COS_TOL = 1e-12
 
-#: Point x hull-facet distances evaluated at once by the convexity test.
+#: Point x hull-facet distances evaluated at once by the convexity test ...
 _TEST_ELEMENTS = 1 << 22
+#: ... and at most in all (a few seconds here); a bigger part is not tested.
+_CONVEX_TEST_MAX_ELEMENTS = 1 << 30
 
 
 # --------------------------------------------------------------------------------------
@@ -179,7 +181,22 @@ def convex_hull_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     diag = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
     tol = CONVEX_REL_TOL * diag
     eq = hull.equations  # (h, 4): unit outward normal, offset; inside: n.x + c <= 0
+    tri = used[hull.simplices]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    simp = hull.simplices.copy()
+    flip = np.einsum("ij,ij->i", normal, eq[:, :3]) < 0
+    simp[flip] = simp[flip][:, [0, 2, 1]]
+    out = trimesh.Trimesh(used, simp, process=False)
+    # the faces must cover the hull (cheap, first: open meshes fail here) ...
+    area_hull = float(out.area)
+    area_mesh = float(mesh.area)
+    if area_hull <= 0 or area_mesh < (1.0 - OPEN_CONVEX_MAX_MISSING) * area_hull:
+        return None
+    # ... and lie on it; the test costs points x hull facets: past a budget the part
+    # is not taken as convex (the other routes are exact too, only dearer per step)
     centroids = v[f].mean(axis=1)
+    if (len(used) + len(centroids)) * len(eq) > _CONVEX_TEST_MAX_ELEMENTS:
+        return None
     rng = np.random.default_rng(0)  # a random sample first: most non-convex parts fail it
     sample = [centroids[rng.integers(0, len(centroids), min(len(centroids), 256))]]
     per = max(1, _TEST_ELEMENTS // len(eq))
@@ -189,16 +206,6 @@ def convex_hull_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
             m = dist.max(axis=1)
             if (m < -tol).any() or (m > tol).any():
                 return None
-    tri = used[hull.simplices]
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    simp = hull.simplices.copy()
-    flip = np.einsum("ij,ij->i", normal, eq[:, :3]) < 0
-    simp[flip] = simp[flip][:, [0, 2, 1]]
-    out = trimesh.Trimesh(used, simp, process=False)
-    area_hull = float(out.area)
-    area_mesh = float(mesh.area)
-    if area_hull <= 0 or area_mesh < (1.0 - OPEN_CONVEX_MAX_MISSING) * area_hull:
-        return None
     return out
 
 
