@@ -598,6 +598,8 @@ def exact_lit_fraction(
             geo = scene.fast_plane_geometry(p)
             cell_cs = _cell_sections(plane)
             n_cand = 0 if geo.surface is None else len(geo.surface.a) + len(geo.surface.normals)
+            if geo.fans is not None:  # each fan: projected corners, boxes, facing a step
+                n_cand += 12 * len(geo.fans.body)
             chunk = int(max(1, min(chunk_steps, EXACT_CHUNK_ELEMENTS // max(1, n_cand))))
             k1 = (s @ plane.e1) / np.where(c > COS_MIN, c, 1.0)
             k2 = (s @ plane.e2) / np.where(c > COS_MIN, c, 1.0)
