@@ -254,6 +254,10 @@ def _hole_fans(fans, plane: _Plane) -> HoleFans | None:
 #: A fan triangle whose projected bounding box covers more than this many cells
 #: of the overlap grid of :func:`_fan_loops` is subtracted without the test.
 _FAN_GRID_MAX_CELLS = 16
+#: The overlap grid's cell is this quantile of the fans' projected box sizes
+#: (0.9: 2.7x less CPU than the median on open-1000000's every 90th step, fewer
+#: fans left to pair with their whole body; the same lit fractions).
+_FAN_GRID_QUANTILE = 0.9
 #: At most this many (front, back) fan pairs are tested per chunk; past it every
 #: fan of a shared grid cell is subtracted (the same shadow, more loops).
 _FAN_PAIRS_MAX = 1 << 24
@@ -340,13 +344,13 @@ def _fan_loops(
         out[at] = _triangles_overlap(qa, qb)
         return out
 
-    # the grid: cells about the median box size, boxes clipped to the cells' rectangle
+    # the grid: cells about the 90th percentile box size, boxes clipped to the cells' rectangle
     x0 = np.clip(lo_x[fi, ti], lo_c[0], hi_c[0]) - lo_c[0]
     x1 = np.clip(hi_x[fi, ti], lo_c[0], hi_c[0]) - lo_c[0]
     y0 = np.clip(lo_y[fi, ti], lo_c[1], hi_c[1]) - lo_c[1]
     y1 = np.clip(hi_y[fi, ti], lo_c[1], hi_c[1]) - lo_c[1]
     size = np.maximum(x1 - x0, y1 - y0)
-    g = max(float(np.median(size)), 1e-9 * float(np.max(hi_c - lo_c)), 1e-12)
+    g = max(float(np.quantile(size, _FAN_GRID_QUANTILE)), 1e-9 * float(np.max(hi_c - lo_c)), 1e-12)
     n_x = int(np.ceil(float(hi_c[0] - lo_c[0]) / g)) + 1
     n_y = int(np.ceil(float(hi_c[1] - lo_c[1]) / g)) + 1
     gx0, gx1 = (x0 // g).astype(np.int64), (x1 // g).astype(np.int64)
