@@ -981,8 +981,9 @@ def _finish_runs(
         new = np.ones(len(byte), dtype=bool)
         new[1:] = byte[1:] != byte[:-1]
         at = np.flatnonzero(new)
-        flat = block.view()
-        flat.shape = (-1,)  # a view or an error, never a copy (the block is a row range)
+        if not block.flags.c_contiguous:  # never a silent copy: the block is a row range
+            raise ValueError("the packed mask rows of a block must be contiguous")
+        flat = block.reshape(-1)  # a view of contiguous rows
         flat[byte[at]] &= ~np.bitwise_or.reduceat(bit, at)
     return dark
 
