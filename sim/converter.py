@@ -219,6 +219,33 @@ def _power_crossing(
     return lo  # on a's side: P <= p_max when P(a) <= p_max
 
 
+class _Search:
+    """The window's two searches on curves ``v_of_i``: edge currents and the peak.
+
+    The default (any curve): bisection of the current for an edge
+    (:func:`_bisect_current`) and a current grid plus golden section for the
+    peak (:func:`_max_power`). Strings of the cell model with the compiled
+    kernels pass :class:`lusee_sim.string.CompiledStrings` instead (Newton on
+    V(I) = edge with the analytic dV/dI; the string MPP's interval Newton cut to
+    the window), which has the same two methods.
+    """
+
+    def __init__(self, v_of_i: VoltageAtCurrent, n_grid: int, n_refine: int) -> None:
+        self.v_of_i, self.n_grid, self.n_refine = v_of_i, n_grid, n_refine
+
+    def edge(
+        self, rows: NDArray, top_A: NDArray, target_V: float, below: bool = False
+    ) -> NDArray[np.float64]:
+        """Current where V(I) falls to ``target_V``: the side V >= target (V < with ``below``)."""
+        return _bisect_current(self.v_of_i, rows, top_A, target_V, below)
+
+    def peak(
+        self, rows: NDArray, lo_A: NDArray, hi_A: NDArray
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """Global maximum of I V(I) on [lo_A, hi_A] per row."""
+        return _max_power(self.v_of_i, rows, lo_A, hi_A, self.n_grid, self.n_refine)
+
+
 def _track(
     v_of_i: VoltageAtCurrent,
     i_top: NDArray[np.float64],
@@ -226,12 +253,18 @@ def _track(
     mpp: tuple[NDArray, NDArray, NDArray] | None,
     n_grid: int,
     n_refine: int,
+    search: Any = None,
 ) -> ConverterResult:
-    """Rows (R,) of curves given by ``v_of_i(row_indices, currents (r, m))``."""
+    """Rows (R,) of curves given by ``v_of_i(row_indices, currents (r, m))``.
+
+    ``search`` has the methods of :class:`_Search` (the default, on ``v_of_i``).
+    """
     n = i_top.size
     rows = np.arange(n)
+    if search is None:
+        search = _Search(v_of_i, n_grid, n_refine)
     if mpp is None:
-        mpp = _max_power(v_of_i, rows, np.zeros(n), i_top, n_grid, n_refine)
+        mpp = search.peak(rows, np.zeros(n), i_top)
     i_m, v_m, p_m = (np.asarray(x, dtype=float).copy() for x in mpp)
     lit = p_m > 0.0
     status = np.zeros(n, dtype=np.int64)
@@ -248,8 +281,8 @@ def _track(
         i_lo = np.zeros(sub.size)
         high = voc > window.max_input_V  # only these curves cross the upper edge
         if high.any():
-            i_lo[high] = _bisect_current(v_of_i, sub[high], top[high], window.max_input_V, True)
-        i_hi = _bisect_current(v_of_i, sub, top, window.min_input_V)
+            i_lo[high] = search.edge(sub[high], top[high], window.max_input_V, True)
+        i_hi = search.edge(sub, top, window.min_input_V)
         i_hi = np.minimum(i_hi, window.max_input_A)
         feasible = (voc >= window.min_input_V) & (i_hi >= i_lo)
         i_s = np.zeros(sub.size)
@@ -257,7 +290,7 @@ def _track(
         p_s = np.zeros(sub.size)
         f = np.flatnonzero(feasible)
         if f.size:
-            i_f, v_f, p_f = _max_power(v_of_i, sub[f], i_lo[f], i_hi[f], n_grid, n_refine)
+            i_f, v_f, p_f = search.peak(sub[f], i_lo[f], i_hi[f])
             over = p_f > window.max_input_W
             if np.any(over):
                 o = np.flatnonzero(over)
@@ -422,7 +455,12 @@ def track_string_in_window(
 
     The unconstrained MPP is :func:`lusee_sim.string.string_mpp`; only the steps
     whose MPP leaves the window are searched again, on the exact string
-    voltage (:func:`lusee_sim.string.string_voltage`).
+    voltage (:func:`lusee_sim.string.string_voltage`). With the compiled string
+    kernels (:func:`lusee_sim.string.compiled_strings`) the window edges are
+    Newton roots of V(I) = edge with the analytic dV/dI (within
+    ``lusee_sim.string._EDGE_TOL_V`` in voltage) and the in-window maximum is the
+    string MPP's interval Newton cut to the window; otherwise bisection of the
+    current (44 halvings) and a current grid with golden section.
 
     Parameters
     ----------
@@ -440,26 +478,36 @@ def track_string_in_window(
     ConverterResult
         Arrays of the leading shape ``(...)``.
     """
-    from lusee_sim.cell import CellParameters, diode_parameters_at, fit_single_diode
-    from lusee_sim.string import string_mpp, string_voltage
+    from lusee_sim.cell import CellParameters, fit_single_diode
+    from lusee_sim.string import (
+        _MPP_N_GRID,
+        _MPP_N_REFINE,
+        _cells_state,
+        _check_bypass,
+        _mpp_of_rows,
+        compiled_strings,
+        string_voltage,
+    )
 
     _check_grid(n_grid, n_refine)
+    _check_bypass(bypass_diodes, bypass_vf_V, None)
     sdp = fit_single_diode(cell) if cell is None or isinstance(cell, CellParameters) else cell
-    g = np.asarray(irradiance_W_m2, dtype=float)
-    t = np.asarray(temperature_C, dtype=float)
-    g, t = np.broadcast_arrays(g, t)
-    if g.ndim < 1:
-        raise InputError("expected (..., n_cells)", field="irradiance_W_m2")
+    st, g, t = _cells_state(sdp, irradiance_W_m2, temperature_C)
     lead, n_c = g.shape[:-1], g.shape[-1]
-    mpp = string_mpp(sdp, g, t, bypass_diodes=bypass_diodes, bypass_vf_V=bypass_vf_V)
-    st = diode_parameters_at(sdp, g.reshape(-1, n_c), t.reshape(-1, n_c))
+    st = st.map(lambda x: np.reshape(x, (-1, n_c)))
+    # the unconstrained MPP: lusee_sim.string.string_mpp on the same cell state
+    mpp = _mpp_of_rows(
+        st, g.reshape(-1, n_c), t.reshape(-1, n_c), bypass_diodes == "per-cell",
+        float(bypass_vf_V), _MPP_N_GRID, _MPP_N_REFINE,
+    )  # fmt: skip
     i_top = st.photocurrent_A.max(axis=1) * 1.001 + 1e-12
 
     def v_of_i(rows: NDArray, current: NDArray) -> NDArray:
         sub = st.map(lambda x: x[rows])
         return string_voltage(sub, current, bypass_diodes=bypass_diodes, bypass_vf_V=bypass_vf_V)
 
-    res = _track(v_of_i, i_top, window, tuple(np.ravel(x) for x in mpp), n_grid, n_refine)
+    search = compiled_strings(st, bypass_diodes=bypass_diodes, bypass_vf_V=bypass_vf_V)
+    res = _track(v_of_i, i_top, window, mpp, n_grid, n_refine, search)
     return _reshape(res, lead)
 
 

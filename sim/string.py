@@ -108,6 +108,11 @@ BYPASS_MODES: tuple[str, ...] = ("per-cell", "none")
 #: maxima of P(I) sit just below the photocurrent of the cell that limits them.
 _KNEE_FRACTIONS = np.array([0.95, 0.98, 0.995])
 
+#: Defaults of :func:`string_mpp`'s vectorised search: current grid points and
+#: golden-section iterations.
+_MPP_N_GRID = 24
+_MPP_N_REFINE = 20
+
 #: Golden ratio conjugate.
 _INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
 
@@ -409,6 +414,10 @@ def string_voltage(
 #: this [V] (the step is taken, leaving an error of order its square).
 _VD_STEP_V = 1e-12
 
+#: The compiled window-edge search (the current where the string voltage equals a
+#: converter window edge) stops once the voltage is within this of the edge [V].
+_EDGE_TOL_V = 1e-11
+
 
 def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> SimpleNamespace:
     """The interval-Newton string MPP and the string voltage as scalar-loop kernels.
@@ -538,18 +547,23 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         return cur * (1.0 + 1e-10) + 1e-18
 
     @jit
-    def mpp_row(il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, ptol, work):  # pragma: no cover
+    def mpp_row(
+        il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, ptol, clo, chi, work
+    ):  # pragma: no cover
         # Global MPP (I, V, P) of one string of c distinct cells (arrays (c,), w the
-        # cell counts). P(I) = I g(I) with g non-increasing. The distinct
-        # photocurrents cut [0, max IL] into intervals; in each, the cells whose
-        # photocurrent is exceeded pass through their bypass transition (segment
-        # [prev, clamp current]) and are then clamped at -vf (segment [clamp
-        # current, upper]). Segments are searched best upper bound first, hi * sum_j
-        # w_j Vup_j(lo) with Vup the shunt-free diode voltage (no solve), and
-        # skipped once that bound is at or below the best power found; a searched
-        # segment is a safeguarded Newton on dP/dI = 0 (bisection whenever a step
-        # leaves the bracket or d2P/dI2 >= 0), stopped when the Newton step would
-        # gain less than ptol of the power.
+        # cell counts) on the current interval [clo, chi] ([0, inf]: the whole
+        # curve; the converter's window otherwise). P(I) = I g(I) with g
+        # non-increasing. The distinct photocurrents cut [0, max IL] into
+        # intervals; in each, the cells whose photocurrent is exceeded pass through
+        # their bypass transition (segment [prev, clamp current]) and are then
+        # clamped at -vf (segment [clamp current, upper]). Segments (cut to [clo,
+        # chi]) are searched best upper bound first, hi * sum_j w_j Vup_j(lo) with
+        # Vup the shunt-free diode voltage (no solve), and skipped once that bound
+        # is at or below the best power found; a searched segment is a safeguarded
+        # Newton on dP/dI = 0 (bisection whenever a step leaves the bracket or
+        # d2P/dI2 >= 0), stopped when the Newton step would gain less than ptol of
+        # the power. P is concave on a segment: a segment cut at chi whose dP/dI is
+        # still >= 0 there has its maximum at chi.
         c = il.size
         tol = 1e-15
         vds = work[0]
@@ -557,6 +571,7 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         highs = work[2]
         bounds = work[3]
         order = work[4]
+        cut = work[5]
         # the distinct photocurrents in ascending order (insertion sort, c is small)
         for j in range(c):
             x = il[j]
@@ -581,8 +596,8 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
                         low = max(low, ic)
             low = min(low, upper)
             for s in range(2):
-                lo_s = prev if s == 0 else low
-                hi_s = low if s == 0 else upper
+                lo_s = max(prev if s == 0 else low, clo)
+                hi_s = min(low if s == 0 else upper, chi)
                 if hi_s <= lo_s:
                     continue
                 ub = 0.0
@@ -595,6 +610,7 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
                 lows[n_seg] = lo_s
                 highs[n_seg] = hi_s
                 bounds[n_seg] = hi_s * ub
+                cut[n_seg] = 1.0 if hi_s == chi else 0.0
                 n_seg += 1
             prev = upper
         best_p = 0.0
@@ -615,7 +631,16 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
                 vds[j] = math.nan
             g, g1, g2 = string_g(lo, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol)
             x = lo
-            if g + lo * g1 > 0.0:
+            at_hi = False
+            if g + lo * g1 > 0.0 and cut[kk] > 0.0:
+                gh, gh1, _gh2 = string_g(
+                    hi, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
+                )
+                if gh + hi * gh1 >= 0.0:
+                    at_hi = True  # still rising at the cut: the maximum is there
+                    x = hi
+                    g = gh
+            if g + lo * g1 > 0.0 and not at_hi:
                 # dP/dI > 0 at lo: a maximum inside (or at hi)
                 x = max(0.96 * hi, 0.5 * (lo + hi))
                 for _ in range(100):
@@ -640,56 +665,121 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
             if p > best_p:
                 best_p, best_i, best_v = p, x, g
         if best_p <= 0.0:
-            # no positive power point: the string works at open circuit
+            # no positive power point: the string works at open circuit (or at the
+            # interval's low end)
             for j in range(c):
                 vds[j] = math.nan
-            g, _g1, _g2 = string_g(
-                0.0, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
-            )
-            best_p, best_i, best_v = 0.0, 0.0, g
+            x = max(clo, 0.0)
+            g, _g1, _g2 = string_g(x, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol)
+            best_p, best_i, best_v = x * g if x > 0.0 else 0.0, x, g
         return best_i, best_v, best_p
 
     @jit
-    def mpp_rows(il, lg, rsh, a, rs, rows, vbr, bf, m, bypass, vf, ptol, out):  # pragma: no cover
-        # Global MPP of the rows ``rows`` of cells (R, N) into out[rows]: the distinct
-        # cells of each row (equal parameters) are found first and weighted by their
-        # counts.
+    def edge_row(il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, target, top, vds):
+        # pragma: no cover
+        # Current on [0, top] where the non-increasing string voltage g(I) crosses
+        # ``target`` [V]: a bracketed Newton iteration with the analytic dg/dI (each
+        # cell's dV/dI; 0 for a clamped cell), bisection when a step leaves the
+        # bracket. 0 when g(0) < target, top when g(top) >= target. Converged when
+        # |g - target| <= _EDGE_TOL_V or the bracket is one float wide.
+        tol = 1e-15
+        for j in range(il.size):
+            vds[j] = math.nan
+        g, g1, _g2 = string_g(0.0, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol)
+        if g < target:
+            return 0.0
+        lo = 0.0
+        hi = top
+        # V(I) is concave on each segment: Newton from the high-current side stays
+        # there and converges monotonically; start just below the largest photocurrent
+        x = 0.0
+        for j in range(il.size):
+            x = max(x, il[j])
+        x = min(0.999 * x, top)
+        for _ in range(200):
+            g, g1, _g2 = string_g(x, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol)
+            f = g - target
+            if f >= 0.0:
+                lo = x
+            else:
+                hi = x
+            if abs(f) <= _EDGE_TOL_V:
+                return x
+            xn = x - f / g1 if g1 < 0.0 else 0.5 * (lo + hi)
+            if not (xn > lo and xn < hi):
+                xn = 0.5 * (lo + hi)
+            if xn == x or not (hi > lo):
+                break
+            x = xn
+        return x
+
+    @jit
+    def classes(il, lg, rsh, a, rs, r, cls):  # pragma: no cover
+        # The distinct cells (equal parameters) of row r of (R, N) arrays into cls
+        # (8, N): IL, ln I0, I0, 1/Rsh, nNsVth, Rs, count, Rsh; returns their number.
+        n = il.shape[1]
+        c = 0
+        for j in range(n):
+            k = 0
+            while k < c:
+                if (
+                    cls[0, k] == il[r, j]
+                    and cls[1, k] == lg[r, j]
+                    and cls[7, k] == rsh[r, j]
+                    and cls[4, k] == a[r, j]
+                    and cls[5, k] == rs[r, j]
+                ):
+                    break
+                k += 1
+            if k == c:
+                cls[0, c] = il[r, j]
+                cls[1, c] = lg[r, j]
+                cls[2, c] = math.exp(lg[r, j])
+                cls[3, c] = 1.0 / rsh[r, j]
+                cls[7, c] = rsh[r, j]
+                cls[4, c] = a[r, j]
+                cls[5, c] = rs[r, j]
+                cls[6, c] = 1.0
+                c += 1
+            else:
+                cls[6, k] += 1.0
+        return c
+
+    @jit
+    def mpp_rows(
+        il, lg, rsh, a, rs, rows, vbr, bf, m, bypass, vf, ptol, clo, chi, out
+    ):  # pragma: no cover
+        # Global MPP of the rows ``rows`` of cells (R, N) into out[k] for rows[k], on
+        # the current interval [clo[k], chi[k]]: the distinct cells of each row (equal
+        # parameters) are found first and weighted by their counts.
         n = il.shape[1]
         cls = np.empty((8, n))
-        work = np.empty((5, 2 * n))
-        for r in rows:
-            c = 0
-            for j in range(n):
-                k = 0
-                while k < c:
-                    if (
-                        cls[0, k] == il[r, j]
-                        and cls[1, k] == lg[r, j]
-                        and cls[7, k] == rsh[r, j]
-                        and cls[4, k] == a[r, j]
-                        and cls[5, k] == rs[r, j]
-                    ):
-                        break
-                    k += 1
-                if k == c:
-                    cls[0, c] = il[r, j]
-                    cls[1, c] = lg[r, j]
-                    cls[2, c] = math.exp(lg[r, j])
-                    cls[3, c] = 1.0 / rsh[r, j]
-                    cls[7, c] = rsh[r, j]
-                    cls[4, c] = a[r, j]
-                    cls[5, c] = rs[r, j]
-                    cls[6, c] = 1.0
-                    c += 1
-                else:
-                    cls[6, k] += 1.0
+        work = np.empty((6, 2 * n))
+        for k in range(rows.size):
+            r = rows[k]
+            c = classes(il, lg, rsh, a, rs, r, cls)
             i_b, v_b, p_b = mpp_row(
                 cls[0, :c], cls[1, :c], cls[2, :c], cls[3, :c], cls[4, :c], cls[5, :c],
-                cls[6, :c], vbr, bf, m, bypass, vf, ptol, work,
+                cls[6, :c], vbr, bf, m, bypass, vf, ptol, clo[k], chi[k], work,
             )  # fmt: skip
-            out[r, 0] = i_b
-            out[r, 1] = v_b
-            out[r, 2] = p_b
+            out[k, 0] = i_b
+            out[k, 1] = v_b
+            out[k, 2] = p_b
+        return out
+
+    @jit
+    def edge_rows(il, lg, rsh, a, rs, rows, vbr, bf, m, bypass, vf, target, top, out):
+        # pragma: no cover
+        # edge_row of the rows ``rows`` of cells (R, N) into out[k] for rows[k].
+        n = il.shape[1]
+        cls = np.empty((8, n))
+        vds = np.empty(n)
+        for k in range(rows.size):
+            c = classes(il, lg, rsh, a, rs, rows[k], cls)
+            out[k] = edge_row(
+                cls[0, :c], cls[1, :c], cls[2, :c], cls[3, :c], cls[4, :c], cls[5, :c],
+                cls[6, :c], vbr, bf, m, bypass, vf, target, top[k], vds[:c],
+            )  # fmt: skip
         return out
 
     @jit
@@ -736,7 +826,11 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         return out
 
     return SimpleNamespace(
-        mpp_rows=mpp_rows, voltage_rows=voltage_rows, cell_v=cell_v, diode=diode
+        mpp_rows=mpp_rows,
+        edge_rows=edge_rows,
+        voltage_rows=voltage_rows,
+        cell_v=cell_v,
+        diode=diode,
     )
 
 
@@ -796,7 +890,11 @@ def compile_kernels() -> str:
         g = np.full((1, 2), 1000.0)
         t = np.full((1, 2), 20.0)
         string_mpp(None, g, t)
-        string_voltage(_cells_state(None, g, t)[0], np.zeros((1, 1)))
+        st = _cells_state(None, g, t)[0]
+        string_voltage(st, np.zeros((1, 1)))
+        search = CompiledStrings(kernels, st, True, 0.4)
+        search.edge(np.zeros(1, dtype=np.int64), np.ones(1), 20.0)
+        search.peak(np.zeros(1, dtype=np.int64), 0.1, 0.2)
     return string_backend()
 
 
@@ -845,6 +943,111 @@ def _string_v_kernel(
     return out
 
 
+class CompiledStrings:
+    """Rows of series strings for the compiled kernels (the cell arrays made contiguous once).
+
+    Parameters
+    ----------
+    kernels : SimpleNamespace
+        :func:`_compiled_kernels`.
+    state : DiodeState
+        Cells at operating conditions, shape (R, N).
+    bypass : bool
+        A bypass diode across every cell.
+    vf : float [V]
+        Bypass diode forward drop.
+
+    Notes
+    -----
+    Built by :func:`compiled_strings`, which returns None where the kernels do not
+    apply. The converter's window search (:mod:`lusee_sim.converter`) uses
+    :meth:`edge` and :meth:`peak`; :func:`string_mpp` uses :meth:`peak` on the
+    whole curve.
+    """
+
+    def __init__(self, kernels: SimpleNamespace, state: DiodeState, bypass: bool, vf: float):
+        self._k = kernels
+        self._arrays = _kernel_args(state)
+        self._scalars = (
+            float(state.breakdown_voltage_V),
+            float(state.breakdown_factor),
+            float(state.breakdown_exp),
+            bool(bypass),
+            float(vf),
+        )
+        self.n_rows = self._arrays[0].shape[0]
+
+    def _rows(self, rows: Any) -> np.ndarray:
+        if rows is None:
+            return np.arange(self.n_rows)
+        return np.ascontiguousarray(rows, dtype=np.int64)
+
+    def peak(
+        self, rows: Any = None, lo_A: Any = 0.0, hi_A: Any = math.inf
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Global maximum of P = I V(I) on a current interval, per row.
+
+        Parameters
+        ----------
+        rows : (K,) int, optional
+            Row indices (default all).
+        lo_A, hi_A : float or (K,) float [A]
+            The interval (default the whole curve).
+
+        Returns
+        -------
+        current_A, voltage_V, power_W : (K,) float [A], [V], [W]
+        """
+        r = self._rows(rows)
+        lo = np.ascontiguousarray(np.broadcast_to(np.asarray(lo_A, dtype=float), r.shape))
+        hi = np.ascontiguousarray(np.broadcast_to(np.asarray(hi_A, dtype=float), r.shape))
+        out = np.zeros((r.size, 3))
+        self._k.mpp_rows(*self._arrays, r, *self._scalars, _MPP_PTOL, lo, hi, out)
+        return out[:, 0], out[:, 1], out[:, 2]
+
+    def edge(self, rows: Any, top_A: Any, target_V: float, below: bool = False) -> np.ndarray:
+        """Current where the string voltage falls to ``target_V``, per row.
+
+        Parameters
+        ----------
+        rows : (K,) int
+            Row indices.
+        top_A : (K,) float [A]
+            Upper end of the search (at or beyond the curve's short circuit).
+        target_V : float [V]
+        below : bool
+            Accepted for the converter's interface (which side of the crossing a
+            bisection returns); the Newton root is within ``_EDGE_TOL_V`` of it.
+
+        Returns
+        -------
+        (K,) float [A]
+            0 where the open-circuit voltage is below ``target_V``; otherwise a
+            current whose voltage is within ``_EDGE_TOL_V`` of ``target_V``.
+        """
+        r = self._rows(rows)
+        top = np.ascontiguousarray(np.broadcast_to(np.asarray(top_A, dtype=float), r.shape))
+        out = np.zeros(r.size)
+        self._k.edge_rows(*self._arrays, r, *self._scalars, float(target_V), top, out)
+        return out
+
+
+def compiled_strings(
+    state: DiodeState, *, bypass_diodes: str = "per-cell", bypass_vf_V: float = 0.4
+) -> CompiledStrings | None:
+    """The compiled searches on rows (R, N) of cells, or None where they do not apply.
+
+    None when the kernels are not in use (:func:`string_backend` is ``"numpy"``)
+    or, without bypass diodes, for strings of more than one cell (their
+    reverse-bias segments are not searched by the kernel).
+    """
+    kernels = _compiled_kernels()
+    bypass = bypass_diodes == "per-cell"
+    if kernels is None or not (bypass or state.shape[-1] == 1):
+        return None
+    return CompiledStrings(kernels, state, bypass, bypass_vf_V)
+
+
 def _mpp_kernel_rows(
     kernels: SimpleNamespace,
     st: DiodeState,
@@ -857,24 +1060,11 @@ def _mpp_kernel_rows(
     ``st`` is (R, N); returns (I, V, P), each (R,), for ``rows`` (indices, default
     all) and zeros elsewhere.
     """
-    il, lg, rsh, a, rs = _kernel_args(st)
-    out = np.zeros((il.shape[0], 3))
-    kernels.mpp_rows(
-        il,
-        lg,
-        rsh,
-        a,
-        rs,
-        np.arange(il.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64),
-        float(st.breakdown_voltage_V),
-        float(st.breakdown_factor),
-        float(st.breakdown_exp),
-        bool(bypass),
-        float(vf),
-        _MPP_PTOL,
-        out,
-    )
-    return out[:, 0], out[:, 1], out[:, 2]
+    search = CompiledStrings(kernels, st, bypass, vf)
+    r = search._rows(rows)
+    out = np.zeros((3, search.n_rows))
+    out[:, r] = search.peak(r)
+    return out[0], out[1], out[2]
 
 
 #: The kernel's Newton iteration on dP/dI stops when a further step would gain
@@ -983,8 +1173,8 @@ def string_mpp(
     *,
     bypass_diodes: str = "per-cell",
     bypass_vf_V: float = 0.4,
-    n_grid: int = 24,
-    n_refine: int = 20,
+    n_grid: int = _MPP_N_GRID,
+    n_refine: int = _MPP_N_REFINE,
 ) -> OperatingPoint:
     """Global maximum power point of series strings, per step.
 
@@ -1030,18 +1220,32 @@ def string_mpp(
     lead, n = g.shape[:-1], g.shape[-1]
     g2, t2 = g.reshape(-1, n), t.reshape(-1, n)
     st2 = st.map(lambda x: np.reshape(x, (-1, n)))
+    i_out, v_out, p_out = _mpp_of_rows(
+        st2, g2, t2, bypass_diodes == "per-cell", float(bypass_vf_V), n_grid, n_refine
+    )
+    return OperatingPoint(i_out.reshape(lead), v_out.reshape(lead), p_out.reshape(lead))
+
+
+def _mpp_of_rows(
+    st2: DiodeState,
+    g2: np.ndarray,
+    t2: np.ndarray,
+    bypass: bool,
+    vf: float,
+    n_grid: int,
+    n_refine: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`string_mpp` of rows: st2, g2, t2 (R, N) -> (I, V, P) each (R,)."""
+    n = g2.shape[-1]
     n_rows = g2.shape[0]
     i_out = np.zeros(n_rows)
     v_out = np.zeros(n_rows)
     p_out = np.zeros(n_rows)
     lit = np.nonzero(st2.photocurrent_A.max(axis=1) > 0.0)[0]
-    bypass = bypass_diodes == "per-cell"
-    vf = float(bypass_vf_V)
     kernels = _compiled_kernels()
     if kernels is not None and (bypass or n == 1):
         # the kernel finds the distinct cells of each row itself
-        i_out, v_out, p_out = _mpp_kernel_rows(kernels, st2, bypass, vf, lit)
-        return OperatingPoint(i_out.reshape(lead), v_out.reshape(lead), p_out.reshape(lead))
+        return _mpp_kernel_rows(kernels, st2, bypass, vf, lit)
     for rows_c, st_u, w_u, inverse in _distinct_strings(g2, t2, st2, lit):
         c = w_u.shape[1]
         if kernels is not None and c == 1:
@@ -1060,7 +1264,7 @@ def string_mpp(
             n_refine,
         )
         i_out[rows_c], v_out[rows_c], p_out[rows_c] = (x[inverse] for x in res)
-    return OperatingPoint(i_out.reshape(lead), v_out.reshape(lead), p_out.reshape(lead))
+    return i_out, v_out, p_out
 
 
 # --------------------------------------------------------------------------- I-V curves
