@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
+from lusee_sim import string as S
 from lusee_sim.cell import diode_parameters_at, fit_single_diode
 from lusee_sim.converter import (
     STATUS,
     ConverterWindow,
+    _track,
     track_callable_in_window,
     track_in_window,
     track_string_in_window,
@@ -21,6 +25,8 @@ from lusee_geom.errors import InputError
 SDP = fit_single_diode()
 N = 13
 WINDOW = ConverterWindow(min_input_V=20.0, max_input_V=33.6)
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+PY_KERNELS = S._build_kernels(lambda f: f)  # the compiled searches' code, run by Python
 
 
 def _string(g: float, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -46,9 +52,11 @@ def test_cold_dawn_string_is_held_at_the_window_edge():
     res = track_string_in_window(SDP, g, t, WINDOW)
     want = _edge_power(1361.0, -180.0, 33.6)
     assert res.status[0] == 1 and STATUS[1] == "above_max_voltage"
-    # 44 halvings of the current leave 0.52 A / 2**44 = 3e-14 A; near Isc dV/dI is about
-    # -13 Rsh = -5e4 V/A, so the edge voltage is resolved to about 1.5e-9 V
-    assert res.voltage_V[0] == pytest.approx(33.6, abs=5e-9)
+    # the compiled search's Newton edge is within 1e-11 V; 44 halvings of the current
+    # (the numpy path) leave 0.52 A / 2**44 = 3e-14 A, and near Isc dV/dI is about
+    # -13 Rsh = -5e4 V/A, so the bisected edge voltage is resolved to about 1.5e-9 V
+    tol_V = 1e-10 if S.string_backend() == "numba" else 5e-9
+    assert res.voltage_V[0] == pytest.approx(33.6, abs=tol_V)
     assert res.power_W[0] == pytest.approx(want, rel=1e-9)
     assert res.mpp_power_W[0] == pytest.approx(mpp.power_W[0], rel=1e-12)
     assert res.lost_W[0] == pytest.approx(mpp.power_W[0] - want, rel=1e-9)
@@ -59,6 +67,86 @@ def test_cold_dawn_string_is_held_at_the_window_edge():
     assert sampled.status[0] == 1
     print(
         f"cold dawn: Vmp {mpp.voltage_V[0]:.2f} V, Pmp {mpp.power_W[0]:.3f} W, edge {want:.3f} W"
+    )
+
+
+def _shaded(n_rows: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Strings from cold to hot, a third with 1-3 cells shaded to their own irradiance."""
+    rng = np.random.default_rng(seed)
+    g = np.repeat(rng.uniform(20.0, 1361.0, (n_rows, 1)), N, axis=1)
+    t = np.repeat(rng.uniform(-180.0, 110.0, (n_rows, 1)), N, axis=1)
+    for r in range(0, n_rows, 3):
+        cells = rng.choice(N, rng.integers(1, 4), replace=False)
+        g[r, cells] *= rng.uniform(0.0, 0.9, cells.size)
+    return g, t
+
+
+def test_compiled_window_search_against_bisection_and_brute_force(monkeypatch):
+    """Newton edges and the interval-Newton peak cut to the window (the kernels' code run
+    by Python) against bisection plus grid and golden section, and a brute force."""
+    g, t = _shaded(45, seed=5)
+    st = diode_parameters_at(SDP, g, t)
+    i_top = st.photocurrent_A.max(axis=1) * 1.001 + 1e-12
+    monkeypatch.setenv(S.BACKEND_ENV, "numpy")  # the references: vectorised solver
+    mpp = tuple(string_mpp(SDP, g, t))
+
+    def v_of_i(rows, current):
+        return string_voltage(st.map(lambda x: x[rows]), current)
+
+    ref = _track(v_of_i, i_top, WINDOW, mpp, 64, 40)
+    search = S.CompiledStrings(PY_KERNELS, st, True, 0.4)
+    new = _track(v_of_i, i_top, WINDOW, mpp, 64, 40, search)
+    np.testing.assert_array_equal(new.status, ref.status)
+    win = np.isin(new.status, (1, 2))
+    assert np.sum(new.status == 1) >= 5 and np.sum(new.status == 2) >= 2
+    # on the curve: an independent solve at the reported current (the vectorised
+    # solver, good to about 1e-8 V per cell near short circuit, where dV/dI is steep)
+    v_at = v_of_i(np.flatnonzero(win), new.current_A[win, None])[:, 0]
+    np.testing.assert_allclose(new.voltage_V[win], v_at, rtol=0, atol=1e-6)
+    assert np.all(new.voltage_V[win] <= WINDOW.max_input_V + 1e-10)
+    assert np.all(new.voltage_V[win] >= WINDOW.min_input_V - 1e-10)
+    # never below the bisection-and-golden-section search by more than 1e-9
+    assert np.all(new.power_W[win] >= ref.power_W[win] * (1.0 - 1e-9))
+    # nor below a 20 001-point brute force over the currents inside the window
+    cur = np.linspace(0.0, 1.0, 20_001)[None, :] * i_top[win, None]
+    v = v_of_i(np.flatnonzero(win), cur)
+    inside = (v >= WINDOW.min_input_V) & (v <= WINDOW.max_input_V)
+    brute = np.max(np.where(inside, cur * v, 0.0), axis=1)
+    assert np.all(new.power_W[win] >= brute * (1.0 - 1e-9))
+    # an unshaded string held at the upper edge: the Newton edge is within 1e-10 V
+    edge = (new.status == 1) & (np.ptp(g, axis=1) == 0) & (new.current_A > mpp[0])
+    assert np.any(edge)
+    np.testing.assert_allclose(new.voltage_V[edge], WINDOW.max_input_V, rtol=0, atol=1e-10)
+    # and the edge current by scipy's brentq on the vectorised solver's V(I)
+    for r in np.flatnonzero(edge)[:3]:
+        want = brentq(
+            lambda i, r=r: v_of_i(np.array([r]), np.array([[i]]))[0, 0] - 33.6,
+            mpp[0][r],
+            i_top[r],
+            xtol=1e-15,
+            rtol=1e-15,
+        )
+        # dV/dI near the edge is up to -5e4 V/A: 1e-6 V of solver error is 2e-11 A
+        assert new.current_A[r] == pytest.approx(want, abs=1e-10)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_compiled_and_numpy_backends_agree_on_the_window(monkeypatch):
+    g, t = _shaded(600, seed=8)
+    monkeypatch.setenv(S.BACKEND_ENV, "numba")
+    fast = track_string_in_window(SDP, g, t, WINDOW)
+    monkeypatch.setenv(S.BACKEND_ENV, "numpy")
+    ref = track_string_in_window(SDP, g, t, WINDOW)
+    np.testing.assert_array_equal(fast.status, ref.status)
+    on = ref.power_W > 0
+    rel = (fast.power_W[on] - ref.power_W[on]) / ref.power_W[on]
+    # the compiled MPP and window peak never lose more than 1e-9 to the grid searches,
+    # and find up to a few 1e-3 more where those miss a peak of a shaded string
+    assert rel.min() >= -1e-9 and rel.max() <= 1e-2
+    win = np.isin(ref.status, (1, 2))
+    assert win.sum() >= 50
+    np.testing.assert_allclose(
+        np.median(np.abs(fast.power_W[win] - ref.power_W[win]) / ref.power_W[win]), 0, atol=1e-9
     )
 
 
