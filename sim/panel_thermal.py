@@ -78,6 +78,7 @@ References
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -386,12 +387,78 @@ def panel_time_constant_s(
 
 def _phi12(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``phi1 = (e^z - 1) / z`` and ``phi2 = (e^z - 1 - z) / z^2`` for z <= 0."""
-    small = np.abs(z) < 1e-3
+    small = np.abs(z) < _PHI_SMALL
     zs = np.where(small, -1.0, z)
     em1 = np.expm1(zs)
     phi1 = np.where(small, 1.0 + z / 2.0 + z * z / 6.0, em1 / zs)
     phi2 = np.where(small, 0.5 + z / 6.0 + z * z / 24.0, (em1 - zs) / (zs * zs))
     return phi1, phi2
+
+
+#: A small |h J| below which phi1 and phi2 are their Taylor series (expm1 loses
+#: digits there).
+_PHI_SMALL = 1e-3
+
+
+def _build_integrator(jit: Callable) -> Callable:
+    """The substep loop of :func:`panel_temperature_K` (array electrical power) as one
+    scalar kernel: nodes flattened to ``m``; ``q0``, ``el`` (n_t, m) [W m-2], ``rad``,
+    ``h_b``, ``cap`` (m,), ``temp`` (m,) [K] the first sample, into ``out`` (n_t, m)."""
+
+    @jit
+    def integrate(t, q0, el, rad, h_b, cap, temp, max_change, max_sub, out):  # pragma: no cover
+        n_t, m = q0.shape
+        q_a = np.empty(m)
+        q_b = np.empty(m)
+        dq = np.empty(m)
+        for j in range(m):
+            out[0, j] = temp[j]
+            q_a[j] = q0[0, j] - el[0, j]
+        for i in range(n_t - 1):
+            dt = t[i + 1] - t[i]
+            rate = 0.0
+            for j in range(m):
+                q_b[j] = q0[i + 1, j] - el[i + 1, j]
+                dq[j] = (q_b[j] - q_a[j]) / dt
+                x = temp[j]
+                loss = rad[j] * x**4 + h_b[j] * x
+                rate = max(rate, abs(q_a[j] - loss) / cap[j], abs(q_b[j] - loss) / cap[j])
+            n_sub = max(math.ceil(rate * dt / max_change), math.ceil(dt / max_sub), 1)
+            h = dt / n_sub
+            for k in range(n_sub):
+                for j in range(m):
+                    x = temp[j]
+                    f = (q_a[j] + dq[j] * (k * h) - rad[j] * x**4 - h_b[j] * x) / cap[j]
+                    z = h * (-(4.0 * rad[j] * x**3 + h_b[j]) / cap[j])
+                    if abs(z) < _PHI_SMALL:
+                        phi1 = 1.0 + z / 2.0 + z * z / 6.0
+                        phi2 = 0.5 + z / 6.0 + z * z / 24.0
+                    else:
+                        em1 = math.expm1(z)
+                        phi1 = em1 / z
+                        phi2 = (em1 - z) / (z * z)
+                    temp[j] = max(x + h * phi1 * f + h * h * phi2 * (dq[j] / cap[j]), 0.0)
+            for j in range(m):
+                out[i + 1, j] = temp[j]
+                q_a[j] = q_b[j]
+        return out
+
+    return integrate
+
+
+_INTEGRATOR: dict[str, Callable | None] = {}
+
+
+def _integrator() -> Callable | None:
+    """The compiled substep loop, or None (``lusee_sim.string.numba_jit`` is None)."""
+    from lusee_sim.string import numba_jit
+
+    jit = numba_jit()
+    if jit is None:
+        return None
+    if "numba" not in _INTEGRATOR:
+        _INTEGRATOR["numba"] = _build_integrator(jit)
+    return _INTEGRATOR["numba"]
 
 
 def _seconds(time_s: ArrayLike) -> NDArray[np.float64]:
@@ -513,6 +580,24 @@ def panel_temperature_K(
     else:
         temp = np.broadcast_to(_finite("initial_temperature_K", initial_temperature_K), shape[1:])
         temp = temp.astype(float, copy=True)
+    kernel = None if callable_el else _integrator()
+    if kernel is not None:
+        if not np.all(np.isfinite(el_all)) or np.any(el_all < 0.0):
+            raise InputError("expected finite values >= 0", field="electrical_power_W_m2")
+        flat = (n_t, int(np.prod(shape[1:], dtype=int)))
+        kernel(
+            t,
+            *(np.ascontiguousarray(np.broadcast_to(x, shape)).reshape(flat) for x in (q0, el_all)),
+            *(
+                np.ascontiguousarray(np.broadcast_to(x, shape[1:])).ravel()
+                for x in (rad, h_b, cap)
+            ),
+            np.array(temp, dtype=float).ravel(),
+            float(max_change_K),
+            float(max_substep_s),
+            out.reshape(flat),
+        )
+        return out
     out[0] = temp
     q_a = q0[0] - el_at(temp, 0)
     for i in range(n_t - 1):

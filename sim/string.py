@@ -746,6 +746,17 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         return c
 
     @jit
+    def same_classes(cls, prev, c, c_prev):  # pragma: no cover
+        # The distinct cells of two rows (classes() output) are the same, in order.
+        if c != c_prev:
+            return False
+        for j in range(c):
+            for q in (0, 1, 4, 5, 6, 7):
+                if cls[q, j] != prev[q, j]:
+                    return False
+        return True
+
+    @jit
     def mpp_rows(
         il, lg, rsh, a, rs, rows, vbr, bf, m, bypass, vf, ptol, clo, chi, out
     ):  # pragma: no cover
@@ -754,10 +765,24 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         # parameters) are found first and weighted by their counts.
         n = il.shape[1]
         cls = np.empty((8, n))
+        prev = np.empty((8, n))
+        c_prev = -1
         work = np.empty((6, 2 * n))
         for k in range(rows.size):
             r = rows[k]
             c = classes(il, lg, rsh, a, rs, r, cls)
+            if (
+                same_classes(cls, prev, c, c_prev)
+                and clo[k] == clo[k - 1]
+                and chi[k] == chi[k - 1]
+            ):
+                # the previous string again (e.g. the next unshaded string of a panel)
+                out[k, 0] = out[k - 1, 0]
+                out[k, 1] = out[k - 1, 1]
+                out[k, 2] = out[k - 1, 2]
+                continue
+            prev[:, :c] = cls[:, :c]
+            c_prev = c
             i_b, v_b, p_b = mpp_row(
                 cls[0, :c], cls[1, :c], cls[2, :c], cls[3, :c], cls[4, :c], cls[5, :c],
                 cls[6, :c], vbr, bf, m, bypass, vf, ptol, clo[k], chi[k], work,
@@ -773,9 +798,16 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         # edge_row of the rows ``rows`` of cells (R, N) into out[k] for rows[k].
         n = il.shape[1]
         cls = np.empty((8, n))
+        prev = np.empty((8, n))
+        c_prev = -1
         vds = np.empty(n)
         for k in range(rows.size):
             c = classes(il, lg, rsh, a, rs, rows[k], cls)
+            if same_classes(cls, prev, c, c_prev) and top[k] == top[k - 1]:
+                out[k] = out[k - 1]
+                continue
+            prev[:, :c] = cls[:, :c]
+            c_prev = c
             out[k] = edge_row(
                 cls[0, :c], cls[1, :c], cls[2, :c], cls[3, :c], cls[4, :c], cls[5, :c],
                 cls[6, :c], vbr, bf, m, bypass, vf, target, top[k], vds[:c],
@@ -851,15 +883,36 @@ def _compiled_kernels() -> SimpleNamespace | None:
     if choice == "numpy":
         return None
     if "numba" not in _KERNELS:
-        try:
-            import numba
-        except ImportError:
-            if choice == "numba":
-                raise InputError("numba is not installed", field=BACKEND_ENV) from None
-            _KERNELS["numba"] = None
-        else:
-            _KERNELS["numba"] = _build_kernels(numba.njit(cache=False, nogil=True))
+        jit = numba_jit()
+        _KERNELS["numba"] = None if jit is None else _build_kernels(jit)
     return _KERNELS["numba"]
+
+
+def numba_jit() -> Callable[[Callable[..., Any]], Callable[..., Any]] | None:
+    """``numba.njit(cache=False, nogil=True)`` per :data:`BACKEND_ENV`, or None.
+
+    The one switch for the compiled kernels of ``lusee_sim`` (the string
+    searches here, the panel temperature integrator of
+    :mod:`lusee_sim.panel_thermal`): None with ``LUSEE_SIM_BACKEND=numpy`` or,
+    under ``auto``, when numba is not installed.
+
+    Raises
+    ------
+    InputError
+        For another value of the variable, or ``numba`` without numba installed.
+    """
+    choice = os.environ.get(BACKEND_ENV, "auto").strip().lower()
+    if choice not in ("auto", "numba", "numpy"):
+        raise InputError(f"expected 'auto', 'numba' or 'numpy', got {choice!r}", field=BACKEND_ENV)
+    if choice == "numpy":
+        return None
+    try:
+        import numba
+    except ImportError:
+        if choice == "numba":
+            raise InputError("numba is not installed", field=BACKEND_ENV) from None
+        return None
+    return numba.njit(cache=False, nogil=True)
 
 
 def string_backend() -> str:

@@ -20,6 +20,7 @@ from lusee import trades
 from lusee.scenario import default_scenario
 from lusee_geom import lut as lutmod
 from lusee_geom.cache import CacheWarning, ResultCache
+from lusee_geom.errors import InputError
 from lusee_geom.shading import ShadowScene
 
 COARSE_AZ = np.arange(0.0, 360.0, 30.0)
@@ -247,3 +248,39 @@ def test_local_pool_sweep_identical_and_lut_sent_once(scenario, coarse):
     import os
 
     assert os.getpid() not in info["worker_pids"]
+
+
+def _panel_forcing(n_t: int, n_p: int):
+    """A lunar-day-like forcing at 15 min steps: a sine of irradiance (with a short
+    eclipse) on panels of different gains and tilts, the regolith following it."""
+    rng = np.random.default_rng(3)
+    s = np.sin(np.linspace(-0.3, 3.4, n_t))
+    e = np.clip(1361.0 * s[:, None] * rng.uniform(0.2, 1.0, (1, n_p)), 0.0, None)
+    e[n_t // 3 : n_t // 3 + 4] = 0.0
+    return np.arange(n_t) * 900.0, e, 100.0 + 280.0 * np.clip(s, 0.0, None)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_panel_temperature_kernel_matches_the_numpy_integrator(monkeypatch, compiled):
+    """The substep loop as a scalar kernel (run by Python, and compiled when numba is
+    installed) against the vectorised loop: the same substeps, so the same temperatures
+    to rounding (1e-9 K over a lunar day)."""
+    from lusee_sim import panel_thermal as P
+
+    if compiled:
+        pytest.importorskip("numba")
+        monkeypatch.setenv("LUSEE_SIM_BACKEND", "numba")
+    n_t = 1500 if compiled else 300
+    t, e, tg = _panel_forcing(n_t, 12)
+    kw = {"electrical_power_W_m2": 0.28 * e}
+    elev = np.linspace(0.0, 90.0, 12)
+    if not compiled:
+        monkeypatch.setattr(P, "_integrator", lambda: P._build_integrator(lambda f: f))
+    fast = P.panel_temperature_K(t, e, tg, elev, **kw)
+    monkeypatch.setenv("LUSEE_SIM_BACKEND", "numpy")
+    monkeypatch.setattr(P, "_integrator", lambda: None)
+    ref = P.panel_temperature_K(t, e, tg, elev, **kw)
+    assert ref.min() < 250.0 and ref.max() > 330.0  # cold and hot panels both covered
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9)
+    with pytest.raises(InputError, match="electrical_power_W_m2"):
+        P.panel_temperature_K(t, e, tg, elev, electrical_power_W_m2=-e)
