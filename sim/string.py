@@ -927,7 +927,8 @@ def string_backend() -> str:
 
 
 def compile_kernels() -> str:
-    """Compile the string kernels now (in this process) rather than at first use.
+    """Compile the string kernels (and the panel temperature integrator) now, in this
+    process, rather than at first use.
 
     numba compiles each kernel at its first call in a process (seconds of CPU,
     mostly holding the GIL); a worker process can call this once before its
@@ -948,6 +949,9 @@ def compile_kernels() -> str:
         search = CompiledStrings(kernels, st, True, 0.4)
         search.edge(np.zeros(1, dtype=np.int64), np.ones(1), 20.0)
         search.peak(np.zeros(1, dtype=np.int64), 0.1, 0.2)
+        from lusee_sim.panel_thermal import panel_temperature_K
+
+        panel_temperature_K([0.0, 60.0], np.ones((2, 1)), 200.0, 90.0, electrical_power_W_m2=0.0)
     return string_backend()
 
 

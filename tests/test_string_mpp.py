@@ -116,3 +116,28 @@ def test_backend_choice_is_checked(monkeypatch):
         S.string_backend()
     monkeypatch.setenv(S.BACKEND_ENV, "numpy")
     assert S.string_backend() == "numpy"
+
+
+def test_kernels_reuse_only_an_identical_previous_string():
+    """Consecutive identical strings (the kernels reuse the previous row's result) give
+    the results of the strings searched alone; a repeat with another interval, top
+    current or a permuted cell order is handled too."""
+    g, t = _shaded_strings(6, seed=4, g_min=0.05)
+    g = np.repeat(g, 2, axis=0)
+    t = np.repeat(t, 2, axis=0)
+    g[3] = g[3][::-1]  # the same cells in another order: the same string
+    st = diode_parameters_at(SDP, g, t)
+    search = S.CompiledStrings(PY_KERNELS, st, True, 0.4)
+    i_all, _, p_all = search.peak()
+    alone = [search.peak(np.array([r])) for r in range(g.shape[0])]
+    np.testing.assert_array_equal(p_all, [a[2][0] for a in alone])
+    np.testing.assert_array_equal(i_all, [a[0][0] for a in alone])
+    np.testing.assert_allclose(p_all[2], p_all[3], rtol=1e-12)
+    # the same string twice with different intervals: each its own maximum
+    rows = np.array([0, 0])
+    lo, hi = np.array([0.0, 0.2 * i_all[0]]), np.array([np.inf, 0.3 * i_all[0]])
+    i_w, _, p_w = search.peak(rows, lo, hi)
+    assert i_w[0] == i_all[0] and lo[1] <= i_w[1] <= hi[1] and p_w[1] < p_w[0]
+    top = st.photocurrent_A.max(axis=1)[rows] * np.array([1.001, 1e-3])
+    e = search.edge(rows, top, 20.0)
+    assert e[1] == top[1] and e[0] > 10 * top[1]
