@@ -52,6 +52,15 @@ covers. :func:`string_voltage` (and the curves) use the compiled cell solve
 when available; it agrees with the vectorised solver to the latter's
 tolerance (about 1e-8 V per cell near short circuit).
 
+The converter's window search (:func:`lusee_sim.converter.track_string_in_window`)
+uses the same kernels through :class:`CompiledStrings`: the edge currents
+(string voltage equal to a window edge) by a bracketed Newton iteration with the
+analytic dV/dI, to 1e-11 V, and the in-window maximum by the MPP search cut to
+the window's current interval. ``tests/test_converter.py`` checks it against
+bisection plus golden section, a 20 001-point brute force inside the window and
+scipy's brentq for the edges. Both kernels reuse the previous row's result when
+a string repeats it exactly (the next unshaded string of a panel).
+
 :func:`perturb_and_observe` models a naive hill-climbing tracker with a fixed
 voltage step that starts from the previous step's operating voltage and can be
 trapped on a local peak (it loops over time steps: the tracker has memory).
