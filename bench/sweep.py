@@ -4,6 +4,7 @@ Run from the repository root::
 
     python bench/sweep.py             # 3 repeats of a 3 x 3 x 2 sweep at 15 min
     python bench/sweep.py --quick     # 1 repeat of a 2 x 2 x 1 sweep
+    python bench/sweep.py --quick --block   # 1 repeat of one 24-attitude block
     python bench/sweep.py --full      # also the 21^3 sweep itself (local executor)
     python bench/sweep.py --cad open-1000000   # also the LUT of a CAD-scale assembly
 
@@ -127,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--full", action="store_true", help="also run the 21^3 sweep")
+    ap.add_argument("--block", action="store_true", help="sweep one block of 24 attitudes")
     ap.add_argument("--repeats", type=int, default=None)
     ap.add_argument("--step", default="15min")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
@@ -198,13 +200,13 @@ def main(argv: list[str] | None = None) -> int:
 
     backend = string_mod.string_backend()
     out["backend"] = backend
-    _, t_compile, _ = _timed(
-        lambda: string_mod.string_mpp(None, np.full((2, 13), 1000.0), np.full((2, 13), 20.0))
-    )
-    out["first_string_mpp_s"] = t_compile  # numba compiles the kernels here
+    _, t_compile, _ = _timed(string_mod.compile_kernels)
+    out["first_string_mpp_s"] = t_compile  # numba compiles every kernel here
     print(f"\nstring backend: {backend} (first call, compiling: {t_compile:.1f} s)", flush=True)
     axes = ((-10.0, 0.0), (0.0, 10.0), (0.0,)) if args.quick else (
         (-10.0, 0.0, 10.0), (-10.0, 0.0, 10.0), (0.0, 10.0))  # fmt: skip
+    if args.block:  # one full block of BATCH_ATTITUDES = 24 attitudes (4 x 3 x 2)
+        axes = ((-10.0, -3.0, 3.0, 10.0), (-10.0, 0.0, 10.0), (0.0, 10.0))
     n_att = len(axes[0]) * len(axes[1]) * len(axes[2])
     runs = {"per-attitude": ("per-attitude", None), "batched": ("batched", None)}
     if backend == "numba":
@@ -253,19 +255,23 @@ def main(argv: list[str] | None = None) -> int:
             )
     out["ratios_min"] = ratios
 
-    # --- the string MPP alone, on the inputs of one batched run
+    # --- the string MPP alone, on the inputs of one batched run (the strings the
+    # converter's window search gets)
+    from lusee_sim import converter as converter_mod
+
     captured = []
     original = string_mod.string_mpp
+    track = converter_mod.track_string_in_window
 
-    def capture(cell, g, t, **kw):
+    def capture(cell, g, t, window, **kw):
         captured.append((cell, np.array(g), np.array(t), kw))
-        return original(cell, g, t, **kw)
+        return track(cell, g, t, window, **kw)
 
-    string_mod.string_mpp = capture
+    converter_mod.track_string_in_window = capture
     try:
         trades.misalignment_trade(sc, *axes, lut=lut, step=args.step)
     finally:
-        string_mod.string_mpp = original
+        converter_mod.track_string_in_window = track
     cell, g, t, kw = captured[0]
     mpp: dict[str, dict] = {}
     for name, be in (("kernel", None), ("_mpp_rows", "numpy")) if backend == "numba" else (
