@@ -114,7 +114,7 @@ def _profile_split(fn) -> dict[str, float]:
         key = f"{Path(file).parent.name}/{Path(file).name}:{name}"
         cum[key] = max(cum.get(key, 0.0), ct)
     parts = {
-        "string MPP": cum.get("sim/string.py:string_mpp", 0.0),
+        "string MPP": cum.get("sim/string.py:_mpp_of_rows", 0.0),
         "converter window": cum.get("sim/converter.py:_track", 0.0),
         "panel temperature": cum.get("sim/panel_thermal.py:cell_temperature_C", 0.0),
         "efficiency table": cum.get("sim/efficiency.py:effective_irradiance_W_m2", 0.0),
@@ -200,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
 
     backend = string_mod.string_backend()
     out["backend"] = backend
-    _, t_compile, _ = _timed(string_mod.compile_kernels)
+    _, t_compile, _ = _timed(trades._compile_kernels)
     out["first_string_mpp_s"] = t_compile  # numba compiles every kernel here
     print(f"\nstring backend: {backend} (first call, compiling: {t_compile:.1f} s)", flush=True)
     axes = ((-10.0, 0.0), (0.0, 10.0), (0.0,)) if args.quick else (

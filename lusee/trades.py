@@ -1039,6 +1039,16 @@ LUT_ENGINES = ("batched", "per-attitude")
 BATCH_ATTITUDES = 24
 
 
+def _compile_kernels() -> str:
+    """Compile the string kernels and the panel temperature integrator in this process
+    (a worker, before its tasks); returns :func:`lusee_sim.string.compile_kernels`."""
+    from lusee_sim.panel_thermal import compile_integrator
+    from lusee_sim.string import compile_kernels
+
+    compile_integrator()
+    return compile_kernels()
+
+
 def _misalignment_lut(
     scenario,
     grid,
@@ -1125,12 +1135,10 @@ def _misalignment_lut(
 
         bar = progress_bar(len(tasks), "misalignment") if progress else None
         if getattr(ex, "kind", None) == "dask":
-            # compile the string kernels on every worker before the tasks: numba's
+            # compile the kernels on every worker before the tasks: numba's
             # compilation holds a worker's GIL for seconds, which made Dask fetch the
             # broadcast table a second time
-            from lusee_sim.string import compile_kernels
-
-            ex.client.run(compile_kernels)
+            ex.client.run(_compile_kernels)
         t_run = time.perf_counter()
         try:
             results = ex.map(

@@ -93,6 +93,7 @@ __all__ = [
     "BACK_SIDES",
     "PanelThermalParameters",
     "cell_temperature_C",
+    "compile_integrator",
     "face_view_factors",
     "panel_steady_temperature_K",
     "panel_temperature_K",
@@ -459,6 +460,20 @@ def _integrator() -> Callable | None:
     if "numba" not in _INTEGRATOR:
         _INTEGRATOR["numba"] = _build_integrator(jit)
     return _INTEGRATOR["numba"]
+
+
+def compile_integrator() -> bool:
+    """Compile the panel temperature integrator now (in this process), if it is used.
+
+    Returns
+    -------
+    bool
+        Whether the compiled integrator is in use (``lusee_sim.string.numba_jit``).
+    """
+    if _integrator() is None:
+        return False
+    panel_temperature_K([0.0, 60.0], np.ones((2, 1)), 200.0, 90.0, electrical_power_W_m2=0.0)
+    return True
 
 
 def _seconds(time_s: ArrayLike) -> NDArray[np.float64]:

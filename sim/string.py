@@ -98,11 +98,14 @@ from lusee_geom.errors import InputError
 
 __all__ = [
     "BYPASS_MODES",
+    "CompiledStrings",
     "IVCurve",
     "OperatingPoint",
     "StringOptions",
     "cell_mpp",
     "compile_kernels",
+    "compiled_strings",
+    "numba_jit",
     "perturb_and_observe",
     "string_backend",
     "string_iv_curve",
@@ -936,8 +939,10 @@ def string_backend() -> str:
 
 
 def compile_kernels() -> str:
-    """Compile the string kernels (and the panel temperature integrator) now, in this
-    process, rather than at first use.
+    """Compile the string kernels now (in this process) rather than at first use.
+
+    :func:`lusee_sim.panel_thermal.compile_integrator` does the same for the
+    panel temperature integrator.
 
     numba compiles each kernel at its first call in a process (seconds of CPU,
     mostly holding the GIL); a worker process can call this once before its
@@ -958,9 +963,6 @@ def compile_kernels() -> str:
         search = CompiledStrings(kernels, st, True, 0.4)
         search.edge(np.zeros(1, dtype=np.int64), np.ones(1), 20.0)
         search.peak(np.zeros(1, dtype=np.int64), 0.1, 0.2)
-        from lusee_sim.panel_thermal import panel_temperature_K
-
-        panel_temperature_K([0.0, 60.0], np.ones((2, 1)), 200.0, 90.0, electrical_power_W_m2=0.0)
     return string_backend()
 
 
