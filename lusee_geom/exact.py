@@ -20,9 +20,11 @@ scene, :attr:`lusee_geom.shading.ShadowScene.part_kinds`):
     triangles over a point. The cost is set by the silhouette and the
     boundary, as for a solid, not by the triangle count.
 
-A part that crosses a cell plane is trimmed there first (manifold3d for
-closed ones, the convex clip of :func:`lusee_geom.shading._clip_convex` for
-convex ones and single triangles), exactly as the reference engine does.
+A part that crosses a cell plane is trimmed there first: manifold3d for
+closed ones, the convex clip of :func:`lusee_geom.shadow_geometry._clip_convex`
+for convex ones (as the reference engine does), and :func:`_trim_triangles` for
+open ones (each crossing triangle cut along the plane, the cut points shared
+between neighbours).
 
 Per chunk of steps (:data:`EXACT_CHUNK_STEPS`, fewer when the silhouette
 candidates are many: :data:`EXACT_CHUNK_ELEMENTS`), every route yields
@@ -85,8 +87,7 @@ class PlaneGeometry:
         All surfaces in front of the plane (convex hulls, solids, trimmed
         solids and open parts' triangles), merged.
     pieces : list of _Piece
-        Convex pieces clipped by the plane (convex parts and triangles that
-        cross it).
+        Convex pieces clipped by the plane (convex parts that cross it).
     fans : HoleFans or None
         The fans that closed open parts for :attr:`surface`, to subtract.
     """
