@@ -492,11 +492,7 @@ def closed_surface(
     one = np.flatnonzero(he[:, 0] < he[:, 1])  # one half-edge per undirected edge
     f0, f1 = face_of[one], face_of[twin[one]]
     flat = np.einsum("ij,ij->i", fn[f0], fn[f1]) >= 1.0 - FLAT_COS_TOL
-    g = sp.csr_matrix(
-        (np.ones(int(flat.sum()), dtype=np.int8), (f0[flat], f1[flat])), shape=(len(f), len(f))
-    )
-    _, group = csgraph.connected_components(g, directed=False)
-    _, rep = np.unique(group, return_index=True)
+    group, rep = _flat_regions(len(f), f0[flat], f1[flat])
     g0, g1 = group[f0], group[f1]
     keep = g0 != g1
     n_e = int(keep.sum())
@@ -518,6 +514,19 @@ def closed_surface(
 def _plane_coordinates(v, origin, normal, e1, e2) -> tuple[NDArray, NDArray]:
     rel = v - origin
     return np.stack([rel @ e1, rel @ e2], axis=1), rel @ normal
+
+
+def _flat_regions(
+    n_faces: int, f0: NDArray[np.int64], f1: NDArray[np.int64]
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Flat regions: faces joined through the flat edges ``f0[i] -- f1[i]``.
+
+    Returns ``group`` (F,), the region of each face, and ``rep`` (G,), a face of
+    each region (whose normal is the region's)."""
+    g = sp.csr_matrix((np.ones(len(f0), dtype=np.int8), (f0, f1)), shape=(n_faces, n_faces))
+    _, group = csgraph.connected_components(g, directed=False)
+    _, rep = np.unique(group, return_index=True)
+    return group, rep
 
 
 def _unit_face_normals(v: NDArray[np.float64], f: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -585,11 +594,7 @@ def open_surface(
     h0, h1 = order[pair], order[pair + 1]
     f0, f1 = face_of[h0], face_of[h1]
     flat = (w[h0] != w[h1]) & (np.einsum("ij,ij->i", fn[f0], fn[f1]) >= 1.0 - FLAT_COS_TOL)
-    g = sp.csr_matrix(
-        (np.ones(int(flat.sum()), dtype=np.int8), (f0[flat], f1[flat])), shape=(len(f), len(f))
-    )
-    _, group = csgraph.connected_components(g, directed=False)
-    _, rep = np.unique(group, return_index=True)
+    group, rep = _flat_regions(len(f), f0[flat], f1[flat])
     # edges of two faces in different regions (or folded within one): the pair rule
     g0, g1 = group[f0], group[f1]
     w0, w1 = w[h0], w[h1]
