@@ -59,7 +59,6 @@ from lusee_geom.silhouette import (
     ClosedSurface,
     chain_loops,
     closed_surface,
-    hole_fans,
     is_closed_oriented,
     open_surface,
     silhouette_edges,
@@ -156,7 +155,7 @@ def plane_geometry(scene: ShadowScene, p: int) -> PlaneGeometry:
             if d.max() <= CLIP_HEIGHT_M:
                 continue
             if kind == "open":
-                closed = hole_fans(body) if d.min() >= -PLANE_TOL_M else None
+                closed = scene.hole_fans(body) if d.min() >= -PLANE_TOL_M else None
                 if closed is None:
                     triangles(k, v, f)
                 else:

@@ -297,12 +297,29 @@ class ShadowScene:
             else:
                 bodies = silhouette.components(mesh)
                 single = len(bodies) == 1
-                self._route_cache[k] = [_body_route(b, convex_tested=single) for b in bodies]
+                routes = [_body_route(b, convex_tested=single) for b in bodies]
+                self._route_cache[k] = [(kind, body) for kind, body, _ in routes]
+                for kind, body, fans in routes:
+                    if kind == "open":
+                        self._hole_fans[id(body)] = fans
         return self._route_cache[k]
+
+    def hole_fans(self, body: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int] | None:
+        """:func:`lusee_geom.silhouette.hole_fans` of an ``"open"`` body of
+        :meth:`part_components`, found when its route was chosen."""
+        if id(body) not in self._hole_fans:
+            from lusee_geom import silhouette
+
+            self._hole_fans[id(body)] = silhouette.hole_fans(body)
+        return self._hole_fans[id(body)]
 
     @functools.cached_property
     def _route_cache(self) -> dict[int, list[tuple[str, trimesh.Trimesh]]]:
         return {}
+
+    @functools.cached_property
+    def _hole_fans(self) -> dict[int, tuple[trimesh.Trimesh, int] | None]:
+        return {}  # keyed by id of a body held in _route_cache (alive as long as self)
 
     def fast_plane_geometry(self, p: int):
         """The fast exact engine's occluders on plane ``p``
@@ -455,23 +472,24 @@ class ShadowScene:
 SLIVER_HOLE_AREA_M2 = 1e-12
 
 
-def _body_route(mesh: trimesh.Trimesh, convex_tested: bool) -> tuple[str, trimesh.Trimesh]:
+def _body_route(mesh: trimesh.Trimesh, convex_tested: bool) -> tuple[str, trimesh.Trimesh, Any]:
     """Kind and mesh of one body for the fast exact engine (see
-    :meth:`ShadowScene.part_components`)."""
+    :meth:`ShadowScene.part_components`), and its hole fans
+    (:func:`lusee_geom.silhouette.hole_fans`) when it is open."""
     from lusee_geom import silhouette
 
     if not convex_tested:
         hull = silhouette.convex_hull_mesh(mesh)
         if hull is not None:
-            return "convex", hull
+            return "convex", hull, None
     if silhouette.is_closed_oriented(np.asarray(mesh.faces, dtype=np.int64), len(mesh.vertices)):
-        return "solid", mesh
+        return "solid", mesh, None
     got = silhouette.hole_fans(mesh)
     # holes that span no area (zero-area sliver faces dropped by an intake): a solid;
     # any other hole lets light through and the part is shaded as it is
     if got is not None and float(got[0].area) - float(mesh.area) <= SLIVER_HOLE_AREA_M2:
-        return "solid", got[0]
-    return "open", mesh
+        return "solid", got[0], None
+    return "open", mesh, got
 
 
 def _closed_solid(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
