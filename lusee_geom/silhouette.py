@@ -148,6 +148,39 @@ def _clearly_not_convex(points: NDArray[np.float64], tri: NDArray[np.float64]) -
     return False
 
 
+def _hole_area_lower_bound(v: NDArray[np.float64], f: NDArray[np.int64]) -> float:
+    """Sum over the boundary loops of ``f`` of their vector areas' norms [m2].
+
+    Any surface spanning a closed loop has at least the loop's vector area
+    (``|1/2 sum p_i x p_{i+1}|``, its largest projected area), so a convex part
+    with these holes misses at least this much of its hull (the hull's patch
+    over each hole spans it). Boundary edges are taken as their faces direct
+    them and summed per connected chain of them; where windings disagree the
+    sum may cancel, which only makes the bound smaller (the hull test then
+    decides)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    he = _halfedges(f)
+    key = np.sort(he, axis=1)
+    _, inv, count = np.unique(
+        key[:, 0] * np.int64(len(v)) + key[:, 1], return_inverse=True, return_counts=True
+    )
+    b = he[count[inv.ravel()] == 1]
+    if len(b) == 0:
+        return 0.0
+    n = len(v)
+    graph = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    comp = label[b[:, 0]]
+    ref = np.zeros((int(comp.max()) + 1, 3))
+    ref[comp] = v[b[:, 0]]  # a point of each chain: small loops far from the origin
+    p, q = v[b[:, 0]] - ref[comp], v[b[:, 1]] - ref[comp]
+    area = np.zeros_like(ref)
+    np.add.at(area, comp, 0.5 * np.cross(p, q))
+    return float(np.linalg.norm(area, axis=1).sum())
+
+
 def convex_hull_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     """The convex hull of ``mesh`` as a closed outward mesh, when ``mesh`` is convex.
 
@@ -175,6 +208,11 @@ def convex_hull_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     used = v[np.unique(f)]
     if _clearly_not_convex(used, v[f]):
         return None
+    # holes that no convex part could have (before the hull: seconds at 1 M points)
+    area_mesh = float(mesh.area)
+    missing = _hole_area_lower_bound(v, f)
+    if area_mesh + missing <= 0 or missing > OPEN_CONVEX_MAX_MISSING * (area_mesh + missing):
+        return None
     hull = _hull(used)
     if hull is None:
         return None
@@ -189,7 +227,6 @@ def convex_hull_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     out = trimesh.Trimesh(used, simp, process=False)
     # the faces must cover the hull (cheap, first: open meshes fail here) ...
     area_hull = float(out.area)
-    area_mesh = float(mesh.area)
     if area_hull <= 0 or area_mesh < (1.0 - OPEN_CONVEX_MAX_MISSING) * area_hull:
         return None
     # ... and lie on it; the test costs points x hull facets: past a budget the part

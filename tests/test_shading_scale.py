@@ -552,6 +552,35 @@ def test_convexity_pretest_never_rejects_a_convex_part_and_catches_pockets():
         assert convex_hull_mesh(m) is None
 
 
+def test_hole_area_bound_is_below_the_hulls_missing_area_and_spares_slivers():
+    """The bound that skips the hull for open parts: never more than what the hull
+    really misses (so no convex part is refused for it), zero for zero-area holes."""
+    from lusee_geom.silhouette import _hole_area_lower_bound, convex_hull_mesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.1)
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    rng = np.random.default_rng(3)
+    for frac in (0.01, 0.05, 0.2):
+        keep = rng.uniform(size=len(f)) > frac
+        missing = float(sphere.area_faces[~keep].sum())
+        bound = _hole_area_lower_bound(v, f[keep])
+        assert 0.0 < bound <= missing * (1 + 1e-12)
+        # the flat patch over a hole is close to the missing curved triangles
+        assert bound > 0.9 * missing
+        assert convex_hull_mesh(trimesh.Trimesh(v, f[keep], process=False)) is None
+    # a zero-area sliver dropped (CAD noise): no area missing, the part stays convex
+    w = np.vstack([v, 0.5 * (v[f[0, 0]] + v[f[0, 1]])])
+    mid = len(w) - 1
+    a, b, c = f[0]
+    # face 0 split at an edge midpoint: a T-junction, closed by a zero-area face ...
+    open_sliver = np.vstack([f[1:], [[a, mid, c], [mid, b, c]]])
+    sliver = np.vstack([open_sliver, [[a, b, mid]]])
+    # ... which CAD intake drops: the boundary a - mid - b - a is a straight chain
+    assert _hole_area_lower_bound(w, open_sliver) < 1e-12 * float(sphere.area)
+    assert convex_hull_mesh(trimesh.Trimesh(w, sliver, process=False)) is not None
+    assert convex_hull_mesh(trimesh.Trimesh(w, open_sliver, process=False)) is not None
+
+
 def test_merged_runs_are_the_union_of_the_runs_once_each():
     from lusee_geom.shadow_geometry import merge_runs
 
