@@ -4,13 +4,25 @@
 ``open3d`` extra) and ``triangle`` (trimesh's pure-numpy engine, slow, for
 reference). Each tracer answers one question: does a ray from an origin along
 a direction hit any triangle?
+
+embreex's ``EmbreeScene.run`` keeps the GIL for its whole ray loop, so threads
+never trace at once through it. When numba is installed (the ``fast`` extra)
+the ``embreex`` backend therefore calls ``rtcOccluded1`` of the same Embree
+library (the one embreex loaded) from a compiled loop that releases the GIL
+(:func:`_embree_direct`): the same scene flags and ray set-up as embreex, so
+the same answers, with the chunks of one call and the calls of several
+threads traced in parallel. Without numba, or where the library is not
+found, embreex's own loop is used.
 """
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import glob
 import itertools
 import os
+import weakref
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
@@ -121,6 +133,14 @@ class _Tracer:
 
 
 def _embreex(mesh: trimesh.Trimesh):
+    direct = _embree_direct(mesh)
+    if direct is not None:
+        return direct
+    return _embreex_run(mesh)
+
+
+def _embreex_run(mesh: trimesh.Trimesh):
+    """embreex's ``EmbreeScene.run`` (holds the GIL while it traces)."""
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
@@ -139,6 +159,160 @@ def _embreex(mesh: trimesh.Trimesh):
         )
         return np.asarray(res) != -1  # embreex: 0 occluded, -1 free
 
+    return occluded
+
+
+#: Embree 4 constants (rtcore_common.h, rtcore_buffer.h, rtcore_geometry.h,
+#: rtcore_scene.h), as embreex's TriangleMesh and EmbreeScene(robust=True) use them.
+_RTC_GEOMETRY_TYPE_TRIANGLE = 0
+_RTC_BUFFER_TYPE_INDEX = 0
+_RTC_BUFFER_TYPE_VERTEX = 1
+_RTC_FORMAT_UINT3 = 0x5003
+_RTC_FORMAT_FLOAT3 = 0x9003
+_RTC_SCENE_FLAG_ROBUST = 1 << 2
+#: embreex's ray: tnear 0, tfar 1e37, mask all ones, time and flags 0.
+_RAY_TFAR = np.float32(1e37)
+
+
+def _embree_library() -> ctypes.CDLL | None:
+    """The Embree 4 shared library embreex loaded (opened again: one copy in the
+    process), or None when it cannot be found."""
+    import embreex.rtcore_scene  # loads the library
+
+    path = None
+    try:
+        with open("/proc/self/maps") as f:
+            for line in f:
+                if "libembree4" in line:
+                    path = line.split(None, 5)[-1].strip()
+                    break
+    except OSError:
+        pass
+    if path is None:
+        import embreex
+
+        site = os.path.dirname(os.path.dirname(embreex.__file__))
+        for pattern in ("embreex.libs/libembree4*", "embreex/.dylibs/libembree4*"):
+            found = sorted(glob.glob(os.path.join(site, pattern)))
+            if found:
+                path = found[0]
+                break
+    if path is None:
+        return None
+    lib = ctypes.CDLL(path)
+    vp, u64 = ctypes.c_void_p, ctypes.c_uint64
+    for name, args, res in (
+        ("rtcNewDevice", [ctypes.c_char_p], vp),
+        ("rtcReleaseDevice", [vp], None),
+        ("rtcNewScene", [vp], vp),
+        ("rtcReleaseScene", [vp], None),
+        ("rtcSetSceneFlags", [vp, ctypes.c_int], None),
+        ("rtcCommitScene", [vp], None),
+        ("rtcNewGeometry", [vp, ctypes.c_int], vp),
+        (
+            "rtcSetNewGeometryBuffer",
+            [vp, ctypes.c_int, ctypes.c_uint, ctypes.c_int, ctypes.c_size_t, ctypes.c_size_t],
+            vp,
+        ),
+        ("rtcCommitGeometry", [vp], None),
+        ("rtcAttachGeometry", [vp, vp], ctypes.c_uint),
+        ("rtcReleaseGeometry", [vp], None),
+        # pointers as 64-bit integers: the compiled loop passes addresses
+        ("rtcOccluded1", [u64, u64, u64], None),
+    ):
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = args, res
+    return lib
+
+
+@functools.cache
+def _direct_kernel() -> tuple[ctypes.CDLL, Callable] | None:
+    """The library and the compiled ray loop ``kernel(scene, origins, dirs, out)``
+    (no GIL), or None without numba or the library."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    lib = _embree_library()
+    if lib is None:
+        return None
+    occluded1 = lib.rtcOccluded1
+    tfar = _RAY_TFAR
+
+    @numba.njit(nogil=True, cache=False)
+    def kernel(scene, origins, dirs, out):
+        buf = np.zeros(16, np.float32)  # one RTCRay (48 bytes, 16-byte aligned)
+        k = (-buf.ctypes.data % 16) // 4
+        ray = buf[k : k + 12]
+        bits = ray.view(np.uint32)
+        ptr = ray.ctypes.data
+        step = 0 if dirs.shape[0] == 1 else 1
+        for i in range(origins.shape[0]):
+            j = i * step
+            ray[0], ray[1], ray[2], ray[3] = origins[i, 0], origins[i, 1], origins[i, 2], 0.0
+            ray[4], ray[5], ray[6], ray[7] = dirs[j, 0], dirs[j, 1], dirs[j, 2], 0.0
+            ray[8] = tfar
+            bits[9], bits[10], bits[11] = 0xFFFFFFFF, 0, 0
+            occluded1(scene, ptr, 0)
+            out[i] = ray[8] < 0.0  # Embree 4 sets tfar to -inf on a hit
+
+    return lib, kernel
+
+
+class _DirectScene:
+    """An Embree device and committed scene of one mesh, released with this object."""
+
+    def __init__(self, lib: ctypes.CDLL, mesh: trimesh.Trimesh) -> None:
+        self.device = lib.rtcNewDevice(None)
+        if not self.device:
+            raise OSError("rtcNewDevice failed")
+        self.scene = lib.rtcNewScene(self.device)
+        weakref.finalize(self, _release, lib, self.device, self.scene)
+        lib.rtcSetSceneFlags(self.scene, _RTC_SCENE_FLAG_ROBUST)
+        geom = lib.rtcNewGeometry(self.device, _RTC_GEOMETRY_TYPE_TRIANGLE)
+        v = np.asarray(mesh.vertices, dtype=np.float32)
+        f = np.asarray(mesh.faces, dtype=np.uint32)
+        vb = lib.rtcSetNewGeometryBuffer(
+            geom, _RTC_BUFFER_TYPE_VERTEX, 0, _RTC_FORMAT_FLOAT3, 16, len(v)
+        )
+        ib = lib.rtcSetNewGeometryBuffer(
+            geom, _RTC_BUFFER_TYPE_INDEX, 0, _RTC_FORMAT_UINT3, 12, len(f)
+        )
+        if not vb or not ib:
+            lib.rtcReleaseGeometry(geom)
+            raise OSError("rtcSetNewGeometryBuffer failed")
+        vbuf = np.ctypeslib.as_array((ctypes.c_float * (4 * len(v))).from_address(vb))
+        vbuf.reshape(-1, 4)[:, :3] = v
+        np.ctypeslib.as_array((ctypes.c_uint32 * (3 * len(f))).from_address(ib))[:] = f.ravel()
+        lib.rtcCommitGeometry(geom)
+        lib.rtcAttachGeometry(self.scene, geom)
+        lib.rtcReleaseGeometry(geom)
+        lib.rtcCommitScene(self.scene)
+
+
+def _release(lib: ctypes.CDLL, device: int, scene: int) -> None:
+    lib.rtcReleaseScene(scene)
+    lib.rtcReleaseDevice(device)
+
+
+def _embree_direct(mesh: trimesh.Trimesh):
+    """``occluded(origins, dirs)`` through the compiled loop (see the module
+    docstring), or None when numba or the library is missing."""
+    got = _direct_kernel()
+    if got is None:
+        return None
+    lib, kernel = got
+    built = _DirectScene(lib, mesh)
+
+    def occluded(origins, dirs):
+        o = np.ascontiguousarray(origins, dtype=np.float32)
+        d = np.ascontiguousarray(dirs, dtype=np.float32)
+        out = np.empty(len(o), dtype=bool)
+        if len(o):
+            kernel(built.scene, o, d, out)
+        return out
+
+    occluded.direct = True  # for tests: which loop traces
     return occluded
 
 
