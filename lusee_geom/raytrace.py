@@ -123,6 +123,16 @@ class _Tracer:
     def __init__(self, fn: Callable, threads: int) -> None:
         self._fn, self._threads = fn, threads
 
+    @property
+    def threads(self) -> int:
+        """Threads one call traces on."""
+        return self._threads
+
+    @property
+    def concurrent(self) -> bool:
+        """Whether calls from several threads trace at once (the GIL released)."""
+        return self._threads > 1 and getattr(self._fn, "releases_gil", False)
+
     def submit(
         self, origins: NDArray[np.float32], dirs: NDArray[np.float32]
     ) -> Callable[[], NDArray[np.bool_]]:
@@ -312,7 +322,7 @@ def _embree_direct(mesh: trimesh.Trimesh):
             kernel(built.scene, o, d, out)
         return out
 
-    occluded.direct = True  # for tests: which loop traces
+    occluded.releases_gil = True  # read by _Tracer.concurrent
     return occluded
 
 

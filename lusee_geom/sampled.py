@@ -44,8 +44,12 @@ itself typically 1e-6 (the crossings' errors average out).
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import math
+import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -415,12 +419,15 @@ def sampled_lit_fraction(
     cos_cell = s @ lay.normal.T  # (n_t, n_cells)
     lit = np.zeros((n_t, nc))
     err = np.zeros((n_t, nc))
-    unresolved = [0]
-    tr = None
     half_diag = 0.5 * np.hypot(lay.width_m / g.shapes[:, 1], lay.height_m / g.shapes[:, 0])
     cell_frames = _cell_frames(scene)
-    rays = 0
-    for first in range(0, n_t, int(chunk_steps)):
+    scene.proxy_pieces  # noqa: B018  (built once here, not by the chunk threads)
+    tracer: list[_Tracer] = []  # built at the first chunk that needs rays
+    lock = threading.Lock()
+
+    def chunk(first: int) -> tuple[int, int, int]:
+        """Shade steps ``first, ...`` into ``lit`` and ``err`` (rows of their own):
+        (steps, rays traced, squares unresolved)."""
         steps = np.arange(first, min(first + int(chunk_steps), n_t))
         n_sq = int(g.offsets[-1])
         keep = np.zeros((len(steps), n_sq), dtype=bool)
@@ -444,43 +451,80 @@ def sampled_lit_fraction(
                 plane, rings, np.asarray(ring_step, dtype=np.intp), np.asarray(ring_margin),
                 g.offsets, cell_frames, g.shapes, keep, centred=True,
             )  # fmt: skip
-        if any_on and keep.any():
-            if tr is None:
-                tr = _Tracer(scene, s, np.maximum(cos_cell, COS_MIN), backend, threads)
-            tr.s = s[steps]
-            tr.s32 = tr.s.astype(np.float32)
-            tr.cos_cell = np.maximum(cos_cell[steps], COS_MIN)
-            tt, fl = np.divmod(np.flatnonzero(keep), n_sq)
-            cell = np.searchsorted(g.offsets, fl, side="right") - 1
-            local = fl - g.offsets[cell]
-            nu0 = g.shapes[cell, 1]
-            k, j = local // nu0, local % nu0
-            # level-0 corners: each distinct one traced once (dense per-chunk lattice)
-            c0 = g.c_offsets[cell] + k * (nu0 + 1) + j
-            ids = np.stack([c0, c0 + 1, c0 + nu0 + 2, c0 + nu0 + 1], axis=1)  # CCW
-            need = np.zeros((len(steps), int(g.c_offsets[-1])), dtype=bool)
-            need[tt[:, None], ids] = True
-            tn, cn = np.divmod(np.flatnonzero(need), need.shape[1])
-            state = need  # reused: the traced lit state of every needed corner
-            state[tn, cn] = tr.lit(tn, g.c_cell[cn], g.c_pts[cn])
-            bits = state[tt[:, None], ids]
-            dark = np.zeros(len(steps) * nc)
-            bound = np.zeros(len(steps) * nc)
-            _process(
-                g, tr, tt, cell, j * g.scale, k * g.scale, g.scale, edge_tol_mm * 1e-3, dark,
-                bound, unresolved, bits,
-            )  # fmt: skip
-            area = lay.area_m2[None, :]
-            lit[steps] -= dark.reshape(len(steps), nc) / area
-            err[steps] = bound.reshape(len(steps), nc) / area
-        if progress is not None:
-            progress(len(steps))
-    if tr is not None:
-        rays = tr.rays
+        if not (any_on and keep.any()):
+            return len(steps), 0, 0
+        with lock:
+            if not tracer:
+                tracer.append(_Tracer(scene, s, np.maximum(cos_cell, COS_MIN), backend, threads))
+        tr = _chunk_tracer(tracer[0], s[steps], np.maximum(cos_cell[steps], COS_MIN))
+        tt, fl = np.divmod(np.flatnonzero(keep), n_sq)
+        cell = np.searchsorted(g.offsets, fl, side="right") - 1
+        local = fl - g.offsets[cell]
+        nu0 = g.shapes[cell, 1]
+        k, j = local // nu0, local % nu0
+        # level-0 corners: each distinct one traced once (dense per-chunk lattice)
+        c0 = g.c_offsets[cell] + k * (nu0 + 1) + j
+        ids = np.stack([c0, c0 + 1, c0 + nu0 + 2, c0 + nu0 + 1], axis=1)  # CCW
+        need = np.zeros((len(steps), int(g.c_offsets[-1])), dtype=bool)
+        need[tt[:, None], ids] = True
+        tn, cn = np.divmod(np.flatnonzero(need), need.shape[1])
+        state = need  # reused: the traced lit state of every needed corner
+        state[tn, cn] = tr.lit(tn, g.c_cell[cn], g.c_pts[cn])
+        bits = state[tt[:, None], ids]
+        dark = np.zeros(len(steps) * nc)
+        bound = np.zeros(len(steps) * nc)
+        unresolved = [0]
+        _process(
+            g, tr, tt, cell, j * g.scale, k * g.scale, g.scale, edge_tol_mm * 1e-3, dark,
+            bound, unresolved, bits,
+        )  # fmt: skip
+        area = lay.area_m2[None, :]
+        lit[steps] -= dark.reshape(len(steps), nc) / area
+        err[steps] = bound.reshape(len(steps), nc) / area
+        return len(steps), tr.rays, unresolved[0]
+
+    starts = range(0, n_t, int(chunk_steps))
+    workers = _chunk_workers(scene, backend, threads, len(starts))
+    rays = squares_unresolved = 0
+    with contextlib.ExitStack() as stack:
+        if workers > 1:  # chunks in flight at once: one's bookkeeping, another's rays
+            pool = stack.enter_context(
+                ThreadPoolExecutor(max_workers=workers, thread_name_prefix="lusee-sampled")
+            )
+            done = pool.map(chunk, starts)
+        else:
+            done = map(chunk, starts)
+        for n_steps, n_rays, n_unresolved in done:
+            rays += n_rays
+            squares_unresolved += n_unresolved
+            if progress is not None:
+                progress(n_steps)
     lit = np.clip(lit, 0.0, 1.0)
     lit[cos_cell <= COS_MIN] = 0.0
     err[cos_cell <= COS_MIN] = 0.0
-    return SampledLit(lit, err, rays, unresolved[0])
+    return SampledLit(lit, err, rays, squares_unresolved)
+
+
+def _chunk_tracer(tr: _Tracer, s: NDArray[np.float64], cos_cell: NDArray[np.float64]) -> _Tracer:
+    """A copy of ``tr`` for one chunk: its sun vectors (n, 3) and clamped cosines
+    (n, n_cells), its own ray count (chunks run in threads at once)."""
+    out = copy.copy(tr)
+    out.s = s
+    out.s32 = s.astype(np.float32)
+    out.cos_cell = cos_cell
+    out.rays = 0
+    return out
+
+
+def _chunk_workers(scene: ShadowScene, backend: str, threads: int | None, n_chunks: int) -> int:
+    """Chunks shaded at once: the tracer's threads when its calls release the GIL
+    (:func:`lusee_geom.raytrace.make_occlusion_tracer`, ``concurrent``), else 1."""
+    if n_chunks < 2:
+        return 1
+    from lusee_geom.raytrace import make_occlusion_tracer
+
+    fn = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
+    return fn.threads if fn.concurrent else 1
 
 
 def _cell_frames(scene: ShadowScene) -> tuple[NDArray[np.float64], ...]:
