@@ -141,6 +141,10 @@ class _Grid:
         self.corner = (
             lay.center_m - 0.5 * lay.width_m[:, None] * lay.u - 0.5 * lay.height_m[:, None] * lay.v
         )
+        # one row per cell for _positions' single gather: corner, u, v, du, dv
+        self.frame = np.concatenate(
+            [self.corner, lay.u, lay.v, self.du[:, None], self.dv[:, None]], axis=1
+        )
         self.ku = int(self.nu.max()) + 1
         self.kv = int(self.nv.max()) + 1
         # level-0 corner lattice: (n_v + 1) x (n_u + 1) points per cell, C order
@@ -152,15 +156,26 @@ class _Grid:
         self.c_pts = _positions(
             self, self.c_cell, (local % nu1) * self.scale, (local // nu1) * self.scale
         )
+        # per level-0 square (C order in its cell): cell, column j, row k, and its
+        # four corners (CCW from (j, k)) in the corner lattice
+        sq_cell = np.repeat(np.arange(lay.n_cells), np.diff(self.offsets))
+        sq_local = np.arange(self.offsets[-1]) - self.offsets[sq_cell]
+        nu0 = self.shapes[sq_cell, 1]
+        self.sq_cell, self.sq_j, self.sq_k = sq_cell, sq_local % nu0, sq_local // nu0
+        c0 = self.c_offsets[sq_cell] + self.sq_k * (nu0 + 1) + self.sq_j
+        self.sq_corners = np.stack([c0, c0 + 1, c0 + nu0 + 2, c0 + nu0 + 1], axis=1)
 
 
-def _positions(g: _Grid, cell, J, K) -> NDArray[np.float64]:
-    lay = g.layout
-    return (
-        g.corner[cell]
-        + (J * g.du[cell])[:, None] * lay.u[cell]
-        + (K * g.dv[cell])[:, None] * lay.v[cell]
-    )
+def _positions(g: _Grid, cell, J, K, f: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """Points (n, 3) [m] at lattice coordinates ``J``, ``K`` (n,) of cells ``cell``:
+    ``corner + (J du) u + (K dv) v``, in that order (the same bits every time);
+    ``f`` (n, 11): the rows ``g.frame[cell]`` when already gathered."""
+    if f is None:
+        f = g.frame[cell]
+    out = f[:, 3:6] * (J * f[:, 9])[:, None]
+    out += f[:, 0:3]
+    out += f[:, 6:9] * (K * f[:, 10])[:, None]
+    return out
 
 
 class _Tracer:
@@ -196,19 +211,26 @@ def _bisect(g, tr, t, cell, a, b, lit_a, rounds) -> NDArray[np.float64]:
     """Crossings (n, 2) lattice coords on segments a -> b (n, 2) whose ends differ."""
     lo = np.zeros(len(a))
     hi = np.ones(len(a))
+    ab = b - a
+    f = g.frame[cell]  # gathered once for every round
     for _ in range(rounds):
         m = 0.5 * (lo + hi)
-        p = a + m[:, None] * (b - a)
-        lit = tr.lit(t, cell, _positions(g, cell, p[:, 0], p[:, 1]))
-        same = lit == lit_a
-        lo = np.where(same, m, lo)
-        hi = np.where(same, hi, m)
+        p = a + m[:, None] * ab
+        same = tr.lit(t, cell, _positions(g, cell, p[:, 0], p[:, 1], f)) == lit_a
+        np.copyto(lo, m, where=same)
+        np.copyto(hi, m, where=~same)
     m = 0.5 * (lo + hi)
-    return a + m[:, None] * (b - a)
+    return a + m[:, None] * ab
 
 
 #: Corner offsets (J, K) of a square in counter-clockwise order, in units of its size.
 _CORNERS = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.int64)
+#: Weights of the four edge bits of a square, and the two lowest set edges of each
+#: of the 16 codes (rows with fewer than two set edges are not used).
+_BIT = np.array([1, 2, 4, 8], dtype=np.int64)
+_TWO_EDGES = np.array(
+    [([i for i in range(4) if c >> i & 1] + [0, 0])[:2] for c in range(16)], dtype=np.int64
+)
 
 
 def _shoelace(pts: NDArray[np.float64], valid: NDArray[np.bool_]) -> NDArray[np.float64]:
@@ -276,7 +298,7 @@ def _process(
         si = sel[simple]
         bs, ch = b[simple], change[simple]
         # the two crossing edges, from corner i to corner i + 1 (lattice coords)
-        ei = np.argsort(~ch, axis=1, kind="stable")[:, :2]  # (m, 2) edge indices
+        ei = _TWO_EDGES[ch @ _BIT]  # (m, 2) edge indices, increasing
         pj, pk = cj[si], ck[si]
         rows = np.arange(len(si))[:, None]
         a = np.stack([pj[rows, ei], pk[rows, ei]], axis=-1).astype(float)  # (m, 2, 2)
@@ -458,19 +480,16 @@ def sampled_lit_fraction(
                 tracer.append(_Tracer(scene, s, np.maximum(cos_cell, COS_MIN), backend, threads))
         tr = _chunk_tracer(tracer[0], s[steps], np.maximum(cos_cell[steps], COS_MIN))
         tt, fl = np.divmod(np.flatnonzero(keep), n_sq)
-        cell = np.searchsorted(g.offsets, fl, side="right") - 1
-        local = fl - g.offsets[cell]
-        nu0 = g.shapes[cell, 1]
-        k, j = local // nu0, local % nu0
+        cell, j, k = g.sq_cell[fl], g.sq_j[fl], g.sq_k[fl]
         # level-0 corners: each distinct one traced once (dense per-chunk lattice)
-        c0 = g.c_offsets[cell] + k * (nu0 + 1) + j
-        ids = np.stack([c0, c0 + 1, c0 + nu0 + 2, c0 + nu0 + 1], axis=1)  # CCW
-        need = np.zeros((len(steps), int(g.c_offsets[-1])), dtype=bool)
-        need[tt[:, None], ids] = True
-        tn, cn = np.divmod(np.flatnonzero(need), need.shape[1])
-        state = need  # reused: the traced lit state of every needed corner
-        state[tn, cn] = tr.lit(tn, g.c_cell[cn], g.c_pts[cn])
-        bits = state[tt[:, None], ids]
+        n_c = int(g.c_offsets[-1])
+        ids = g.sq_corners[fl] + (tt * n_c)[:, None]  # (n, 4) CCW, flat in (step, corner)
+        state = np.zeros(len(steps) * n_c, dtype=bool)
+        state[ids] = True  # needed corners, then their traced lit state
+        need = np.flatnonzero(state)
+        tn, cn = np.divmod(need, n_c)
+        state[need] = tr.lit(tn, g.c_cell[cn], g.c_pts[cn])
+        bits = state[ids]
         dark = np.zeros(len(steps) * nc)
         bound = np.zeros(len(steps) * nc)
         unresolved = [0]
