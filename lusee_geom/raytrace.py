@@ -11,8 +11,10 @@ the ``embreex`` backend therefore calls ``rtcOccluded1`` of the same Embree
 library (the one embreex loaded) from a compiled loop that releases the GIL
 (:func:`_embree_direct`): the same scene flags and ray set-up as embreex, so
 the same answers, with the chunks of one call and the calls of several
-threads traced in parallel. Without numba, or where the library is not
-found, embreex's own loop is used.
+threads traced in parallel. It does so for meshes of
+:data:`COMPILED_MIN_TRIANGLES` or more (the compilation costs about a second,
+once per process); without numba, or where the library is not found,
+embreex's own loop is used.
 """
 
 from __future__ import annotations
@@ -142,10 +144,18 @@ class _Tracer:
         return self.submit(origins, dirs)()
 
 
+#: Meshes of at least this many triangles are traced through the compiled loop
+#: (:func:`_embree_direct`); smaller ones too once it is compiled in the process.
+#: Below it embreex's loop: numba's import and the compilation (about 1.3 s, once
+#: per process) would outweigh what small meshes trace.
+COMPILED_MIN_TRIANGLES = 5_000
+
+
 def _embreex(mesh: trimesh.Trimesh):
-    direct = _embree_direct(mesh)
-    if direct is not None:
-        return direct
+    if len(mesh.faces) >= COMPILED_MIN_TRIANGLES or _direct_kernel.cache_info().currsize:
+        direct = _embree_direct(mesh)
+        if direct is not None:
+            return direct
     return _embreex_run(mesh)
 
 

@@ -19,6 +19,15 @@ def deck_scene() -> ShadowScene:
     return ShadowScene(_open_deck(), _ring_layout())
 
 
+@pytest.fixture
+def compiled(monkeypatch):
+    """The compiled loop for every mesh (the deck is below the size that uses it)
+    and no acceleration structure kept from other tests."""
+    pytest.importorskip("numba")
+    monkeypatch.setattr(raytrace, "COMPILED_MIN_TRIANGLES", 0)
+    monkeypatch.setattr(raytrace, "_BUILT", [])
+
+
 def _grazing_rays(mesh: trimesh.Trimesh, n: int, seed: int = 0):
     """Rays aimed at points on triangle edges and vertices (the hardest cases for
     agreement: hits decided within float32 rounding) and at random points."""
@@ -51,8 +60,7 @@ def test_compiled_loop_agrees_with_embreex_run_ray_for_ray(deck_scene):
     assert direct(o[:0], d[:0]).shape == (0,)
 
 
-def test_threaded_tracer_calls_give_the_answers_of_one_call(deck_scene):
-    pytest.importorskip("numba")
+def test_threaded_tracer_calls_give_the_answers_of_one_call(deck_scene, compiled, monkeypatch):
     mesh = deck_scene.ray_mesh
     o, d = _grazing_rays(mesh, 3 * raytrace.CHUNK_RAYS + 17, seed=1)
     two = raytrace.make_occlusion_tracer(mesh, threads=2)
@@ -62,6 +70,13 @@ def test_threaded_tracer_calls_give_the_answers_of_one_call(deck_scene):
     np.testing.assert_array_equal(two(o, d), raytrace._embreex_run(mesh)(o, d))
     np.testing.assert_array_equal(one(o, d), two(o, d))
     assert not raytrace.make_occlusion_tracer(mesh, backend="triangle", threads=2).concurrent
+    # without the compiled loop (no numba, or a small mesh in a process that has not
+    # compiled it) embreex's loop traces, never in parallel
+    monkeypatch.setattr(raytrace, "_embree_direct", lambda mesh: None)
+    monkeypatch.setattr(raytrace, "_BUILT", [])
+    run = raytrace.make_occlusion_tracer(mesh, threads=2)
+    assert not run.concurrent
+    np.testing.assert_array_equal(run(o, d), two(o, d))
 
 
 def _day_sun(n: int) -> np.ndarray:
@@ -71,8 +86,7 @@ def _day_sun(n: int) -> np.ndarray:
     return frames.vector_from_az_el(az, el)
 
 
-def test_chunks_in_threads_match_one_chunk_at_a_time(deck_scene, monkeypatch):
-    pytest.importorskip("numba")
+def test_chunks_in_threads_match_one_chunk_at_a_time(deck_scene, compiled, monkeypatch):
     s = np.concatenate([_day_sun(10), SUN])
     assert sm._chunk_workers(deck_scene, "auto", 2, 9) == 2  # the threaded path runs
     calls: list[int] = []
