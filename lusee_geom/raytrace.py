@@ -7,11 +7,13 @@ a direction hit any triangle?
 
 embreex's ``EmbreeScene.run`` keeps the GIL for its whole ray loop, so threads
 never trace at once through it. When numba is installed (the ``fast`` extra)
-the ``embreex`` backend therefore calls ``rtcOccluded1`` of the same Embree
-library (the one embreex loaded) from a compiled loop that releases the GIL
-(:func:`_embree_direct`): the same scene flags and ray set-up as embreex, so
-the same answers, with the chunks of one call and the calls of several
-threads traced in parallel. It does so for meshes of
+the ``embreex`` backend therefore calls the same Embree library (the one
+embreex loaded) from a compiled loop that releases the GIL
+(:func:`_embree_direct`), in packets of eight rays (``rtcOccluded8``, about
+20 % faster than one by one on coherent rays), with embreex's scene flags and
+ray set-up and so its answers (checked ray for ray against embreex's loop by
+the tests and bench/sampled.py): the chunks of one call, and the calls of
+several threads, trace in parallel. It does so for meshes of
 :data:`COMPILED_MIN_TRIANGLES` or more (the compilation costs about a second,
 once per process); without numba, or where the library is not found,
 embreex's own loop is used.
@@ -192,6 +194,9 @@ _RTC_FORMAT_FLOAT3 = 0x9003
 _RTC_SCENE_FLAG_ROBUST = 1 << 2
 #: embreex's ray: tnear 0, tfar 1e37, mask all ones, time and flags 0.
 _RAY_TFAR = np.float32(1e37)
+#: Rays per ``rtcOccluded8`` packet (consecutive rays of a call: the callers order
+#: them by step and place, so that a packet's rays run close together).
+_PACKET = 8
 
 
 def _embree_library() -> ctypes.CDLL | None:
@@ -238,7 +243,7 @@ def _embree_library() -> ctypes.CDLL | None:
         ("rtcAttachGeometry", [vp, vp], ctypes.c_uint),
         ("rtcReleaseGeometry", [vp], None),
         # pointers as 64-bit integers: the compiled loop passes addresses
-        ("rtcOccluded1", [u64, u64, u64], None),
+        ("rtcOccluded8", [u64, u64, u64, u64], None),
     ):
         fn = getattr(lib, name)
         fn.argtypes, fn.restype = args, res
@@ -256,25 +261,35 @@ def _direct_kernel() -> tuple[ctypes.CDLL, Callable] | None:
     lib = _embree_library()
     if lib is None:
         return None
-    occluded1 = lib.rtcOccluded1
+    occluded8 = lib.rtcOccluded8
     tfar = _RAY_TFAR
+    w = _PACKET
 
     @numba.njit(nogil=True, cache=False)
     def kernel(scene, origins, dirs, out):
-        buf = np.zeros(16, np.float32)  # one RTCRay (48 bytes, 16-byte aligned)
-        k = (-buf.ctypes.data % 16) // 4
-        ray = buf[k : k + 12]
+        # one RTCRay8 (12 fields of 8, 64-byte aligned) and its valid mask
+        buf = np.zeros(12 * w + 16, np.float32)
+        k = (-buf.ctypes.data % 64) // 4
+        ray = buf[k : k + 12 * w]
         bits = ray.view(np.uint32)
-        ptr = ray.ctypes.data
+        vbuf = np.zeros(w + 16, np.int32)
+        k = (-vbuf.ctypes.data % 64) // 4
+        valid = vbuf[k : k + w]
         step = 0 if dirs.shape[0] == 1 else 1
-        for i in range(origins.shape[0]):
-            j = i * step
-            ray[0], ray[1], ray[2], ray[3] = origins[i, 0], origins[i, 1], origins[i, 2], 0.0
-            ray[4], ray[5], ray[6], ray[7] = dirs[j, 0], dirs[j, 1], dirs[j, 2], 0.0
-            ray[8] = tfar
-            bits[9], bits[10], bits[11] = 0xFFFFFFFF, 0, 0
-            occluded1(scene, ptr, 0)
-            out[i] = ray[8] < 0.0  # Embree 4 sets tfar to -inf on a hit
+        n = origins.shape[0]
+        for a in range(0, n, w):
+            m = min(w, n - a)
+            for q in range(w):
+                valid[q] = -1 if q < m else 0
+                i = a + min(q, m - 1)
+                j = i * step
+                ray[q], ray[w + q], ray[2 * w + q] = origins[i, 0], origins[i, 1], origins[i, 2]
+                ray[4 * w + q], ray[5 * w + q], ray[6 * w + q] = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+                ray[3 * w + q], ray[7 * w + q], ray[8 * w + q] = 0.0, 0.0, tfar  # tnear, time
+                bits[9 * w + q], bits[10 * w + q], bits[11 * w + q] = 0xFFFFFFFF, 0, 0
+            occluded8(valid.ctypes.data, scene, ray.ctypes.data, 0)
+            for q in range(m):
+                out[a + q] = ray[8 * w + q] < 0.0  # Embree 4 sets tfar to -inf on a hit
 
     return lib, kernel
 
