@@ -225,12 +225,20 @@ def _bisect(g, tr, t, cell, a, b, lit_a, rounds) -> NDArray[np.float64]:
 
 #: Corner offsets (J, K) of a square in counter-clockwise order, in units of its size.
 _CORNERS = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.int64)
-#: Weights of the four edge bits of a square, and the two lowest set edges of each
-#: of the 16 codes (rows with fewer than two set edges are not used).
-_BIT = np.array([1, 2, 4, 8], dtype=np.int64)
+#: Per 4-bit code of a square (bit i: corner i lit, or edge i crossed): how many
+#: bits are set; the edges crossed (edge i: corner i -> i + 1, corners differ)
+#: of a corner code; the two lowest set edges of an edge code (rows with fewer
+#: than two are not used).
+_POPCOUNT = np.array([bin(c).count("1") for c in range(16)], dtype=np.int64)
+_CROSSED = np.array([c ^ ((c >> 1) | (c & 1) << 3) for c in range(16)], dtype=np.uint8)
 _TWO_EDGES = np.array(
     [([i for i in range(4) if c >> i & 1] + [0, 0])[:2] for c in range(16)], dtype=np.int64
 )
+
+
+def _codes(bits: NDArray[np.bool_]) -> NDArray[np.uint8]:
+    """4-bit codes (n,) of (n, 4) corner bits, bit i for corner i."""
+    return np.packbits(bits, axis=1, bitorder="little")[:, 0]
 
 
 def _shoelace(pts: NDArray[np.float64], valid: NDArray[np.bool_]) -> NDArray[np.float64]:
@@ -241,7 +249,7 @@ def _shoelace(pts: NDArray[np.float64], valid: NDArray[np.bool_]) -> NDArray[np.
     idx = np.maximum.accumulate(idx, axis=1)
     last = idx[:, -1:]
     idx = np.where(idx < 0, last, idx)
-    q = np.take_along_axis(pts, idx[:, :, None], axis=1)
+    q = pts.reshape(-1, 2)[idx + m * np.arange(len(idx))[:, None]]  # (n, m, 2)
     x, y = q[:, :, 0], q[:, :, 1]
     xn, yn = np.roll(x, -1, axis=1), np.roll(y, -1, axis=1)
     return 0.5 * np.abs(np.sum(x * yn - xn * y, axis=1))
@@ -274,31 +282,31 @@ def _process(
         bits = _trace_lattice(
             g, tr, np.repeat(t, 4), np.repeat(cell, 4), cj.ravel(), ck.ravel()
         ).reshape(n, 4)
-    n_lit = bits.sum(axis=1)
-    full = np.flatnonzero(n_lit == 0)
+    code = _codes(bits)
+    full = np.flatnonzero(code == 0)
     if full.size:
         w = g.du[cell[full]] * g.dv[cell[full]] * (size * size)
         dark += np.bincount(t[full] * nc + cell[full], weights=w, minlength=nb)
-    sel = np.flatnonzero((n_lit > 0) & (n_lit < 4))
+    sel = np.flatnonzero((code != 0) & (code != 15))
     if sel.size == 0:
         return
     # from here on only the mixed squares
-    t, cell, J0, K0, bits = t[sel], cell[sel], J0[sel], K0[sel], bits[sel]
+    t, cell, J0, K0, bits, code = t[sel], cell[sel], J0[sel], K0[sel], bits[sel], code[sel]
     sel = np.arange(len(t))
     flat = t * nc + cell
     cj = J0[:, None] + size * _CORNERS[None, :, 0]  # (n, 4)
     ck = K0[:, None] + size * _CORNERS[None, :, 1]
     area_unit = g.du[cell] * g.dv[cell]  # [m2] per lattice unit square
     b = bits
-    change = b != np.roll(b, -1, axis=1)  # edge i: corner i -> i + 1
-    simple = change.sum(axis=1) == 2
+    crossed = _CROSSED[code]
+    simple = _POPCOUNT[crossed] == 2
     accepted = np.zeros(len(sel), dtype=bool)
     area = np.zeros(len(sel))
     if simple.any():
         si = sel[simple]
-        bs, ch = b[simple], change[simple]
+        bs = b[simple]
         # the two crossing edges, from corner i to corner i + 1 (lattice coords)
-        ei = _TWO_EDGES[ch @ _BIT]  # (m, 2) edge indices, increasing
+        ei = _TWO_EDGES[crossed[simple]]  # (m, 2) edge indices, increasing
         pj, pk = cj[si], ck[si]
         rows = np.arange(len(si))[:, None]
         a = np.stack([pj[rows, ei], pk[rows, ei]], axis=-1).astype(float)  # (m, 2, 2)

@@ -140,8 +140,34 @@ def test_lattice_tables_and_positions_match_the_direct_formulas(deck_scene):
         np.testing.assert_array_equal(sm._positions(g, c, J, K, g.frame[c]), ref)
 
 
-def test_two_crossed_edges_as_a_stable_argsort_finds_them():
-    ch = np.array([[c >> i & 1 for i in range(4)] for c in range(16)], dtype=bool)
-    two = ch.sum(axis=1) == 2
-    want = np.argsort(~ch[two], axis=1, kind="stable")[:, :2]
-    np.testing.assert_array_equal(sm._TWO_EDGES[ch[two] @ sm._BIT], want)
+def test_square_codes_match_the_corner_bits():
+    # every corner pattern: lit count, crossed edges (corner i differs from i + 1)
+    # and the two crossed edges in the order a stable argsort gives them
+    bits = np.array([[c >> i & 1 for i in range(4)] for c in range(16)], dtype=bool)
+    code = sm._codes(bits)
+    np.testing.assert_array_equal(code, np.arange(16))
+    np.testing.assert_array_equal(sm._POPCOUNT[code], bits.sum(axis=1))
+    change = bits != np.roll(bits, -1, axis=1)
+    crossed = sm._CROSSED[code]
+    np.testing.assert_array_equal(sm._codes(change), crossed)
+    two = sm._POPCOUNT[crossed] == 2
+    np.testing.assert_array_equal(two, change.sum(axis=1) == 2)
+    want = np.argsort(~change[two], axis=1, kind="stable")[:, :2]
+    np.testing.assert_array_equal(sm._TWO_EDGES[crossed[two]], want)
+
+
+def test_shoelace_matches_the_area_of_the_valid_points():
+    # marching-squares polygons: 8 slots, the valid ones in order, at least 3
+    rng = np.random.default_rng(4)
+    n = 400
+    ang = np.sort(rng.random((n, 8)) * 2 * np.pi, axis=1)
+    r = 1e-3 * (0.5 + rng.random((n, 8)))  # [m]
+    pts = np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1)  # star-shaped, CCW
+    valid = rng.random((n, 8)) < 0.6
+    valid[:, [1, 4, 6]] = True
+    got = sm._shoelace(pts, valid)
+    for i in range(n):
+        p = pts[i][valid[i]]
+        x, y = p[:, 0], p[:, 1]
+        want = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)))
+        assert abs(got[i] - want) <= 1e-20  # [m2], areas ~1e-6
