@@ -236,9 +236,12 @@ _TWO_EDGES = np.array(
 )
 
 
-def _codes(bits: NDArray[np.bool_]) -> NDArray[np.uint8]:
-    """4-bit codes (n,) of (n, 4) corner bits, bit i for corner i."""
-    return np.packbits(bits, axis=1, bitorder="little")[:, 0]
+def _codes(bits: NDArray[np.bool_]) -> NDArray[np.uint32]:
+    """4-bit codes (n,) of (n, 4) corner bits, bit i for corner i: the four bytes
+    read as one little-endian word, byte i moved to bit 24 + i by one product
+    (the other partial products fall below bit 24 or beyond bit 31)."""
+    word = np.ascontiguousarray(bits).view("<u4")[:, 0]
+    return (word * np.uint32(0x01020408)) >> np.uint32(24)
 
 
 def _shoelace(pts: NDArray[np.float64], valid: NDArray[np.bool_]) -> NDArray[np.float64]:
