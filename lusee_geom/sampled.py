@@ -6,7 +6,10 @@ so it is the method for CAD-scale (and open) meshes, where projecting every
 triangle (the ``exact`` method) is slow.
 
 Algorithm, per chunk of :data:`CHUNK_STEPS` steps (memory is independent of
-the number of steps):
+the number of steps; when the tracer's calls release the GIL, as the compiled
+embreex loop of :mod:`lusee_geom.raytrace` does, as many chunks as it has
+threads are shaded at once, so that one chunk's bookkeeping runs beside
+another's rays; the results do not depend on it):
 
 1. Each cell is tiled by a square-ish grid of ``grid_mm`` spacing (the
    ``n_u x n_v`` sub-rectangles of :func:`~lusee_geom.shading.sample_grid`).
@@ -514,7 +517,8 @@ def sampled_lit_fraction(
         return len(steps), tr.rays, unresolved[0]
 
     starts = range(0, n_t, int(chunk_steps))
-    workers = _chunk_workers(scene, backend, threads, len(starts))
+    up = any(bool((s @ plane.normal > COS_MIN).any()) for plane in scene.planes)
+    workers = _chunk_workers(scene, backend, threads, len(starts), up)
     rays = squares_unresolved = 0
     with contextlib.ExitStack() as stack:
         if workers > 1:  # chunks in flight at once: one's bookkeeping, another's rays
@@ -546,10 +550,13 @@ def _chunk_tracer(tr: _Tracer, s: NDArray[np.float64], cos_cell: NDArray[np.floa
     return out
 
 
-def _chunk_workers(scene: ShadowScene, backend: str, threads: int | None, n_chunks: int) -> int:
+def _chunk_workers(
+    scene: ShadowScene, backend: str, threads: int | None, n_chunks: int, sun_up: bool = True
+) -> int:
     """Chunks shaded at once: the tracer's threads when its calls release the GIL
-    (:func:`lusee_geom.raytrace.make_occlusion_tracer`, ``concurrent``), else 1."""
-    if n_chunks < 2:
+    (:func:`lusee_geom.raytrace.make_occlusion_tracer`, ``concurrent``), else 1
+    (also for one chunk, or with the sun never up: no tracer is built then)."""
+    if n_chunks < 2 or not sun_up:
         return 1
     from lusee_geom.raytrace import make_occlusion_tracer
 
