@@ -94,6 +94,11 @@ def test_chunks_in_threads_match_one_chunk_at_a_time(deck_scene, compiled, monke
         deck_scene, s, chunk_steps=2, threads=2, progress=calls.append
     )
     assert calls == [2] * 9
+    # the sun below every plane: nothing traced, no acceleration structure built
+    monkeypatch.setattr(raytrace, "_BUILT", [])
+    night = sm.sampled_lit_fraction(deck_scene, -s, chunk_steps=2, threads=2)
+    assert night.rays_traced == 0 and not night.lit_fraction.any()
+    assert raytrace._BUILT == []
     monkeypatch.setattr(sm, "_chunk_workers", lambda *a: 1)
     serial = sm.sampled_lit_fraction(deck_scene, s, chunk_steps=2, threads=2)
     np.testing.assert_array_equal(threaded.lit_fraction, serial.lit_fraction)
@@ -101,11 +106,6 @@ def test_chunks_in_threads_match_one_chunk_at_a_time(deck_scene, compiled, monke
     assert threaded.rays_traced == serial.rays_traced > 0
     assert threaded.squares_unresolved == serial.squares_unresolved
     assert serial.lit_fraction.min() < 0.9  # shadows were there to get wrong
-    # the sun below every plane: nothing traced, no acceleration structure built
-    monkeypatch.setattr(raytrace, "_BUILT", [])
-    night = sm.sampled_lit_fraction(deck_scene, -s, chunk_steps=2, threads=2)
-    assert night.rays_traced == 0 and not night.lit_fraction.any()
-    assert raytrace._BUILT == []
 
 
 def test_lattice_tables_and_positions_match_the_direct_formulas(deck_scene):
