@@ -30,6 +30,10 @@ Measured per case (min / median of the repeats):
   extrapolated to the day; (b) the rays the toolkit actually traced (captured from
   its run, up to 60 M, extrapolated by count). Ratios: toolkit / raw, in wall
   seconds and in CPU seconds of the process (all threads), min over the repeats.
+  embreex's ``run`` holds the GIL, so (a) and (b) trace on one core whatever the
+  thread count; ``rawC(b)`` is the same library through the toolkit's compiled
+  loop on every thread (``lusee_geom.raytrace._embree_direct``, with numba; its
+  answers must equal embreex's), the toolkit's own overhead.
 
 Prints a table and writes bench/results/cad.json (not in git). Speed never changes
 the exit status; a mask that differs from brute force does (exit 1).
@@ -166,6 +170,27 @@ def _raw_embreex(mesh, threads: int):
     return run
 
 
+def _raw_compiled(mesh, threads: int):
+    """The same Embree library through the toolkit's compiled loop
+    (``lusee_geom.raytrace._embree_direct``, no GIL: ``threads`` trace at once),
+    chunked as :func:`_raw_embreex`; None without numba. embreex's own ``run``
+    holds the GIL, so (a) and (b) above are one core's worth of tracing."""
+    from lusee_geom.raytrace import CHUNK_RAYS, _embree_direct
+
+    fn = _embree_direct(mesh)
+    if fn is None:
+        return None
+    pool = ThreadPoolExecutor(threads)
+
+    def run(o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        n = len(o)
+        bounds = [*range(0, n, CHUNK_RAYS), n]
+        parts = [pool.submit(fn, o[a:b], d[a:b]) for a, b in itertools.pairwise(bounds)]
+        return np.concatenate([p.result() for p in parts])
+
+    return run
+
+
 class _Runs(list):
     """Wall seconds per run, with ``cpu`` (CPU seconds of the process, all threads,
     per run: on a shared machine the wall time also counts the waits for a core)
@@ -256,6 +281,7 @@ def _masks(out: dict, scene, s, res_list, repeats: int, threads: int) -> bool:
 
     layout = scene.layout
     raw = _raw_embreex(scene.ray_mesh, threads)
+    raw_c = _raw_compiled(scene.ray_mesh, threads)
     up_steps = np.flatnonzero((s @ layout.normal.T > 1e-9).any(axis=1))
     ok = True
     for r_mm in res_list:
@@ -272,6 +298,18 @@ def _masks(out: dict, scene, s, res_list, repeats: int, threads: int) -> bool:
         raw_ts, _ = _times(lambda o=o, d=d: raw(o, d), max(1, repeats))
         raw_needed = min(raw_ts) * cap.rays / max(1, len(o))
         raw_needed_cpu = min(raw_ts.cpu) * cap.rays / max(1, len(o))
+        compiled = {}
+        if raw_c is not None:
+            c_ts, c_hits = _times(lambda o=o, d=d: raw_c(o, d), max(1, repeats))
+            ok &= bool(np.array_equal(c_hits, raw(o, d)))  # the same answers as embreex
+            compiled = {
+                "raw_compiled_needed_s": min(c_ts) * cap.rays / max(1, len(o)),
+                "raw_compiled_needed_cpu_s": min(c_ts.cpu) * cap.rays / max(1, len(o)),
+            }
+            compiled["ratio_vs_raw_compiled_needed"] = min(ts) / compiled["raw_compiled_needed_s"]
+            compiled["ratio_cpu_vs_raw_compiled_needed"] = (
+                min(ts.cpu) / compiled["raw_compiled_needed_cpu_s"]
+            )
         n_captured = len(o)
         del o, d
         # (a) brute force: every k-th sun-up step
@@ -294,21 +332,25 @@ def _masks(out: dict, scene, s, res_list, repeats: int, threads: int) -> bool:
         )
         same = bool(np.array_equal(a.masks.packed, b.masks.packed))
         ok &= same
-        out[key] = _stat(ts) | {
-            "rays_traced": m.rays_traced,
-            "rays_brute_force": m.rays_brute_force,
-            "raw_needed_s": raw_needed,
-            "raw_needed_cpu_s": raw_needed_cpu,
-            "raw_needed_runs_s": list(raw_ts),
-            "raw_needed_cpu_runs_s": raw_ts.cpu,
-            "raw_captured_rays": n_captured,
-            "ratio_cpu_vs_raw_needed": min(ts.cpu) / raw_needed_cpu,
-            "raw_brute_s": raw_brute,
-            "ratio_vs_raw_needed": min(ts) / raw_needed,
-            "ratio_vs_raw_brute": min(ts) / raw_brute,
-            "identical_to_brute_force": same,
-            "identical_checked_steps": len(sub_m),
-        }
+        out[key] = (
+            _stat(ts)
+            | {
+                "rays_traced": m.rays_traced,
+                "rays_brute_force": m.rays_brute_force,
+                "raw_needed_s": raw_needed,
+                "raw_needed_cpu_s": raw_needed_cpu,
+                "raw_needed_runs_s": list(raw_ts),
+                "raw_needed_cpu_runs_s": raw_ts.cpu,
+                "raw_captured_rays": n_captured,
+                "ratio_cpu_vs_raw_needed": min(ts.cpu) / raw_needed_cpu,
+                "raw_brute_s": raw_brute,
+                "ratio_vs_raw_needed": min(ts) / raw_needed,
+                "ratio_vs_raw_brute": min(ts) / raw_brute,
+                "identical_to_brute_force": same,
+                "identical_checked_steps": len(sub_m),
+            }
+            | compiled
+        )
     return ok
 
 
@@ -334,7 +376,8 @@ def _fmt(x: float | None, unit: str = "s") -> str:
 def _table(results: list[dict]) -> str:
     head = (
         "case", "tris", "parts", "lit path", "lit min/med", "lit max err", "exact day(est)",
-        "1mm min/med", "1mm CPU-s", "1mm/raw(b)", "CPU/raw(b)", "1mm/raw(a)", "2mm min/med",
+        "1mm min/med", "1mm CPU-s", "1mm/raw(b)", "CPU/raw(b)", "1mm/rawC(b)", "CPU/rawC(b)",
+        "1mm/raw(a)", "2mm min/med",
         "2mm/raw(b)", "masks==bf", "peak GB(lit/all)",
     )  # fmt: skip
     rows = [head]
@@ -356,6 +399,8 @@ def _table(results: list[dict]) -> str:
             f"{min(m1['cpu_s']):.2f}" if m1 else "-",
             _fmt(m1["ratio_vs_raw_needed"], "x") if m1 else "-",
             _fmt(m1.get("ratio_cpu_vs_raw_needed"), "x") if m1 else "-",
+            _fmt(m1.get("ratio_vs_raw_compiled_needed"), "x") if m1 else "-",
+            _fmt(m1.get("ratio_cpu_vs_raw_compiled_needed"), "x") if m1 else "-",
             _fmt(m1["ratio_vs_raw_brute"], "x") if m1 else "-",
             mm(m2), _fmt(m2["ratio_vs_raw_needed"], "x") if m2 else "-",
             "yes" if r["ok"] else "NO",
@@ -393,6 +438,13 @@ def _goals(results: list[dict]) -> list[str]:
                             ("CPU", m1["ratio_cpu_vs_raw_needed"])):  # fmt: skip
                 line(f"1M open 1 mm masks / raw embreex on needed rays ({what})", f"{r:.2f}x",
                      f"<= {GOAL_MASK_RAW_RATIO}x", r <= GOAL_MASK_RAW_RATIO)  # fmt: skip
+            for what, key in (("wall", "ratio_vs_raw_compiled_needed"),
+                              ("CPU", "ratio_cpu_vs_raw_compiled_needed")):  # fmt: skip
+                if key in m1:  # the same library on all threads: the toolkit's own overhead
+                    r = m1[key]
+                    name = f"1M open 1 mm masks / raw Embree, compiled loop, same threads ({what})"
+                    goal = f"<= {GOAL_MASK_RAW_RATIO}x"
+                    line(name, f"{r:.2f}x", goal, r <= GOAL_MASK_RAW_RATIO)
         if "peak_gb_after_lit" in big:  # the day's lit fractions (the rest is the bench's rays)
             gb = big["peak_gb_after_lit"]
             line("1M open peak memory (lit fractions)", f"{gb:.2f} GB (all: {big['peak_gb']:.2f})",
