@@ -22,11 +22,14 @@ Two implementations, chosen by :func:`string_backend`:
   kernels. Per string, the distinct cells are found, and each interval between
   consecutive photocurrents is split into the bypass transition of the cells
   just exceeded and the part where they are clamped. Segments are searched
-  best upper bound first (current times the sum of the shunt-free cell
-  voltages, no solve) and skipped once that bound is below the best power
-  found; a searched segment is a safeguarded Newton iteration on dP/dI = 0
-  with the analytic derivatives of the single-diode cell (dV/dI = 1/(dI/dVd) -
-  Rs, d2V/dI2 = -(d2I/dVd2)/(dI/dVd)^3, 0 for a clamped cell), falling back
+  best upper bound first and skipped once that bound is below the best power
+  found: the bound is the maximum of I times the sum of the shunt-free cell
+  voltages (no solve; that product is concave in I, and its tangent after one
+  Newton step bounds it), at most the segment's largest current times the
+  shunt-free voltage at its smallest (the pruning changes no result); a
+  searched segment is a safeguarded Newton iteration on dP/dI = 0 with the
+  analytic derivatives of the single-diode cell (dV/dI = 1/(dI/dVd) - Rs,
+  d2V/dI2 = -(d2I/dVd2)/(dI/dVd)^3, 0 for a clamped cell), falling back
   to bisection when a step leaves the bracket, and stopped when a further step
   would gain less than 1e-14 of the power. Each cell voltage is a bracketed
   Newton solve of the diode equation warm-started at the previous root,
@@ -559,6 +562,34 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         return cur * (1.0 + 1e-10) + 1e-18
 
     @jit
+    def seg_bound(il, lg, i0, a, rs, w, lo, hi, clamped):  # pragma: no cover
+        # An upper bound of P = I g(I) on the segment [lo, hi] (no solve): each cell
+        # with il > lo at its shunt-free diode voltage, a ln((il - I + I0) / I0)
+        # - I Rs (at or above its voltage), the others at ``clamped`` [V] in total.
+        # That f(I) = I h(I) is concave, so its tangent at any point bounds it:
+        # taken at one Newton step on f' = 0 from max(0.96 hi, mid), and never
+        # above the cruder bound hi h(lo).
+        x = max(0.96 * hi, 0.5 * (lo + hi))
+        best = math.inf
+        for _it in range(2):
+            h = clamped
+            h1 = 0.0
+            h2 = 0.0
+            for j in range(il.size):
+                if il[j] > lo:
+                    d = il[j] - x + i0[j]
+                    h += w[j] * (a[j] * (math.log(d) - lg[j]) - x * rs[j])
+                    h1 -= w[j] * (a[j] / d + rs[j])
+                    h2 -= w[j] * a[j] / (d * d)
+            f1 = h + x * h1
+            best = min(best, x * h + f1 * ((hi - x) if f1 > 0.0 else (lo - x)))
+            f2 = 2.0 * h1 + x * h2
+            if not f2 < 0.0:
+                break
+            x = min(max(x - f1 / f2, lo), hi)
+        return best
+
+    @jit
     def mpp_row(
         il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, ptol, clo, chi, work
     ):  # pragma: no cover
@@ -569,13 +600,15 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         # intervals; in each, the cells whose photocurrent is exceeded pass through
         # their bypass transition (segment [prev, clamp current]) and are then
         # clamped at -vf (segment [clamp current, upper]). Segments (cut to [clo,
-        # chi]) are searched best upper bound first, hi * sum_j w_j Vup_j(lo) with
-        # Vup the shunt-free diode voltage (no solve), and skipped once that bound
-        # is at or below the best power found; a searched segment is a safeguarded
-        # Newton on dP/dI = 0 (bisection whenever a step leaves the bracket or
-        # d2P/dI2 >= 0), stopped when the Newton step would gain less than ptol of
-        # the power. P is concave on a segment: a segment cut at chi whose dP/dI is
-        # still >= 0 there has its maximum at chi.
+        # chi]) are searched best upper bound first (seg_bound: the tangent to
+        # I sum_j w_j Vup_j(I), Vup the shunt-free diode voltage, no solve; at most
+        # hi * sum_j w_j Vup_j(lo)), and skipped once that bound is at or below the
+        # best power found (the same results as pruning on the cruder bound
+        # alone); a searched segment is a safeguarded Newton on dP/dI = 0
+        # (bisection whenever a step leaves the bracket or d2P/dI2 >= 0), stopped
+        # when the Newton step would gain less than ptol of the power. P is
+        # concave on a segment: a segment cut at chi whose dP/dI is still >= 0
+        # there has its maximum at chi.
         c = il.size
         tol = 1e-15
         vds = work[0]
@@ -613,15 +646,19 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
                 if hi_s <= lo_s:
                     continue
                 ub = 0.0
+                clamp_v = 0.0  # the clamped cells' voltage, -vf each
                 for j in range(c):
                     if il[j] > lo_s:
                         vup = a[j] * (math.log(il[j] - lo_s + i0[j]) - lg[j])
                         ub += w[j] * (vup - lo_s * rs[j])
                     elif bypass and s == 1:
-                        ub -= w[j] * vf
+                        clamp_v -= w[j] * vf
                 lows[n_seg] = lo_s
                 highs[n_seg] = hi_s
-                bounds[n_seg] = hi_s * ub
+                # the tangent bound, 1e-9 above it: the solves' rounding cannot take
+                # a pruned segment's power past it
+                tight = seg_bound(il, lg, i0, a, rs, w, lo_s, hi_s, clamp_v)
+                bounds[n_seg] = min(hi_s * (ub + clamp_v), tight * (1.0 + 1e-9))
                 cut[n_seg] = 1.0 if hi_s == chi else 0.0
                 n_seg += 1
             prev = upper
