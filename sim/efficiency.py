@@ -730,6 +730,67 @@ def _bracket(nodes: NDArray[np.float64], x: NDArray[np.float64]) -> tuple[NDArra
     return i, w
 
 
+_KERNEL: dict[str, object] = {}
+
+
+def _bilinear_kernel():
+    """The compiled loop of :meth:`SingleDiodeCorrection.photocurrent_factor` (the
+    same operations as :func:`_bracket` and the bilinear blend, one pass, the same
+    floats), or None without the compiled kernels (``lusee_sim.string.numba_jit``)."""
+    if "bilinear" not in _KERNEL:
+        from lusee_sim.string import numba_jit
+
+        jit = numba_jit()
+        _KERNEL["bilinear"] = None if jit is None else jit(_bilinear_loop)
+    return _KERNEL["bilinear"]
+
+
+def _bilinear_loop(tn, gn, k, t, g, out):  # pragma: no cover - compiled
+    # out[q] = k(t[q], g[q]) bilinear on the nodes tn (nt,) x gn (ng,), clamped:
+    # the index is the searchsorted(side="right") - 1 of the clipped value, clipped to
+    # [0, n - 2], and the weight (x - x_i) / (x_i+1 - x_i), as _bracket; a value
+    # equal to the previous one reuses its index and weight.
+    nt = tn.size
+    ng = gn.size
+    t_prev = math.nan
+    g_prev = math.nan
+    ti = 0
+    tw = 0.0
+    gi = 0
+    gw = 0.0
+    for q in range(t.size):
+        if t[q] != t_prev:
+            t_prev = t[q]
+            x = min(max(t[q], tn[0]), tn[nt - 1])
+            lo = 0
+            hi = nt
+            while lo < hi:  # the first node above x
+                mid = (lo + hi) // 2
+                if tn[mid] <= x:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            ti = min(max(lo - 1, 0), nt - 2)
+            tw = (x - tn[ti]) / (tn[ti + 1] - tn[ti])
+        if g[q] != g_prev:
+            g_prev = g[q]
+            y = min(max(g[q], gn[0]), gn[ng - 1])
+            lo = 0
+            hi = ng
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if gn[mid] <= y:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            gi = min(max(lo - 1, 0), ng - 2)
+            gw = (y - gn[gi]) / (gn[gi + 1] - gn[gi])
+        a = k[ti, gi] * (1.0 - gw) + k[ti, gi + 1] * gw
+        b = k[ti + 1, gi] * (1.0 - gw) + k[ti + 1, gi + 1] * gw
+        out[q] = a * (1.0 - tw) + b * tw
+    return out
+
+
 def default_efficiency_table(
     efficiency_28C: float = EFFICIENCY_BOL_28C,
     coefficient_per_K: float = POWER_TEMPERATURE_COEFFICIENT_PER_K,
@@ -897,8 +958,20 @@ class SingleDiodeCorrection:
         t = np.asarray(temperature_C, dtype=float)
         g = np.asarray(irradiance_W_m2, dtype=float)
         t, g = np.broadcast_arrays(t, g)
-        ti, tw = _bracket(self.temperature_C, t)
         k = self.factor
+        kernel = _bilinear_kernel() if self.irradiance_W_m2.size > 1 and t.size > 1024 else None
+        if kernel is not None and np.all(np.isfinite(t)) and np.all(np.isfinite(g)):
+            out = np.empty(t.shape)
+            kernel(
+                self.temperature_C,
+                self.irradiance_W_m2,
+                np.ascontiguousarray(k, dtype=float),
+                np.ascontiguousarray(t).reshape(-1),
+                np.ascontiguousarray(g).reshape(-1),
+                out.reshape(-1),
+            )
+            return out
+        ti, tw = _bracket(self.temperature_C, t)
         if self.irradiance_W_m2.size == 1:
             return k[ti, 0] * (1.0 - tw) + k[ti + 1, 0] * tw
         gi, gw = _bracket(self.irradiance_W_m2, g)

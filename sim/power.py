@@ -26,6 +26,7 @@ scenario's ``[pv]``, ``[pv.cell]`` and ``[pv.string]`` tables), and one chain
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -217,8 +218,32 @@ def cell_irradiance_W_m2(
     else:
         irr = float(irradiance_W_m2) * table.lit_fraction * np.clip(table.cos_incidence, 0, 1)
     if config.iam_model != "cosine":
-        irr = irr * iam(aoi_deg_from_cos(np.clip(table.cos_incidence, 0.0, 1.0)), config.iam_model)
+        cos = np.clip(table.cos_incidence, 0.0, 1.0)
+        irr = irr * _by_distinct_columns(lambda c: iam(aoi_deg_from_cos(c), config.iam_model), cos)
     return irr
+
+
+def _by_distinct_columns(
+    fn: Callable[[NDArray[np.float64]], NDArray[np.float64]], a: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``fn(a)`` for an elementwise ``fn``, evaluated once per distinct column of ``a``.
+
+    The cells of a flat panel share their normal, so their incidence columns
+    (n_t, n_cells) are identical: the layouts have a few distinct ones. The
+    columns found equal on a sample of rows are checked equal on every row
+    (else ``fn(a)`` as it is); the result is ``fn`` of the distinct columns,
+    spread back, the same floats.
+    """
+    if a.ndim != 2 or a.shape[1] < 2 or a.shape[0] < 1:
+        return fn(a)
+    sample = a[:: max(1, a.shape[0] // 32)]
+    _, first, inverse = np.unique(sample.T, axis=0, return_index=True, return_inverse=True)
+    if first.size * 2 > a.shape[1]:
+        return fn(a)
+    spread = first[inverse.ravel()]
+    if not np.array_equal(np.take(a, spread, axis=1), a):
+        return fn(a)
+    return np.take(fn(np.ascontiguousarray(a[:, first])), inverse.ravel(), axis=1)
 
 
 @dataclass(frozen=True)

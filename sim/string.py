@@ -907,6 +907,8 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         return out
 
     return SimpleNamespace(
+        seg_bound=seg_bound,
+        clamp_current=clamp_current,
         mpp_rows=mpp_rows,
         edge_rows=edge_rows,
         voltage_rows=voltage_rows,

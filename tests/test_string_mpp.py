@@ -141,3 +141,43 @@ def test_kernels_reuse_only_an_identical_previous_string():
     top = st.photocurrent_A.max(axis=1)[rows] * np.array([1.001, 1e-3])
     e = search.edge(rows, top, 20.0)
     assert e[1] == top[1] and e[0] > 10 * top[1]
+
+
+def test_segment_bound_is_above_the_curve_and_below_the_old_bound():
+    """The kernel prunes a segment when its tangent bound (I times the shunt-free
+    string voltage) is at or below the best power found: it must lie above the string's
+    power everywhere on the segment (a 2001-point brute force by the NumPy solver),
+    never above the old bound hi * sum w Vup(lo), and within 10 % of a fully lit string's peak."""
+    g, t = _shaded_strings(12, seed=21, g_min=0.02)
+    g[0] = 1361.0  # one fully lit string (one segment)
+    g[1, :3] = 0.0  # dark cells
+    st = diode_parameters_at(SDP, g, t)
+    k = PY_KERNELS
+    vbr, bf, m = st.breakdown_voltage_V, st.breakdown_factor, st.breakdown_exp
+    checked = 0
+    for r in range(g.shape[0]):
+        il, lg = st.photocurrent_A[r], st.log_saturation_current[r]
+        gsh, a, rs = 1.0 / st.resistance_shunt_ohm[r], st.nNsVth_V[r], st.resistance_series_ohm[r]
+        i0, w = np.exp(lg), np.ones(N)
+        levels = np.unique(il[il > 0.0])
+        prev = 0.0
+        for upper in levels:
+            done = il <= prev  # exceeded: in the bypass transition, then clamped
+            clamps = [k.clamp_current(il[j], lg[j], i0[j], gsh[j], a[j], rs[j], vbr, bf, m, 0.4)
+                      for j in np.flatnonzero(done)]  # fmt: skip
+            low = min(max([prev, *clamps]), upper)
+            for lo, hi, clamped in ((prev, low, 0.0), (low, upper, -0.4 * done.sum())):
+                if hi <= lo:
+                    continue
+                bound = k.seg_bound(il, lg, i0, a, rs, w, lo, hi, clamped)
+                cur = np.linspace(lo, hi, 2001)[None, :]
+                p = _numpy_power(st.map(lambda x, r=r: x[[r]]), cur)[0]
+                assert bound >= p.max() * (1.0 + 1e-12) or bound >= p.max() + 1e-15
+                fwd = il > lo
+                vup = a[fwd] * (np.log(il[fwd] - lo + i0[fwd]) - lg[fwd]) - lo * rs[fwd]
+                assert bound <= hi * (vup.sum() + clamped) * (1.0 + 1e-12)
+                if r == 0:  # fully lit: a useful bound (the tangent after one step)
+                    assert bound <= p.max() * 1.1
+                checked += 1
+            prev = upper
+    assert checked > 30
