@@ -705,5 +705,6 @@ def cell_temperature_C(
         per_panel,
         electrical_power_W_m2=efficiency * e_panel,
     )
-    index = np.array([panels.index(p) for p in names.tolist()], dtype=np.intp)
+    where = {p: j for j, p in enumerate(panels)}
+    index = np.array([where[p] for p in names.tolist()], dtype=np.intp)
     return t_k[:, index] - 273.15

@@ -773,8 +773,9 @@ def _electrical(irr, temp, layout, strings, config: PVConfig):
     for (_, a_ref), members in groups.items():
         cell = base.scaled_to_area(a_ref)
         cols = np.stack([strings[j][1] for j in members])  # (k, N)
-        g = effective[:, cols] * (layout.area_m2[cols] / a_ref)[None]  # (n_t, k, N)
-        t = temp2[:, cols]
+        # np.take: (n_t, k, N) in C order (effective[:, cols] is laid out (k, N, n_t))
+        g = np.take(effective, cols, axis=1) * (layout.area_m2[cols] / a_ref)[None]
+        t = np.take(temp2, cols, axis=1)
         if config.mpp == "panel":
             curve = string_iv_curve(cell, g, t, **options)
             for m, j in enumerate(members):

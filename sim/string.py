@@ -22,11 +22,11 @@ Two implementations, chosen by :func:`string_backend`:
   kernels. Per string, the distinct cells are found, and each interval between
   consecutive photocurrents is split into the bypass transition of the cells
   just exceeded and the part where they are clamped. Segments are searched
-  best upper bound first and skipped once that bound is below the best power
-  found: the bound is the maximum of I times the sum of the shunt-free cell
-  voltages (no solve; that product is concave in I, and its tangent after one
-  Newton step bounds it), at most the segment's largest current times the
-  shunt-free voltage at its smallest (the pruning changes no result); a
+  best upper bound first (the segment's largest current times the sum of the
+  shunt-free cell voltages at its smallest, no solve) until that bound is below
+  the best power found, and a segment is skipped when a tighter bound is: the
+  maximum of I times the sum of the shunt-free cell voltages (concave in I:
+  its tangent after one Newton step bounds it; the skip changes no result); a
   searched segment is a safeguarded Newton iteration on dP/dI = 0 with the
   analytic derivatives of the single-diode cell (dV/dI = 1/(dI/dVd) - Rs,
   d2V/dI2 = -(d2I/dVd2)/(dI/dVd)^3, 0 for a clamped cell), falling back
@@ -600,11 +600,12 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         # intervals; in each, the cells whose photocurrent is exceeded pass through
         # their bypass transition (segment [prev, clamp current]) and are then
         # clamped at -vf (segment [clamp current, upper]). Segments (cut to [clo,
-        # chi]) are searched best upper bound first (seg_bound: the tangent to
-        # I sum_j w_j Vup_j(I), Vup the shunt-free diode voltage, no solve; at most
-        # hi * sum_j w_j Vup_j(lo)), and skipped once that bound is at or below the
-        # best power found (the same results as pruning on the cruder bound
-        # alone); a searched segment is a safeguarded Newton on dP/dI = 0
+        # chi]) are taken best upper bound first, hi * sum_j w_j Vup_j(lo) with Vup
+        # the shunt-free diode voltage (no solve), until that bound is at or below
+        # the best power found; a segment whose tighter bound (seg_bound, the
+        # tangent to I sum_j w_j Vup_j(I)) is at or below it is skipped too (the
+        # same results as without that test); a searched segment is a safeguarded
+        # Newton on dP/dI = 0
         # (bisection whenever a step leaves the bracket or d2P/dI2 >= 0), stopped
         # when the Newton step would gain less than ptol of the power. P is
         # concave on a segment: a segment cut at chi whose dP/dI is still >= 0
@@ -617,6 +618,7 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         bounds = work[3]
         order = work[4]
         cut = work[5]
+        clamps = work[6]
         # the distinct photocurrents in ascending order (insertion sort, c is small)
         for j in range(c):
             x = il[j]
@@ -655,10 +657,8 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
                         clamp_v -= w[j] * vf
                 lows[n_seg] = lo_s
                 highs[n_seg] = hi_s
-                # the tangent bound, 1e-9 above it: the solves' rounding cannot take
-                # a pruned segment's power past it
-                tight = seg_bound(il, lg, i0, a, rs, w, lo_s, hi_s, clamp_v)
-                bounds[n_seg] = min(hi_s * (ub + clamp_v), tight * (1.0 + 1e-9))
+                bounds[n_seg] = hi_s * (ub + clamp_v)
+                clamps[n_seg] = clamp_v
                 cut[n_seg] = 1.0 if hi_s == chi else 0.0
                 n_seg += 1
             prev = upper
@@ -674,6 +674,11 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
             bounds[kk] = -math.inf  # searched
             if bound <= best_p:
                 break
+            # the tangent bound, 1e-9 above it: the solves' rounding cannot take a
+            # pruned segment's power past it
+            tight = seg_bound(il, lg, i0, a, rs, w, lows[kk], highs[kk], clamps[kk])
+            if tight * (1.0 + 1e-9) <= best_p:
+                continue
             lo = lows[kk]
             hi = highs[kk]
             for j in range(c):
@@ -816,7 +821,7 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         cls = np.empty((8, n))
         prev = np.empty((8, n))
         c_prev = -1
-        work = np.empty((6, 2 * n))
+        work = np.empty((7, 2 * n))
         for k in range(rows.size):
             r = rows[k]
             c = classes(il, lg, rsh, a, rs, r, cls)
