@@ -619,6 +619,9 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         order = work[4]
         cut = work[5]
         clamps = work[6]
+        clamp_at = work[7]
+        for j in range(c):
+            clamp_at[j] = math.nan
         # the distinct photocurrents in ascending order (insertion sort, c is small)
         for j in range(c):
             x = il[j]
@@ -637,10 +640,11 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
             if bypass:
                 for j in range(c):
                     if il[j] <= prev:
-                        ic = clamp_current(
-                            il[j], lg[j], i0[j], gsh[j], a[j], rs[j], vbr, bf, m, vf
-                        )
-                        low = max(low, ic)
+                        if not clamp_at[j] >= 0.0:  # each cell's once (NaN: not yet)
+                            clamp_at[j] = clamp_current(
+                                il[j], lg[j], i0[j], gsh[j], a[j], rs[j], vbr, bf, m, vf
+                            )
+                        low = max(low, clamp_at[j])
             low = min(low, upper)
             for s in range(2):
                 lo_s = max(prev if s == 0 else low, clo)
@@ -821,7 +825,7 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         cls = np.empty((8, n))
         prev = np.empty((8, n))
         c_prev = -1
-        work = np.empty((7, 2 * n))
+        work = np.empty((8, 2 * n))
         for k in range(rows.size):
             r = rows[k]
             c = classes(il, lg, rsh, a, rs, r, cls)
