@@ -31,8 +31,13 @@ the electrical model and the panel temperature model):
   temperature, the efficiency table, LUT interpolation, the rest.
 * with ``--cad CASE`` (a bench/cad_meshes.py case, e.g. ``open-1000000``): the
   LUT of that assembly (``cached_lut(scene, method=--cad-method)``), cold and cached.
-* the 21^3 sweep: extrapolated from the batched per-attitude time (serial, and
-  divided by the worker count for the local executor); measured with ``--full``.
+* one block alone: ``lusee.trades._run_lut_batch`` on the run's largest block
+  (24 attitudes with ``--block``), what every block of the 21^3 sweep costs
+  without the trade's set-up (the ephemeris; the aligned attitude's own block).
+* the 21^3 sweep: extrapolated from the one-block time (serial, and divided by
+  the worker count for the local executor); measured with ``--full`` (wall,
+  the workers' CPU, and the workers' CPU per attitude against the per-attitude
+  and NumPy-backend engines' of the same run).
 
 Prints a table (min / median of the repeats) and writes bench/results/sweep.json
 (not in git). The machine is shared: the load average is printed at the start
@@ -306,6 +311,35 @@ def main(argv: list[str] | None = None) -> int:
         v.pop("power_W")
     out["string_mpp_per_attitude"] = mpp
 
+    # --- one block alone (trades._run_lut_batch on the largest block of the run): what
+    # every block of the 21^3 sweep costs, without the trade's set-up (the ephemeris,
+    # the aligned attitude's own block when it is not in the grid)
+    blocks = []
+    run_batch = trades._run_lut_batch
+
+    def grab(chunk, lut=None):
+        blocks.append(chunk)
+        return run_batch(chunk, lut)
+
+    trades._run_lut_batch = grab
+    try:
+        trades.misalignment_trade(sc, *axes, lut=lut, step=args.step)
+    finally:
+        trades._run_lut_batch = run_batch
+    block = max(blocks, key=lambda b: len(b.attitudes))
+    n_blk = len(block.attitudes)
+    bw, bc = [], []
+    for _ in range(max(3, repeats)):
+        _, w, c = _timed(lambda: run_batch(block, lut))
+        bw.append(w / n_blk)
+        bc.append(c / n_blk)
+    out["one_block_per_attitude"] = {"attitudes": n_blk, "wall": _stat(bw), "cpu": _stat(bc)}
+    print(
+        f"\none block alone ({n_blk} attitudes, _run_lut_batch), seconds per attitude: "
+        f"wall min {min(bw):.4f} median {statistics.median(bw):.4f}, "
+        f"cpu min {min(bc):.4f} median {statistics.median(bc):.4f}"
+    )
+
     split = _profile_split(lambda: trades.misalignment_trade(sc, *axes, lut=lut, step=args.step))
     out["batched_profile_s"] = split
     print("  batched, where the time goes (one profiled run):")
@@ -313,8 +347,9 @@ def main(argv: list[str] | None = None) -> int:
         if k != "total_s":
             print(f"    {k:18s} {v:6.2f} s  ({v / split['total_s']:.0%})")
 
-    per_w, per_c = min(wall["batched"]), min(cpu["batched"])
+    per_w, per_c = min(bw), min(bc)  # one block alone: what each block of the sweep costs
     est = {
+        "from": "one block alone, min",
         "serial_wall_s": per_w * N_FULL,
         "serial_cpu_s": per_c * N_FULL,
         f"local_{args.workers}_cpu_bound_s": per_c * N_FULL / max(1, args.workers),
@@ -339,9 +374,19 @@ def main(argv: list[str] | None = None) -> int:
         child = (c1.ru_utime + c1.ru_stime) - (c0.ru_utime + c0.ru_stime)
         out["full_s"] = w
         out["full_cpu_s"] = {"parent": c, "workers": child}
+        per_att = child / N_FULL
+        out["full_worker_cpu_per_attitude_s"] = per_att
+        out["full_ratio_cpu_per_attitude"] = {
+            k: min(cpu[k]) / per_att for k in runs if k != "batched"
+        }
         print(
             f"21^3 measured: {w / 60:.1f} min wall, {child / 60:.1f} min of worker CPU "
-            f"({len(res.frame)} cases, load {os.getloadavg()})"
+            f"({len(res.frame)} cases, load {os.getloadavg()}): {per_att:.4f} s of worker CPU "
+            f"per attitude, "
+            + ", ".join(
+                f"{r:.1f}x less than {k} in this run"
+                for k, r in out["full_ratio_cpu_per_attitude"].items()
+            )
         )
     out["load_end"] = os.getloadavg()
     print(f"load average at end: {os.getloadavg()}")
