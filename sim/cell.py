@@ -640,6 +640,11 @@ def _as_float_array(x: Any, name: str) -> np.ndarray:
     return arr
 
 
+#: Arrays of at least this many elements get the temperature terms of
+#: :func:`diode_parameters_at` once per row when the row shares one temperature.
+_ROW_TERMS_MIN_SIZE = 4096
+
+
 def diode_parameters_at(
     sdp: SingleDiodeParameters,
     irradiance_W_m2: Any,
@@ -689,10 +694,17 @@ def diode_parameters_at(
     if np.any(t_c <= -_ZERO_C_K):
         raise InputError("must be above absolute zero (-273.15 C)", field="temperature_C")
     g, t_c = np.broadcast_arrays(g, t_c)
-    t_k = t_c + _ZERO_C_K
+    # the temperature terms once per row when a row's cells share it (a string's
+    # cells on one panel): elementwise, so the same floats
+    t_row = t_c
+    if t_c.ndim >= 1 and t_c.shape[-1] > 1 and t_c.size >= _ROW_TERMS_MIN_SIZE:
+        first = np.ascontiguousarray(t_c[..., :1])
+        if np.array_equal(t_c, np.broadcast_to(first, t_c.shape)):
+            t_row = first
+    t_k = t_row + _ZERO_C_K
     t_ref_k = sdp.t_ref_C + _ZERO_C_K
     g_ref = sdp.irradiance_ref_W_m2
-    il = g / g_ref * (sdp.photocurrent_A + sdp.alpha_sc_A_K * (t_c - sdp.t_ref_C))
+    il = g / g_ref * (sdp.photocurrent_A + sdp.alpha_sc_A_K * (t_row - sdp.t_ref_C))
     il = np.maximum(il, 0.0)
     eg = sdp.eg_ref_eV * (1.0 + sdp.eg_rel_tempco_per_K * (t_k - t_ref_k))
     log_i0 = (
@@ -701,6 +713,9 @@ def diode_parameters_at(
         + (sdp.eg_ref_eV / (BOLTZMANN_EV_K * t_ref_k) - eg / (BOLTZMANN_EV_K * t_k))
     )
     a = sdp.nNsVth_V * t_k / t_ref_k
+    if t_row is not t_c:
+        log_i0 = np.ascontiguousarray(np.broadcast_to(log_i0, t_c.shape))
+        a = np.ascontiguousarray(np.broadcast_to(a, t_c.shape))
     rsh = sdp.resistance_shunt_ohm * g_ref / np.maximum(g, shunt_irradiance_floor_W_m2)
     rs = np.full_like(il, sdp.resistance_series_ohm)
     return DiodeState(

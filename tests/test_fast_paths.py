@@ -91,3 +91,30 @@ def test_compiled_photocurrent_factor_is_the_numpy_floats(monkeypatch):
         np.repeat(corr.irradiance_W_m2[gi.ravel()], 40),
     )
     np.testing.assert_allclose(at_nodes, np.repeat(corr.factor.ravel(), 40), rtol=1e-15)
+
+
+def test_diode_state_with_row_temperatures_equals_the_elementwise_one():
+    """A string's cells share their panel's temperature: the temperature terms are
+    then computed once per row, and must equal the elementwise computation to
+    the bit (rows below the size threshold take the plain path)."""
+    from lusee_sim.cell import _ROW_TERMS_MIN_SIZE, diode_parameters_at, fit_single_diode
+
+    sdp = fit_single_diode()
+
+    rng = np.random.default_rng(4)
+    rows, n = 600, 13
+    assert rows * n >= _ROW_TERMS_MIN_SIZE
+    g = rng.uniform(0.0, 1400.0, (rows, n))
+    t = np.repeat(rng.uniform(-180.0, 120.0, (rows, 1)), n, axis=1)
+    fast = diode_parameters_at(sdp, g, t)
+    for r in range(0, rows, 37):
+        plain = diode_parameters_at(sdp, g[r : r + 1], t[r : r + 1])
+        for name in ("photocurrent_A", "log_saturation_current", "nNsVth_V",
+                     "resistance_shunt_ohm", "resistance_series_ohm"):  # fmt: skip
+            np.testing.assert_array_equal(getattr(fast, name)[r : r + 1], getattr(plain, name))
+    # one cell at another temperature: the general path, the same floats
+    t2 = t.copy()
+    t2[5, 3] += 1.0
+    mixed = diode_parameters_at(sdp, g, t2)
+    np.testing.assert_array_equal(mixed.nNsVth_V[:5], fast.nNsVth_V[:5])
+    assert mixed.nNsVth_V[5, 3] != fast.nNsVth_V[5, 3]
