@@ -741,54 +741,51 @@ def _bilinear_kernel():
         from lusee_sim.string import numba_jit
 
         jit = numba_jit()
-        _KERNEL["bilinear"] = None if jit is None else jit(_bilinear_loop)
+        _KERNEL["bilinear"] = None if jit is None else _build_bilinear(jit)
     return _KERNEL["bilinear"]
 
 
-def _bilinear_loop(tn, gn, k, t, g, out):  # pragma: no cover - compiled
-    # out[q] = k(t[q], g[q]) bilinear on the nodes tn (nt,) x gn (ng,), clamped:
-    # the index is the searchsorted(side="right") - 1 of the clipped value, clipped to
-    # [0, n - 2], and the weight (x - x_i) / (x_i+1 - x_i), as _bracket; a value
-    # equal to the previous one reuses its index and weight.
-    nt = tn.size
-    ng = gn.size
-    t_prev = math.nan
-    g_prev = math.nan
-    ti = 0
-    tw = 0.0
-    gi = 0
-    gw = 0.0
-    for q in range(t.size):
-        if t[q] != t_prev:
-            t_prev = t[q]
-            x = min(max(t[q], tn[0]), tn[nt - 1])
-            lo = 0
-            hi = nt
-            while lo < hi:  # the first node above x
-                mid = (lo + hi) // 2
-                if tn[mid] <= x:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            ti = min(max(lo - 1, 0), nt - 2)
-            tw = (x - tn[ti]) / (tn[ti + 1] - tn[ti])
-        if g[q] != g_prev:
-            g_prev = g[q]
-            y = min(max(g[q], gn[0]), gn[ng - 1])
-            lo = 0
-            hi = ng
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if gn[mid] <= y:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            gi = min(max(lo - 1, 0), ng - 2)
-            gw = (y - gn[gi]) / (gn[gi + 1] - gn[gi])
-        a = k[ti, gi] * (1.0 - gw) + k[ti, gi + 1] * gw
-        b = k[ti + 1, gi] * (1.0 - gw) + k[ti + 1, gi + 1] * gw
-        out[q] = a * (1.0 - tw) + b * tw
-    return out
+def _build_bilinear(jit):
+    """``loop(tn, gn, k, t, g, out)``: ``out[q] = k(t[q], g[q])`` bilinear on the
+    nodes ``tn`` (nt,) x ``gn`` (ng,), clamped. ``jit`` is ``numba.njit(...)`` or
+    the identity (the same code run by Python, as the tests do)."""
+
+    @jit
+    def bracket(nodes, x):  # pragma: no cover - compiled
+        # as _bracket: searchsorted(side="right") - 1 of the clipped value, clipped to
+        # [0, n - 2], and the weight (x - x_i) / (x_i+1 - x_i)
+        n = nodes.size
+        xc = min(max(x, nodes[0]), nodes[n - 1])
+        lo = 0
+        hi = n
+        while lo < hi:  # the first node above xc
+            mid = (lo + hi) // 2
+            if nodes[mid] <= xc:
+                lo = mid + 1
+            else:
+                hi = mid
+        i = min(max(lo - 1, 0), n - 2)
+        return i, (xc - nodes[i]) / (nodes[i + 1] - nodes[i])
+
+    @jit
+    def loop(tn, gn, k, t, g, out):  # pragma: no cover - compiled
+        # a value equal to the previous one reuses its index and weight
+        t_prev = math.nan
+        g_prev = math.nan
+        ti, tw, gi, gw = 0, 0.0, 0, 0.0
+        for q in range(t.size):
+            if t[q] != t_prev:
+                t_prev = t[q]
+                ti, tw = bracket(tn, t[q])
+            if g[q] != g_prev:
+                g_prev = g[q]
+                gi, gw = bracket(gn, g[q])
+            a = k[ti, gi] * (1.0 - gw) + k[ti, gi + 1] * gw
+            b = k[ti + 1, gi] * (1.0 - gw) + k[ti + 1, gi + 1] * gw
+            out[q] = a * (1.0 - tw) + b * tw
+        return out
+
+    return loop
 
 
 def default_efficiency_table(

@@ -1,7 +1,7 @@
 """The sweep's shortcuts give the same floats as the plain computation: the
 incidence-angle modifier evaluated once per distinct incidence column
 (:func:`lusee_sim.power._by_distinct_columns`) and the compiled bilinear
-photocurrent factor (:func:`lusee_sim.efficiency._bilinear_loop`) against the
+photocurrent factor (:func:`lusee_sim.efficiency._build_bilinear`) against the
 NumPy ``_bracket`` path."""
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ def test_compiled_photocurrent_factor_is_the_numpy_floats(monkeypatch):
     np.testing.assert_array_equal(fast, slow)
     # and the loop itself, run by Python, on the same inputs
     out = np.empty(t.size)
-    E._bilinear_loop(
+    E._build_bilinear(lambda f: f)(
         corr.temperature_C, corr.irradiance_W_m2, corr.factor, t.ravel(), g.ravel(), out
     )
     np.testing.assert_array_equal(out.reshape(t.shape), slow)
