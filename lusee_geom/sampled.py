@@ -48,7 +48,6 @@ itself typically 1e-6 (the crossings' errors average out).
 from __future__ import annotations
 
 import contextlib
-import copy
 import math
 import threading
 from collections.abc import Callable
@@ -182,10 +181,12 @@ def _positions(g: _Grid, cell, J, K, f: NDArray[np.float64] | None = None) -> ND
 
 
 class _Tracer:
-    def __init__(self, scene, s, cos_cell, backend, threads) -> None:
-        from lusee_geom.raytrace import make_occlusion_tracer
+    """One chunk's rays: the occlusion function ``fn``, the chunk's sun vectors
+    ``s`` (n, 3), clamped cosines ``cos_cell`` (n, n_cells) and its own ray count
+    (chunks run in threads at once)."""
 
-        self.fn = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
+    def __init__(self, fn, s, cos_cell) -> None:
+        self.fn = fn
         self.s = s
         self.s32 = s.astype(np.float32)
         self.cos_cell = cos_cell
@@ -458,7 +459,7 @@ def sampled_lit_fraction(
     half_diag = 0.5 * np.hypot(lay.width_m / g.shapes[:, 1], lay.height_m / g.shapes[:, 0])
     cell_frames = _cell_frames(scene)
     scene.proxy_pieces  # noqa: B018  (built once here, not by the chunk threads)
-    tracer: list[_Tracer] = []  # built at the first chunk that needs rays
+    tracer: list = []  # the occlusion function, made by the first chunk that needs rays
     lock = threading.Lock()
 
     def chunk(first: int) -> tuple[int, int, int]:
@@ -491,8 +492,12 @@ def sampled_lit_fraction(
             return len(steps), 0, 0
         with lock:
             if not tracer:
-                tracer.append(_Tracer(scene, s, np.maximum(cos_cell, COS_MIN), backend, threads))
-        tr = _chunk_tracer(tracer[0], s[steps], np.maximum(cos_cell[steps], COS_MIN))
+                from lusee_geom.raytrace import make_occlusion_tracer
+
+                tracer.append(
+                    make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
+                )
+        tr = _Tracer(tracer[0], s[steps], np.maximum(cos_cell[steps], COS_MIN))
         tt, fl = np.divmod(np.flatnonzero(keep), n_sq)
         cell, j, k = g.sq_cell[fl], g.sq_j[fl], g.sq_k[fl]
         # level-0 corners: each distinct one traced once (dense per-chunk lattice)
@@ -537,17 +542,6 @@ def sampled_lit_fraction(
     lit[cos_cell <= COS_MIN] = 0.0
     err[cos_cell <= COS_MIN] = 0.0
     return SampledLit(lit, err, rays, squares_unresolved)
-
-
-def _chunk_tracer(tr: _Tracer, s: NDArray[np.float64], cos_cell: NDArray[np.float64]) -> _Tracer:
-    """A copy of ``tr`` for one chunk: its sun vectors (n, 3) and clamped cosines
-    (n, n_cells), its own ray count (chunks run in threads at once)."""
-    out = copy.copy(tr)
-    out.s = s
-    out.s32 = s.astype(np.float32)
-    out.cos_cell = cos_cell
-    out.rays = 0
-    return out
 
 
 def _chunk_workers(
