@@ -937,14 +937,11 @@ _KERNELS: dict[str, Any] = {}
 
 def _compiled_kernels() -> SimpleNamespace | None:
     """The numba-compiled kernels, or None (numba missing or ``LUSEE_SIM_BACKEND=numpy``)."""
-    choice = os.environ.get(BACKEND_ENV, "auto").strip().lower()
-    if choice not in ("auto", "numba", "numpy"):
-        raise InputError(f"expected 'auto', 'numba' or 'numpy', got {choice!r}", field=BACKEND_ENV)
-    if choice == "numpy":
+    jit = numba_jit()  # checks LUSEE_SIM_BACKEND
+    if jit is None:
         return None
     if "numba" not in _KERNELS:
-        jit = numba_jit()
-        _KERNELS["numba"] = None if jit is None else _build_kernels(jit)
+        _KERNELS["numba"] = _build_kernels(jit)
     return _KERNELS["numba"]
 
 
