@@ -485,6 +485,7 @@ def track_string_in_window(
         _cells_state,
         _check_bypass,
         _mpp_of_rows,
+        _step_stride,
         compiled_strings,
         string_voltage,
     )
@@ -498,7 +499,7 @@ def track_string_in_window(
     # the unconstrained MPP: lusee_sim.string.string_mpp on the same cell state
     mpp = _mpp_of_rows(
         st, g.reshape(-1, n_c), t.reshape(-1, n_c), bypass_diodes == "per-cell",
-        float(bypass_vf_V), _MPP_N_GRID, _MPP_N_REFINE,
+        float(bypass_vf_V), _MPP_N_GRID, _MPP_N_REFINE, _step_stride(lead),
     )  # fmt: skip
     i_top = st.photocurrent_A.max(axis=1) * 1.001 + 1e-12
 
@@ -506,7 +507,9 @@ def track_string_in_window(
         sub = st.map(lambda x: x[rows])
         return string_voltage(sub, current, bypass_diodes=bypass_diodes, bypass_vf_V=bypass_vf_V)
 
-    search = compiled_strings(st, bypass_diodes=bypass_diodes, bypass_vf_V=bypass_vf_V)
+    search = compiled_strings(
+        st, bypass_diodes=bypass_diodes, bypass_vf_V=bypass_vf_V, stride=_step_stride(lead)
+    )
     res = _track(v_of_i, i_top, window, mpp, n_grid, n_refine, search)
     return _reshape(res, lead)
 

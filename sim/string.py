@@ -591,7 +591,7 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
 
     @jit
     def mpp_row(
-        il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, ptol, clo, chi, work
+        il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, ptol, clo, chi, work, start
     ):  # pragma: no cover
         # Global MPP (I, V, P) of one string of c distinct cells (arrays (c,), w the
         # cell counts) on the current interval [clo, chi] ([0, inf]: the whole
@@ -687,20 +687,29 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
             hi = highs[kk]
             for j in range(c):
                 vds[j] = math.nan
-            g, g1, g2 = string_g(lo, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol)
+            # a start inside a segment not cut by the interval (the previous step's
+            # peak): Newton from there, dP/dI at lo only when a step leads below it
+            hinted = start > lo and start < hi and cut[kk] == 0.0
+            lo_known = not hinted
+            rising = True
             x = lo
             at_hi = False
-            if g + lo * g1 > 0.0 and cut[kk] > 0.0:
-                gh, gh1, _gh2 = string_g(
-                    hi, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
+            if not hinted:
+                g, g1, g2 = string_g(
+                    lo, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
                 )
-                if gh + hi * gh1 >= 0.0:
-                    at_hi = True  # still rising at the cut: the maximum is there
-                    x = hi
-                    g = gh
-            if g + lo * g1 > 0.0 and not at_hi:
+                rising = g + lo * g1 > 0.0
+                if rising and cut[kk] > 0.0:
+                    gh, gh1, _gh2 = string_g(
+                        hi, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
+                    )
+                    if gh + hi * gh1 >= 0.0:
+                        at_hi = True  # still rising at the cut: the maximum is there
+                        x = hi
+                        g = gh
+            if rising and not at_hi:
                 # dP/dI > 0 at lo: a maximum inside (or at hi)
-                x = max(0.96 * hi, 0.5 * (lo + hi))
+                x = start if hinted else max(0.96 * hi, 0.5 * (lo + hi))
                 for _ in range(100):
                     g, g1, g2 = string_g(
                         x, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
@@ -711,9 +720,20 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
                         break  # a Newton step would gain less than ptol P
                     if d1 > 0.0:
                         lo = x
+                        lo_known = True
                     else:
                         hi = x
                     xn = x - d1 / d2 if d2 < 0.0 else 0.5 * (lo + hi)
+                    if not lo_known and not xn > lo:
+                        # falling at the start and the step leads below the segment
+                        lo_known = True
+                        gl, gl1, _gl2 = string_g(
+                            lo, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
+                        )
+                        if not gl + lo * gl1 > 0.0:
+                            x = lo  # not rising at lo: the segment's maximum is there
+                            g = gl
+                            break
                     if not (xn > lo and xn < hi):
                         xn = 0.5 * (lo + hi)
                     if xn == x or hi - lo <= 1e-15 * highs[kk]:
@@ -733,12 +753,13 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         return best_i, best_v, best_p
 
     @jit
-    def edge_row(il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, target, top, vds):
+    def edge_row(il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, target, top, vds, start):
         # pragma: no cover
         # Current on [0, top] where the non-increasing string voltage g(I) crosses
         # ``target`` [V]: a bracketed Newton iteration with the analytic dg/dI (each
         # cell's dV/dI; 0 for a clamped cell), bisection when a step leaves the
-        # bracket. 0 when g(0) < target, top when g(top) >= target. Converged when
+        # bracket, from ``start`` when it lies in (0, top) (the previous step's
+        # root). 0 when g(0) < target, top when g(top) >= target. Converged when
         # |g - target| <= _EDGE_TOL_V or the bracket is one float wide.
         tol = 1e-15
         for j in range(il.size):
@@ -754,6 +775,8 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
         for j in range(il.size):
             x = max(x, il[j])
         x = min(0.999 * x, top)
+        if start > 0.0 and start < top:
+            x = start
         for _ in range(200):
             g, g1, _g2 = string_g(x, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol)
             f = g - target
@@ -816,7 +839,7 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
 
     @jit
     def mpp_rows(
-        il, lg, rsh, a, rs, rows, vbr, bf, m, bypass, vf, ptol, clo, chi, out
+        il, lg, rsh, a, rs, rows, vbr, bf, m, bypass, vf, ptol, clo, chi, stride, found, out
     ):  # pragma: no cover
         # Global MPP of the rows ``rows`` of cells (R, N) into out[k] for rows[k], on
         # the current interval [clo[k], chi[k]]: the distinct cells of each row (equal
@@ -838,38 +861,58 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
                 out[k, 0] = out[k - 1, 0]
                 out[k, 1] = out[k - 1, 1]
                 out[k, 2] = out[k - 1, 2]
+                if stride > 0:
+                    found[r] = found[rows[k - 1]]
                 continue
             prev[:, :c] = cls[:, :c]
             c_prev = c
+            big = 0.0
+            for j in range(c):
+                big = max(big, cls[0, j])
+            start = found[r - stride] * big if stride > 0 and r >= stride else math.nan
             i_b, v_b, p_b = mpp_row(
                 cls[0, :c], cls[1, :c], cls[2, :c], cls[3, :c], cls[4, :c], cls[5, :c],
-                cls[6, :c], vbr, bf, m, bypass, vf, ptol, clo[k], chi[k], work,
+                cls[6, :c], vbr, bf, m, bypass, vf, ptol, clo[k], chi[k], work, start,
             )  # fmt: skip
+            if stride > 0:
+                found[r] = i_b / big if big > 0.0 else math.nan
             out[k, 0] = i_b
             out[k, 1] = v_b
             out[k, 2] = p_b
         return out
 
     @jit
-    def edge_rows(il, lg, rsh, a, rs, rows, vbr, bf, m, bypass, vf, target, top, out):
-        # pragma: no cover
-        # edge_row of the rows ``rows`` of cells (R, N) into out[k] for rows[k].
+    def edge_rows(
+        il, lg, rsh, a, rs, rows, vbr, bf, m, bypass, vf, target, top, stride, found, out
+    ):  # pragma: no cover
+        # edge_row of the rows ``rows`` of cells (R, N) into out[k] for rows[k];
+        # with stride > 0 each started at the root of row r - stride (found: root /
+        # largest IL per row, NaN where not found), as mpp_rows.
         n = il.shape[1]
         cls = np.empty((8, n))
         prev = np.empty((8, n))
         c_prev = -1
         vds = np.empty(n)
         for k in range(rows.size):
-            c = classes(il, lg, rsh, a, rs, rows[k], cls)
+            r = rows[k]
+            c = classes(il, lg, rsh, a, rs, r, cls)
             if same_classes(cls, prev, c, c_prev) and top[k] == top[k - 1]:
                 out[k] = out[k - 1]
+                if stride > 0:
+                    found[r] = found[rows[k - 1]]
                 continue
             prev[:, :c] = cls[:, :c]
             c_prev = c
+            big = 0.0
+            for j in range(c):
+                big = max(big, cls[0, j])
+            start = found[r - stride] * big if stride > 0 and r >= stride else math.nan
             out[k] = edge_row(
                 cls[0, :c], cls[1, :c], cls[2, :c], cls[3, :c], cls[4, :c], cls[5, :c],
-                cls[6, :c], vbr, bf, m, bypass, vf, target, top[k], vds[:c],
+                cls[6, :c], vbr, bf, m, bypass, vf, target, top[k], vds[:c], start,
             )  # fmt: skip
+            if stride > 0:
+                found[r] = out[k] / big if big > 0.0 else math.nan
         return out
 
     @jit
@@ -1069,6 +1112,14 @@ class CompiledStrings:
         A bypass diode across every cell.
     vf : float [V]
         Bypass diode forward drop.
+    stride : int
+        Strings per step (:func:`_step_stride`): rows ``r - stride`` and ``r`` are
+        the same string at consecutive steps, and the root or peak found for
+        ``r - stride`` (as a fraction of its largest photocurrent) starts the
+        Newton search of ``r`` (a maximum: in a segment not cut by the interval).
+        0: no starts. The searches are the same, only started elsewhere: the same
+        peak power within ``_MPP_PTOL``, the same edge within ``_EDGE_TOL_V``
+        (``tests/test_string_mpp.py``).
 
     Notes
     -----
@@ -1078,8 +1129,16 @@ class CompiledStrings:
     whole curve.
     """
 
-    def __init__(self, kernels: SimpleNamespace, state: DiodeState, bypass: bool, vf: float):
+    def __init__(
+        self,
+        kernels: SimpleNamespace,
+        state: DiodeState,
+        bypass: bool,
+        vf: float,
+        stride: int = 0,
+    ):
         self._k = kernels
+        self.stride = max(int(stride), 0)
         self._arrays = _kernel_args(state)
         self._scalars = (
             float(state.breakdown_voltage_V),
@@ -1115,7 +1174,9 @@ class CompiledStrings:
         lo = np.ascontiguousarray(np.broadcast_to(np.asarray(lo_A, dtype=float), r.shape))
         hi = np.ascontiguousarray(np.broadcast_to(np.asarray(hi_A, dtype=float), r.shape))
         out = np.zeros((r.size, 3))
-        self._k.mpp_rows(*self._arrays, r, *self._scalars, _MPP_PTOL, lo, hi, out)
+        self._k.mpp_rows(
+            *self._arrays, r, *self._scalars, _MPP_PTOL, lo, hi, self.stride, self._found(), out
+        )
         return out[:, 0], out[:, 1], out[:, 2]
 
     def edge(self, rows: Any, top_A: Any, target_V: float, below: bool = False) -> np.ndarray:
@@ -1141,12 +1202,22 @@ class CompiledStrings:
         r = self._rows(rows)
         top = np.ascontiguousarray(np.broadcast_to(np.asarray(top_A, dtype=float), r.shape))
         out = np.zeros(r.size)
-        self._k.edge_rows(*self._arrays, r, *self._scalars, float(target_V), top, out)
+        self._k.edge_rows(
+            *self._arrays, r, *self._scalars, float(target_V), top, self.stride, self._found(), out
+        )
         return out
+
+    def _found(self) -> np.ndarray:
+        """Each row's root or peak as a fraction of its largest photocurrent (NaN: none)."""
+        return np.full(self.n_rows if self.stride else 1, math.nan)
 
 
 def compiled_strings(
-    state: DiodeState, *, bypass_diodes: str = "per-cell", bypass_vf_V: float = 0.4
+    state: DiodeState,
+    *,
+    bypass_diodes: str = "per-cell",
+    bypass_vf_V: float = 0.4,
+    stride: int = 0,
 ) -> CompiledStrings | None:
     """The compiled searches on rows (R, N) of cells, or None where they do not apply.
 
@@ -1158,7 +1229,7 @@ def compiled_strings(
     bypass = bypass_diodes == "per-cell"
     if kernels is None or not (bypass or state.shape[-1] == 1):
         return None
-    return CompiledStrings(kernels, state, bypass, bypass_vf_V)
+    return CompiledStrings(kernels, state, bypass, bypass_vf_V, stride)
 
 
 def _mpp_kernel_rows(
@@ -1167,13 +1238,14 @@ def _mpp_kernel_rows(
     bypass: bool,
     vf: float,
     rows: np.ndarray | None = None,
+    stride: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Global MPP of rows of cells by the interval-Newton kernel.
 
     ``st`` is (R, N); returns (I, V, P), each (R,), for ``rows`` (indices, default
-    all) and zeros elsewhere.
+    all) and zeros elsewhere; ``stride`` as for :meth:`CompiledStrings.peak`.
     """
-    search = CompiledStrings(kernels, st, bypass, vf)
+    search = CompiledStrings(kernels, st, bypass, vf, stride)
     r = search._rows(rows)
     out = np.zeros((3, search.n_rows))
     out[:, r] = search.peak(r)
@@ -1334,9 +1406,19 @@ def string_mpp(
     g2, t2 = g.reshape(-1, n), t.reshape(-1, n)
     st2 = st.map(lambda x: np.reshape(x, (-1, n)))
     i_out, v_out, p_out = _mpp_of_rows(
-        st2, g2, t2, bypass_diodes == "per-cell", float(bypass_vf_V), n_grid, n_refine
-    )
+        st2, g2, t2, bypass_diodes == "per-cell", float(bypass_vf_V), n_grid, n_refine,
+        _step_stride(lead),
+    )  # fmt: skip
     return OperatingPoint(i_out.reshape(lead), v_out.reshape(lead), p_out.reshape(lead))
+
+
+def _step_stride(lead: tuple[int, ...]) -> int:
+    """Strings per step of rows flattened from the leading shape ``(steps, ...)``.
+
+    Row ``r - _step_stride(lead)`` is then the same string one step earlier; 0 for a
+    single string (``lead == ()``).
+    """
+    return int(np.prod(lead[1:], dtype=np.int64)) if lead else 0
 
 
 def _mpp_of_rows(
@@ -1347,8 +1429,13 @@ def _mpp_of_rows(
     vf: float,
     n_grid: int,
     n_refine: int,
+    stride: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`string_mpp` of rows: st2, g2, t2 (R, N) -> (I, V, P) each (R,)."""
+    """:func:`string_mpp` of rows: st2, g2, t2 (R, N) -> (I, V, P) each (R,).
+
+    ``stride``: strings per step (rows ``r - stride`` and ``r`` are one string at
+    consecutive steps), which starts the compiled search at the previous step's
+    peak (:meth:`CompiledStrings.peak`); 0 for none."""
     n = g2.shape[-1]
     n_rows = g2.shape[0]
     i_out = np.zeros(n_rows)
@@ -1358,7 +1445,7 @@ def _mpp_of_rows(
     kernels = _compiled_kernels()
     if kernels is not None and (bypass or n == 1):
         # the kernel finds the distinct cells of each row itself
-        return _mpp_kernel_rows(kernels, st2, bypass, vf, lit)
+        return _mpp_kernel_rows(kernels, st2, bypass, vf, lit, stride)
     for rows_c, st_u, w_u, inverse in _distinct_strings(g2, t2, st2, lit):
         c = w_u.shape[1]
         if kernels is not None and c == 1:

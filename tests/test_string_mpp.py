@@ -181,3 +181,99 @@ def test_segment_bound_is_above_the_curve_and_below_the_old_bound():
                 checked += 1
             prev = upper
     assert checked > 30
+
+
+def _sweeping_strings(n_steps: int, n_strings: int, seed: int):
+    """Strings over consecutive steps: the sun rises and sets, shadows creep over a
+    few cells of each string and some steps are dark (rows ordered step-major)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.05, np.pi - 0.05, n_steps)
+    g = np.repeat((1361.0 * np.sin(t))[:, None, None], n_strings, axis=1)
+    g = np.repeat(g, N, axis=2).copy()
+    temp = np.repeat((-60.0 + 160.0 * np.sin(t))[:, None, None], n_strings, axis=1)
+    temp = np.repeat(temp, N, axis=2).copy()
+    for s in range(n_strings):
+        cells = rng.choice(N, rng.integers(1, 4), replace=False)
+        edge = rng.uniform(0.2, 0.8, cells.size)
+        speed = rng.uniform(0.5, 3.0, cells.size)
+        for j, c in enumerate(cells):  # the lit part of a cell grows over the day
+            g[:, s, c] *= np.clip(edge[j] + speed[j] * (t - t.mean()), 0.0, 1.0)
+        temp[:, s, cells[0]] += 10.0
+    g[n_steps // 3] = 0.0  # a dark step (an eclipse by the lander's own mast, say)
+    return g, temp
+
+
+@pytest.mark.parametrize("kernels_kind", ["python", "numba"])
+def test_starting_at_the_previous_steps_peak_finds_the_same_peaks_and_edges(kernels_kind):
+    """``stride`` only moves where the Newton searches begin (the previous step's peak
+    or window edge of the same string): the peaks equal those of the unstarted search
+    within 1e-12 of the power (the search stops within _MPP_PTOL), never below a
+    20 001-point brute force, and the window edges lie on the target voltage."""
+    if kernels_kind == "numba" and not HAVE_NUMBA:
+        pytest.skip("numba not installed (the fast extra)")
+    kernels = PY_KERNELS if kernels_kind == "python" else S._compiled_kernels()
+    if kernels is None:
+        pytest.skip(f"{S.BACKEND_ENV}=numpy")
+    n_steps, n_strings = (30, 3) if kernels_kind == "python" else (400, 6)
+    g, t = _sweeping_strings(n_steps, n_strings, seed=5)
+    st = diode_parameters_at(SDP, g.reshape(-1, N), t.reshape(-1, N))
+    assert S._step_stride((n_steps, n_strings)) == n_strings
+    plain = S.CompiledStrings(kernels, st, True, 0.4)
+    started = S.CompiledStrings(kernels, st, True, 0.4, stride=n_strings)
+    lit = np.flatnonzero(st.photocurrent_A.max(axis=1) > 0.0)
+    i0, _, p0 = plain.peak(lit)
+    i1, v1, p1 = started.peak(lit)
+    np.testing.assert_allclose(p1, p0, rtol=1e-12)
+    np.testing.assert_allclose(i1, i0, rtol=1e-6)
+    np.testing.assert_allclose(i1 * v1, p1, rtol=1e-15)
+    sub = lit[:: max(1, lit.size // 60)]
+    rows = np.searchsorted(lit, sub)
+    grid = np.linspace(0.0, 1.0, 20_001)[None, :] * st.photocurrent_A.max(axis=1)[sub, None]
+    ref = _numpy_power(st.map(lambda x: x[sub]), grid).max(axis=1)
+    assert np.all(p1[rows] >= ref * (1.0 - 1e-9))
+    # the window edges (the converter's input limits) from the previous step's root
+    top = st.photocurrent_A.max(axis=1)[lit] * 1.001 + 1e-12
+    for target in (3.0, 6.5):
+        e0, e1 = plain.edge(lit, top, target), started.edge(lit, top, target)
+        on = (e1 > 0.0) & (e1 < top)
+        assert on.sum() > lit.size // 4
+        at = lit[on]
+        v_at = S.string_voltage(st.map(lambda x, at=at: x[at]), e1[on][:, None])[:, 0]
+        np.testing.assert_allclose(v_at, target, atol=1e-9)
+        np.testing.assert_array_equal(e0 > 0.0, e1 > 0.0)
+        np.testing.assert_allclose(e1, e0, rtol=1e-6, atol=1e-12)
+
+
+def test_any_start_gives_the_global_peak():
+    """The kernel's peak does not depend on where a segment's search starts: starts
+    injected at random fractions of the largest photocurrent (including ones left of a
+    segment whose maximum is its low end) give the unstarted search's powers."""
+    g, t = _shaded_strings(40, seed=31, g_min=0.02)
+    g = np.repeat(g, 2, axis=0)  # row 2k + 1 is searched, row 2k holds its start
+    t = np.repeat(t, 2, axis=0)
+    st = diode_parameters_at(SDP, g, t)
+    il, lg, rsh, a, rs = S._kernel_args(st)
+    odd = np.arange(1, g.shape[0], 2)
+    scal = (st.breakdown_voltage_V, st.breakdown_factor, st.breakdown_exp, True, 0.4)
+    lo, hi = np.zeros(odd.size), np.full(odd.size, np.inf)
+    ref = np.zeros((odd.size, 3))
+    none = np.full(1, np.nan)
+    PY_KERNELS.mpp_rows(il, lg, rsh, a, rs, odd, *scal, S._MPP_PTOL, lo, hi, 0, none, ref)
+    # and on intervals that start past the peak (a converter window's low current
+    # edge): the maximum is often the interval's low end, found from starts right of it
+    lo_past = 1.02 * ref[:, 0]
+    past = np.zeros((odd.size, 3))
+    PY_KERNELS.mpp_rows(il, lg, rsh, a, rs, odd, *scal, S._MPP_PTOL, lo_past, hi, 0, none, past)
+    ref_past = past
+    assert np.sum(np.abs(ref_past[:, 0] - lo_past) <= 1e-12 * lo_past) >= 10
+    rng = np.random.default_rng(3)
+    top = il[odd].max(axis=1)
+    for low, want in ((lo, ref), (lo_past, ref_past)):
+        for _ in range(3):
+            found = np.full(g.shape[0], np.nan)
+            found[odd - 1] = rng.uniform(np.minimum(low / top, 1.0), 1.0)
+            out = np.zeros((odd.size, 3))
+            PY_KERNELS.mpp_rows(
+                il, lg, rsh, a, rs, odd, *scal, S._MPP_PTOL, low, hi, 1, found, out
+            )
+            np.testing.assert_allclose(out[:, 2], want[:, 2], rtol=1e-12)
