@@ -341,6 +341,68 @@ def _check_grid(
 # --------------------------------------------------------------------------------------
 
 
+#: The compiled interpolation loop (built once per process), or None.
+_INTERP_KERNEL: dict[str, Any] = {}
+
+
+def _interp_kernel() -> Callable[..., NDArray[np.float64]] | None:
+    """:meth:`ShadingLUT._interp`'s masked bilinear sum as one compiled loop, or None
+    (``lusee_geom.compiled.numba_jit`` is None).
+
+    The same floats as the NumPy code: per row and cell the four weighted nodes are
+    added in the same order, from the same weights, with no fused multiply-add.
+    """
+    from lusee_geom.compiled import numba_jit
+
+    jit = numba_jit()
+    if jit is None:
+        return None
+    if "numba" not in _INTERP_KERNEL:
+        _INTERP_KERNEL["numba"] = _build_interp(jit)
+    return _INTERP_KERNEL["numba"]
+
+
+def _build_interp(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> Callable[..., Any]:
+    """The loop of :func:`_interp_kernel` compiled by ``jit`` (the identity runs it in
+    Python, as the tests do)."""
+
+    @jit
+    def interp(f, m, k0, k1, ta, te, s, nrm, cos_min, out):  # pragma: no cover - compiled
+        # f, m (nodes, cells): masked values and mask; k0, k1 (n,): the node rows at
+        # the lower elevation of the two bracketing azimuths (the upper elevation is
+        # the next row); ta, te (n,) the fractions; s (n, 3) the unit sun vectors.
+        n, n_cells = out.shape
+        for q in range(n):
+            a1 = ta[q]
+            e1 = te[q]
+            w0 = (1.0 - a1) * (1.0 - e1)
+            w1 = a1 * (1.0 - e1)
+            w2 = (1.0 - a1) * e1
+            w3 = a1 * e1
+            r0 = k0[q]
+            r1 = k1[q]
+            sx = s[q, 0]
+            sy = s[q, 1]
+            sz = s[q, 2]
+            for c in range(n_cells):
+                num = 0.0 + f[r0, c] * w0
+                num += f[r1, c] * w1
+                num += f[r0 + 1, c] * w2
+                num += f[r1 + 1, c] * w3
+                den = 0.0 + m[r0, c] * w0
+                den += m[r1, c] * w1
+                den += m[r0 + 1, c] * w2
+                den += m[r1 + 1, c] * w3
+                if den > 0.0:
+                    num = num / den
+                cos = sx * nrm[c, 0] + sy * nrm[c, 1] + sz * nrm[c, 2]
+                num *= 1.0 if cos > cos_min else 0.0
+                out[q, c] = min(num, 1.0)
+        return out
+
+    return interp
+
+
 @dataclass(frozen=True, eq=False)
 class ShadingLUT:
     """Lit fraction per cell on an (azimuth, elevation) grid of body-frame sun directions.
@@ -531,6 +593,10 @@ class ShadingLUT:
         i1 = (i + 1) % n_az
         f, m = self._flat_tables
         i0, i1 = i * n_el, i1 * n_el
+        kernel = _interp_kernel()
+        if kernel is not None:
+            out = np.empty((len(s), self.n_cells))
+            return kernel(f, m, i0 + j, i1 + j, ta, te, s, self.normal, COS_MIN, out)
         shape = (len(s), self.n_cells)
         num, den, tmp = np.zeros(shape), np.zeros(shape), np.empty(shape)
         for k, w in (

@@ -736,9 +736,9 @@ _KERNEL: dict[str, object] = {}
 def _bilinear_kernel():
     """The compiled loop of :meth:`SingleDiodeCorrection.photocurrent_factor` (the
     same operations as :func:`_bracket` and the bilinear blend, one pass, the same
-    floats), or None without the compiled kernels (``lusee_sim.string.numba_jit``)."""
+    floats), or None without the compiled kernels (``lusee_geom.compiled.numba_jit``)."""
     if "bilinear" not in _KERNEL:
-        from lusee_sim.string import numba_jit
+        from lusee_geom.compiled import numba_jit
 
         jit = numba_jit()
         _KERNEL["bilinear"] = None if jit is None else _build_bilinear(jit)

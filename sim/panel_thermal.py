@@ -451,8 +451,8 @@ _INTEGRATOR: dict[str, Callable | None] = {}
 
 
 def _integrator() -> Callable | None:
-    """The compiled substep loop, or None (``lusee_sim.string.numba_jit`` is None)."""
-    from lusee_sim.string import numba_jit
+    """The compiled substep loop, or None (``lusee_geom.compiled.numba_jit`` is None)."""
+    from lusee_geom.compiled import numba_jit
 
     jit = numba_jit()
     if jit is None:
@@ -468,7 +468,7 @@ def compile_integrator() -> bool:
     Returns
     -------
     bool
-        Whether the compiled integrator is in use (``lusee_sim.string.numba_jit``).
+        Whether the compiled integrator is in use (``lusee_geom.compiled.numba_jit``).
     """
     if _integrator() is None:
         return False

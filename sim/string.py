@@ -75,7 +75,6 @@ Field names of :class:`StringOptions` are the keys of the scenario table
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
@@ -97,9 +96,11 @@ from lusee_sim.cell import (
     fit_single_diode,
 )
 
+from lusee_geom.compiled import BACKEND_ENV, numba_jit
 from lusee_geom.errors import InputError
 
 __all__ = [
+    "BACKEND_ENV",
     "BYPASS_MODES",
     "CompiledStrings",
     "IVCurve",
@@ -969,12 +970,6 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
     )
 
 
-#: Environment variable that selects the string kernels: ``"numpy"`` keeps the
-#: vectorised NumPy path even when numba is installed; unset or ``"auto"`` compiles
-#: the scalar kernels with numba when it can be imported (never with numba's
-#: on-disk cache, whose index is a pickle).
-BACKEND_ENV = "LUSEE_SIM_BACKEND"
-
 _KERNELS: dict[str, Any] = {}
 
 
@@ -986,33 +981,6 @@ def _compiled_kernels() -> SimpleNamespace | None:
     if "numba" not in _KERNELS:
         _KERNELS["numba"] = _build_kernels(jit)
     return _KERNELS["numba"]
-
-
-def numba_jit() -> Callable[[Callable[..., Any]], Callable[..., Any]] | None:
-    """``numba.njit(cache=False, nogil=True)`` per :data:`BACKEND_ENV`, or None.
-
-    The one switch for the compiled kernels of ``lusee_sim`` (the string
-    searches here, the panel temperature integrator of
-    :mod:`lusee_sim.panel_thermal`): None with ``LUSEE_SIM_BACKEND=numpy`` or,
-    under ``auto``, when numba is not installed.
-
-    Raises
-    ------
-    InputError
-        For another value of the variable, or ``numba`` without numba installed.
-    """
-    choice = os.environ.get(BACKEND_ENV, "auto").strip().lower()
-    if choice not in ("auto", "numba", "numpy"):
-        raise InputError(f"expected 'auto', 'numba' or 'numpy', got {choice!r}", field=BACKEND_ENV)
-    if choice == "numpy":
-        return None
-    try:
-        import numba
-    except ImportError:
-        if choice == "numba":
-            raise InputError("numba is not installed", field=BACKEND_ENV) from None
-        return None
-    return numba.njit(cache=False, nogil=True)
 
 
 def string_backend() -> str:

@@ -406,3 +406,28 @@ def test_lut_rejects_inconsistent_shapes(coarse_lut):
             {},
         )
     assert not coarse_lut.lit_fraction.flags.writeable
+
+
+def test_compiled_interpolation_gives_the_numpy_floats(coarse_lut, monkeypatch):
+    """The compiled interpolation loop (``lusee_geom.lut._interp_kernel``, used with
+    numba) returns the NumPy code's floats bit for bit: random directions over the
+    whole sphere (below the table's elevations, the poles, grazing cells), at the
+    nodes, and each ``out_of_range`` mode; the loop run by Python gives them too."""
+    rng = np.random.default_rng(7)
+    v = rng.normal(size=(6000, 3))
+    v[:50] = [0.0, 0.0, 1.0]  # the zenith
+    nodes = frames.vector_from_az_el(*np.meshgrid(coarse_lut.az_deg, coarse_lut.el_deg))
+    v = np.concatenate([v, nodes.reshape(-1, 3)])
+    monkeypatch.setenv("LUSEE_SIM_BACKEND", "numpy")
+    ref = {mode: coarse_lut.lit_fraction_at(v, out_of_range=mode) for mode in ("clamp", "nan")}
+    assert lutmod._interp_kernel() is None
+    python_loop = lutmod._build_interp(lambda f: f)
+    monkeypatch.setattr(lutmod, "_interp_kernel", lambda: python_loop)
+    few = v[::40]
+    np.testing.assert_array_equal(coarse_lut.lit_fraction_at(few), ref["clamp"][::40])
+    monkeypatch.undo()
+    pytest.importorskip("numba", reason="the compiled loop needs numba (the fast extra)")
+    monkeypatch.setenv("LUSEE_SIM_BACKEND", "numba")
+    assert lutmod._interp_kernel() is not None
+    for mode, want in ref.items():
+        np.testing.assert_array_equal(coarse_lut.lit_fraction_at(v, out_of_range=mode), want)

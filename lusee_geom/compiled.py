@@ -1,0 +1,55 @@
+"""The one switch for the toolkit's compiled (numba) kernels.
+
+``LUSEE_SIM_BACKEND`` (:data:`BACKEND_ENV`) chooses between numba-compiled scalar
+loops and the vectorised NumPy code they replace: the string searches of
+:mod:`lusee_sim.string`, the panel temperature integrator of
+:mod:`lusee_sim.panel_thermal`, the photocurrent table of
+:mod:`lusee_sim.efficiency` and the lookup-table interpolation of
+:mod:`lusee_geom.lut`. Each compiled kernel gives the NumPy code's floats or
+states how far it may differ, and is tested against it.
+
+numba's on-disk cache stays off: its index is a pickle, and nothing a user can
+hand the toolkit executes on load. Each process compiles its kernels at their
+first use (seconds of CPU).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any
+
+from lusee_geom.errors import InputError
+
+__all__ = ["BACKEND_ENV", "numba_jit"]
+
+#: Environment variable that selects the compiled kernels: ``"numpy"`` keeps the
+#: vectorised NumPy paths even when numba is installed; unset or ``"auto"`` compiles
+#: the scalar kernels with numba when it can be imported (never with numba's
+#: on-disk cache, whose index is a pickle); ``"numba"`` requires numba.
+BACKEND_ENV = "LUSEE_SIM_BACKEND"
+
+
+def numba_jit() -> Callable[[Callable[..., Any]], Callable[..., Any]] | None:
+    """``numba.njit(cache=False, nogil=True)`` per :data:`BACKEND_ENV`, or None.
+
+    The one switch for the compiled kernels (see the module docstring): None with
+    ``LUSEE_SIM_BACKEND=numpy`` or, under ``auto``, when numba is not installed.
+
+    Raises
+    ------
+    InputError
+        For another value of the variable, or ``numba`` without numba installed.
+    """
+    choice = os.environ.get(BACKEND_ENV, "auto").strip().lower()
+    if choice not in ("auto", "numba", "numpy"):
+        raise InputError(f"expected 'auto', 'numba' or 'numpy', got {choice!r}", field=BACKEND_ENV)
+    if choice == "numpy":
+        return None
+    try:
+        import numba
+    except ImportError:
+        if choice == "numba":
+            raise InputError("numba is not installed", field=BACKEND_ENV) from None
+        return None
+    return numba.njit(cache=False, nogil=True)
