@@ -33,8 +33,14 @@ Two implementations, chosen by :func:`string_backend`:
   to bisection when a step leaves the bracket, and stopped when a further step
   would gain less than 1e-14 of the power. Each cell voltage is a bracketed
   Newton solve of the diode equation warm-started at the previous root,
-  converged to 1e-12 V in the diode voltage. About 10 string evaluations per
-  string and step; a fully lit string is one segment.
+  converged to 1e-12 V in the diode voltage. Where the rows are strings over
+  consecutive steps (``stride`` strings per step: :func:`string_mpp` and the
+  converter pass it), a segment's Newton search starts at the previous step's
+  peak of the same string (scaled by the string's largest photocurrent), and
+  dP/dI at the segment's low end is evaluated only when a step leads below it:
+  about 3.6 string evaluations per string and step against 6.7 from the
+  default start, the same peaks within 1e-12 of the power. A fully lit string
+  is one segment.
 * ``"numpy"`` (no numba, or ``LUSEE_SIM_BACKEND=numpy``): the vectorised
   search, on a uniform current grid plus points at 95, 98 and 99.5 % of every
   cell's photocurrent; the best grid point, and a second local maximum of the
@@ -58,8 +64,9 @@ tolerance (about 1e-8 V per cell near short circuit).
 The converter's window search (:func:`lusee_sim.converter.track_string_in_window`)
 uses the same kernels through :class:`CompiledStrings`: the edge currents
 (string voltage equal to a window edge) by a bracketed Newton iteration with the
-analytic dV/dI, to 1e-11 V, and the in-window maximum by the MPP search cut to
-the window's current interval. ``tests/test_converter.py`` checks it against
+analytic dV/dI, to 1e-11 V (started at the previous step's root of the same
+string), and the in-window maximum by the MPP search cut to the window's current
+interval. ``tests/test_converter.py`` checks it against
 bisection plus golden section, a 20 001-point brute force inside the window and
 scipy's brentq for the edges. Both kernels reuse the previous row's result when
 a string repeats it exactly (the next unshaded string of a panel).
