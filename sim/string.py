@@ -436,6 +436,11 @@ def string_voltage(
 #: The compiled cell solve stops once a Newton step on the diode voltage is below
 #: this [V] (the step is taken, leaving an error of order its square).
 _VD_STEP_V = 1e-12
+#: Largest shunt current at a cell's open-circuit diode voltage, as a fraction of its
+#: photocurrent, at which the string MPP search starts at the previous step's peak
+#: (below, at very low light, a bypass-transition segment can hold two local maxima
+#: and the search starts where it would without the previous step).
+_WARM_SHUNT_MAX = 0.1
 
 #: The compiled window-edge search (the current where the string voltage equals a
 #: converter window edge) stops once the voltage is within this of the edge [V].
@@ -696,8 +701,17 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
             for j in range(c):
                 vds[j] = math.nan
             # a start inside a segment not cut by the interval (the previous step's
-            # peak): Newton from there, dP/dI at lo only when a step leads below it
+            # peak): Newton from there, dP/dI at lo only when a step leads below it;
+            # not where a cell's shunt current at its open-circuit diode voltage is
+            # over _WARM_SHUNT_MAX of its photocurrent (at very low light, where a
+            # bypass-transition segment can hold two local maxima)
             hinted = start > lo and start < hi and cut[kk] == 0.0
+            if hinted:
+                for j in range(c):
+                    if il[j] > lo:
+                        v_oc = a[j] * (math.log(il[j] + i0[j]) - lg[j])
+                        if gsh[j] * v_oc > _WARM_SHUNT_MAX * il[j]:
+                            hinted = False
             lo_known = not hinted
             rising = True
             x = lo
@@ -718,10 +732,14 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
             if rising and not at_hi:
                 # dP/dI > 0 at lo: a maximum inside (or at hi)
                 x = start if hinted else max(0.96 * hi, 0.5 * (lo + hi))
+                x_at = math.nan  # where g was evaluated last
+                dx_1 = math.inf  # the last two steps' lengths
+                dx_2 = math.inf
                 for _ in range(100):
                     g, g1, g2 = string_g(
                         x, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
                     )
+                    x_at = x
                     d1 = g + x * g1
                     d2 = 2.0 * g1 + x * g2
                     if d2 < 0.0 and d1 * d1 <= -2.0 * d2 * ptol * abs(x * g):
@@ -742,11 +760,19 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
                             x = lo  # not rising at lo: the segment's maximum is there
                             g = gl
                             break
-                    if not (xn > lo and xn < hi):
+                    if not (xn > lo and xn < hi) or abs(xn - x) > 0.5 * dx_2:
+                        # out of the bracket, or not half the step before last (a
+                        # Newton cycle): bisect
                         xn = 0.5 * (lo + hi)
                     if xn == x or hi - lo <= 1e-15 * highs[kk]:
                         break
+                    dx_2 = dx_1
+                    dx_1 = abs(xn - x)
                     x = xn
+                if x != x_at:  # the iterations ran out after a step: g at the point
+                    g, g1, g2 = string_g(
+                        x, il, lg, i0, gsh, a, rs, w, vbr, bf, m, bypass, vf, vds, tol
+                    )
             p = x * g
             if p > best_p:
                 best_p, best_i, best_v = p, x, g

@@ -428,6 +428,10 @@ def test_compiled_interpolation_gives_the_numpy_floats(coarse_lut, monkeypatch):
     monkeypatch.undo()
     pytest.importorskip("numba", reason="the compiled loop needs numba (the fast extra)")
     monkeypatch.setenv("LUSEE_SIM_BACKEND", "numba")
-    assert lutmod._interp_kernel() is not None
+    compiled = lutmod._interp_kernel()
+    assert compiled is not None
+    used = []
+    monkeypatch.setattr(lutmod, "_interp_kernel", lambda: used.append(1) or compiled)
     for mode, want in ref.items():
         np.testing.assert_array_equal(coarse_lut.lit_fraction_at(v, out_of_range=mode), want)
+    assert len(used) >= 2  # the compiled loop gave them (once per chunk)

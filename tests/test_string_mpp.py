@@ -277,3 +277,105 @@ def test_any_start_gives_the_global_peak():
                 il, lg, rsh, a, rs, odd, *scal, S._MPP_PTOL, low, hi, 1, found, out
             )
             np.testing.assert_allclose(out[:, 2], want[:, 2], rtol=1e-12)
+
+
+#: A string at about 0.03 W/m2 and -35 C (two cells warmer and a little darker), where
+#: the safeguarded Newton on dP/dI fell into a two-point cycle: after its 100
+#: iterations it reported a current with the voltage of the other point of the cycle,
+#: 24 % above the curve (found by review). The search now bisects when a step does
+#: not halve the step before last, and reports the voltage at its final current.
+_CYCLING_G = [0.03317584424104715] * 3 + [0.02393064713614634] + [0.03317584424104715] * 3
+_CYCLING_G += [0.03251370732149587] + [0.03317584424104715] * 5
+_CYCLING_T = [-35.17776847511112] * 3 + [-34.25967144081359] + [-35.17776847511112] * 3
+_CYCLING_T += [-23.485271289175127] + [-35.17776847511112] * 5
+
+
+@pytest.mark.parametrize("kernels_kind", ["python", "numba"])
+def test_a_cycling_newton_search_still_reports_a_point_on_the_curve(kernels_kind):
+    if kernels_kind == "numba" and not HAVE_NUMBA:
+        pytest.skip("numba not installed (the fast extra)")
+    kernels = PY_KERNELS if kernels_kind == "python" else S._compiled_kernels()
+    if kernels is None:
+        pytest.skip(f"{S.BACKEND_ENV}=numpy")
+    g, t = np.array([_CYCLING_G]), np.array([_CYCLING_T])
+    st = diode_parameters_at(SDP, g, t)
+    i_p, v_p, p_p = S._mpp_kernel_rows(kernels, st, True, 0.4)
+    np.testing.assert_allclose(i_p * v_p, p_p, rtol=1e-15)
+    # on the curve: an independent (vectorised) solve at the reported current
+    np.testing.assert_allclose(p_p, _numpy_power(st, i_p[:, None])[:, 0], rtol=1e-9)
+    grid = np.linspace(0.0, 1.0, 200_001)[None, :] * st.photocurrent_A.max()
+    ref = _numpy_power(st, grid).max()
+    assert ref * (1.0 - 1e-9) <= p_p[0] <= ref * (1.0 + 1e-6)
+    # and the same point when the previous step (1 % brighter) starts the search
+    two = diode_parameters_at(SDP, np.vstack([1.01 * g, g]), np.vstack([t, t]))
+    _, _, p_two = S.CompiledStrings(kernels, two, True, 0.4, stride=1).peak()
+    np.testing.assert_allclose(p_two[1], p_p[0], rtol=1e-12)
+
+
+def test_low_light_peaks_do_not_depend_on_the_previous_step():
+    """From sunrise (1e-7 rad of sun, 1e-4 W/m2) to 27 W/m2 at -150 to 40 C, where the
+    shunt current is comparable to the photocurrent and a bypass-transition segment can
+    hold two local maxima: the started search (which falls back to the default start
+    there) gives the unstarted search's powers within 1e-12."""
+    if not HAVE_NUMBA or S._compiled_kernels() is None:
+        pytest.skip("the compiled kernels (numba) make 72 000 low-light strings cheap")
+    kernels = S._compiled_kernels()
+    rng = np.random.default_rng(12)
+    for temp0 in (-150.0, -60.0, 40.0):
+        sun = np.geomspace(1e-7, 0.02, 2000)
+        g = np.repeat(np.repeat((1361.0 * np.sin(sun))[:, None, None], 6, 1), N, 2).copy()
+        t = np.full_like(g, temp0) + 160.0 * np.sin(sun)[:, None, None]
+        for s in range(6):
+            cells = rng.choice(N, rng.integers(1, 5), replace=False)
+            g[:, s, cells] *= rng.uniform(0.1, 0.9, cells.size)
+            t[:, s, cells[0]] += 10.0
+        st = diode_parameters_at(SDP, g.reshape(-1, N), t.reshape(-1, N))
+        p0 = S.CompiledStrings(kernels, st, True, 0.4).peak()[2]
+        p1 = S.CompiledStrings(kernels, st, True, 0.4, stride=6).peak()[2]
+        np.testing.assert_allclose(p1, p0, rtol=1e-12, atol=1e-300)
+
+
+def test_string_mpp_and_the_converter_start_each_string_at_its_previous_step(monkeypatch):
+    """The callers pass the strings per step (time first), and the starts cut the work:
+    fewer string-voltage evaluations for the same peaks (the kernels' code run by
+    Python, counted)."""
+    from lusee_sim.converter import track_string_in_window
+
+    seen = []
+    real = S.CompiledStrings.__init__
+
+    def spy(self, kernels, state, bypass, vf, stride=0):
+        seen.append(stride)
+        real(self, kernels, state, bypass, vf, stride)
+
+    monkeypatch.setattr(S.CompiledStrings, "__init__", spy)
+    monkeypatch.setattr(S, "_compiled_kernels", lambda: PY_KERNELS)
+    g, t = _sweeping_strings(12, 3, seed=8)
+    S.string_mpp(SDP, g, t)
+    track_string_in_window(SDP, g, t)
+    assert seen and set(seen) == {3}
+    S.string_mpp(SDP, g[:, 0], t[:, 0])  # one string over time: every row is the next step
+    assert seen[-1] == 1
+    monkeypatch.undo()
+    # the work: string_g evaluations counted on the kernels' Python code
+    import sys
+
+    g, t = _sweeping_strings(120, 3, seed=8)  # 1.5 deg of sun a step
+    st = diode_parameters_at(SDP, g.reshape(-1, N), t.reshape(-1, N))
+    lit = np.flatnonzero(st.photocurrent_A.max(axis=1) > 0.0)
+    calls = {}
+    for stride in (0, 3):
+        n = [0]
+
+        def count(frame, event, arg, n=n):
+            if event == "call" and frame.f_code.co_name == "string_g":
+                n[0] += 1
+
+        sys.setprofile(count)
+        try:
+            p = S.CompiledStrings(PY_KERNELS, st, True, 0.4, stride=stride).peak(lit)[2]
+        finally:
+            sys.setprofile(None)
+        calls[stride] = (n[0], p)
+    np.testing.assert_allclose(calls[3][1], calls[0][1], rtol=1e-12)
+    assert calls[3][0] < 0.8 * calls[0][0], calls
