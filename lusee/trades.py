@@ -1040,12 +1040,18 @@ BATCH_ATTITUDES = 24
 
 
 def _compile_kernels() -> str:
-    """Compile the string kernels and the panel temperature integrator in this process
-    (a worker, before its tasks); returns :func:`lusee_sim.string.compile_kernels`."""
+    """Compile the string kernels, the panel temperature integrator, the photocurrent
+    factor and the table lookup in this process (a worker, before its tasks); returns
+    :func:`lusee_sim.string.compile_kernels`."""
+    from lusee_sim.efficiency import compile_photocurrent
     from lusee_sim.panel_thermal import compile_integrator
     from lusee_sim.string import compile_kernels
 
+    from lusee_geom.lut import compile_lookup
+
     compile_integrator()
+    compile_photocurrent()
+    compile_lookup()
     return compile_kernels()
 
 

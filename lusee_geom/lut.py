@@ -362,6 +362,29 @@ def _interp_kernel() -> Callable[..., NDArray[np.float64]] | None:
     return _INTERP_KERNEL["numba"]
 
 
+def compile_lookup() -> bool:
+    """Compile the interpolation loop now (in this process) rather than at first use.
+
+    A Dask worker runs this before its tasks (``lusee.trades``): compiling inside
+    the first task holds the worker's GIL for a second or more, and Dask then
+    fetches a broadcast table a second time.
+
+    Returns
+    -------
+    bool
+        Whether the compiled loop is in use (:func:`lusee_geom.compiled.numba_jit`).
+    """
+    kernel = _interp_kernel()
+    if kernel is None:
+        return False
+    one = np.zeros(1)
+    i = np.zeros(1, dtype=np.int64)
+    z = np.array([[0.0, 0.0, 1.0]])
+    f, m = np.zeros((2, 1)), np.ones((2, 1))
+    kernel(f, m, i, i, one, one, z, z.copy(), float(COS_MIN), np.empty((1, 1)))
+    return True
+
+
 def _build_interp(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> Callable[..., Any]:
     """The loop of :func:`_interp_kernel` compiled by ``jit`` (the identity runs it in
     Python, as the tests do)."""
@@ -595,8 +618,20 @@ class ShadingLUT:
         i0, i1 = i * n_el, i1 * n_el
         kernel = _interp_kernel()
         if kernel is not None:
+            # C-contiguous float64 and int64 arrays: the one signature compile_lookup makes
+            def c_f8(x):
+                return np.ascontiguousarray(x, dtype=np.float64)
+
+            def c_i8(x):
+                return np.ascontiguousarray(x, dtype=np.int64)
+
+            # writable: numba's array type includes the flag (one compilation)
+            nrm = np.require(self.normal, dtype=np.float64, requirements=["C", "W"])
             out = np.empty((len(s), self.n_cells))
-            return kernel(f, m, i0 + j, i1 + j, ta, te, s, self.normal, COS_MIN, out)
+            return kernel(
+                f, m, c_i8(i0 + j), c_i8(i1 + j), c_f8(ta), c_f8(te), c_f8(s), nrm,
+                float(COS_MIN), out,
+            )  # fmt: skip
         shape = (len(s), self.n_cells)
         num, den, tmp = np.zeros(shape), np.zeros(shape), np.empty(shape)
         for k, w in (

@@ -745,6 +745,27 @@ def _bilinear_kernel():
     return _KERNEL["bilinear"]
 
 
+def _writable(x: ArrayLike) -> NDArray[np.float64]:
+    """``x`` as a writable C-contiguous float64 array, copied only when it is not one."""
+    return np.require(x, dtype=np.float64, requirements=["C", "W"])
+
+
+def compile_photocurrent() -> bool:
+    """Compile the photocurrent-factor loop now (in this process), if it is used.
+
+    Returns
+    -------
+    bool
+        Whether the compiled loop is in use (``lusee_geom.compiled.numba_jit``).
+    """
+    kernel = _bilinear_kernel()
+    if kernel is None:
+        return False
+    nodes = np.array([0.0, 1.0])
+    kernel(nodes, nodes.copy(), np.ones((2, 2)), np.zeros(1), np.zeros(1), np.empty(1))
+    return True
+
+
 def _build_bilinear(jit):
     """``loop(tn, gn, k, t, g, out)``: ``out[q] = k(t[q], g[q])`` bilinear on the
     nodes ``tn`` (nt,) x ``gn`` (ng,), clamped. ``jit`` is ``numba.njit(...)`` or
@@ -959,12 +980,10 @@ class SingleDiodeCorrection:
         kernel = _bilinear_kernel() if self.irradiance_W_m2.size > 1 and t.size > 1024 else None
         if kernel is not None and np.all(np.isfinite(t)) and np.all(np.isfinite(g)):
             out = np.empty(t.shape)
-            kernel(
-                self.temperature_C,
-                self.irradiance_W_m2,
-                np.ascontiguousarray(k, dtype=float),
-                np.ascontiguousarray(t).reshape(-1),
-                np.ascontiguousarray(g).reshape(-1),
+            kernel(  # writable C float64 arrays: the one type compile_photocurrent makes
+                *(_writable(x) for x in (self.temperature_C, self.irradiance_W_m2, k)),
+                _writable(t).reshape(-1),
+                _writable(g).reshape(-1),
                 out.reshape(-1),
             )
             return out

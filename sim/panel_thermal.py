@@ -462,6 +462,10 @@ def _integrator() -> Callable | None:
     return _INTEGRATOR["numba"]
 
 
+def _writable(x: ArrayLike) -> NDArray[np.float64]:
+    return np.require(x, dtype=np.float64, requirements=["C", "W"])
+
+
 def compile_integrator() -> bool:
     """Compile the panel temperature integrator now (in this process), if it is used.
 
@@ -602,11 +606,10 @@ def panel_temperature_K(
         flat = (n_t, int(np.prod(shape[1:], dtype=int)))
         kernel(
             t,
-            *(np.ascontiguousarray(np.broadcast_to(x, shape)).reshape(flat) for x in (q0, el_all)),
-            *(
-                np.ascontiguousarray(np.broadcast_to(x, shape[1:])).ravel()
-                for x in (rad, h_b, cap)
-            ),
+            # writable C float64 arrays, copied only when needed: one array type for
+            # numba (the read-only flag is part of it), the one compile_integrator makes
+            *(_writable(np.broadcast_to(x, shape)).reshape(flat) for x in (q0, el_all)),
+            *(_writable(np.broadcast_to(x, shape[1:])).ravel() for x in (rad, h_b, cap)),
             np.array(temp, dtype=float).ravel(),
             float(max_change_K),
             float(max_substep_s),

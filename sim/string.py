@@ -1055,10 +1055,17 @@ def compile_kernels() -> str:
     return string_backend()
 
 
+def _writable(x: Any) -> np.ndarray:
+    """``x`` as a writable C-contiguous float64 array (copied only when it is not one):
+    numba compiles a kernel once per array type, read-only flag included, so every
+    caller hands the kernels the one type :func:`compile_kernels` compiles."""
+    return np.require(x, dtype=np.float64, requirements=["C", "W"])
+
+
 def _kernel_args(st: DiodeState) -> tuple[np.ndarray, ...]:
     """Contiguous (R, N) arrays IL, ln I0, Rsh, nNsVth, Rs of a state."""
     return tuple(
-        np.ascontiguousarray(x, dtype=float)
+        _writable(x)
         for x in (
             st.photocurrent_A,
             st.log_saturation_current,
@@ -1172,8 +1179,8 @@ class CompiledStrings:
         current_A, voltage_V, power_W : (K,) float [A], [V], [W]
         """
         r = self._rows(rows)
-        lo = np.ascontiguousarray(np.broadcast_to(np.asarray(lo_A, dtype=float), r.shape))
-        hi = np.ascontiguousarray(np.broadcast_to(np.asarray(hi_A, dtype=float), r.shape))
+        lo = _writable(np.broadcast_to(np.asarray(lo_A, dtype=float), r.shape))
+        hi = _writable(np.broadcast_to(np.asarray(hi_A, dtype=float), r.shape))
         out = np.zeros((r.size, 3))
         self._k.mpp_rows(
             *self._arrays, r, *self._scalars, _MPP_PTOL, lo, hi, self.stride, self._found(), out
@@ -1201,7 +1208,7 @@ class CompiledStrings:
             current whose voltage is within ``_EDGE_TOL_V`` of ``target_V``.
         """
         r = self._rows(rows)
-        top = np.ascontiguousarray(np.broadcast_to(np.asarray(top_A, dtype=float), r.shape))
+        top = _writable(np.broadcast_to(np.asarray(top_A, dtype=float), r.shape))
         out = np.zeros(r.size)
         self._k.edge_rows(
             *self._arrays, r, *self._scalars, float(target_V), top, self.stride, self._found(), out

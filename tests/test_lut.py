@@ -435,3 +435,6 @@ def test_compiled_interpolation_gives_the_numpy_floats(coarse_lut, monkeypatch):
     for mode, want in ref.items():
         np.testing.assert_array_equal(coarse_lut.lit_fraction_at(v, out_of_range=mode), want)
     assert len(used) >= 2  # the compiled loop gave them (once per chunk)
+    # compile_lookup (what a Dask worker runs before its tasks) makes the one
+    # signature the lookups use: no compilation inside a task
+    assert lutmod.compile_lookup() and len(compiled.signatures) == 1

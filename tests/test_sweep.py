@@ -284,3 +284,47 @@ def test_panel_temperature_kernel_matches_the_numpy_integrator(monkeypatch, comp
     np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9)
     with pytest.raises(InputError, match="electrical_power_W_m2"):
         P.panel_temperature_K(t, e, tg, elev, electrical_power_W_m2=-e)
+
+
+_NO_COMPILE_IN_TASKS = r"""
+import gc, json, os, sys, tempfile
+os.environ["LUSEE_CACHE_DIR"] = tempfile.mkdtemp()
+import numba
+from lusee import trades
+from lusee.scenario import default_scenario
+from lusee_geom.lut import build_lut_for_assembly
+
+def signatures():
+    return {f"{o.py_func.__qualname__}@{id(o)}": len(o.signatures) for o in gc.get_objects()
+            if isinstance(o, numba.core.registry.CPUDispatcher)}
+
+trades._compile_kernels()
+before = signatures()
+sc = default_scenario().with_overrides(
+    {"time.start": "2026-01-10T06:00", "time.stop": "2026-01-26T06:00"}, "test")
+lut = build_lut_for_assembly(sc.assembly(), sc.layout(), 0.0, az_deg=range(0, 360, 30),
+                             el_deg=range(-20, 91, 10))
+trades.misalignment_trade(sc, (-10.0, 0.0, 10.0), 0.0, 0.0, lut=lut, step="6h", batch_size=1)
+after = signatures()
+print(json.dumps({k: [before.get(k), n] for k, n in after.items() if before.get(k) != n}))
+"""
+
+
+def test_the_workers_compile_every_kernel_before_their_tasks():
+    """``trades._compile_kernels`` (what every Dask worker runs before its tasks) makes
+    every numba signature a trade's tasks then use: a compilation inside a task holds
+    the worker's GIL for seconds, and Dask then fetched the broadcast table twice. Each
+    kernel's callers hand it writable C-contiguous arrays (numba's array type includes
+    the read-only flag). Run in a fresh process, where nothing was compiled before."""
+    pytest.importorskip("numba", reason="the compiled kernels need numba (the fast extra)")
+    import json
+
+    out = subprocess.run(
+        [sys.executable, "-c", _NO_COMPILE_IN_TASKS],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    )
+    new = json.loads(out.stdout.strip().splitlines()[-1])
+    assert new == {}, f"compiled inside the trade's tasks: {new}"
