@@ -19,9 +19,12 @@ import os
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from lusee_geom.errors import InputError
 
-__all__ = ["BACKEND_ENV", "numba_jit"]
+__all__ = ["BACKEND_ENV", "numba_jit", "writable"]
 
 #: Environment variable that selects the compiled kernels: ``"numpy"`` keeps the
 #: vectorised NumPy paths even when numba is installed; unset or ``"auto"`` compiles
@@ -53,3 +56,14 @@ def numba_jit() -> Callable[[Callable[..., Any]], Callable[..., Any]] | None:
             raise InputError("numba is not installed", field=BACKEND_ENV) from None
         return None
     return numba.njit(cache=False, nogil=True)
+
+
+def writable(x: ArrayLike) -> NDArray[np.float64]:
+    """``x`` as a writable C-contiguous float64 array, copied only when it is not one.
+
+    numba compiles a kernel once per argument type, and an array's type includes its
+    layout and its read-only flag (a broadcast view is read-only): every caller hands
+    the kernels this one type, the one their ``compile_*`` functions compile, so no
+    second compilation happens inside a task.
+    """
+    return np.require(x, dtype=np.float64, requirements=["C", "W"])

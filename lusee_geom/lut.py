@@ -169,6 +169,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from lusee_geom.compiled import writable
 from lusee_geom.constants import SUN_ANGULAR_RADIUS_1AU_DEG
 from lusee_geom.errors import InputError
 from lusee_geom.fileio import netcdf_metadata
@@ -618,18 +619,12 @@ class ShadingLUT:
         i0, i1 = i * n_el, i1 * n_el
         kernel = _interp_kernel()
         if kernel is not None:
-            # C-contiguous float64 and int64 arrays: the one signature compile_lookup makes
-            def c_f8(x):
-                return np.ascontiguousarray(x, dtype=np.float64)
-
-            def c_i8(x):
-                return np.ascontiguousarray(x, dtype=np.int64)
-
-            # writable: numba's array type includes the flag (one compilation)
-            nrm = np.require(self.normal, dtype=np.float64, requirements=["C", "W"])
+            # writable C arrays (float64, the rows int64): the one signature
+            # compile_lookup makes (lusee_geom.compiled.writable)
+            k0, k1 = (np.ascontiguousarray(k, dtype=np.int64) for k in (i0 + j, i1 + j))
             out = np.empty((len(s), self.n_cells))
             return kernel(
-                f, m, c_i8(i0 + j), c_i8(i1 + j), c_f8(ta), c_f8(te), c_f8(s), nrm,
+                f, m, k0, k1, writable(ta), writable(te), writable(s), writable(self.normal),
                 float(COS_MIN), out,
             )  # fmt: skip
         shape = (len(s), self.n_cells)

@@ -107,6 +107,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from lusee_geom.compiled import writable as _writable
 from lusee_geom.errors import InputError
 
 __all__ = [
@@ -743,11 +744,6 @@ def _bilinear_kernel():
         jit = numba_jit()
         _KERNEL["bilinear"] = None if jit is None else _build_bilinear(jit)
     return _KERNEL["bilinear"]
-
-
-def _writable(x: ArrayLike) -> NDArray[np.float64]:
-    """``x`` as a writable C-contiguous float64 array, copied only when it is not one."""
-    return np.require(x, dtype=np.float64, requirements=["C", "W"])
 
 
 def compile_photocurrent() -> bool:

@@ -87,6 +87,7 @@ import numpy as np
 from lusee_sim.temperature import STEFAN_BOLTZMANN_W_M2_K4
 from numpy.typing import ArrayLike, NDArray
 
+from lusee_geom.compiled import writable as _writable
 from lusee_geom.errors import InputError
 
 __all__ = [
@@ -460,10 +461,6 @@ def _integrator() -> Callable | None:
     if "numba" not in _INTEGRATOR:
         _INTEGRATOR["numba"] = _build_integrator(jit)
     return _INTEGRATOR["numba"]
-
-
-def _writable(x: ArrayLike) -> NDArray[np.float64]:
-    return np.require(x, dtype=np.float64, requirements=["C", "W"])
 
 
 def compile_integrator() -> bool:

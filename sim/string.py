@@ -104,6 +104,7 @@ from lusee_sim.cell import (
 )
 
 from lusee_geom.compiled import BACKEND_ENV, numba_jit
+from lusee_geom.compiled import writable as _writable
 from lusee_geom.errors import InputError
 
 __all__ = [
@@ -1053,13 +1054,6 @@ def compile_kernels() -> str:
         search.edge(np.zeros(1, dtype=np.int64), np.ones(1), 20.0)
         search.peak(np.zeros(1, dtype=np.int64), 0.1, 0.2)
     return string_backend()
-
-
-def _writable(x: Any) -> np.ndarray:
-    """``x`` as a writable C-contiguous float64 array (copied only when it is not one):
-    numba compiles a kernel once per array type, read-only flag included, so every
-    caller hands the kernels the one type :func:`compile_kernels` compiles."""
-    return np.require(x, dtype=np.float64, requirements=["C", "W"])
 
 
 def _kernel_args(st: DiodeState) -> tuple[np.ndarray, ...]:
