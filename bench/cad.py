@@ -273,6 +273,18 @@ def _lit(out: dict, case: str, scene, s, repeats: int, threads: int) -> None:
         ts2, r2 = _times(lambda: compute_shading(scene, s, method="sampled", threads=threads), 1)
         e2 = np.abs(r2.lit_fraction[sub] - exact)
         out["sampled"] = _stat(ts2) | {"max_err": float(e2.max()), "rays": r2.rays_traced}
+    if case.startswith("open"):
+        # the opt-in light through holes (lusee_geom.hole_light), on the exact steps
+        from lusee_geom.sampled import sampled_lit_fraction
+
+        t0 = time.perf_counter()
+        r3 = sampled_lit_fraction(scene, s[sub], through_holes=True, threads=threads)
+        e3 = np.abs(r3.lit_fraction - exact)
+        out["through_holes"] = {
+            "subset_s": time.perf_counter() - t0, "max_err": float(e3.max()),
+            "n_over_1e-4": int((e3 > GOAL_LIT_ERR).sum()), "pieces": r3.hole_pieces,
+            "over_bound": int((e3 > r3.error_bound + 1e-9).sum()),
+        }  # fmt: skip
     del exact
 
 

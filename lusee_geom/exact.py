@@ -155,7 +155,7 @@ def plane_geometry(scene: ShadowScene, p: int) -> PlaneGeometry:
             if d.max() <= CLIP_HEIGHT_M:
                 continue
             if kind == "open":
-                closed = scene.hole_fans(body) if d.min() >= -PLANE_TOL_M else None
+                closed = _closing_fans(scene, body, d)
                 if closed is None:
                     triangles(k, v, f)
                 else:
@@ -183,6 +183,31 @@ def plane_geometry(scene: ShadowScene, p: int) -> PlaneGeometry:
                 if solid is None or trimmed is not None:
                     triangles(k, v, f)  # manifold3d refused it: shaded as open
     return PlaneGeometry(ClosedSurface.concatenate(surfaces), pieces, _hole_fans(fans, plane))
+
+
+def _closing_fans(scene: ShadowScene, body, d: NDArray[np.float64]):
+    """The hole fans (:meth:`ShadowScene.hole_fans`) of an open body whose vertices
+    are at heights ``d`` [m] above a plane, when it is shaded as its closed
+    surface less its fans there (wholly in front of the plane); else None."""
+    return scene.hole_fans(body) if d.min() >= -PLANE_TOL_M else None
+
+
+def plane_hole_fans(scene: ShadowScene, p: int) -> HoleFans | None:
+    """The hole fans of :func:`plane_geometry` (``.fans``) alone, without the
+    silhouettes and pieces: the fans of the open bodies that cast on plane ``p``
+    and are shaded there as closed surfaces less their fans."""
+    plane = scene.planes[p]
+    fans: list[tuple[NDArray[np.float64], NDArray[np.int64]]] = []
+    for k in range(len(scene.meshes)):
+        for kind, body in scene.part_components(k):
+            if kind != "open":
+                continue
+            d = (np.asarray(body.vertices, dtype=float) - plane.origin) @ plane.normal
+            closed = None if d.max() <= CLIP_HEIGHT_M else _closing_fans(scene, body, d)
+            if closed is not None:
+                cf = np.asarray(closed[0].faces, dtype=np.int64)
+                fans.append((np.asarray(closed[0].vertices, dtype=float), cf[closed[1] :]))
+    return _hole_fans(fans, plane)
 
 
 def _trim_triangles(
@@ -298,14 +323,52 @@ def _triangles_overlap(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArra
     return out
 
 
-def _fan_loops(
-    fans: HoleFans, plane: _Plane, s, k1, k2, steps: NDArray[np.intp], out: _Loops
-) -> None:
-    """Clockwise projected fan triangles at ``steps``, those that can matter (see
-    :class:`HoleFans`): facing the sun or away from it, over the cells'
-    bounding rectangle, and meeting a fan triangle of the same body facing the
-    other way (candidates by a grid over their bounding boxes, then the
-    triangles themselves, :func:`_triangles_overlap`)."""
+@dataclass
+class _FanPairs:
+    """Projected fans of one chunk that can let light through, and the pairs that do.
+
+    Attributes
+    ----------
+    fi, ti : (m,) int
+        Fan index and chunk step index of each candidate (facing the sun or
+        away from it, over the cells' rectangle, in a body with fans of both
+        facings there).
+    front : (m,) bool
+        Whether the candidate faces the sun.
+    q : (m, 3, 2) float [m]
+        Its projected triangle.
+    a, b : (p,) int
+        Candidate pairs of opposite facing in the same body whose projected
+        triangles meet (indices into the candidates; a pair may repeat).
+    forced : (m,) bool
+        Candidates kept without a pair test (wide ones, and any past
+        ``pairs_max``).
+    overflow : bool
+        Whether some pairs were past ``pairs_max`` (not all pairs are in ``a``, ``b``).
+    """
+
+    fi: NDArray[np.intp]
+    ti: NDArray[np.intp]
+    front: NDArray[np.bool_]
+    q: NDArray[np.float64]
+    a: NDArray[np.intp]
+    b: NDArray[np.intp]
+    forced: NDArray[np.bool_]
+    overflow: bool = False
+
+
+def _fan_pairs(
+    fans: HoleFans,
+    plane: _Plane,
+    s,
+    k1,
+    k2,
+    steps: NDArray[np.intp],
+    pairs_max: int = _FAN_PAIRS_MAX,
+) -> _FanPairs | None:
+    """The fans of ``steps`` that can matter (see :class:`HoleFans`) and the pairs
+    of them that meet: candidates by a grid over their bounding boxes, then the
+    triangles themselves (:func:`_triangles_overlap`)."""
     lo_c = plane.bbox[:, :2].min(axis=0)
     hi_c = plane.bbox[:, 2:].max(axis=0)
     facing = fans.normal @ s[steps].T  # (n, T)
@@ -318,7 +381,7 @@ def _fan_loops(
     )
     fi, ti = np.nonzero(cand)
     if fi.size == 0:
-        return
+        return None
     front = facing[fi, ti] > 0.0
     group = ti.astype(np.int64) * (int(fans.body.max()) + 1) + fans.body[fi]
     # only groups with fans of both facings can let light through
@@ -327,8 +390,10 @@ def _fan_loops(
     keep = both[group] == 3
     fi, ti, front, group = fi[keep], ti[keep], front[keep], group[keep]
     if fi.size == 0:
-        return
+        return None
     box = np.stack([lo_x[fi, ti], hi_x[fi, ti], lo_y[fi, ti], hi_y[fi, ti]])  # (4, m)
+    q = np.stack([px[fi, ti], py[fi, ti]], axis=-1)  # (m, 3, 2)
+    del px, py
 
     def meet(a: NDArray[np.intp], b: NDArray[np.intp]) -> NDArray[np.bool_]:
         """Whether entries ``a[i]`` and ``b[i]`` meet: boxes first, then triangles."""
@@ -339,16 +404,16 @@ def _fan_loops(
             & (box[2, b] <= box[3, a])
         )
         at = np.flatnonzero(out)
-        qa = np.stack([px[fi[a[at]], ti[a[at]]], py[fi[a[at]], ti[a[at]]]], axis=-1)
-        qb = np.stack([px[fi[b[at]], ti[b[at]]], py[fi[b[at]], ti[b[at]]]], axis=-1)
-        out[at] = _triangles_overlap(qa, qb)
+        out[at] = _triangles_overlap(q[a[at]], q[b[at]])
         return out
 
+    pa: list[NDArray[np.intp]] = []
+    pb: list[NDArray[np.intp]] = []
     # the grid: cells about the 90th percentile box size, boxes clipped to the cells' rectangle
-    x0 = np.clip(lo_x[fi, ti], lo_c[0], hi_c[0]) - lo_c[0]
-    x1 = np.clip(hi_x[fi, ti], lo_c[0], hi_c[0]) - lo_c[0]
-    y0 = np.clip(lo_y[fi, ti], lo_c[1], hi_c[1]) - lo_c[1]
-    y1 = np.clip(hi_y[fi, ti], lo_c[1], hi_c[1]) - lo_c[1]
+    x0 = np.clip(box[0], lo_c[0], hi_c[0]) - lo_c[0]
+    x1 = np.clip(box[1], lo_c[0], hi_c[0]) - lo_c[0]
+    y0 = np.clip(box[2], lo_c[1], hi_c[1]) - lo_c[1]
+    y1 = np.clip(box[3], lo_c[1], hi_c[1]) - lo_c[1]
     size = np.maximum(x1 - x0, y1 - y0)
     g = max(float(np.quantile(size, _FAN_GRID_QUANTILE)), 1e-9 * float(np.max(hi_c - lo_c)), 1e-12)
     n_x = int(np.ceil(float(hi_c[0] - lo_c[0]) / g)) + 1
@@ -358,7 +423,8 @@ def _fan_loops(
     wx = gx1 - gx0 + 1
     n_cells = wx * (gy1 - gy0 + 1)
     wide = n_cells > _FAN_GRID_MAX_CELLS
-    take = wide.copy()
+    forced = wide.copy()
+    overflow = False
     narrow = np.flatnonzero(~wide)
     if narrow.size:
         cnt = n_cells[narrow]
@@ -375,33 +441,56 @@ def _fan_loops(
         n_back = count - n_front
         kk = np.flatnonzero((n_front > 0) & (n_back > 0))
         n_pairs = n_front[kk] * n_back[kk]
-        if int(n_pairs.sum()) > _FAN_PAIRS_MAX:  # too many to test: take them all
-            take[ent[_ranges(start[kk], count[kk])]] = True
+        if int(n_pairs.sum()) > pairs_max:  # too many to test: take them all
+            forced[ent[_ranges(start[kk], count[kk])]] = True
+            overflow = True
         elif kk.size:
             nf, nb = n_front[kk], n_back[kk]
             a_pos = np.repeat(_ranges(start[kk], nf), np.repeat(nb, nf))
             b_pos = _ranges(np.repeat(start[kk] + nf, nf), np.repeat(nb, nf))
             a, b = ent[a_pos], ent[b_pos]
             hit = meet(a, b)
-            take[a[hit]] = True
-            take[b[hit]] = True
+            pa.append(a[hit])
+            pb.append(b[hit])
     wide_at = np.flatnonzero(wide)
     if wide_at.size:  # a wide fan against every fan of its group facing the other way
         og = np.argsort(group, kind="stable")
         gs = group[og]
         lo = np.searchsorted(gs, group[wide_at], "left")
         n = np.searchsorted(gs, group[wide_at], "right") - lo
-        if int(n.sum()) > _FAN_PAIRS_MAX:
-            take |= np.isin(group, group[wide_at])
+        if int(n.sum()) > pairs_max:
+            forced |= np.isin(group, group[wide_at])
+            overflow = True
         else:
             a, b = np.repeat(wide_at, n), og[_ranges(lo, n)]
             opp = front[a] != front[b]
             a, b = a[opp], b[opp]
-            take[b[meet(a, b)]] = True
-    fi, ti = fi[take], ti[take]
-    if fi.size == 0:
+            hit = meet(a, b)
+            pa.append(a[hit])
+            pb.append(b[hit])
+    empty = np.zeros(0, dtype=np.intp)
+    return _FanPairs(
+        fi, ti, front, q,
+        np.concatenate(pa) if pa else empty, np.concatenate(pb) if pb else empty, forced, overflow,
+    )  # fmt: skip
+
+
+def _fan_loops(
+    fans: HoleFans, plane: _Plane, s, k1, k2, steps: NDArray[np.intp], out: _Loops
+) -> None:
+    """Clockwise projected fan triangles at ``steps``, those that can matter (see
+    :class:`HoleFans`): facing the sun or away from it, over the cells'
+    bounding rectangle, and meeting a fan triangle of the same body facing the
+    other way (:func:`_fan_pairs`)."""
+    fp = _fan_pairs(fans, plane, s, k1, k2, steps)
+    if fp is None:
         return
-    q = np.stack([px[fi, ti], py[fi, ti]], axis=-1)  # (m, 3, 2)
+    take = fp.forced.copy()
+    take[fp.a] = True
+    take[fp.b] = True
+    q, ti = fp.q[take], fp.ti[take]
+    if len(q) == 0:
+        return
     e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
     ccw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] > 0
     q = np.where(ccw[:, None, None], q[:, [0, 2, 1]], q)  # clockwise: winding -1

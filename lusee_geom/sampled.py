@@ -56,6 +56,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+import trimesh
 from numpy.typing import NDArray
 
 from lusee_geom.errors import InputError
@@ -110,12 +111,15 @@ class SampledLit:
         Occlusion rays traced.
     squares_unresolved : int
         Leaf squares left unresolved at the deepest level (shadow corners).
+    hole_pieces : int
+        Polygons of light through holes tested (:mod:`lusee_geom.hole_light`).
     """
 
     lit_fraction: NDArray[np.float64]
     error_bound: NDArray[np.float64]
     rays_traced: int
     squares_unresolved: int
+    hole_pieces: int = 0
 
 
 class _Grid:
@@ -183,24 +187,43 @@ def _positions(g: _Grid, cell, J, K, f: NDArray[np.float64] | None = None) -> ND
 class _Tracer:
     """One chunk's rays: the occlusion function ``fn``, the chunk's sun vectors
     ``s`` (n, 3), clamped cosines ``cos_cell`` (n, n_cells) and its own ray count
-    (chunks run in threads at once)."""
+    (chunks run in threads at once). ``closers``: (cell mask (n_cells,), occlusion
+    function) of the hole fans that close open parts for the cells of a plane
+    (:mod:`lusee_geom.hole_light`): :meth:`lit` sees those parts closed,
+    :meth:`lit_as_is` sees the assembly as it is."""
 
-    def __init__(self, fn, s, cos_cell) -> None:
+    def __init__(self, fn, s, cos_cell, closers=()) -> None:
         self.fn = fn
         self.s = s
         self.s32 = s.astype(np.float32)
         self.cos_cell = cos_cell
+        self.closers = closers
         self.rays = 0
 
-    def lit(self, t, cell, pts) -> NDArray[np.bool_]:
-        """Lit (True) for points ``pts`` (n, 3) [m] of cells at chunk steps ``t``."""
-        if len(pts) == 0:
-            return np.zeros(0, dtype=bool)
+    def _rays(self, t, cell, pts):
         shift = np.minimum(CLIP_HEIGHT_M / self.cos_cell[t, cell], MAX_ORIGIN_SHIFT_M)
         o = (pts + shift[:, None] * self.s[t]).astype(np.float32)
         self.rays += len(pts)
-        d = self.s32[t]
-        return ~self.fn(o, d)
+        return o, self.s32[t]
+
+    def lit(self, t, cell, pts) -> NDArray[np.bool_]:
+        """Lit (True) for points ``pts`` (n, 3) [m] of cells at chunk steps ``t``,
+        open parts closed by their hole fans."""
+        if len(pts) == 0:
+            return np.zeros(0, dtype=bool)
+        o, d = self._rays(t, cell, pts)
+        out = ~self.fn(o, d)
+        for mask, fan_fn in self.closers:
+            at = np.flatnonzero(out & mask[cell])
+            if at.size:
+                out[at] = ~fan_fn(o[at], d[at])
+        return out
+
+    def lit_as_is(self, t, cell, pts) -> NDArray[np.bool_]:
+        """As :meth:`lit`, against the assembly as it is (light through holes)."""
+        if len(pts) == 0:
+            return np.zeros(0, dtype=bool)
+        return ~self.fn(*self._rays(t, cell, pts))
 
 
 def _trace_lattice(g: _Grid, tr: _Tracer, t, cell, J, K) -> NDArray[np.bool_]:
@@ -412,6 +435,7 @@ def sampled_lit_fraction(
     backend: str = "auto",
     threads: int | None = None,
     progress: Callable[[int], None] | None = None,
+    through_holes: bool = False,
 ) -> SampledLit:
     """Lit fractions converged to the exact area by adaptive sampling.
 
@@ -433,6 +457,11 @@ def sampled_lit_fraction(
         Ray backend and threads (:func:`lusee_geom.raytrace.make_occlusion_tracer`).
     progress : callable, optional
         Called with a step count as chunks complete.
+    through_holes : bool
+        Add the light through the holes of open parts as polygons
+        (:mod:`lusee_geom.hole_light`; the grid's rays then see those parts
+        closed by their hole fans). False: rays alone, which miss the light
+        through holes narrower than the grid.
 
     Returns
     -------
@@ -459,7 +488,13 @@ def sampled_lit_fraction(
     half_diag = 0.5 * np.hypot(lay.width_m / g.shapes[:, 1], lay.height_m / g.shapes[:, 0])
     cell_frames = _cell_frames(scene)
     scene.proxy_pieces  # noqa: B018  (built once here, not by the chunk threads)
-    tracer: list = []  # the occlusion function, made by the first chunk that needs rays
+    tracer: list = []  # the occlusion functions, made by the first chunk that needs rays
+    fan_planes = []  # (plane, its hole fans) where light through holes is added
+    if through_holes:
+        for p, plane in enumerate(scene.planes):
+            fans = scene.plane_hole_fans(p)
+            if fans is not None:
+                fan_planes.append((plane, fans))
     lock = threading.Lock()
 
     def chunk(first: int) -> tuple[int, int, int]:
@@ -489,7 +524,7 @@ def sampled_lit_fraction(
                 g.offsets, cell_frames, g.shapes, keep, centred=True,
             )  # fmt: skip
         if not (any_on and keep.any()):
-            return len(steps), 0, 0
+            return len(steps), 0, 0, 0
         with lock:
             if not tracer:
                 from lusee_geom.raytrace import make_occlusion_tracer
@@ -497,7 +532,15 @@ def sampled_lit_fraction(
                 tracer.append(
                     make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
                 )
-        tr = _Tracer(tracer[0], s[steps], np.maximum(cos_cell[steps], COS_MIN))
+                closers = []
+                for plane, fans in fan_planes:
+                    mask = np.zeros(nc, dtype=bool)
+                    mask[plane.cells] = True
+                    fn = make_occlusion_tracer(_fan_mesh(plane, fans), backend=backend,
+                                               threads=threads)  # fmt: skip
+                    closers.append((mask, fn))
+                tracer.append(closers)
+        tr = _Tracer(tracer[0], s[steps], np.maximum(cos_cell[steps], COS_MIN), tracer[1])
         tt, fl = np.divmod(np.flatnonzero(keep), n_sq)
         cell, j, k = g.sq_cell[fl], g.sq_j[fl], g.sq_k[fl]
         # level-0 corners: each distinct one traced once (dense per-chunk lattice)
@@ -519,12 +562,19 @@ def sampled_lit_fraction(
         area = lay.area_m2[None, :]
         lit[steps] -= dark.reshape(len(steps), nc) / area
         err[steps] = bound.reshape(len(steps), nc) / area
-        return len(steps), tr.rays, unresolved[0]
+        n_pieces = 0
+        for plane, fans in fan_planes:
+            light, light_bound, n = _through_holes(tr, plane, fans, s[steps])
+            cells_area = lay.area_m2[plane.cells][None, :]
+            lit[np.ix_(steps, plane.cells)] += light / cells_area
+            err[np.ix_(steps, plane.cells)] += light_bound / cells_area
+            n_pieces += n
+        return len(steps), tr.rays, unresolved[0], n_pieces
 
     starts = range(0, n_t, int(chunk_steps))
     up = any(bool((s @ plane.normal > COS_MIN).any()) for plane in scene.planes)
     workers = _chunk_workers(scene, backend, threads, len(starts), up)
-    rays = squares_unresolved = 0
+    rays = squares_unresolved = pieces = 0
     with contextlib.ExitStack() as stack:
         if workers > 1:  # chunks in flight at once: one's bookkeeping, another's rays
             pool = stack.enter_context(
@@ -533,15 +583,71 @@ def sampled_lit_fraction(
             done = pool.map(chunk, starts)
         else:
             done = map(chunk, starts)
-        for n_steps, n_rays, n_unresolved in done:
+        for n_steps, n_rays, n_unresolved, n_pieces in done:
             rays += n_rays
             squares_unresolved += n_unresolved
+            pieces += n_pieces
             if progress is not None:
                 progress(n_steps)
     lit = np.clip(lit, 0.0, 1.0)
     lit[cos_cell <= COS_MIN] = 0.0
     err[cos_cell <= COS_MIN] = 0.0
-    return SampledLit(lit, err, rays, squares_unresolved)
+    return SampledLit(lit, err, rays, squares_unresolved, pieces)
+
+
+#: Corner rays of a hole-light polygon start this fraction of the way from each
+#: corner to its centroid (inside it, off its edges).
+_CORNER_INSET = 0.01
+
+
+def _fan_mesh(plane, fans) -> trimesh.Trimesh:
+    """The hole fans of a plane (:class:`lusee_geom.exact.HoleFans`) as a mesh [m]."""
+    v = (
+        plane.origin
+        + fans.x2d[..., :1] * plane.e1
+        + fans.x2d[..., 1:] * plane.e2
+        + fans.d[..., None] * plane.normal
+    ).reshape(-1, 3)
+    return trimesh.Trimesh(v, np.arange(len(v)).reshape(-1, 3), process=False)
+
+
+def _through_holes(tr: _Tracer, plane, fans, s_chunk: NDArray[np.float64]):
+    """Light through the holes of ``fans``' parts on the cells of ``plane`` at a
+    chunk's steps (sun vectors ``s_chunk`` (n, 3)): area lit and its error bound,
+    each (n, k) [m2] for the plane's k cells, and the polygons tested.
+
+    Each polygon of :func:`lusee_geom.hole_light.hole_pieces` is lit when the ray
+    from its centroid passes the assembly as it is. Rays from just inside its
+    corners check it: where one disagrees (another part's shadow edge or a second
+    pair of holes crosses it) the polygon's area goes into the bound.
+    """
+    from lusee_geom.hole_light import hole_pieces
+
+    k = len(plane.cells)
+    light = np.zeros((len(s_chunk), k))
+    bound = np.zeros((len(s_chunk), k))
+    on = np.flatnonzero(s_chunk @ plane.normal > COS_MIN)
+    if on.size == 0:
+        return light, bound, 0
+    pc = hole_pieces(fans, plane, s_chunk[on])
+    m = len(pc.area)
+    if m == 0:
+        return light, bound, 0
+
+    def points(xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        return plane.origin + xy[:, :1] * plane.e1 + xy[:, 1:] * plane.e2
+
+    t = on[pc.step]
+    cell = plane.cells[pc.cell]
+    lit_c = tr.lit_as_is(t, cell, points(pc.centroid))
+    rows, cols = np.nonzero(np.arange(pc.corners.shape[1])[None, :] < pc.n_corners[:, None])
+    q = pc.corners[rows, cols]
+    q = q + _CORNER_INSET * (pc.centroid[rows] - q)
+    lit_q = tr.lit_as_is(t[rows], cell[rows], points(q))
+    disagree = np.bincount(rows, weights=lit_q != lit_c[rows], minlength=m) > 0
+    np.add.at(light, (t[lit_c], pc.cell[lit_c]), pc.area[lit_c])
+    np.add.at(bound, (t[disagree], pc.cell[disagree]), pc.area[disagree])
+    return light, bound, m
 
 
 def _chunk_workers(

@@ -334,6 +334,22 @@ class ShadowScene:
     def _fast_geometry(self) -> dict[int, Any]:
         return {}
 
+    def plane_hole_fans(self, p: int):
+        """The hole fans of the open bodies shaded on plane ``p`` as closed surfaces
+        less their fans (:attr:`lusee_geom.exact.PlaneGeometry.fans`), built once;
+        None when there are none."""
+        if p in self._fast_geometry:
+            return self._fast_geometry[p].fans
+        if p not in self._plane_fans:
+            from lusee_geom.exact import plane_hole_fans
+
+            self._plane_fans[p] = plane_hole_fans(self, p)
+        return self._plane_fans[p]
+
+    @functools.cached_property
+    def _plane_fans(self) -> dict[int, Any]:
+        return {}
+
     @functools.cached_property
     def reference_kinds(self) -> list[str]:
         """How the reference exact engine handles each part: ``"convex"``

@@ -1,0 +1,577 @@
+"""Light through the holes of open parts, exactly, for the ``sampled`` method.
+
+A part that CAD export left with faces missing lets light through where the
+line from a cell point to the sun crosses its surface only through holes.
+Such spots are the size of the mesh's triangles (a fraction of a mm2 on a
+million-triangle part) and many, so a sampling grid of mm spacing misses most
+of them: on the ``open-1000000`` deck of ``bench/cad_meshes.py`` rays alone
+were darker than the exact shadow by up to 5.9e-3 of a cell.
+
+So :mod:`lusee_geom.sampled` traces its rays against each open part closed by
+its hole fans (:func:`lusee_geom.silhouette.hole_fans`, the triangles that
+close each hole: the fans of :attr:`lusee_geom.exact.PlaneGeometry.fans`), and
+this module adds the light through the holes as polygons:
+
+1. at each step, the projected fan triangles facing the sun and those facing
+   away from it, over the cells' rectangle (:func:`hole_pieces`);
+2. the pairs of the same closed body, one of each facing, whose projections
+   meet (a grid over the cells' rectangle, cell size the mean projected fan
+   size, then the triangles themselves);
+3. each pair's common polygon (the front triangle clipped by the back one's
+   edges), clipped again by each cell it meets: exact convex clipping;
+4. in :mod:`lusee_geom.sampled`, occlusion rays against the assembly as it is
+   (holes open) from the piece's centroid and from points just inside its
+   corners: the piece is lit when the centroid's ray passes.
+
+Along the line from a plane point to the sun a closed body is entered through
+a face turned away from the sun as often as it is left through one facing it,
+so for a part that every such line crosses at most twice (convex along the
+sun: a rod, a plate, a box) the pieces of different pairs are disjoint and
+their sum is the exact light through the holes. Where the line crosses a part
+four times light needs four holes in a row (about 1e-6 of the shadow at a
+3 % hole fraction); where another part's shadow edge, or a second pair of
+holes, crosses a piece, its rays disagree and the piece's whole area goes
+into the error bound.
+
+The pairing runs as one compiled loop (numba, the ``fast`` extra); without
+numba, or with ``LUSEE_SIM_BACKEND=numpy``, the same pieces come from the
+exact method's vectorised fan pairing (:func:`lusee_geom.exact._fan_pairs`,
+about 0.3 s per step on that deck).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lusee_geom.compiled import numba_jit, writable
+from lusee_geom.exact import HoleFans
+from lusee_geom.shadow_geometry import COS_MIN, _Plane
+
+__all__ = ["HolePieces", "hole_pieces", "pieces_backend"]
+
+#: A front fan whose projected box covers more grid cells than this is paired
+#: with every back fan of its body directly instead of through the grid.
+_WIDE_CELLS = 256
+#: Grid entries allowed per fan on average (past them, fans count as wide).
+_ENTRIES_PER_FAN = 32
+#: Pairing grid cell over the median projected fan size [-].
+_GRID_PER_SIZE = 0.25
+#: Most grid cells of the pairing grid (the cell size grows past it).
+_GRID_MAX = 1 << 18
+#: Vertices a piece can have: a triangle clipped by a triangle's three edges
+#: (6), then by a cell's four (10); with room to spare.
+_MAX_VERTS = 12
+
+
+@dataclass(frozen=True)
+class HolePieces:
+    """Polygons of possible light through holes, one per (fan pair, cell).
+
+    Attributes
+    ----------
+    step : (m,) int
+        Index into the ``steps`` given to :func:`hole_pieces`.
+    cell : (m,) int
+        Index into ``plane.cells``.
+    area : (m,) float [m2]
+        Polygon area.
+    centroid : (m, 2) float [m]
+        Polygon centroid, plane coordinates.
+    corners : (m, k, 2) float [m]
+        Polygon vertices (counter-clockwise), plane coordinates; row ``i`` uses
+        the first ``n_corners[i]``.
+    n_corners : (m,) int
+        Vertices of each polygon.
+    """
+
+    step: NDArray[np.intp]
+    cell: NDArray[np.intp]
+    area: NDArray[np.float64]
+    centroid: NDArray[np.float64]
+    corners: NDArray[np.float64]
+    n_corners: NDArray[np.intp]
+
+
+def _build_kernel(jit) -> Any:
+    """The pairing loop, compiled by ``jit`` (``numba.njit``) or as plain Python."""
+
+    @jit
+    def clip_left(src, n, ax, ay, bx, by, dst):
+        """Sutherland-Hodgman: the part of polygon ``src[:n]`` left of a -> b into ``dst``."""
+        ex, ey = bx - ax, by - ay
+        m = 0
+        for i in range(n):
+            px, py = src[i, 0], src[i, 1]
+            j = i + 1 if i + 1 < n else 0
+            qx, qy = src[j, 0], src[j, 1]
+            dp = ex * (py - ay) - ey * (px - ax)
+            dq = ex * (qy - ay) - ey * (qx - ax)
+            if dp >= 0.0:
+                dst[m, 0], dst[m, 1] = px, py
+                m += 1
+            if (dp >= 0.0) != (dq >= 0.0):
+                f = dp / (dp - dq)
+                dst[m, 0], dst[m, 1] = px + f * (qx - px), py + f * (qy - py)
+                m += 1
+        return m
+
+    @jit
+    def area_centroid(p, n):
+        """Signed area (counter-clockwise positive) and centroid of ``p[:n]``."""
+        if n < 3:
+            return 0.0, 0.0, 0.0
+        x0, y0 = p[0, 0], p[0, 1]
+        a2 = cx = cy = 0.0
+        for i in range(n):
+            j = i + 1 if i + 1 < n else 0
+            ax, ay = p[i, 0] - x0, p[i, 1] - y0
+            bx, by = p[j, 0] - x0, p[j, 1] - y0
+            cr = ax * by - bx * ay
+            a2 += cr
+            cx += cr * (ax + bx)
+            cy += cr * (ay + by)
+        if a2 == 0.0:
+            return 0.0, x0, y0
+        return 0.5 * a2, x0 + cx / (3.0 * a2), y0 + cy / (3.0 * a2)
+
+    @jit
+    def separated(px, py, i, j):
+        """Whether an edge of counter-clockwise triangle ``i`` or ``j`` has the other
+        on its right, touching it at most (the projections share no area)."""
+        for a, b in ((i, j), (j, i)):
+            for k in range(3):
+                kk = k + 1 if k + 1 < 3 else 0
+                ax, ay = px[a, k], py[a, k]
+                ex, ey = px[a, kk] - ax, py[a, kk] - ay
+                out = True
+                for v in range(3):
+                    if ex * (py[b, v] - ay) - ey * (px[b, v] - ax) > 0.0:
+                        out = False
+                        break
+                if out:
+                    return True
+        return False
+
+    @jit
+    def pair_pieces(i, j, t, px, py, quads, qbox, bufs, out, cnt):
+        """Pieces of fans ``i`` (front) and ``j`` (back) at step ``t`` into ``out``."""
+        a, b = bufs[0], bufs[1]
+        for k in range(3):
+            a[k, 0], a[k, 1] = px[i, k], py[i, k]
+        n = 3
+        for k in range(3):
+            kk = k + 1 if k + 1 < 3 else 0
+            n = clip_left(a, n, px[j, k], py[j, k], px[j, kk], py[j, kk], b)
+            a, b = b, a
+            if n < 3:
+                return cnt
+        area, _, _ = area_centroid(a, n)
+        if area <= 0.0:
+            return cnt
+        lo_x = hi_x = a[0, 0]
+        lo_y = hi_y = a[0, 1]
+        for k in range(1, n):
+            lo_x, hi_x = min(lo_x, a[k, 0]), max(hi_x, a[k, 0])
+            lo_y, hi_y = min(lo_y, a[k, 1]), max(hi_y, a[k, 1])
+        o_t, o_c, o_a, o_x, o_y, o_n, o_p = out
+        for q in range(quads.shape[0]):
+            if (
+                lo_x >= qbox[q, 2] or hi_x <= qbox[q, 0] or lo_y >= qbox[q, 3]
+                or hi_y <= qbox[q, 1]
+            ):  # fmt: skip
+                continue
+            src, dst = bufs[3], bufs[4]
+            for k in range(n):
+                src[k, 0], src[k, 1] = a[k, 0], a[k, 1]
+            m = n
+            for k in range(4):
+                kk = k + 1 if k + 1 < 4 else 0
+                m = clip_left(src, m, quads[q, k, 0], quads[q, k, 1], quads[q, kk, 0],
+                              quads[q, kk, 1], dst)  # fmt: skip
+                src, dst = dst, src
+                if m < 3:
+                    break
+            if m < 3:
+                continue
+            pa, cx, cy = area_centroid(src, m)
+            if pa <= 0.0:
+                continue
+            if cnt == o_t.shape[0]:
+                return -1 - cnt  # full: the caller grows the buffers
+            o_t[cnt], o_c[cnt], o_a[cnt], o_x[cnt], o_y[cnt], o_n[cnt] = t, q, pa, cx, cy, m
+            for k in range(m):
+                o_p[cnt, k, 0], o_p[cnt, k, 1] = src[k, 0], src[k, 1]
+            cnt += 1
+        return cnt
+
+    @jit
+    def step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, work, bufs, out, cnt):
+        """All pieces of step ``t`` (see :func:`hole_pieces`); -1 - cnt when ``out`` is full."""
+        px, py, box, front, cand, head, nxt, ent, ebucket, wide, size = work
+        n = x2d.shape[0]
+        sx, sy, sz = s[t, 0], s[t, 1], s[t, 2]
+        rx0, ry0, rx1, ry1 = rect[0], rect[1], rect[2], rect[3]
+        m = n_front = n_back = 0
+        for i in range(n):
+            f = normal[i, 0] * sx + normal[i, 1] * sy + normal[i, 2] * sz
+            if f == 0.0:
+                continue
+            for k in range(3):
+                px[i, k] = x2d[i, k, 0] - dh[i, k] * k1[t]
+                py[i, k] = x2d[i, k, 1] - dh[i, k] * k2[t]
+            cr = (px[i, 1] - px[i, 0]) * (py[i, 2] - py[i, 0]) - (px[i, 2] - px[i, 0]) * (
+                py[i, 1] - py[i, 0]
+            )
+            if cr < 0.0:  # counter-clockwise from here on
+                px[i, 1], px[i, 2] = px[i, 2], px[i, 1]
+                py[i, 1], py[i, 2] = py[i, 2], py[i, 1]
+            lo_x = min(px[i, 0], px[i, 1], px[i, 2])
+            hi_x = max(px[i, 0], px[i, 1], px[i, 2])
+            lo_y = min(py[i, 0], py[i, 1], py[i, 2])
+            hi_y = max(py[i, 0], py[i, 1], py[i, 2])
+            if lo_x >= rx1 or hi_x <= rx0 or lo_y >= ry1 or hi_y <= ry0:
+                continue
+            box[i, 0], box[i, 1], box[i, 2], box[i, 3] = lo_x, lo_y, hi_x, hi_y
+            front[i] = f > 0.0
+            cand[m] = i
+            m += 1
+            if f > 0.0:
+                n_front += 1
+            else:
+                n_back += 1
+            size[m - 1] = max(min(hi_x, rx1) - max(lo_x, rx0), min(hi_y, ry1) - max(lo_y, ry0))
+        if n_front == 0 or n_back == 0:
+            return cnt
+        w, h = rx1 - rx0, ry1 - ry0
+        g = max(_GRID_PER_SIZE * np.median(size[:m]), 1e-9 * max(w, h), 1e-12)
+        while (int(w / g) + 1) * (int(h / g) + 1) > head.shape[0]:
+            g *= 1.25
+        nx, ny = int(w / g) + 1, int(h / g) + 1
+        # the front fans into the grid (wide ones aside), as linked lists per grid cell
+        ne = nw = 0
+        for c in range(m):
+            i = cand[c]
+            if not front[i]:
+                continue
+            gx0 = min(max(int((max(box[i, 0], rx0) - rx0) / g), 0), nx - 1)
+            gx1 = min(max(int((min(box[i, 2], rx1) - rx0) / g), 0), nx - 1)
+            gy0 = min(max(int((max(box[i, 1], ry0) - ry0) / g), 0), ny - 1)
+            gy1 = min(max(int((min(box[i, 3], ry1) - ry0) / g), 0), ny - 1)
+            n_cells = (gx1 - gx0 + 1) * (gy1 - gy0 + 1)
+            if n_cells > _WIDE_CELLS or ne + n_cells > ent.shape[0]:
+                wide[nw] = i
+                nw += 1
+                continue
+            for gy in range(gy0, gy1 + 1):
+                for gx in range(gx0, gx1 + 1):
+                    bk = gy * nx + gx
+                    ent[ne], nxt[ne], ebucket[ne] = i, head[bk], bk
+                    head[bk] = ne
+                    ne += 1
+        for c in range(m):
+            j = cand[c]
+            if front[j]:
+                continue
+            gx0 = min(max(int((max(box[j, 0], rx0) - rx0) / g), 0), nx - 1)
+            gx1 = min(max(int((min(box[j, 2], rx1) - rx0) / g), 0), nx - 1)
+            gy0 = min(max(int((max(box[j, 1], ry0) - ry0) / g), 0), ny - 1)
+            gy1 = min(max(int((min(box[j, 3], ry1) - ry0) / g), 0), ny - 1)
+            if (gx1 - gx0 + 1) * (gy1 - gy0 + 1) > _WIDE_CELLS:
+                # a wide back fan: against every front fan of its body
+                for c2 in range(m):
+                    i = cand[c2]
+                    if (
+                        not front[i] or body[i] != body[j] or box[i, 0] > box[j, 2]
+                        or box[j, 0] > box[i, 2] or box[i, 1] > box[j, 3] or box[j, 1] > box[i, 3]
+                    ):  # fmt: skip
+                        continue
+                    if not separated(px, py, i, j):
+                        cnt = pair_pieces(i, j, t, px, py, quads, qbox, bufs, out, cnt)
+                    if cnt < 0:
+                        break
+            else:
+                for gy in range(gy0, gy1 + 1):
+                    for gx in range(gx0, gx1 + 1):
+                        e = head[gy * nx + gx]
+                        while e >= 0 and cnt >= 0:
+                            i = ent[e]
+                            e = nxt[e]
+                            if (
+                                body[i] != body[j] or box[i, 0] > box[j, 2]
+                                or box[j, 0] > box[i, 2] or box[i, 1] > box[j, 3]
+                                or box[j, 1] > box[i, 3]
+                            ):  # fmt: skip
+                                continue
+                            # each pair once: in the grid cell of its boxes' common corner
+                            cx = max(box[i, 0], box[j, 0], rx0)
+                            cy = max(box[i, 1], box[j, 1], ry0)
+                            if min(int((cx - rx0) / g), nx - 1) != gx:
+                                continue
+                            if min(int((cy - ry0) / g), ny - 1) != gy:
+                                continue
+                            if not separated(px, py, i, j):
+                                cnt = pair_pieces(i, j, t, px, py, quads, qbox, bufs, out, cnt)
+                for w_ in range(nw):
+                    if cnt < 0:
+                        break
+                    i = wide[w_]
+                    if (
+                        body[i] != body[j] or box[i, 0] > box[j, 2] or box[j, 0] > box[i, 2]
+                        or box[i, 1] > box[j, 3] or box[j, 1] > box[i, 3]
+                    ):  # fmt: skip
+                        continue
+                    if not separated(px, py, i, j):
+                        cnt = pair_pieces(i, j, t, px, py, quads, qbox, bufs, out, cnt)
+            if cnt < 0:
+                break
+        for e in range(ne):
+            head[ebucket[e]] = -1
+        return cnt
+
+    @jit
+    def all_pieces(x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, t0, cap):
+        """Pieces of steps ``t0, ...``: (count, next step, output arrays); stops
+        before a step whose pieces do not fit in ``cap``."""
+        n = x2d.shape[0]
+        px = np.empty((n, 3))
+        py = np.empty((n, 3))
+        box = np.empty((n, 4))
+        front = np.zeros(n, dtype=np.bool_)
+        cand = np.empty(n, dtype=np.int64)
+        head = np.full(_GRID_MAX, -1, dtype=np.int64)
+        nxt = np.empty(n * _ENTRIES_PER_FAN, dtype=np.int64)
+        ent = np.empty(n * _ENTRIES_PER_FAN, dtype=np.int64)
+        ebucket = np.empty(n * _ENTRIES_PER_FAN, dtype=np.int64)
+        wide = np.empty(n, dtype=np.int64)
+        size = np.empty(n)
+        work = (px, py, box, front, cand, head, nxt, ent, ebucket, wide, size)
+        bufs = (
+            np.empty((_MAX_VERTS, 2)), np.empty((_MAX_VERTS, 2)), np.empty((_MAX_VERTS, 2)),
+            np.empty((_MAX_VERTS, 2)), np.empty((_MAX_VERTS, 2)),
+        )  # fmt: skip
+        out = (
+            np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap),
+            np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64),
+            np.empty((cap, _MAX_VERTS, 2)),
+        )  # fmt: skip
+        cnt = 0
+        t = t0
+        while t < s.shape[0]:
+            got = step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, work,
+                              bufs, out, cnt)  # fmt: skip
+            if got < 0:
+                for e in range(head.shape[0]):  # left mid-step: clear the grid
+                    head[e] = -1
+                break
+            cnt = got
+            t += 1
+        return cnt, t, out
+
+    return all_pieces
+
+
+_KERNELS: dict[str, Any] = {}
+
+
+def _kernel() -> Any | None:
+    """The compiled pairing loop, or None (numba missing or ``LUSEE_SIM_BACKEND=numpy``)."""
+    jit = numba_jit()
+    if jit is None:
+        return None
+    if "numba" not in _KERNELS:
+        _KERNELS["numba"] = _build_kernel(jit)
+    return _KERNELS["numba"]
+
+
+def pieces_backend() -> str:
+    """Which implementation :func:`hole_pieces` uses: ``"numba"`` or ``"numpy"``."""
+    return "numpy" if _kernel() is None else "numba"
+
+
+def _ccw_quads(plane: _Plane) -> NDArray[np.float64]:
+    """The plane's cell corners (k, 4, 2), counter-clockwise."""
+    q = np.asarray(plane.corners_2d, dtype=float)
+    e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+    cw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
+    return np.where(cw[:, None, None], q[:, ::-1], q)
+
+
+def _projection(plane: _Plane, s: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    c = s @ plane.normal
+    safe = np.where(c > COS_MIN, c, 1.0)
+    return (s @ plane.e1) / safe, (s @ plane.e2) / safe
+
+
+def hole_pieces(
+    fans: HoleFans,
+    plane: _Plane,
+    s: NDArray[np.float64],
+    kernel: Any | None = "auto",
+) -> HolePieces:
+    """Polygons on the cells of ``plane`` where light may pass through holes.
+
+    Parameters
+    ----------
+    fans : HoleFans
+        The plane's hole fans (:attr:`lusee_geom.exact.PlaneGeometry.fans`).
+    plane : _Plane
+    s : (n_t, 3) float
+        Unit sun vectors, body frame, all in front of the plane
+        (``s @ plane.normal > COS_MIN``).
+    kernel : optional
+        ``"auto"``: the compiled loop when numba is available, else the
+        vectorised fan pairing; ``None``: the vectorised pairing; or a kernel
+        from ``_build_kernel`` (tests run it as plain Python).
+
+    Returns
+    -------
+    HolePieces
+        One polygon per (pair of opposite fans of one body whose projections
+        meet, cell), with positive area.
+    """
+    if isinstance(kernel, str):
+        kernel = _kernel()
+    k1, k2 = _projection(plane, s)
+    quads = _ccw_quads(plane)
+    qbox = np.asarray(plane.bbox, dtype=float)
+    rect = np.array([qbox[:, 0].min(), qbox[:, 1].min(), qbox[:, 2].max(), qbox[:, 3].max()])
+    if kernel is None:
+        return _numpy_pieces(fans, plane, s, k1, k2, quads, qbox)
+    args = (
+        writable(fans.x2d), writable(fans.d), writable(fans.normal),
+        np.require(fans.body, dtype=np.int64, requirements=["C", "W"]),
+        writable(s), writable(k1), writable(k2), rect, writable(quads), writable(qbox),
+    )  # fmt: skip
+    parts = []
+    t0, cap = 0, 4096
+    while t0 < len(s):
+        cnt, t1, out = kernel(*args, t0, cap)
+        parts.append(tuple(np.array(a[:cnt]) for a in out))
+        if t1 < len(s):  # stopped before a step whose pieces did not fit: more room
+            cap *= 4
+        t0 = t1
+    cat = [np.concatenate([p[k] for p in parts]) for k in range(7)]
+    width = max(1, int(cat[5].max()) if len(cat[5]) else 1)
+    corners = cat[6][:, :width]
+    corners[np.arange(width)[None, :] >= cat[5][:, None]] = 0.0  # unused slots
+    return HolePieces(
+        cat[0].astype(np.intp), cat[1].astype(np.intp), cat[2],
+        np.stack([cat[3], cat[4]], axis=1), corners, cat[5].astype(np.intp),
+    )  # fmt: skip
+
+
+def _clip_polygons(pts, n, a, b):
+    """Clip polygons ``pts`` (m, k, 2) with ``n`` (m,) vertices to the left of
+    the lines ``a -> b`` (m, 2) each (Sutherland-Hodgman, vectorised)."""
+    m, k, _ = pts.shape
+    if m == 0 or k == 0:
+        return pts, n
+    idx = np.arange(k)
+    valid = idx[None, :] < n[:, None]
+    nxt = np.where(idx[None, :] + 1 < n[:, None], idx[None, :] + 1, 0)
+    q = np.take_along_axis(pts, nxt[:, :, None], axis=1)
+    e = b - a
+    rel = pts - a[:, None, :]
+    dp = e[:, None, 0] * rel[..., 1] - e[:, None, 1] * rel[..., 0]
+    dq = np.take_along_axis(dp, nxt, axis=1)
+    ip, iq = dp >= 0.0, dq >= 0.0
+    cross = valid & (ip != iq)
+    f = np.where(cross, dp / np.where(cross, dp - dq, 1.0), 0.0)
+    out = np.empty((m, 2 * k, 2))
+    out[:, 0::2] = pts
+    out[:, 1::2] = pts + f[:, :, None] * (q - pts)
+    keep = np.empty((m, 2 * k), dtype=bool)
+    keep[:, 0::2] = valid & ip
+    keep[:, 1::2] = cross
+    n_out = keep.sum(axis=1)
+    width = max(int(n_out.max()), 1)
+    order = np.argsort(~keep, axis=1, kind="stable")[:, :width]
+    return np.take_along_axis(out, order[:, :, None], axis=1), n_out
+
+
+def _area_centroid(pts, n):
+    """Signed areas (m,) [m2] and centroids (m, 2) of polygons ``pts`` (m, k, 2)."""
+    k = pts.shape[1]
+    idx = np.arange(k)
+    valid = idx[None, :] < n[:, None]
+    nxt = np.where(idx[None, :] + 1 < n[:, None], idx[None, :] + 1, 0)
+    q = np.take_along_axis(pts, nxt[:, :, None], axis=1)
+    p0 = pts[:, :1]
+    a, b = pts - p0, q - p0
+    cr = np.where(valid & (n[:, None] >= 3), a[..., 0] * b[..., 1] - b[..., 0] * a[..., 1], 0.0)
+    a2 = cr.sum(axis=1)
+    cx = (cr[:, :, None] * (a + b)).sum(axis=1)
+    safe = np.where(a2 != 0.0, a2, 1.0)
+    cen = p0[:, 0] + np.where((a2 != 0.0)[:, None], cx / (3.0 * safe[:, None]), 0.0)
+    return 0.5 * a2, cen
+
+
+def _numpy_pieces(fans, plane, s, k1, k2, quads, qbox) -> HolePieces:
+    """:func:`hole_pieces` by the exact method's vectorised fan pairing."""
+    from lusee_geom.exact import EXACT_CHUNK_ELEMENTS, _fan_pairs
+
+    out: list[tuple] = []
+    per = max(1, min(8, EXACT_CHUNK_ELEMENTS // max(1, 12 * len(fans.body))))
+    todo = [np.arange(a, min(a + per, len(s))) for a in range(0, len(s), per)]
+    while todo:
+        chunk = todo.pop()
+        fp = _fan_pairs(fans, plane, s, k1, k2, chunk)
+        if fp is not None and fp.overflow:  # every pair is needed: fewer steps at a time
+            if len(chunk) > 1:
+                todo += [chunk[: len(chunk) // 2], chunk[len(chunk) // 2 :]]
+                continue
+            fp = _fan_pairs(fans, plane, s, k1, k2, chunk, pairs_max=1 << 62)
+        if fp is None or len(fp.a) == 0:
+            continue
+        f = np.where(fp.front[fp.a], fp.a, fp.b)
+        b = np.where(fp.front[fp.a], fp.b, fp.a)
+        f, b = np.unique(np.stack([f, b]), axis=1)  # a pair met in several grid cells
+        qf, qb = _ccw_tris(fp.q[f]), _ccw_tris(fp.q[b])
+        spot, ns = qf, np.full(len(f), 3)
+        for k in range(3):
+            spot, ns = _clip_polygons(spot, ns, qb[:, k], qb[:, (k + 1) % 3])
+        a2, _ = _area_centroid(spot, ns)
+        ok = a2 > 0.0
+        spot, ns, ti = spot[ok], ns[ok], fp.ti[f[ok]]
+        if len(ti) == 0:
+            continue
+        valid = np.arange(spot.shape[1])[None, :] < ns[:, None]
+        lo = np.where(valid[..., None], spot, np.inf).min(axis=1)
+        hi = np.where(valid[..., None], spot, -np.inf).max(axis=1)
+        si, ci = np.nonzero(
+            (lo[:, None, 0] < qbox[None, :, 2])
+            & (hi[:, None, 0] > qbox[None, :, 0])
+            & (lo[:, None, 1] < qbox[None, :, 3])
+            & (hi[:, None, 1] > qbox[None, :, 1])
+        )
+        piece, npc = spot[si], ns[si]
+        for k in range(4):
+            piece, npc = _clip_polygons(piece, npc, quads[ci, k], quads[ci, (k + 1) % 4])
+        pa, cen = _area_centroid(piece, npc)
+        ok = pa > 0.0
+        out.append((chunk[ti[si[ok]]], ci[ok], pa[ok], cen[ok], piece[ok], npc[ok]))
+    if not out:
+        z = np.zeros(0, dtype=np.intp)
+        return HolePieces(z, z, np.zeros(0), np.zeros((0, 2)), np.zeros((0, 1, 2)), z)
+    width = max(p[4].shape[1] for p in out)
+    corners = np.concatenate(
+        [np.pad(p[4], ((0, 0), (0, width - p[4].shape[1]), (0, 0))) for p in out]
+    )
+    return HolePieces(
+        np.concatenate([p[0] for p in out]).astype(np.intp),
+        np.concatenate([p[1] for p in out]).astype(np.intp),
+        np.concatenate([p[2] for p in out]),
+        np.concatenate([p[3] for p in out]),
+        corners,
+        np.concatenate([p[5] for p in out]).astype(np.intp),
+    )
+
+
+def _ccw_tris(tri: NDArray[np.float64]) -> NDArray[np.float64]:
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    cw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
+    return np.where(cw[:, None, None], tri[:, [0, 2, 1]], tri)

@@ -1,0 +1,117 @@
+"""Light through the holes of open parts (lusee_geom.hole_light) and the
+``sampled`` method's ``through_holes`` option, against the exact polygons."""
+
+from __future__ import annotations
+
+import manifold3d
+import numpy as np
+import pytest
+import trimesh
+
+from lusee_geom import frames
+from lusee_geom import hole_light as H
+from lusee_geom.sampled import sampled_lit_fraction
+from lusee_geom.shading import ShadowScene, compute_shading
+from lusee_geom.shadow_geometry import COS_MIN
+from tests.test_shading import X, Y, cells
+from tests.test_shading_scale import SUN, _open_deck, _ring_layout
+
+
+def _areas(p: H.HolePieces, n_t: int, k: int) -> np.ndarray:
+    out = np.zeros((n_t, k))
+    np.add.at(out, (p.step, p.cell), p.area)
+    return out
+
+
+def test_compiled_python_and_numpy_pairings_give_the_same_pieces():
+    pytest.importorskip("numba")
+    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
+    plane = scene.planes[0]
+    fans = scene.plane_hole_fans(0)
+    assert fans is not None and len(fans.body) > 50
+    s = SUN[SUN @ plane.normal > COS_MIN]
+    k = len(plane.cells)
+    ref = _areas(H.hole_pieces(fans, plane, s, kernel=None), len(s), k)  # vectorised pairing
+    assert ref.sum() > 1e-6  # light through holes to find [m2]
+    compiled = H.hole_pieces(fans, plane, s)
+    assert H.pieces_backend() == "numba"
+    python = H.hole_pieces(fans, plane, s[:2], kernel=H._build_kernel(lambda f: f))
+    np.testing.assert_allclose(_areas(compiled, len(s), k), ref, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(_areas(python, 2, k), ref[:2], rtol=0, atol=1e-15)
+    # each polygon's stated centroid and area are those of its corners
+    a, c = H._area_centroid(compiled.corners, compiled.n_corners)
+    np.testing.assert_allclose(a, compiled.area, rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(c, compiled.centroid, rtol=0, atol=1e-9)
+
+
+def test_pieces_grow_their_buffers_without_losing_any():
+    pytest.importorskip("numba")
+    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
+    plane = scene.planes[0]
+    fans = scene.plane_hole_fans(0)
+    s = SUN[SUN @ plane.normal > COS_MIN]
+    k = len(plane.cells)
+    kernel = H._kernel()
+    caps = []
+
+    def spy(*args):
+        caps.append(args[-1])
+        return kernel(*args[:-1], min(args[-1], 4 ** len(caps)))  # room for about 1 step
+
+    small = H.hole_pieces(fans, plane, s, kernel=spy)
+    assert len(caps) > 1  # it did run out of room
+    np.testing.assert_array_equal(
+        _areas(small, len(s), k), _areas(H.hole_pieces(fans, plane, s), len(s), k)
+    )
+
+
+def _perforated_plate() -> tuple[trimesh.Trimesh, int]:
+    """A 120 x 80 x 4 mm plate 50 mm above the deck, tessellated to 2 mm, with
+    eight top faces over the cell and the bottom faces under them removed: holes smaller than
+    the sampling grid that let light through where they overlap along the sun."""
+    plate = manifold3d.Manifold.cube((0.12, 0.08, 0.004)).translate((-0.06, -0.04, 0.05))
+    g = plate.refine(60).to_mesh()
+    v = np.asarray(g.vert_properties[:, :3], float)
+    f = np.asarray(g.tri_verts, np.int64)
+    c = v[f].mean(axis=1)
+    inner = (np.abs(c[:, 0]) < 0.03) & (np.abs(c[:, 1]) < 0.012)  # over the cell
+    top = np.flatnonzero((c[:, 2] > 0.0539) & inner)
+    bottom = np.flatnonzero(c[:, 2] < 0.0501)
+    rng = np.random.default_rng(5)
+    drop = []
+    for i in rng.choice(top, 8, replace=False):
+        drop.append(i)
+        drop.append(bottom[np.argmin(np.linalg.norm(c[bottom, :2] - c[i, :2], axis=1))])
+    keep = np.setdiff1d(np.arange(len(f)), drop)
+    return trimesh.Trimesh(v, f[keep], process=False), len(drop)
+
+
+def test_through_holes_gives_the_exact_light_of_holes_smaller_than_the_grid():
+    plate, _ = _perforated_plate()
+    lay = cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)])
+    scene = ShadowScene([plate], lay)
+    assert scene.part_kinds == ["open"]
+    s = frames.vector_from_az_el(np.array([30.0, 120.0, 250.0]), np.array([80.0, 84.0, 82.0]))
+    exact = compute_shading(scene, s, method="exact").lit_fraction
+    assert (exact > 3e-5).all()  # of the 32 cm2 cell: the light through the holes
+    assert (exact < 5e-3).all()  # and nothing else (8 holes of 2.4 mm2 at most)
+    holes = sampled_lit_fraction(scene, s, through_holes=True)
+    rays = sampled_lit_fraction(scene, s, through_holes=False)
+    assert holes.hole_pieces > 0
+    err = np.abs(holes.lit_fraction - exact)
+    assert err.max() < 1e-9  # polygons: the same area to rounding
+    assert (err <= holes.error_bound + 1e-11).all()  # rounding of 1e-14 m2
+    # rays alone miss most of it: the holes are narrower than the 2 mm grid
+    assert (np.abs(rays.lit_fraction - exact) > 0.5 * exact).any()
+
+
+def test_through_holes_keeps_the_open_deck_within_its_bound_where_rays_alone_are_not():
+    scene = ShadowScene(_open_deck(drop=0.1), _ring_layout())
+    exact = compute_shading(scene, SUN, method="exact").lit_fraction
+    holes = sampled_lit_fraction(scene, SUN, through_holes=True)
+    rays = sampled_lit_fraction(scene, SUN, through_holes=False)
+    e_holes = np.abs(holes.lit_fraction - exact)
+    e_rays = np.abs(rays.lit_fraction - exact)
+    assert e_holes.max() < e_rays.max()
+    covered_holes = (e_holes <= holes.error_bound + 1e-9).mean()
+    assert covered_holes > (e_rays <= rays.error_bound + 1e-9).mean()
