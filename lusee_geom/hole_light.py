@@ -59,9 +59,14 @@ _WIDE_CELLS = 256
 #: Grid entries allowed per fan on average (past them, fans count as wide).
 _ENTRIES_PER_FAN = 32
 #: Pairing grid cell over the median projected fan size [-].
-_GRID_PER_SIZE = 0.25
+_GRID_PER_SIZE = 1.0
 #: Most grid cells of the pairing grid (the cell size grows past it).
 _GRID_MAX = 1 << 18
+#: Side of the occupancy grid over the cells' rectangle (which of its squares
+#: meet a cell): fans and pairs whose boxes meet no cell are skipped.
+_OCC_SIDE = 512
+#: Steps whose fans near the cells are found together (from their swept boxes).
+_WINDOW_STEPS = 16
 #: Vertices a piece can have: a triangle clipped by a triangle's three edges
 #: (6), then by a cell's four (10); with room to spare.
 _MAX_VERTS = 12
@@ -100,36 +105,37 @@ def _build_kernel(jit) -> Any:
     """The pairing loop, compiled by ``jit`` (``numba.njit``) or as plain Python."""
 
     @jit
-    def clip_left(src, n, ax, ay, bx, by, dst):
-        """Sutherland-Hodgman: the part of polygon ``src[:n]`` left of a -> b into ``dst``."""
+    def clip_left(buf, src, n, ax, ay, bx, by, dst):
+        """Sutherland-Hodgman: the part of polygon ``buf[src, :n]`` left of a -> b
+        into ``buf[dst]``; its vertex count."""
         ex, ey = bx - ax, by - ay
         m = 0
         for i in range(n):
-            px, py = src[i, 0], src[i, 1]
+            px, py = buf[src, i, 0], buf[src, i, 1]
             j = i + 1 if i + 1 < n else 0
-            qx, qy = src[j, 0], src[j, 1]
+            qx, qy = buf[src, j, 0], buf[src, j, 1]
             dp = ex * (py - ay) - ey * (px - ax)
             dq = ex * (qy - ay) - ey * (qx - ax)
             if dp >= 0.0:
-                dst[m, 0], dst[m, 1] = px, py
+                buf[dst, m, 0], buf[dst, m, 1] = px, py
                 m += 1
             if (dp >= 0.0) != (dq >= 0.0):
                 f = dp / (dp - dq)
-                dst[m, 0], dst[m, 1] = px + f * (qx - px), py + f * (qy - py)
+                buf[dst, m, 0], buf[dst, m, 1] = px + f * (qx - px), py + f * (qy - py)
                 m += 1
         return m
 
     @jit
-    def area_centroid(p, n):
-        """Signed area (counter-clockwise positive) and centroid of ``p[:n]``."""
+    def area_centroid(buf, src, n):
+        """Signed area (counter-clockwise positive) and centroid of ``buf[src, :n]``."""
         if n < 3:
             return 0.0, 0.0, 0.0
-        x0, y0 = p[0, 0], p[0, 1]
+        x0, y0 = buf[src, 0, 0], buf[src, 0, 1]
         a2 = cx = cy = 0.0
         for i in range(n):
             j = i + 1 if i + 1 < n else 0
-            ax, ay = p[i, 0] - x0, p[i, 1] - y0
-            bx, by = p[j, 0] - x0, p[j, 1] - y0
+            ax, ay = buf[src, i, 0] - x0, buf[src, i, 1] - y0
+            bx, by = buf[src, j, 0] - x0, buf[src, j, 1] - y0
             cr = ax * by - bx * ay
             a2 += cr
             cx += cr * (ax + bx)
@@ -157,66 +163,85 @@ def _build_kernel(jit) -> Any:
         return False
 
     @jit
-    def pair_pieces(i, j, t, px, py, quads, qbox, bufs, out, cnt):
-        """Pieces of fans ``i`` (front) and ``j`` (back) at step ``t`` into ``out``."""
-        a, b = bufs[0], bufs[1]
+    def pair_pieces(i, j, t, px, py, quads, qbox, buf, o_t, o_c, o_a, o_x, o_y, o_n, o_p, cnt):
+        """Pieces of fans ``i`` (front) and ``j`` (back) at step ``t`` into the
+        outputs ``o_*`` from row ``cnt``; the new count, or -1 - cnt when full."""
         for k in range(3):
-            a[k, 0], a[k, 1] = px[i, k], py[i, k]
+            buf[0, k, 0], buf[0, k, 1] = px[i, k], py[i, k]
         n = 3
+        a = 0
         for k in range(3):
             kk = k + 1 if k + 1 < 3 else 0
-            n = clip_left(a, n, px[j, k], py[j, k], px[j, kk], py[j, kk], b)
-            a, b = b, a
+            n = clip_left(buf, a, n, px[j, k], py[j, k], px[j, kk], py[j, kk], 1 - a)
+            a = 1 - a
             if n < 3:
                 return cnt
-        area, _, _ = area_centroid(a, n)
+        area, _, _ = area_centroid(buf, a, n)
         if area <= 0.0:
             return cnt
-        lo_x = hi_x = a[0, 0]
-        lo_y = hi_y = a[0, 1]
+        lo_x = hi_x = buf[a, 0, 0]
+        lo_y = hi_y = buf[a, 0, 1]
         for k in range(1, n):
-            lo_x, hi_x = min(lo_x, a[k, 0]), max(hi_x, a[k, 0])
-            lo_y, hi_y = min(lo_y, a[k, 1]), max(hi_y, a[k, 1])
-        o_t, o_c, o_a, o_x, o_y, o_n, o_p = out
+            lo_x, hi_x = min(lo_x, buf[a, k, 0]), max(hi_x, buf[a, k, 0])
+            lo_y, hi_y = min(lo_y, buf[a, k, 1]), max(hi_y, buf[a, k, 1])
         for q in range(quads.shape[0]):
             if (
                 lo_x >= qbox[q, 2] or hi_x <= qbox[q, 0] or lo_y >= qbox[q, 3]
                 or hi_y <= qbox[q, 1]
             ):  # fmt: skip
                 continue
-            src, dst = bufs[3], bufs[4]
             for k in range(n):
-                src[k, 0], src[k, 1] = a[k, 0], a[k, 1]
+                buf[2, k, 0], buf[2, k, 1] = buf[a, k, 0], buf[a, k, 1]
             m = n
+            src = 2
             for k in range(4):
                 kk = k + 1 if k + 1 < 4 else 0
-                m = clip_left(src, m, quads[q, k, 0], quads[q, k, 1], quads[q, kk, 0],
-                              quads[q, kk, 1], dst)  # fmt: skip
-                src, dst = dst, src
+                m = clip_left(buf, src, m, quads[q, k, 0], quads[q, k, 1], quads[q, kk, 0],
+                              quads[q, kk, 1], 5 - src)  # fmt: skip
+                src = 5 - src
                 if m < 3:
                     break
             if m < 3:
                 continue
-            pa, cx, cy = area_centroid(src, m)
+            pa, cx, cy = area_centroid(buf, src, m)
             if pa <= 0.0:
                 continue
             if cnt == o_t.shape[0]:
                 return -1 - cnt  # full: the caller grows the buffers
             o_t[cnt], o_c[cnt], o_a[cnt], o_x[cnt], o_y[cnt], o_n[cnt] = t, q, pa, cx, cy, m
             for k in range(m):
-                o_p[cnt, k, 0], o_p[cnt, k, 1] = src[k, 0], src[k, 1]
+                o_p[cnt, k, 0], o_p[cnt, k, 1] = buf[src, k, 0], buf[src, k, 1]
             cnt += 1
         return cnt
 
     @jit
-    def step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, work, bufs, out, cnt):
+    def meets_cells(occ, rect, lo_x, lo_y, hi_x, hi_y):
+        """Whether the box meets a square of the occupancy grid that meets a cell
+        (``occ``: its summed-area table, (side + 1, side + 1))."""
+        side = occ.shape[0] - 1
+        fx, fy = rect[4], rect[5]
+        i0 = min(max(int((lo_x - rect[0]) * fx), 0), side - 1)
+        i1 = min(max(int((hi_x - rect[0]) * fx), 0), side - 1) + 1
+        j0 = min(max(int((lo_y - rect[1]) * fy), 0), side - 1)
+        j1 = min(max(int((hi_y - rect[1]) * fy), 0), side - 1) + 1
+        return occ[j1, i1] - occ[j0, i1] - occ[j1, i0] + occ[j0, i0] > 0
+
+    @jit
+    def pair_on_cells(occ, rect, box, i, j):
+        """Whether the common box of fans ``i`` and ``j`` meets a cell's square."""
+        return meets_cells(occ, rect, max(box[i, 0], box[j, 0]), max(box[i, 1], box[j, 1]),
+                           min(box[i, 2], box[j, 2]), min(box[i, 3], box[j, 3]))  # fmt: skip
+
+    @jit
+    def step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, occ, work, buf, out,
+                    cnt):  # fmt: skip
         """All pieces of step ``t`` (see :func:`hole_pieces`); -1 - cnt when ``out`` is full."""
-        px, py, box, front, cand, head, nxt, ent, ebucket, wide, size = work
-        n = x2d.shape[0]
+        px, py, box, front, cand, head, nxt, ent, ebucket, wide, size, near, n_near = work
         sx, sy, sz = s[t, 0], s[t, 1], s[t, 2]
         rx0, ry0, rx1, ry1 = rect[0], rect[1], rect[2], rect[3]
         m = n_front = n_back = 0
-        for i in range(n):
+        for c in range(n_near[0]):
+            i = near[c]
             f = normal[i, 0] * sx + normal[i, 1] * sy + normal[i, 2] * sz
             if f == 0.0:
                 continue
@@ -235,6 +260,8 @@ def _build_kernel(jit) -> Any:
             hi_y = max(py[i, 0], py[i, 1], py[i, 2])
             if lo_x >= rx1 or hi_x <= rx0 or lo_y >= ry1 or hi_y <= ry0:
                 continue
+            if not meets_cells(occ, rect, lo_x, lo_y, hi_x, hi_y):
+                continue
             box[i, 0], box[i, 1], box[i, 2], box[i, 3] = lo_x, lo_y, hi_x, hi_y
             front[i] = f > 0.0
             cand[m] = i
@@ -251,16 +278,17 @@ def _build_kernel(jit) -> Any:
         while (int(w / g) + 1) * (int(h / g) + 1) > head.shape[0]:
             g *= 1.25
         nx, ny = int(w / g) + 1, int(h / g) + 1
+        ig = 1.0 / g
         # the front fans into the grid (wide ones aside), as linked lists per grid cell
         ne = nw = 0
         for c in range(m):
             i = cand[c]
             if not front[i]:
                 continue
-            gx0 = min(max(int((max(box[i, 0], rx0) - rx0) / g), 0), nx - 1)
-            gx1 = min(max(int((min(box[i, 2], rx1) - rx0) / g), 0), nx - 1)
-            gy0 = min(max(int((max(box[i, 1], ry0) - ry0) / g), 0), ny - 1)
-            gy1 = min(max(int((min(box[i, 3], ry1) - ry0) / g), 0), ny - 1)
+            gx0 = min(max(int((max(box[i, 0], rx0) - rx0) * ig), 0), nx - 1)
+            gx1 = min(max(int((min(box[i, 2], rx1) - rx0) * ig), 0), nx - 1)
+            gy0 = min(max(int((max(box[i, 1], ry0) - ry0) * ig), 0), ny - 1)
+            gy1 = min(max(int((min(box[i, 3], ry1) - ry0) * ig), 0), ny - 1)
             n_cells = (gx1 - gx0 + 1) * (gy1 - gy0 + 1)
             if n_cells > _WIDE_CELLS or ne + n_cells > ent.shape[0]:
                 wide[nw] = i
@@ -276,10 +304,10 @@ def _build_kernel(jit) -> Any:
             j = cand[c]
             if front[j]:
                 continue
-            gx0 = min(max(int((max(box[j, 0], rx0) - rx0) / g), 0), nx - 1)
-            gx1 = min(max(int((min(box[j, 2], rx1) - rx0) / g), 0), nx - 1)
-            gy0 = min(max(int((max(box[j, 1], ry0) - ry0) / g), 0), ny - 1)
-            gy1 = min(max(int((min(box[j, 3], ry1) - ry0) / g), 0), ny - 1)
+            gx0 = min(max(int((max(box[j, 0], rx0) - rx0) * ig), 0), nx - 1)
+            gx1 = min(max(int((min(box[j, 2], rx1) - rx0) * ig), 0), nx - 1)
+            gy0 = min(max(int((max(box[j, 1], ry0) - ry0) * ig), 0), ny - 1)
+            gy1 = min(max(int((min(box[j, 3], ry1) - ry0) * ig), 0), ny - 1)
             if (gx1 - gx0 + 1) * (gy1 - gy0 + 1) > _WIDE_CELLS:
                 # a wide back fan: against every front fan of its body
                 for c2 in range(m):
@@ -289,8 +317,8 @@ def _build_kernel(jit) -> Any:
                         or box[j, 0] > box[i, 2] or box[i, 1] > box[j, 3] or box[j, 1] > box[i, 3]
                     ):  # fmt: skip
                         continue
-                    if not separated(px, py, i, j):
-                        cnt = pair_pieces(i, j, t, px, py, quads, qbox, bufs, out, cnt)
+                    if pair_on_cells(occ, rect, box, i, j) and not separated(px, py, i, j):
+                        cnt = pair_pieces(i, j, t, px, py, quads, qbox, buf, *out, cnt)
                     if cnt < 0:
                         break
             else:
@@ -309,12 +337,12 @@ def _build_kernel(jit) -> Any:
                             # each pair once: in the grid cell of its boxes' common corner
                             cx = max(box[i, 0], box[j, 0], rx0)
                             cy = max(box[i, 1], box[j, 1], ry0)
-                            if min(int((cx - rx0) / g), nx - 1) != gx:
+                            if min(int((cx - rx0) * ig), nx - 1) != gx:
                                 continue
-                            if min(int((cy - ry0) / g), ny - 1) != gy:
+                            if min(int((cy - ry0) * ig), ny - 1) != gy:
                                 continue
-                            if not separated(px, py, i, j):
-                                cnt = pair_pieces(i, j, t, px, py, quads, qbox, bufs, out, cnt)
+                            if pair_on_cells(occ, rect, box, i, j) and not separated(px, py, i, j):
+                                cnt = pair_pieces(i, j, t, px, py, quads, qbox, buf, *out, cnt)
                 for w_ in range(nw):
                     if cnt < 0:
                         break
@@ -324,8 +352,8 @@ def _build_kernel(jit) -> Any:
                         or box[i, 1] > box[j, 3] or box[j, 1] > box[i, 3]
                     ):  # fmt: skip
                         continue
-                    if not separated(px, py, i, j):
-                        cnt = pair_pieces(i, j, t, px, py, quads, qbox, bufs, out, cnt)
+                    if pair_on_cells(occ, rect, box, i, j) and not separated(px, py, i, j):
+                        cnt = pair_pieces(i, j, t, px, py, quads, qbox, buf, *out, cnt)
             if cnt < 0:
                 break
         for e in range(ne):
@@ -333,7 +361,36 @@ def _build_kernel(jit) -> Any:
         return cnt
 
     @jit
-    def all_pieces(x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, t0, cap):
+    def window_fans(x2d, dh, k1, k2, t0, t1, rect, occ, near):
+        """Fans whose projection meets a cell's square at some step of ``t0 .. t1 - 1``
+        into ``near``; their count. The projection ``x - d k`` of a vertex at height
+        ``d >= 0`` lies between its values at the window's least and greatest ``k``."""
+        a1, b1 = k1[t0], k1[t0]
+        a2, b2 = k2[t0], k2[t0]
+        for t in range(t0 + 1, t1):
+            a1, b1 = min(a1, k1[t]), max(b1, k1[t])
+            a2, b2 = min(a2, k2[t]), max(b2, k2[t])
+        rx0, ry0, rx1, ry1 = rect[0], rect[1], rect[2], rect[3]
+        m = 0
+        for i in range(x2d.shape[0]):
+            lo_x = lo_y = np.inf
+            hi_x = hi_y = -np.inf
+            for k in range(3):
+                d = dh[i, k]
+                x, y = x2d[i, k, 0], x2d[i, k, 1]
+                lo_x = min(lo_x, x - max(d * a1, d * b1))
+                hi_x = max(hi_x, x - min(d * a1, d * b1))
+                lo_y = min(lo_y, y - max(d * a2, d * b2))
+                hi_y = max(hi_y, y - min(d * a2, d * b2))
+            if lo_x >= rx1 or hi_x <= rx0 or lo_y >= ry1 or hi_y <= ry0:
+                continue
+            if meets_cells(occ, rect, lo_x, lo_y, hi_x, hi_y):
+                near[m] = i
+                m += 1
+        return m
+
+    @jit
+    def all_pieces(x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, occ, t0, cap):
         """Pieces of steps ``t0, ...``: (count, next step, output arrays); stops
         before a step whose pieces do not fit in ``cap``."""
         n = x2d.shape[0]
@@ -348,11 +405,10 @@ def _build_kernel(jit) -> Any:
         ebucket = np.empty(n * _ENTRIES_PER_FAN, dtype=np.int64)
         wide = np.empty(n, dtype=np.int64)
         size = np.empty(n)
-        work = (px, py, box, front, cand, head, nxt, ent, ebucket, wide, size)
-        bufs = (
-            np.empty((_MAX_VERTS, 2)), np.empty((_MAX_VERTS, 2)), np.empty((_MAX_VERTS, 2)),
-            np.empty((_MAX_VERTS, 2)), np.empty((_MAX_VERTS, 2)),
-        )  # fmt: skip
+        near = np.empty(n, dtype=np.int64)
+        n_near = np.zeros(1, dtype=np.int64)
+        work = (px, py, box, front, cand, head, nxt, ent, ebucket, wide, size, near, n_near)
+        buf = np.empty((4, _MAX_VERTS, 2))  # polygons being clipped: two pairs of slots
         out = (
             np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap),
             np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64),
@@ -360,9 +416,13 @@ def _build_kernel(jit) -> Any:
         )  # fmt: skip
         cnt = 0
         t = t0
+        w_end = t0
         while t < s.shape[0]:
-            got = step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, work,
-                              bufs, out, cnt)  # fmt: skip
+            if t >= w_end:
+                w_end = min(t + _WINDOW_STEPS, s.shape[0])
+                n_near[0] = window_fans(x2d, dh, k1, k2, t, w_end, rect, occ, near)
+            got = step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, occ,
+                              work, buf, out, cnt)  # fmt: skip
             if got < 0:
                 for e in range(head.shape[0]):  # left mid-step: clear the grid
                     head[e] = -1
@@ -398,6 +458,25 @@ def _ccw_quads(plane: _Plane) -> NDArray[np.float64]:
     e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
     cw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
     return np.where(cw[:, None, None], q[:, ::-1], q)
+
+
+def _occupancy(rect: NDArray[np.float64], qbox: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Summed-area table (side + 1, side + 1) of the squares of a
+    :data:`_OCC_SIDE` grid over ``rect`` that meet a cell's box (conservatively:
+    every square a box's corners fall in or between)."""
+    side = _OCC_SIDE
+    occ = np.zeros((side, side), dtype=np.int64)
+    fx = side / (rect[2] - rect[0])
+    fy = side / (rect[3] - rect[1])
+    for x0, y0, x1, y1 in qbox:
+        i0 = min(max(int((x0 - rect[0]) * fx), 0), side - 1)
+        i1 = min(max(int((x1 - rect[0]) * fx), 0), side - 1)
+        j0 = min(max(int((y0 - rect[1]) * fy), 0), side - 1)
+        j1 = min(max(int((y1 - rect[1]) * fy), 0), side - 1)
+        occ[j0 : j1 + 1, i0 : i1 + 1] = 1
+    out = np.zeros((side + 1, side + 1), dtype=np.int64)
+    out[1:, 1:] = occ.cumsum(axis=0).cumsum(axis=1)
+    return out
 
 
 def _projection(plane: _Plane, s: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
@@ -445,7 +524,10 @@ def hole_pieces(
         writable(fans.x2d), writable(fans.d), writable(fans.normal),
         np.require(fans.body, dtype=np.int64, requirements=["C", "W"]),
         writable(s), writable(k1), writable(k2), rect, writable(quads), writable(qbox),
+        _occupancy(rect, qbox),
     )  # fmt: skip
+    # the rectangle, then the occupancy grid's squares per metre along each axis
+    args = (*args[:7], np.concatenate([rect, _OCC_SIDE / (rect[2:] - rect[:2])]), *args[8:])
     parts = []
     t0, cap = 0, 4096
     while t0 < len(s):
