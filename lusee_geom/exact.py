@@ -192,10 +192,16 @@ def _closing_fans(scene: ShadowScene, body, d: NDArray[np.float64]):
     return scene.hole_fans(body) if d.min() >= -PLANE_TOL_M else None
 
 
-def plane_hole_fans(scene: ShadowScene, p: int) -> HoleFans | None:
+def plane_hole_fans(scene: ShadowScene, p: int, crossing: bool = False) -> HoleFans | None:
     """The hole fans of :func:`plane_geometry` (``.fans``) alone, without the
     silhouettes and pieces: the fans of the open bodies that cast on plane ``p``
-    and are shaded there as closed surfaces less their fans."""
+    and are shaded there as closed surfaces less their fans.
+
+    ``crossing``: also the fans in front of the plane of open bodies that cross
+    it (which :func:`plane_geometry` shades triangle by triangle), as the
+    ``sampled`` method's light through holes uses them
+    (:mod:`lusee_geom.hole_light`).
+    """
     plane = scene.planes[p]
     fans: list[tuple[NDArray[np.float64], NDArray[np.int64]]] = []
     for k in range(len(scene.meshes)):
@@ -203,10 +209,16 @@ def plane_hole_fans(scene: ShadowScene, p: int) -> HoleFans | None:
             if kind != "open":
                 continue
             d = (np.asarray(body.vertices, dtype=float) - plane.origin) @ plane.normal
-            closed = None if d.max() <= CLIP_HEIGHT_M else _closing_fans(scene, body, d)
-            if closed is not None:
-                cf = np.asarray(closed[0].faces, dtype=np.int64)
-                fans.append((np.asarray(closed[0].vertices, dtype=float), cf[closed[1] :]))
+            if d.max() <= CLIP_HEIGHT_M:
+                continue
+            closed = scene.hole_fans(body) if crossing else _closing_fans(scene, body, d)
+            if closed is None:
+                continue
+            cv = np.asarray(closed[0].vertices, dtype=float)
+            cf = np.asarray(closed[0].faces, dtype=np.int64)[closed[1] :]
+            if crossing:  # the fans in front of the plane
+                cf = cf[((cv[cf] - plane.origin) @ plane.normal >= -PLANE_TOL_M).all(axis=1)]
+            fans.append((cv, cf))
     return _hole_fans(fans, plane)
 
 

@@ -492,7 +492,7 @@ def sampled_lit_fraction(
     fan_planes = []  # (plane, its hole fans) where light through holes is added
     if through_holes:
         for p, plane in enumerate(scene.planes):
-            fans = scene.plane_hole_fans(p)
+            fans = scene.plane_hole_fans(p, crossing=True)
             if fans is not None:
                 fan_planes.append((plane, fans))
     lock = threading.Lock()
@@ -595,9 +595,15 @@ def sampled_lit_fraction(
     return SampledLit(lit, err, rays, squares_unresolved, pieces)
 
 
-#: Corner rays of a hole-light polygon start this fraction of the way from each
-#: corner to its centroid (inside it, off its edges).
+#: Corner rays of a hole-light polygon or triangle start this fraction of the way
+#: from each corner to its centroid (inside it, off its edges).
 _CORNER_INSET = 0.01
+#: Hole-light polygons smaller than this [m2] are counted half lit without a ray,
+#: the other half in the error bound (on the 1M-triangle open deck: about half of
+#: the polygons, at most 2e-5 of a cell per step in all).
+_TINY_PIECE_M2 = 1e-10
+#: Halvings of a hole-light polygon's triangles whose rays disagree.
+_PIECE_DEPTH = 4
 
 
 def _fan_mesh(plane, fans) -> trimesh.Trimesh:
@@ -614,12 +620,16 @@ def _fan_mesh(plane, fans) -> trimesh.Trimesh:
 def _through_holes(tr: _Tracer, plane, fans, s_chunk: NDArray[np.float64]):
     """Light through the holes of ``fans``' parts on the cells of ``plane`` at a
     chunk's steps (sun vectors ``s_chunk`` (n, 3)): area lit and its error bound,
-    each (n, k) [m2] for the plane's k cells, and the polygons tested.
+    each (n, k) [m2] for the plane's k cells, and the polygons found.
 
-    Each polygon of :func:`lusee_geom.hole_light.hole_pieces` is lit when the ray
-    from its centroid passes the assembly as it is. Rays from just inside its
-    corners check it: where one disagrees (another part's shadow edge or a second
-    pair of holes crosses it) the polygon's area goes into the bound.
+    Each polygon of :func:`lusee_geom.hole_light.hole_pieces` is cut into the
+    triangles of a fan from its first corner; a triangle is lit as the ray from
+    its centroid finds (against the assembly as it is) when the rays from just
+    inside its three corners agree; otherwise (another part's shadow edge, or a
+    second pair of holes, crosses it) it is split in four at its edges'
+    midpoints, down to :data:`_PIECE_DEPTH` halvings, where a triangle still
+    crossed keeps its centroid's answer and puts its area in the bound.
+    Polygons under :data:`_TINY_PIECE_M2` count half lit, half in the bound.
     """
     from lusee_geom.hole_light import hole_pieces
 
@@ -633,21 +643,79 @@ def _through_holes(tr: _Tracer, plane, fans, s_chunk: NDArray[np.float64]):
     m = len(pc.area)
     if m == 0:
         return light, bound, 0
+    flat = on[pc.step] * k + pc.cell  # (step, cell of the plane), flat
+    tiny = pc.area < _TINY_PIECE_M2
+    half = np.bincount(flat[tiny], weights=0.5 * pc.area[tiny], minlength=light.size)
+    light += half.reshape(light.shape)
+    bound += half.reshape(bound.shape)
+    big = np.flatnonzero(~tiny)
+    # the polygon first: its centroid and just inside its corners
+    t, cell = on[pc.step[big]], plane.cells[pc.cell[big]]
 
     def points(xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return plane.origin + xy[:, :1] * plane.e1 + xy[:, 1:] * plane.e2
 
-    t = on[pc.step]
-    cell = plane.cells[pc.cell]
-    lit_c = tr.lit_as_is(t, cell, points(pc.centroid))
-    rows, cols = np.nonzero(np.arange(pc.corners.shape[1])[None, :] < pc.n_corners[:, None])
-    q = pc.corners[rows, cols]
-    q = q + _CORNER_INSET * (pc.centroid[rows] - q)
+    lit_c = tr.lit_as_is(t, cell, points(pc.centroid[big]))
+    rows, cols = np.nonzero(np.arange(pc.corners.shape[1])[None, :] < pc.n_corners[big, None])
+    q = pc.corners[big[rows], cols]
+    q = q + _CORNER_INSET * (pc.centroid[big[rows]] - q)
     lit_q = tr.lit_as_is(t[rows], cell[rows], points(q))
-    disagree = np.bincount(rows, weights=lit_q != lit_c[rows], minlength=m) > 0
-    np.add.at(light, (t[lit_c], pc.cell[lit_c]), pc.area[lit_c])
-    np.add.at(bound, (t[disagree], pc.cell[disagree]), pc.area[disagree])
+    crossed = np.bincount(rows, weights=lit_q != lit_c[rows], minlength=len(big)) > 0
+    whole = big[~crossed & lit_c]
+    light += np.bincount(flat[whole], weights=pc.area[whole], minlength=light.size).reshape(
+        light.shape
+    )
+    # the polygons crossed: the triangles of a fan from the first corner, refined
+    split = big[crossed]
+    rows, cols = np.nonzero(
+        np.arange(1, pc.corners.shape[1] - 1)[None, :] < pc.n_corners[split, None] - 1
+    )
+    src = split[rows]
+    tri = np.stack(
+        [pc.corners[src, 0], pc.corners[src, cols + 1], pc.corners[src, cols + 2]], axis=1
+    )  # (n, 3, 2)
+    lit_area, open_area = _lit_triangles(
+        tr, plane, on[pc.step[src]], plane.cells[pc.cell[src]], tri
+    )
+    light += np.bincount(flat[src], weights=lit_area, minlength=light.size).reshape(light.shape)
+    bound += np.bincount(flat[src], weights=open_area, minlength=bound.size).reshape(bound.shape)
     return light, bound, m
+
+
+def _lit_triangles(tr: _Tracer, plane, t, cell, tri) -> tuple[NDArray, NDArray]:
+    """Lit area and unresolved area [m2] of plane triangles ``tri`` (n, 3, 2) of
+    cells ``cell`` at chunk steps ``t`` (see :func:`_through_holes`)."""
+    n = len(tri)
+    lit_area = np.zeros(n)
+    open_area = np.zeros(n)
+    owner = np.arange(n)
+    for depth in range(_PIECE_DEPTH + 1):
+        if len(tri) == 0:
+            break
+        e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        cen = tri.mean(axis=1)
+        pts = np.concatenate([cen[:, None], tri + _CORNER_INSET * (cen[:, None] - tri)], axis=1)
+        xy = pts.reshape(-1, 2)
+        p3 = plane.origin + xy[:, :1] * plane.e1 + xy[:, 1:] * plane.e2
+        lit = tr.lit_as_is(np.repeat(t, 4), np.repeat(cell, 4), p3).reshape(-1, 4)
+        agree = (lit == lit[:, :1]).all(axis=1)
+        last = depth == _PIECE_DEPTH
+        done = agree | last
+        np.add.at(lit_area, owner[done & lit[:, 0]], area[done & lit[:, 0]])
+        if last:
+            np.add.at(open_area, owner[~agree], area[~agree])
+            break
+        split = np.flatnonzero(~agree)
+        a, b, c = tri[split, 0], tri[split, 1], tri[split, 2]
+        ab, bc, ca = 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)
+        tri = np.stack(
+            [np.stack(q, axis=1) for q in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))],
+            axis=1,
+        ).reshape(-1, 3, 2)
+        owner = np.repeat(owner[split], 4)
+        t, cell = np.repeat(t[split], 4), np.repeat(cell[split], 4)
+    return lit_area, open_area
 
 
 def _chunk_workers(

@@ -334,17 +334,19 @@ class ShadowScene:
     def _fast_geometry(self) -> dict[int, Any]:
         return {}
 
-    def plane_hole_fans(self, p: int):
+    def plane_hole_fans(self, p: int, crossing: bool = False):
         """The hole fans of the open bodies shaded on plane ``p`` as closed surfaces
-        less their fans (:attr:`lusee_geom.exact.PlaneGeometry.fans`), built once;
-        None when there are none."""
-        if p in self._fast_geometry:
+        less their fans (:attr:`lusee_geom.exact.PlaneGeometry.fans`), and with
+        ``crossing`` those in front of it of open bodies that cross it
+        (:func:`lusee_geom.exact.plane_hole_fans`); built once; None when there
+        are none."""
+        if p in self._fast_geometry and not crossing:
             return self._fast_geometry[p].fans
-        if p not in self._plane_fans:
+        if (p, crossing) not in self._plane_fans:
             from lusee_geom.exact import plane_hole_fans
 
-            self._plane_fans[p] = plane_hole_fans(self, p)
-        return self._plane_fans[p]
+            self._plane_fans[p, crossing] = plane_hole_fans(self, p, crossing)
+        return self._plane_fans[p, crossing]
 
     @functools.cached_property
     def _plane_fans(self) -> dict[int, Any]:
