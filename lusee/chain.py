@@ -426,6 +426,7 @@ class ModelChain:
             resolution_mm=resolution,
             sun_disk=sun_disk,
             backend=sc["shading.backend"] if method == "rays" else None,
+            through_holes=sc["shading.through_holes"] if method != "exact" else None,
             code=engine_source_digest(),
         )
         cache = ResultCache()
@@ -468,6 +469,7 @@ class ModelChain:
                     sun_disk=sun_disk,
                     angular_radius_deg=sun.angular_radius_deg,
                     backend=sc["shading.backend"],
+                    through_holes=sc["shading.through_holes"],
                     progress=bar.update if bar is not None else None,
                 )
             finally:

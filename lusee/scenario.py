@@ -296,6 +296,15 @@ SCHEMA: tuple[Key, ...] = (
         METHODS,
     ),
     Key(
+        "shading.through_holes",
+        bool,
+        _default(compute_shading, "through_holes"),
+        "",
+        "sampled method: add the light through the holes of open (non-watertight) parts "
+        "as exact polygons; false leaves holes narrower than the 2 mm grid to the rays, "
+        "which miss them (about 4x faster on a million-triangle open assembly).",
+    ),
+    Key(
         "shading.resolution_mm",
         (int, float),
         _default(compute_shading, "resolution_mm"),

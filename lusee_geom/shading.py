@@ -591,12 +591,13 @@ def _solid_shadow(solid, plane: _Plane, s: NDArray[np.float64]):
 
 def engine_source_digest(*more: object) -> str:
     """SHA-256 of the shadow engine's sources (frames, ray tracing, this module, the
-    shadow geometry, proxies and the sampled, exact and silhouette engines), after
+    shadow geometry, proxies and the sampled, exact, silhouette and hole-light engines), after
     those of ``more`` modules: the ``code`` part of every cached shading result, so
     an edited engine never reuses results that older code computed."""
     from lusee_geom import (
         exact,
         frames,
+        hole_light,
         proxies,
         raytrace,
         sampled,
@@ -607,8 +608,9 @@ def engine_source_digest(*more: object) -> str:
 
     here = sys.modules[__name__]
     return source_digest(
-        *more, frames, raytrace, here, shadow_geometry, proxies, sampled, exact, silhouette
-    )
+        *more, frames, raytrace, here, shadow_geometry, proxies, sampled, exact, silhouette,
+        hole_light,
+    )  # fmt: skip
 
 
 def unit_sun_vectors(sun_body: ArrayLike, field: str = "sun_body") -> NDArray[np.float64]:
@@ -1238,6 +1240,7 @@ def compute_shading(
     max_depth: int | None = None,
     chunk_steps: int | None = None,
     exact_engine: str = "auto",
+    through_holes: bool = False,
 ) -> ShadingResult:
     """Lit fraction of every cell at every sun direction.
 
@@ -1281,6 +1284,12 @@ def compute_shading(
         levels and steps per chunk (defaults in :mod:`lusee_geom.sampled`);
         ``chunk_steps`` also sets the fast exact engine's chunk
         (:data:`lusee_geom.exact.EXACT_CHUNK_STEPS`).
+    through_holes : bool
+        ``sampled`` only: add the light through the holes of open parts as
+        polygons (:mod:`lusee_geom.hole_light`) instead of leaving holes
+        narrower than the grid to the rays (which miss them). On the 1 M-triangle
+        open deck of ``bench/cad.py``: 4x the time, 56 instead of 217 of 4678
+        (step, cell) pairs more than 1e-4 from the exact area. Recorded in ``info``.
     exact_engine : {"auto", "silhouette", "reference"}
         ``exact`` only: ``"silhouette"`` is the fast engine
         (:mod:`lusee_geom.exact`: hull silhouettes for convex parts, silhouette
@@ -1337,18 +1346,22 @@ def compute_shading(
         }  # fmt: skip
         lit = np.zeros((len(s), layout.n_cells))
         bound = np.zeros((len(s), layout.n_cells))
-        unresolved = 0
+        unresolved = pieces = 0
         for d in dirs:
             got = sampled.sampled_lit_fraction(
-                scene, d, backend=backend, threads=threads, progress=progress, **kw
-            )
+                scene, d, backend=backend, threads=threads, progress=progress,
+                through_holes=through_holes, **kw,
+            )  # fmt: skip
             lit += got.lit_fraction
             bound += got.error_bound
             traced += got.rays_traced
             unresolved += got.squares_unresolved
+            pieces += got.hole_pieces
         lit /= len(dirs)
         bound /= len(dirs)
         info["squares_unresolved"] = unresolved
+        info["through_holes"] = bool(through_holes)
+        info["hole_pieces"] = pieces
     elif method == "exact":
         if exact_engine not in EXACT_ENGINES:
             raise InputError(

@@ -115,3 +115,42 @@ def test_through_holes_keeps_the_open_deck_within_its_bound_where_rays_alone_are
     assert e_holes.max() < e_rays.max()
     covered_holes = (e_holes <= holes.error_bound + 1e-9).mean()
     assert covered_holes > (e_rays <= rays.error_bound + 1e-9).mean()
+
+
+def test_compute_shading_passes_through_holes_and_says_so():
+    plate, _ = _perforated_plate()
+    scene = ShadowScene([plate], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
+    s = frames.vector_from_az_el(np.array([30.0]), np.array([80.0]))
+    on = compute_shading(scene, s, method="sampled", through_holes=True)
+    off = compute_shading(scene, s, method="sampled")
+    assert on.info["through_holes"] and on.info["hole_pieces"] > 0
+    assert not off.info["through_holes"] and off.info["hole_pieces"] == 0
+    direct = sampled_lit_fraction(scene, s, through_holes=True)
+    np.testing.assert_array_equal(on.lit_fraction, direct.lit_fraction)
+    assert on.lit_fraction[0, 0] > off.lit_fraction[0, 0]
+
+
+def test_fans_of_a_part_crossing_the_plane_are_those_in_front_of_it():
+    # a 40 mm cube standing half below the deck beside the cell, two opposite
+    # faces' triangles dropped where a low sun lines them up
+    box = manifold3d.Manifold.cube((0.04, 0.04, 0.04)).translate((0.045, -0.02, -0.02))
+    g = box.refine(20).to_mesh()
+    v = np.asarray(g.vert_properties[:, :3], float)
+    f = np.asarray(g.tri_verts, np.int64)
+    c = v[f].mean(axis=1)
+    drop = np.flatnonzero(
+        ((np.abs(c[:, 0] - 0.045) < 1e-6) | (np.abs(c[:, 0] - 0.085) < 1e-6))
+        & (c[:, 2] > 0.004) & (c[:, 2] < 0.012) & (np.abs(c[:, 1]) < 0.006)
+    )  # fmt: skip
+    assert len(drop) >= 4
+    part = trimesh.Trimesh(v, np.delete(f, drop, axis=0), process=False)
+    scene = ShadowScene([part], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
+    assert scene.plane_hole_fans(0) is None  # the exact method shades it triangle by triangle
+    fans = scene.plane_hole_fans(0, crossing=True)
+    assert fans is not None and (fans.d >= -1e-9).all()
+    s = frames.vector_from_az_el(np.array([90.0, 92.0]), np.array([10.0, 14.0]))  # from +x
+    exact = compute_shading(scene, s, method="exact").lit_fraction
+    holes = sampled_lit_fraction(scene, s, through_holes=True)
+    assert holes.hole_pieces > 0
+    err = np.abs(holes.lit_fraction - exact)
+    assert (err <= holes.error_bound + 1e-9).all() and err.max() < 1e-4
