@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from lusee_geom.errors import InputError
 
-__all__ = ["BACKEND_ENV", "numba_jit", "writable"]
+__all__ = ["BACKEND_ENV", "compiled_once", "numba_jit", "writable"]
 
 #: Environment variable that selects the compiled kernels: ``"numpy"`` keeps the
 #: vectorised NumPy paths even when numba is installed; unset or ``"auto"`` compiles
@@ -56,6 +56,29 @@ def numba_jit() -> Callable[[Callable[..., Any]], Callable[..., Any]] | None:
             raise InputError("numba is not installed", field=BACKEND_ENV) from None
         return None
     return numba.njit(cache=False, nogil=True)
+
+
+#: Kernels built by :func:`compiled_once`, by name (one process's).
+_BUILT: dict[str, Any] = {}
+
+
+def compiled_once(name: str, build: Callable[[Callable[..., Any]], Any]) -> Any | None:
+    """The kernel ``build(numba_jit())``, built once per process under ``name``, or
+    None when :func:`numba_jit` is None (the NumPy paths are used then).
+
+    Parameters
+    ----------
+    name : str
+        The kernel's name, unique in the toolkit (e.g. ``"lusee_geom.lut.interp"``).
+    build : callable
+        Takes the ``jit`` decorator and returns the kernel (or a namespace of them).
+    """
+    jit = numba_jit()
+    if jit is None:
+        return None
+    if name not in _BUILT:
+        _BUILT[name] = build(jit)
+    return _BUILT[name]
 
 
 def writable(x: ArrayLike) -> NDArray[np.float64]:

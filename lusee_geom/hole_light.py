@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lusee_geom.compiled import numba_jit, writable
+from lusee_geom.compiled import compiled_once, writable
 from lusee_geom.exact import HoleFans
 from lusee_geom.shadow_geometry import COS_MIN, _Plane
 
@@ -434,17 +434,9 @@ def _build_kernel(jit) -> Any:
     return all_pieces
 
 
-_KERNELS: dict[str, Any] = {}
-
-
 def _kernel() -> Any | None:
     """The compiled pairing loop, or None (numba missing or ``LUSEE_SIM_BACKEND=numpy``)."""
-    jit = numba_jit()
-    if jit is None:
-        return None
-    if "numba" not in _KERNELS:
-        _KERNELS["numba"] = _build_kernel(jit)
-    return _KERNELS["numba"]
+    return compiled_once("lusee_geom.hole_light.pieces", _build_kernel)
 
 
 def pieces_backend() -> str:

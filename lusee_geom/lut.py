@@ -342,10 +342,6 @@ def _check_grid(
 # --------------------------------------------------------------------------------------
 
 
-#: The compiled interpolation loop (built once per process), or None.
-_INTERP_KERNEL: dict[str, Any] = {}
-
-
 def _interp_kernel() -> Callable[..., NDArray[np.float64]] | None:
     """:meth:`ShadingLUT._interp`'s masked bilinear sum as one compiled loop, or None
     (``lusee_geom.compiled.numba_jit`` is None).
@@ -353,14 +349,9 @@ def _interp_kernel() -> Callable[..., NDArray[np.float64]] | None:
     The same floats as the NumPy code: per row and cell the four weighted nodes are
     added in the same order, from the same weights, with no fused multiply-add.
     """
-    from lusee_geom.compiled import numba_jit
+    from lusee_geom.compiled import compiled_once
 
-    jit = numba_jit()
-    if jit is None:
-        return None
-    if "numba" not in _INTERP_KERNEL:
-        _INTERP_KERNEL["numba"] = _build_interp(jit)
-    return _INTERP_KERNEL["numba"]
+    return compiled_once("lusee_geom.lut.interp", _build_interp)
 
 
 def compile_lookup() -> bool:

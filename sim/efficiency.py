@@ -731,19 +731,13 @@ def _bracket(nodes: NDArray[np.float64], x: NDArray[np.float64]) -> tuple[NDArra
     return i, w
 
 
-_KERNEL: dict[str, object] = {}
-
-
 def _bilinear_kernel():
     """The compiled loop of :meth:`SingleDiodeCorrection.photocurrent_factor` (the
     same operations as :func:`_bracket` and the bilinear blend, one pass, the same
     floats), or None without the compiled kernels (``lusee_geom.compiled.numba_jit``)."""
-    if "bilinear" not in _KERNEL:
-        from lusee_geom.compiled import numba_jit
+    from lusee_geom.compiled import compiled_once
 
-        jit = numba_jit()
-        _KERNEL["bilinear"] = None if jit is None else _build_bilinear(jit)
-    return _KERNEL["bilinear"]
+    return compiled_once("lusee_sim.efficiency.bilinear", _build_bilinear)
 
 
 def compile_photocurrent() -> bool:

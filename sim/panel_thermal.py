@@ -448,19 +448,11 @@ def _build_integrator(jit: Callable) -> Callable:
     return integrate
 
 
-_INTEGRATOR: dict[str, Callable | None] = {}
-
-
 def _integrator() -> Callable | None:
     """The compiled substep loop, or None (``lusee_geom.compiled.numba_jit`` is None)."""
-    from lusee_geom.compiled import numba_jit
+    from lusee_geom.compiled import compiled_once
 
-    jit = numba_jit()
-    if jit is None:
-        return None
-    if "numba" not in _INTEGRATOR:
-        _INTEGRATOR["numba"] = _build_integrator(jit)
-    return _INTEGRATOR["numba"]
+    return compiled_once("lusee_sim.panel_thermal.integrator", _build_integrator)
 
 
 def compile_integrator() -> bool:

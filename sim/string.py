@@ -103,7 +103,7 @@ from lusee_sim.cell import (
     fit_single_diode,
 )
 
-from lusee_geom.compiled import BACKEND_ENV, numba_jit
+from lusee_geom.compiled import BACKEND_ENV, compiled_once, numba_jit
 from lusee_geom.compiled import writable as _writable
 from lusee_geom.errors import InputError
 
@@ -1004,17 +1004,9 @@ def _build_kernels(jit: Callable[[Callable[..., Any]], Callable[..., Any]]) -> S
     )
 
 
-_KERNELS: dict[str, Any] = {}
-
-
 def _compiled_kernels() -> SimpleNamespace | None:
     """The numba-compiled kernels, or None (numba missing or ``LUSEE_SIM_BACKEND=numpy``)."""
-    jit = numba_jit()  # checks LUSEE_SIM_BACKEND
-    if jit is None:
-        return None
-    if "numba" not in _KERNELS:
-        _KERNELS["numba"] = _build_kernels(jit)
-    return _KERNELS["numba"]
+    return compiled_once("lusee_sim.string.kernels", _build_kernels)  # per LUSEE_SIM_BACKEND
 
 
 def string_backend() -> str:

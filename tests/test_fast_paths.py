@@ -73,7 +73,6 @@ def test_compiled_photocurrent_factor_is_the_numpy_floats(monkeypatch):
     fast = corr.photocurrent_factor(t, g)
     assert E._bilinear_kernel() is not None
     monkeypatch.setenv(BACKEND_ENV, "numpy")
-    monkeypatch.setattr(E, "_KERNEL", {})
     assert E._bilinear_kernel() is None
     slow = corr.photocurrent_factor(t, g)
     np.testing.assert_array_equal(fast, slow)
