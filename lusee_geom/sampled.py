@@ -43,6 +43,21 @@ at most 5.7e-9 m2 per 2 mm of its length and a shadow corner at most
 1.6e-8 m2: on a 60 cm2 cell crossed by a monopole's shadow (two 80 mm
 edges, four corners) the bound is 1.0e-4 of the cell's area and the error
 itself typically 1e-6 (the crossings' errors average out).
+
+Open parts (``through_holes=True``): the light through the holes of a
+non-watertight part is as small as its triangles, far below the grid, and
+rays alone miss most of it. With ``through_holes`` the grid's rays see each
+open part closed by its hole fans and the light through the holes is added
+as polygons (:mod:`lusee_geom.hole_light`: front and back fan pairs of one
+body clipped to each other and to the cells), each lit as rays from its
+centroid and corners find (:func:`_through_holes`); polygons those rays
+disagree on are refined, and their unresolved area, and half the area of
+polygons under :data:`_TINY_PIECE_M2`, go into the bound. On the 1 M-triangle
+open deck of ``bench/cad.py`` (every 32nd step of a lunar day against the
+exact method) that brings the (step, cell) pairs more than 1e-4 off from 217
+to 56 of 4678, at about 4x the time (36 s against 9 s per day). What is left
+is the grid's own limit: lit gaps between two parts' shadows narrower than
+the grid at low sun (up to 5.9e-3 of a cell there, outside the bound).
 """
 
 from __future__ import annotations
