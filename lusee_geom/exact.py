@@ -216,10 +216,33 @@ def plane_hole_fans(scene: ShadowScene, p: int, crossing: bool = False) -> HoleF
                 continue
             cv = np.asarray(closed[0].vertices, dtype=float)
             cf = np.asarray(closed[0].faces, dtype=np.int64)[closed[1] :]
-            if crossing:  # the fans in front of the plane
-                cf = cf[((cv[cf] - plane.origin) @ plane.normal >= -PLANE_TOL_M).all(axis=1)]
+            if crossing:  # the fans' parts in front of the plane
+                cv, cf = _front_triangles(cv[cf], plane)
             fans.append((cv, cf))
     return _hole_fans(fans, plane)
+
+
+def _front_triangles(tri: NDArray[np.float64], plane) -> tuple[NDArray, NDArray]:
+    """The parts of triangles ``tri`` (n, 3, 3) [m] in front of ``plane`` (height
+    ``>= 0``), as a triangle soup (vertices, faces), each triangle's orientation
+    kept: a triangle wholly in front as it is, one crossing the plane clipped to a
+    triangle or a quadrilateral (two triangles)."""
+    d = (tri - plane.origin) @ plane.normal  # (n, 3)
+    front = d >= -PLANE_TOL_M
+    whole = tri[front.all(axis=1)]
+    out = [whole]
+    for k in np.flatnonzero(front.any(axis=1) & ~front.all(axis=1)):
+        poly = []
+        for i in range(3):
+            j = (i + 1) % 3
+            a, b, da, db = tri[k, i], tri[k, j], d[k, i], d[k, j]
+            if da >= -PLANE_TOL_M:
+                poly.append(a)
+            if (da >= -PLANE_TOL_M) != (db >= -PLANE_TOL_M):
+                poly.append(a + (b - a) * (da / (da - db)))
+        out += [np.array([poly[0], poly[m], poly[m + 1]])[None] for m in range(1, len(poly) - 1)]
+    soup = np.concatenate(out).reshape(-1, 3, 3)
+    return soup.reshape(-1, 3), np.arange(3 * len(soup), dtype=np.int64).reshape(-1, 3)
 
 
 def _trim_triangles(
