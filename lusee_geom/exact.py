@@ -197,10 +197,11 @@ def plane_hole_fans(scene: ShadowScene, p: int, crossing: bool = False) -> HoleF
     silhouettes and pieces: the fans of the open bodies that cast on plane ``p``
     and are shaded there as closed surfaces less their fans.
 
-    ``crossing``: also the fans in front of the plane of open bodies that cross
-    it (which :func:`plane_geometry` shades triangle by triangle), as the
-    ``sampled`` method's light through holes uses them
-    (:mod:`lusee_geom.hole_light`).
+    ``crossing``: instead, for the ``sampled`` method's light through holes
+    (:mod:`lusee_geom.hole_light`), the triangles that close each open body's
+    holes inside them (:meth:`ShadowScene.hole_triangles`), also of bodies that
+    cross the plane (which :func:`plane_geometry` shades triangle by triangle),
+    clipped to the front of the plane.
     """
     plane = scene.planes[p]
     fans: list[tuple[NDArray[np.float64], NDArray[np.int64]]] = []
@@ -211,14 +212,15 @@ def plane_hole_fans(scene: ShadowScene, p: int, crossing: bool = False) -> HoleF
             d = (np.asarray(body.vertices, dtype=float) - plane.origin) @ plane.normal
             if d.max() <= CLIP_HEIGHT_M:
                 continue
-            closed = scene.hole_fans(body) if crossing else _closing_fans(scene, body, d)
-            if closed is None:
+            if crossing:  # triangles inside the holes, their parts in front of the plane
+                tris = scene.hole_triangles(body)
+                if tris is not None:
+                    fans.append(_front_triangles(tris[0][tris[1]], plane))
                 continue
-            cv = np.asarray(closed[0].vertices, dtype=float)
-            cf = np.asarray(closed[0].faces, dtype=np.int64)[closed[1] :]
-            if crossing:  # the fans' parts in front of the plane
-                cv, cf = _front_triangles(cv[cf], plane)
-            fans.append((cv, cf))
+            closed = _closing_fans(scene, body, d)
+            if closed is not None:
+                cf = np.asarray(closed[0].faces, dtype=np.int64)[closed[1] :]
+                fans.append((np.asarray(closed[0].vertices, dtype=float), cf))
     return _hole_fans(fans, plane)
 
 

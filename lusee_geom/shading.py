@@ -313,6 +313,20 @@ class ShadowScene:
             self._hole_fans[id(body)] = silhouette.hole_fans(body)
         return self._hole_fans[id(body)]
 
+    def hole_triangles(self, body: trimesh.Trimesh):
+        """:func:`lusee_geom.silhouette.hole_triangles` of an ``"open"`` body of
+        :meth:`part_components` (the triangles that close its holes inside them),
+        found once."""
+        if id(body) not in self._hole_triangles:
+            from lusee_geom import silhouette
+
+            self._hole_triangles[id(body)] = silhouette.hole_triangles(body, self.hole_fans(body))
+        return self._hole_triangles[id(body)]
+
+    @functools.cached_property
+    def _hole_triangles(self) -> dict[int, Any]:
+        return {}  # keyed by id of a body held in _route_cache (alive as long as self)
+
     @functools.cached_property
     def _route_cache(self) -> dict[int, list[tuple[str, trimesh.Trimesh]]]:
         return {}

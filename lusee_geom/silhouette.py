@@ -339,6 +339,126 @@ def hole_fans(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int] | None:
     return trimesh.Trimesh(v2, closed_f, process=False), len(f)
 
 
+def hole_triangles(
+    mesh: trimesh.Trimesh, fans: tuple[trimesh.Trimesh, int] | str | None = "find"
+) -> tuple[NDArray[np.float64], NDArray[np.int64]] | None:
+    """Triangles that close every hole of ``mesh`` inside the hole itself.
+
+    The boundary loops of :func:`hole_fans`, each triangulated by ear clipping in
+    the plane that fits it best (Newell's normal), oriented as :func:`hole_fans`
+    orients its fans (the loop reversed). Unlike a fan around the loop's
+    centroid, whose triangles leave a hole that is not star-shaped about it
+    (a long sliver hole along a rod), these cover the hole once: a triangle's
+    shadow is shadow of the hole. A loop that does not clip (its projection
+    crosses itself) keeps the centroid fan.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    fans : optional
+        :func:`hole_fans` of ``mesh`` when already found.
+
+    Returns
+    -------
+    (vertices (m, 3) float [m], faces (k, 3) int) or None
+        The triangles alone (a soup over ``mesh``'s vertices and the centroids of
+        the loops that kept a fan); None when :func:`hole_fans` cannot close the
+        mesh. No triangles for a closed mesh.
+    """
+    got = hole_fans(mesh) if isinstance(fans, str) else fans
+    if got is None:
+        return None
+    closed, n_faces = got
+    v = np.asarray(closed.vertices, dtype=float)
+    fans = np.asarray(closed.faces, dtype=np.int64)[n_faces:]
+    if len(fans) == 0:
+        return v, fans
+    nv = len(mesh.vertices)
+    out = [fans[fans.max(axis=1) < nv]]  # the triangular holes
+    centre = fans[:, 0] >= nv
+    for c in np.unique(fans[centre, 0]):
+        fan = fans[fans[:, 0] == c]  # (c, l[i+1], l[i]): the reversed loop is fan[:, 1]
+        loop = _loop_from_fan(fan)
+        tris = None if loop is None else _ear_clip(v, loop)
+        out.append(fan if tris is None else tris)
+    return v, np.concatenate(out)
+
+
+def _loop_from_fan(fan: NDArray[np.int64]) -> NDArray[np.int64] | None:
+    """The loop a centroid fan ``(c, a, b)`` closes, in the fans' orientation (each
+    fan's ``b`` follows its ``a``: the hole's boundary reversed)."""
+    nxt = {int(a): int(b) for _, a, b in fan}
+    start = int(fan[0, 1])
+    loop = [start]
+    while len(loop) <= len(fan):
+        k = nxt.get(loop[-1])
+        if k is None:
+            return None
+        if k == start:
+            break
+        loop.append(k)
+    return np.array(loop, dtype=np.int64) if len(loop) == len(fan) else None
+
+
+def _ear_clip(v: NDArray[np.float64], loop: NDArray[np.int64]) -> NDArray[np.int64] | None:
+    """Ear-clipping triangulation of the 3D loop ``v[loop]`` in its best-fit plane,
+    the triangles' orientation that of the loop; None when it does not clip."""
+    p = v[loop]
+    q = np.roll(p, -1, axis=0)
+    normal = np.array(
+        [
+            np.sum((p[:, 1] - q[:, 1]) * (p[:, 2] + q[:, 2])),
+            np.sum((p[:, 2] - q[:, 2]) * (p[:, 0] + q[:, 0])),
+            np.sum((p[:, 0] - q[:, 0]) * (p[:, 1] + q[:, 1])),
+        ]
+    )  # Newell: the loop turns counter-clockwise about it
+    norm = np.linalg.norm(normal)
+    if norm == 0.0:
+        return None
+    normal /= norm
+    e1 = p[1] - p[0] - np.dot(p[1] - p[0], normal) * normal
+    if np.linalg.norm(e1) == 0.0:
+        return None
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(normal, e1)
+    xy = np.stack([(p - p[0]) @ e1, (p - p[0]) @ e2], axis=1)
+    idx = list(range(len(loop)))
+    tris = []
+
+    def cross(o, a, b) -> float:
+        return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
+
+    guard = 0
+    while len(idx) > 3 and guard < 4 * len(loop) ** 2:
+        guard += 1
+        clipped = False
+        for k in range(len(idx)):
+            i0, i1, i2 = idx[k - 1], idx[k], idx[(k + 1) % len(idx)]
+            a, b, c = xy[i0], xy[i1], xy[i2]
+            if cross(a, b, c) <= 0.0:
+                continue  # reflex or flat: not an ear
+            inside = False
+            for j in idx:
+                if j in (i0, i1, i2):
+                    continue
+                pt = xy[j]
+                if cross(a, b, pt) >= 0.0 and cross(b, c, pt) >= 0.0 and cross(c, a, pt) >= 0.0:
+                    inside = True
+                    break
+            if inside:
+                continue
+            tris.append((loop[i0], loop[i1], loop[i2]))
+            del idx[k]
+            clipped = True
+            break
+        if not clipped:
+            return None
+    if len(idx) != 3 or cross(xy[idx[0]], xy[idx[1]], xy[idx[2]]) <= 0.0:
+        return None
+    tris.append((loop[idx[0]], loop[idx[1]], loop[idx[2]]))
+    return np.array(tris, dtype=np.int64)
+
+
 def _simple_loops(loop: NDArray[np.int64]) -> list[NDArray[np.int64]]:
     """Split a closed vertex sequence at repeated vertices into simple loops of at
     least 3 vertices (shorter pieces, back-and-forth edges, are dropped: they
