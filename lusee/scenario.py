@@ -302,7 +302,7 @@ SCHEMA: tuple[Key, ...] = (
         "",
         "sampled method: add the light through the holes of open (non-watertight) parts "
         "as exact polygons; false leaves holes narrower than the 2 mm grid to the rays, "
-        "which miss them (about 4x faster on a million-triangle open assembly).",
+        "which miss most of them (about 4x faster on a million-triangle open assembly).",
     ),
     Key(
         "shading.resolution_mm",

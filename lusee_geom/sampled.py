@@ -44,20 +44,23 @@ at most 5.7e-9 m2 per 2 mm of its length and a shadow corner at most
 edges, four corners) the bound is 1.0e-4 of the cell's area and the error
 itself typically 1e-6 (the crossings' errors average out).
 
-Open parts (``through_holes=True``): the light through the holes of a
+Open parts (``through_holes``, the default): the light through the holes of a
 non-watertight part is as small as its triangles, far below the grid, and
 rays alone miss most of it. With ``through_holes`` the grid's rays see each
-open part closed by its hole fans and the light through the holes is added
-as polygons (:mod:`lusee_geom.hole_light`: front and back fan pairs of one
-body clipped to each other and to the cells), each lit as rays from its
-centroid and corners find (:func:`_through_holes`); polygons those rays
-disagree on are refined, and their unresolved area, and half the area of
-polygons under :data:`_TINY_PIECE_M2`, go into the bound. On the 1 M-triangle
-open deck of ``bench/cad.py`` (every 32nd step of a lunar day against the
-exact method) that brings the (step, cell) pairs more than 1e-4 off from 217
-to 56 of 4678, at about 4x the time (36 s against 9 s per day). What is left
-is the grid's own limit: lit gaps between two parts' shadows narrower than
-the grid at low sun (up to 5.9e-3 of a cell there, outside the bound).
+open part closed by triangles inside its holes
+(:func:`lusee_geom.silhouette.hole_triangles`) and the light through the
+holes is added as polygons (:mod:`lusee_geom.hole_light`: pairs of those
+triangles of one body, one facing the sun and one away from it, clipped to
+each other and to the cells), each lit as rays from its centroid and corners
+find (:func:`_through_holes`); polygons those rays disagree on are refined,
+and their unresolved area, and half the area of polygons under
+:data:`_TINY_PIECE_M2`, go into the bound. On the 1 M-triangle open deck of
+``bench/cad.py`` (every 32nd step of a lunar day against the exact method)
+that brings the (step, cell) pairs more than 1e-4 off from 217 to 3 of 4678
+(99.9th percentile of the error 1.4e-5), at about 4x the time (36-48 s
+against 9 s per day). What is left is the grid's own limit: lit gaps between
+two parts' shadows narrower than the grid at low sun (up to 5.9e-3 of a cell
+there, outside the bound).
 """
 
 from __future__ import annotations
@@ -450,7 +453,7 @@ def sampled_lit_fraction(
     backend: str = "auto",
     threads: int | None = None,
     progress: Callable[[int], None] | None = None,
-    through_holes: bool = False,
+    through_holes: bool = True,
 ) -> SampledLit:
     """Lit fractions converged to the exact area by adaptive sampling.
 
@@ -475,8 +478,8 @@ def sampled_lit_fraction(
     through_holes : bool
         Add the light through the holes of open parts as polygons
         (:mod:`lusee_geom.hole_light`; the grid's rays then see those parts
-        closed by their hole fans). False: rays alone, which miss the light
-        through holes narrower than the grid.
+        closed). False: rays alone, which miss the light through holes narrower
+        than the grid (about 4x faster on a million-triangle open assembly).
 
     Returns
     -------

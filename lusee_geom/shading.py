@@ -1254,7 +1254,7 @@ def compute_shading(
     max_depth: int | None = None,
     chunk_steps: int | None = None,
     exact_engine: str = "auto",
-    through_holes: bool = False,
+    through_holes: bool = True,
 ) -> ShadingResult:
     """Lit fraction of every cell at every sun direction.
 
@@ -1300,10 +1300,11 @@ def compute_shading(
         (:data:`lusee_geom.exact.EXACT_CHUNK_STEPS`).
     through_holes : bool
         ``sampled`` only: add the light through the holes of open parts as
-        polygons (:mod:`lusee_geom.hole_light`) instead of leaving holes
-        narrower than the grid to the rays (which miss them). On the 1 M-triangle
-        open deck of ``bench/cad.py``: 4x the time, 56 instead of 217 of 4678
-        (step, cell) pairs more than 1e-4 from the exact area. Recorded in ``info``.
+        polygons (:mod:`lusee_geom.hole_light`; the default). ``False`` leaves
+        holes narrower than the grid to the rays, which miss most of them: on the
+        1 M-triangle open deck of ``bench/cad.py`` 217 of 4678 (step, cell) pairs
+        are then more than 1e-4 from the exact area (3 with it), in a quarter of
+        the time. Recorded in ``info``.
     exact_engine : {"auto", "silhouette", "reference"}
         ``exact`` only: ``"silhouette"`` is the fast engine
         (:mod:`lusee_geom.exact`: hull silhouettes for convex parts, silhouette

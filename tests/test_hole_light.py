@@ -121,8 +121,8 @@ def test_compute_shading_passes_through_holes_and_says_so():
     plate, _ = _perforated_plate()
     scene = ShadowScene([plate], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
     s = frames.vector_from_az_el(np.array([30.0]), np.array([80.0]))
-    on = compute_shading(scene, s, method="sampled", through_holes=True)
-    off = compute_shading(scene, s, method="sampled")
+    on = compute_shading(scene, s, method="sampled")  # the default
+    off = compute_shading(scene, s, method="sampled", through_holes=False)
     assert on.info["through_holes"] and on.info["hole_pieces"] > 0
     assert not off.info["through_holes"] and off.info["hole_pieces"] == 0
     direct = sampled_lit_fraction(scene, s, through_holes=True)

@@ -119,9 +119,15 @@ def test_sampled_within_bound_of_exact_on_an_open_mesh():
     res = compute_shading(scene, SUN, method="sampled")
     err = np.abs(res.lit_fraction - exact)
     assert (exact < 0.999).sum() > 5  # shadows to resolve
-    # Known limit (lusee_geom.sampled): lit gaps narrower than the 2 mm grid (here
-    # light through the dropped faces) fall outside the bound; they are rare and small.
-    within = err <= res.lit_error_bound + 1e-9
+    # the light through the dropped faces as polygons (through_holes, the default)
+    assert res.info["through_holes"] and res.info["hole_pieces"] > 0
+    assert (err <= res.lit_error_bound + 1e-9).all()
+    assert err.max() < 2e-5  # of a 32 cm2 cell: 0.06 mm2
+    # Known limit of rays alone (lusee_geom.sampled): light through holes narrower
+    # than the 2 mm grid falls outside the bound; it is rare and small.
+    rays = compute_shading(scene, SUN, method="sampled", through_holes=False)
+    err = np.abs(rays.lit_fraction - exact)
+    within = err <= rays.lit_error_bound + 1e-9
     assert within.mean() >= 0.98
     assert err.max() < 1e-3  # of a 32 cm2 cell: 3.2 mm2
 
