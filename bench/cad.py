@@ -253,6 +253,7 @@ def _lit(out: dict, case: str, scene, s, repeats: int, threads: int) -> None:
     # lit fractions (auto): run once to warm (proxies, BVH), then time
     ts, res = _times(lambda: compute_shading(scene, s, threads=threads), repeats)
     out["lit"] = _stat(ts) | {"path": res.info["path"], "rays": res.rays_traced}
+    out["lit"]["hole_pieces"] = int(res.info.get("hole_pieces", 0))
     if res.lit_error_bound is not None:
         out["lit"]["bound_max"] = float(res.lit_error_bound.max())
     out["peak_gb_after_lit"] = _maxrss_gb()
@@ -274,17 +275,19 @@ def _lit(out: dict, case: str, scene, s, repeats: int, threads: int) -> None:
         e2 = np.abs(r2.lit_fraction[sub] - exact)
         out["sampled"] = _stat(ts2) | {"max_err": float(e2.max()), "rays": r2.rays_traced}
     if case.startswith("open"):
-        # the opt-in light through holes (lusee_geom.hole_light), on the exact steps
+        # rays alone (through_holes=False: the light through holes left to the grid)
         from lusee_geom.sampled import sampled_lit_fraction
 
         t0 = time.perf_counter()
-        r3 = sampled_lit_fraction(scene, s[sub], through_holes=True, threads=threads)
+        r3 = sampled_lit_fraction(scene, s[sub], through_holes=False, threads=threads)
         e3 = np.abs(r3.lit_fraction - exact)
-        out["through_holes"] = {
+        out["rays_alone"] = {
             "subset_s": time.perf_counter() - t0, "max_err": float(e3.max()),
-            "n_over_1e-4": int((e3 > GOAL_LIT_ERR).sum()), "pieces": r3.hole_pieces,
+            "n_over_1e-4": int((e3 > GOAL_LIT_ERR).sum()),
             "over_bound": int((e3 > r3.error_bound + 1e-9).sum()),
         }  # fmt: skip
+        if res.lit_error_bound is not None:
+            out["lit"]["over_bound"] = int((err > res.lit_error_bound[sub] + 1e-9).sum())
     del exact
 
 
