@@ -426,7 +426,7 @@ class ModelChain:
             resolution_mm=resolution,
             sun_disk=sun_disk,
             backend=sc["shading.backend"] if method == "rays" else None,
-            through_holes=sc["shading.through_holes"] if method != "exact" else None,
+            through_holes=sc["shading.through_holes"] if method in ("auto", "sampled") else None,
             code=engine_source_digest(),
         )
         cache = ResultCache()

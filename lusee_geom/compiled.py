@@ -16,6 +16,7 @@ first use (seconds of CPU).
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -58,8 +59,10 @@ def numba_jit() -> Callable[[Callable[..., Any]], Callable[..., Any]] | None:
     return numba.njit(cache=False, nogil=True)
 
 
-#: Kernels built by :func:`compiled_once`, by name (one process's).
+#: Kernels built by :func:`compiled_once`, by name (one process's), and the lock
+#: that builds each once when threads ask at once (``sampled``'s chunk threads).
 _BUILT: dict[str, Any] = {}
+_BUILD_LOCK = threading.Lock()
 
 
 def compiled_once(name: str, build: Callable[[Callable[..., Any]], Any]) -> Any | None:
@@ -77,7 +80,9 @@ def compiled_once(name: str, build: Callable[[Callable[..., Any]], Any]) -> Any 
     if jit is None:
         return None
     if name not in _BUILT:
-        _BUILT[name] = build(jit)
+        with _BUILD_LOCK:
+            if name not in _BUILT:
+                _BUILT[name] = build(jit)
     return _BUILT[name]
 
 

@@ -91,6 +91,9 @@ class HolePieces:
         the first ``n_corners[i]``.
     n_corners : (m,) int
         Vertices of each polygon.
+    front, back : (m,) int
+        The pair's triangles: indices into the fans, the one facing the sun and
+        the one facing away from it.
     """
 
     step: NDArray[np.intp]
@@ -99,6 +102,8 @@ class HolePieces:
     centroid: NDArray[np.float64]
     corners: NDArray[np.float64]
     n_corners: NDArray[np.intp]
+    front: NDArray[np.intp]
+    back: NDArray[np.intp]
 
 
 def _build_kernel(jit) -> Any:
@@ -163,7 +168,8 @@ def _build_kernel(jit) -> Any:
         return False
 
     @jit
-    def pair_pieces(i, j, t, px, py, quads, qbox, buf, o_t, o_c, o_a, o_x, o_y, o_n, o_p, cnt):
+    def pair_pieces(i, j, t, px, py, quads, qbox, buf, o_t, o_c, o_a, o_x, o_y, o_n, o_p, o_f,
+                    o_b, cnt):  # fmt: skip
         """Pieces of fans ``i`` (front) and ``j`` (back) at step ``t`` into the
         outputs ``o_*`` from row ``cnt``; the new count, or -1 - cnt when full."""
         for k in range(3):
@@ -209,6 +215,7 @@ def _build_kernel(jit) -> Any:
             if cnt == o_t.shape[0]:
                 return -1 - cnt  # full: the caller grows the buffers
             o_t[cnt], o_c[cnt], o_a[cnt], o_x[cnt], o_y[cnt], o_n[cnt] = t, q, pa, cx, cy, m
+            o_f[cnt], o_b[cnt] = i, j
             for k in range(m):
                 o_p[cnt, k, 0], o_p[cnt, k, 1] = buf[src, k, 0], buf[src, k, 1]
             cnt += 1
@@ -412,7 +419,8 @@ def _build_kernel(jit) -> Any:
         out = (
             np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap),
             np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64),
-            np.empty((cap, _MAX_VERTS, 2)),
+            np.empty((cap, _MAX_VERTS, 2)), np.empty(cap, dtype=np.int64),
+            np.empty(cap, dtype=np.int64),
         )  # fmt: skip
         cnt = 0
         t = t0
@@ -506,6 +514,8 @@ def hole_pieces(
     """
     if isinstance(kernel, str):
         kernel = _kernel()
+    if len(s) == 0:
+        return _no_pieces()
     k1, k2 = _projection(plane, s)
     quads = _ccw_quads(plane)
     qbox = np.asarray(plane.bbox, dtype=float)
@@ -528,13 +538,14 @@ def hole_pieces(
         if t1 < len(s):  # stopped before a step whose pieces did not fit: more room
             cap *= 4
         t0 = t1
-    cat = [np.concatenate([p[k] for p in parts]) for k in range(7)]
+    cat = [np.concatenate([p[k] for p in parts]) for k in range(9)]
     width = max(1, int(cat[5].max()) if len(cat[5]) else 1)
     corners = cat[6][:, :width]
     corners[np.arange(width)[None, :] >= cat[5][:, None]] = 0.0  # unused slots
     return HolePieces(
         cat[0].astype(np.intp), cat[1].astype(np.intp), cat[2],
         np.stack([cat[3], cat[4]], axis=1), corners, cat[5].astype(np.intp),
+        cat[7].astype(np.intp), cat[8].astype(np.intp),
     )  # fmt: skip
 
 
@@ -610,7 +621,7 @@ def _numpy_pieces(fans, plane, s, k1, k2, quads, qbox) -> HolePieces:
             spot, ns = _clip_polygons(spot, ns, qb[:, k], qb[:, (k + 1) % 3])
         a2, _ = _area_centroid(spot, ns)
         ok = a2 > 0.0
-        spot, ns, ti = spot[ok], ns[ok], fp.ti[f[ok]]
+        spot, ns, ti, f, b = spot[ok], ns[ok], fp.ti[f[ok]], f[ok], b[ok]
         if len(ti) == 0:
             continue
         valid = np.arange(spot.shape[1])[None, :] < ns[:, None]
@@ -627,10 +638,10 @@ def _numpy_pieces(fans, plane, s, k1, k2, quads, qbox) -> HolePieces:
             piece, npc = _clip_polygons(piece, npc, quads[ci, k], quads[ci, (k + 1) % 4])
         pa, cen = _area_centroid(piece, npc)
         ok = pa > 0.0
-        out.append((chunk[ti[si[ok]]], ci[ok], pa[ok], cen[ok], piece[ok], npc[ok]))
+        fs, bs = fp.fi[f[si[ok]]], fp.fi[b[si[ok]]]
+        out.append((chunk[ti[si[ok]]], ci[ok], pa[ok], cen[ok], piece[ok], npc[ok], fs, bs))
     if not out:
-        z = np.zeros(0, dtype=np.intp)
-        return HolePieces(z, z, np.zeros(0), np.zeros((0, 2)), np.zeros((0, 1, 2)), z)
+        return _no_pieces()
     width = max(p[4].shape[1] for p in out)
     corners = np.concatenate(
         [np.pad(p[4], ((0, 0), (0, width - p[4].shape[1]), (0, 0))) for p in out]
@@ -642,7 +653,14 @@ def _numpy_pieces(fans, plane, s, k1, k2, quads, qbox) -> HolePieces:
         np.concatenate([p[3] for p in out]),
         corners,
         np.concatenate([p[5] for p in out]).astype(np.intp),
+        np.concatenate([p[6] for p in out]).astype(np.intp),
+        np.concatenate([p[7] for p in out]).astype(np.intp),
     )
+
+
+def _no_pieces() -> HolePieces:
+    z = np.zeros(0, dtype=np.intp)
+    return HolePieces(z, z, np.zeros(0), np.zeros((0, 2)), np.zeros((0, 1, 2)), z, z, z)
 
 
 def _ccw_tris(tri: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -512,7 +512,7 @@ def sampled_lit_fraction(
         for p, plane in enumerate(scene.planes):
             fans = scene.plane_hole_fans(p, crossing=True)
             if fans is not None:
-                fan_planes.append((plane, fans))
+                fan_planes.append((plane, fans, _FanOrder(_fan_mesh(plane, fans))))
     lock = threading.Lock()
 
     def chunk(first: int) -> tuple[int, int, int]:
@@ -551,11 +551,10 @@ def sampled_lit_fraction(
                     make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
                 )
                 closers = []
-                for plane, fans in fan_planes:
+                for plane, _, order in fan_planes:
                     mask = np.zeros(nc, dtype=bool)
                     mask[plane.cells] = True
-                    fn = make_occlusion_tracer(_fan_mesh(plane, fans), backend=backend,
-                                               threads=threads)  # fmt: skip
+                    fn = make_occlusion_tracer(order.mesh, backend=backend, threads=threads)
                     closers.append((mask, fn))
                 tracer.append(closers)
         tr = _Tracer(tracer[0], s[steps], np.maximum(cos_cell[steps], COS_MIN), tracer[1])
@@ -581,8 +580,8 @@ def sampled_lit_fraction(
         lit[steps] -= dark.reshape(len(steps), nc) / area
         err[steps] = bound.reshape(len(steps), nc) / area
         n_pieces = 0
-        for plane, fans in fan_planes:
-            light, light_bound, n = _through_holes(tr, plane, fans, s[steps])
+        for plane, fans, order in fan_planes:
+            light, light_bound, n = _through_holes(tr, plane, fans, order, s[steps])
             cells_area = lay.area_m2[plane.cells][None, :]
             lit[np.ix_(steps, plane.cells)] += light / cells_area
             err[np.ix_(steps, plane.cells)] += light_bound / cells_area
@@ -624,6 +623,58 @@ _TINY_PIECE_M2 = 1e-10
 _PIECE_DEPTH = 4
 
 
+class _FanOrder:
+    """The closing triangles of one plane (``mesh``) in the order a ray meets them,
+    to credit each point of light through holes to one polygon only.
+
+    A point of light through holes is in the polygon of every pair of closing
+    triangles, facing the sun and away from it, of one body that its line to
+    the sun crosses: with holes of two parts in line, or a part crossed four
+    times, it is in several. It is credited to the pair whose back triangle is
+    the first closing triangle the ray from the point meets and whose front
+    triangle is the second.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh) -> None:
+        self.mesh = mesh
+        tri = np.asarray(mesh.vertices)[np.asarray(mesh.faces)]
+        self.v0 = tri[:, 0]
+        self.normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        self.lock = threading.Lock()  # trimesh's ray queries, one at a time
+
+    def first_two(
+        self, o: NDArray[np.float64], d: NDArray[np.float64]
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """The first and second triangles (-1: none) rays ``o + t d`` (n, 3) meet."""
+        o = np.asarray(o, dtype=float)
+        d = np.asarray(d, dtype=float)
+        second = np.full(len(o), -1, dtype=np.intp)
+        with self.lock:
+            first = np.asarray(self.mesh.ray.intersects_first(o, d), dtype=np.intp)
+            hit = np.flatnonzero(first >= 0)
+            if hit.size:
+                n = self.normal[first[hit]]
+                dist = np.einsum("ij,ij->i", self.v0[first[hit]] - o[hit], n) / np.einsum(
+                    "ij,ij->i", d[hit], n
+                )
+                beyond = o[hit] + (dist + _PAST_HIT_M)[:, None] * d[hit]
+                second[hit] = self.mesh.ray.intersects_first(beyond, d[hit])
+        return first, second
+
+    def credited(self, tr: _Tracer, t, cell, pts, front, back) -> NDArray[np.bool_]:
+        """Whether the light at points ``pts`` (n, 3) of cells ``cell`` at chunk
+        steps ``t`` is credited to the pairs ``front``, ``back`` (n,)."""
+        if len(pts) == 0:
+            return np.zeros(0, dtype=bool)
+        o, d = tr._rays(t, cell, pts)
+        first, second = self.first_two(o, d)
+        return (first == back) & (second == front)
+
+
+#: A ray's second closing triangle is looked for from this far past its first [m].
+_PAST_HIT_M = 1e-7
+
+
 def _fan_mesh(plane, fans) -> trimesh.Trimesh:
     """The hole fans of a plane (:class:`lusee_geom.exact.HoleFans`) as a mesh [m]."""
     v = (
@@ -635,7 +686,7 @@ def _fan_mesh(plane, fans) -> trimesh.Trimesh:
     return trimesh.Trimesh(v, np.arange(len(v)).reshape(-1, 3), process=False)
 
 
-def _through_holes(tr: _Tracer, plane, fans, s_chunk: NDArray[np.float64]):
+def _through_holes(tr: _Tracer, plane, fans, order: _FanOrder, s_chunk: NDArray[np.float64]):
     """Light through the holes of ``fans``' parts on the cells of ``plane`` at a
     chunk's steps (sun vectors ``s_chunk`` (n, 3)): area lit and its error bound,
     each (n, k) [m2] for the plane's k cells, and the polygons found.
@@ -670,6 +721,12 @@ def _through_holes(tr: _Tracer, plane, fans, s_chunk: NDArray[np.float64]):
     # the polygon first: its centroid and just inside its corners
     t, cell = on[pc.step[big]], plane.cells[pc.cell[big]]
 
+    def t_of(k: NDArray[np.intp]) -> NDArray[np.intp]:
+        return on[pc.step[k]]
+
+    def cell_of(k: NDArray[np.intp]) -> NDArray[np.intp]:
+        return plane.cells[pc.cell[k]]
+
     def points(xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return plane.origin + xy[:, :1] * plane.e1 + xy[:, 1:] * plane.e2
 
@@ -680,6 +737,8 @@ def _through_holes(tr: _Tracer, plane, fans, s_chunk: NDArray[np.float64]):
     lit_q = tr.lit_as_is(t[rows], cell[rows], points(q))
     crossed = np.bincount(rows, weights=lit_q != lit_c[rows], minlength=len(big)) > 0
     whole = big[~crossed & lit_c]
+    whole = whole[order.credited(tr, t_of(whole), cell_of(whole), points(pc.centroid[whole]),
+                                 pc.front[whole], pc.back[whole])]  # fmt: skip
     light += np.bincount(flat[whole], weights=pc.area[whole], minlength=light.size).reshape(
         light.shape
     )
@@ -693,16 +752,20 @@ def _through_holes(tr: _Tracer, plane, fans, s_chunk: NDArray[np.float64]):
         [pc.corners[src, 0], pc.corners[src, cols + 1], pc.corners[src, cols + 2]], axis=1
     )  # (n, 3, 2)
     lit_area, open_area = _lit_triangles(
-        tr, plane, on[pc.step[src]], plane.cells[pc.cell[src]], tri
-    )
+        tr, plane, on[pc.step[src]], plane.cells[pc.cell[src]], tri, order, pc.front[src],
+        pc.back[src],
+    )  # fmt: skip
     light += np.bincount(flat[src], weights=lit_area, minlength=light.size).reshape(light.shape)
     bound += np.bincount(flat[src], weights=open_area, minlength=bound.size).reshape(bound.shape)
     return light, bound, m
 
 
-def _lit_triangles(tr: _Tracer, plane, t, cell, tri) -> tuple[NDArray, NDArray]:
+def _lit_triangles(
+    tr: _Tracer, plane, t, cell, tri, order: _FanOrder, front, back
+) -> tuple[NDArray, NDArray]:
     """Lit area and unresolved area [m2] of plane triangles ``tri`` (n, 3, 2) of
-    cells ``cell`` at chunk steps ``t`` (see :func:`_through_holes`)."""
+    cells ``cell`` at chunk steps ``t``, in the polygons of closing-triangle pairs
+    ``front``, ``back`` (n,) (see :func:`_through_holes`)."""
     n = len(tri)
     lit_area = np.zeros(n)
     open_area = np.zeros(n)
@@ -720,7 +783,10 @@ def _lit_triangles(tr: _Tracer, plane, t, cell, tri) -> tuple[NDArray, NDArray]:
         agree = (lit == lit[:, :1]).all(axis=1)
         last = depth == _PIECE_DEPTH
         done = agree | last
-        np.add.at(lit_area, owner[done & lit[:, 0]], area[done & lit[:, 0]])
+        take = np.flatnonzero(done & lit[:, 0])
+        take = take[order.credited(tr, t[take], cell[take], p3[4 * take], front[owner[take]],
+                                   back[owner[take]])]  # fmt: skip
+        np.add.at(lit_area, owner[take], area[take])
         if last:
             np.add.at(open_area, owner[~agree], area[~agree])
             break

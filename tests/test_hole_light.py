@@ -154,3 +154,76 @@ def test_fans_of_a_part_crossing_the_plane_are_those_in_front_of_it():
     assert holes.hole_pieces > 0
     err = np.abs(holes.lit_fraction - exact)
     assert (err <= holes.error_bound + 1e-9).all() and err.max() < 1e-4
+
+
+def test_light_through_holes_of_two_parts_in_line_is_counted_once():
+    # a second perforated plate 30 mm above the first along the sun: its holes line up
+    plate, _ = _perforated_plate()
+    s = frames.vector_from_az_el(np.array([30.0, 30.5, 29.0]), np.array([80.0, 80.2, 79.5]))
+    upper = trimesh.Trimesh(plate.vertices + 0.03 / s[0, 2] * s[0], plate.faces, process=False)
+    scene = ShadowScene([plate, upper], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
+    exact = compute_shading(scene, s, method="exact").lit_fraction
+    assert exact[0, 0] > 3e-4  # the holes in line: the lower plate's light passes the upper
+    holes = sampled_lit_fraction(scene, s)
+    err = np.abs(holes.lit_fraction - exact)
+    assert err[0, 0] < 1e-9  # once, not once per plate (2x before the crediting rule)
+    # where the upper plate's holes cover part of the lower's, refined to the bound
+    # (at most 1.1x it on the third step: accepted leaves partly lit)
+    assert (err <= 1.2 * holes.error_bound + 1e-11).all()
+    assert err.max() < 5e-5  # of the 32 cm2 cell: 0.16 mm2
+
+
+def test_a_hole_straddling_the_plane_gives_its_light():
+    # the cube of the test above with the near face's hole from 6 mm below the deck
+    box = manifold3d.Manifold.cube((0.04, 0.04, 0.04)).translate((0.045, -0.02, -0.02))
+    g = box.refine(20).to_mesh()
+    v = np.asarray(g.vert_properties[:, :3], float)
+    f = np.asarray(g.tri_verts, np.int64)
+    c = v[f].mean(axis=1)
+    near = (np.abs(c[:, 0] - 0.045) < 1e-6) & (c[:, 2] > -0.006) & (c[:, 2] < 0.008)
+    far = (np.abs(c[:, 0] - 0.085) < 1e-6) & (c[:, 2] > 0.004) & (c[:, 2] < 0.012)
+    part = trimesh.Trimesh(
+        v,
+        np.delete(f, np.flatnonzero((near | far) & (np.abs(c[:, 1]) < 0.006)), axis=0),
+        process=False,
+    )
+    scene = ShadowScene([part], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
+    s = frames.vector_from_az_el(np.array([90.0, 92.0, 88.0]), np.array([10.0, 14.0, 12.0]))
+    exact = compute_shading(scene, s, method="exact").lit_fraction
+    holes = sampled_lit_fraction(scene, s)
+    err = np.abs(holes.lit_fraction - exact)
+    assert (err <= holes.error_bound + 1e-9).all()  # 1.9x the bound with the fans dropped
+
+
+@pytest.mark.parametrize(
+    ("wide", "per_fan", "grid"), [(2, 1, 64), (0, 32, 1 << 18), (256, 0, 1 << 18), (4, 2, 1 << 18)]
+)
+def test_wide_and_overflowing_fans_pair_once(monkeypatch, wide, per_fan, grid):
+    # the pairing's other paths: wide fans tested directly, too many grid entries,
+    # a coarse grid (the plain-Python kernel reads these constants as it runs)
+    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
+    plane = scene.planes[0]
+    fans = scene.plane_hole_fans(0)
+    s = SUN[SUN @ plane.normal > COS_MIN][:2]
+    k = len(plane.cells)
+    ref = _areas(H.hole_pieces(fans, plane, s, kernel=None), len(s), k)
+    monkeypatch.setattr(H, "_WIDE_CELLS", wide)
+    monkeypatch.setattr(H, "_ENTRIES_PER_FAN", per_fan)
+    monkeypatch.setattr(H, "_GRID_MAX", grid)
+    got = H.hole_pieces(fans, plane, s, kernel=H._build_kernel(lambda f: f))
+    np.testing.assert_allclose(_areas(got, len(s), k), ref, rtol=0, atol=1e-15)
+
+
+def test_polygons_crossed_by_another_shadow_are_refined_to_their_bound():
+    # a closed slab 50 mm above the perforated plate: its shadow edge sweeps the holes
+    plate, _ = _perforated_plate()
+    slab = manifold3d.Manifold.cube((0.12, 0.08, 0.004)).translate((-0.06, 0.0, 0.1))
+    g = slab.to_mesh()
+    slab = trimesh.Trimesh(np.asarray(g.vert_properties[:, :3], float), g.tri_verts)
+    scene = ShadowScene([plate, slab], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
+    s = frames.vector_from_az_el(np.full(24, 0.0), np.linspace(78.0, 86.0, 24))
+    exact = compute_shading(scene, s, method="exact").lit_fraction
+    holes = sampled_lit_fraction(scene, s)
+    err = np.abs(holes.lit_fraction - exact)
+    assert (err <= holes.error_bound + 1e-11).all()
+    assert err.max() < 1e-4
