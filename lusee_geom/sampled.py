@@ -57,7 +57,7 @@ and their unresolved area, and half the area of polygons under
 :data:`_TINY_PIECE_M2`, go into the bound. On the 1 M-triangle open deck of
 ``bench/cad.py`` (every 32nd step of a lunar day against the exact method)
 that brings the (step, cell) pairs more than 1e-4 off from 217 to 3 of 4678
-(99.9th percentile of the error 1.4e-5), at about 4x the time (36-48 s
+(99.9th percentile of the error 1.4e-5), at about 3-4x the time (30-48 s
 against 9 s per day). What is left is the grid's own limit: lit gaps between
 two parts' shadows narrower than the grid at low sun (up to 5.9e-3 of a cell
 there, outside the bound).
@@ -654,11 +654,18 @@ class _FanOrder:
             hit = np.flatnonzero(first >= 0)
             if hit.size:
                 n = self.normal[first[hit]]
-                dist = np.einsum("ij,ij->i", self.v0[first[hit]] - o[hit], n) / np.einsum(
-                    "ij,ij->i", d[hit], n
-                )
-                beyond = o[hit] + (dist + _PAST_HIT_M)[:, None] * d[hit]
-                second[hit] = self.mesh.ray.intersects_first(beyond, d[hit])
+                dn = np.einsum("ij,ij->i", d[hit], n)
+                num = np.einsum("ij,ij->i", self.v0[first[hit]] - o[hit], n)
+                dist = np.where(dn != 0.0, num / np.where(dn != 0.0, dn, 1.0), 0.0)
+                todo = hit
+                for past in _PAST_HIT_M:  # farther where the ray meets the first again
+                    beyond = o[todo] + (dist + past)[:, None] * d[todo]
+                    second[todo] = self.mesh.ray.intersects_first(beyond, d[todo])
+                    again = second[todo] == first[todo]
+                    second[todo[again]] = -1
+                    todo, dist = todo[again], dist[again]
+                    if todo.size == 0:
+                        break
         return first, second
 
     def credited(self, tr: _Tracer, t, cell, pts, front, back) -> NDArray[np.bool_]:
@@ -671,8 +678,9 @@ class _FanOrder:
         return (first == back) & (second == front)
 
 
-#: A ray's second closing triangle is looked for from this far past its first [m].
-_PAST_HIT_M = 1e-7
+#: A ray's second closing triangle is looked for from this far past its first [m],
+#: then farther where it meets the first again (float32 rays grazing a triangle).
+_PAST_HIT_M = (1e-7, 1e-5, 1e-3)
 
 
 def _fan_mesh(plane, fans) -> trimesh.Trimesh:

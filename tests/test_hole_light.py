@@ -227,3 +227,17 @@ def test_polygons_crossed_by_another_shadow_are_refined_to_their_bound():
     err = np.abs(holes.lit_fraction - exact)
     assert (err <= holes.error_bound + 1e-11).all()
     assert err.max() < 1e-4
+
+
+def test_the_second_closing_triangle_is_found_past_a_grazing_first():
+    from lusee_geom.sampled import _FanOrder
+
+    # two planes 1 mm apart, 0.5 m from the origin (float32 rays: 6e-8 m steps there)
+    big = np.array([[-3.0, -3.0], [3.0, -3.0], [0.0, 3.0]])
+    v = np.concatenate([np.c_[big, np.full(3, 0.5)], np.c_[big, np.full(3, 0.501)]])
+    order = _FanOrder(trimesh.Trimesh(v, [[0, 1, 2], [3, 4, 5]], process=False))
+    d = np.array([[1.0, 0.0, 1e-3]]) / np.hypot(1.0, 1e-3)  # 0.06 deg to both planes
+    first, second = order.first_two(np.array([[-0.5, 0.0, 0.5 - 5e-4]]), d)
+    assert (first[0], second[0]) == (0, 1)
+    first, second = order.first_two(np.array([[-0.5, 0.0, 0.5 + 5e-4]]), d)
+    assert (first[0], second[0]) == (1, -1)
