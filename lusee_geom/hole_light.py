@@ -112,10 +112,13 @@ def _build_kernel(jit) -> Any:
     @jit
     def clip_left(buf, src, n, ax, ay, bx, by, dst):
         """Sutherland-Hodgman: the part of polygon ``buf[src, :n]`` left of a -> b
-        into ``buf[dst]``; its vertex count."""
+        into ``buf[dst]``; its vertex count (0, dropping it, should rounding ever
+        make more vertices than the buffer holds: at most 10 in exact arithmetic)."""
         ex, ey = bx - ax, by - ay
         m = 0
         for i in range(n):
+            if m + 2 > buf.shape[1]:
+                return 0
             px, py = buf[src, i, 0], buf[src, i, 1]
             j = i + 1 if i + 1 < n else 0
             qx, qy = buf[src, j, 0], buf[src, j, 1]
