@@ -699,13 +699,15 @@ def _through_holes(tr: _Tracer, plane, fans, order: _FanOrder, s_chunk: NDArray[
     chunk's steps (sun vectors ``s_chunk`` (n, 3)): area lit and its error bound,
     each (n, k) [m2] for the plane's k cells, and the polygons found.
 
-    Each polygon of :func:`lusee_geom.hole_light.hole_pieces` is cut into the
-    triangles of a fan from its first corner; a triangle is lit as the ray from
-    its centroid finds (against the assembly as it is) when the rays from just
-    inside its three corners agree; otherwise (another part's shadow edge, or a
-    second pair of holes, crosses it) it is split in four at its edges'
-    midpoints, down to :data:`_PIECE_DEPTH` halvings, where a triangle still
-    crossed keeps its centroid's answer and puts its area in the bound.
+    Each polygon of :func:`lusee_geom.hole_light.hole_pieces` is lit as the ray
+    from its centroid finds (against the assembly as it is) when the rays from
+    just inside its corners agree. Otherwise (another part's shadow edge, or a
+    second pair of holes, crosses it) it is cut into the triangles of a fan from
+    its first corner, each treated the same way and split in four at its edges'
+    midpoints while its rays disagree, down to :data:`_PIECE_DEPTH` halvings,
+    where a triangle still crossed keeps its centroid's answer and puts its area
+    in the bound. Light is credited only to the pair whose triangles are the
+    first two closing triangles the centroid's ray meets (:class:`_FanOrder`).
     Polygons under :data:`_TINY_PIECE_M2` count half lit, half in the bound.
     """
     from lusee_geom.hole_light import hole_pieces
