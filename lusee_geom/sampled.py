@@ -57,8 +57,9 @@ and their unresolved area, and half the area of polygons under
 :data:`_TINY_PIECE_M2`, go into the bound. On the 1 M-triangle open deck of
 ``bench/cad.py`` (every 32nd step of a lunar day against the exact method)
 that brings the (step, cell) pairs more than 1e-4 off from 217 to 3 of 4678
-(99.9th percentile of the error 1.4e-5), at about 3-4x the time (30-48 s
-against 9 s per day). What is left is the grid's own limit: lit gaps between
+(99.9th percentile of the error 1.4e-5), at about twice the time (16 s against
+7 s per day, warm; the first call in a process also compiles the pairing loop).
+What is left is the grid's own limit: lit gaps between
 two parts' shadows narrower than the grid at low sun (up to 5.9e-3 of a cell
 there, outside the bound).
 """

@@ -1303,7 +1303,7 @@ def compute_shading(
         polygons (:mod:`lusee_geom.hole_light`; the default). ``False`` leaves
         holes narrower than the grid to the rays, which miss most of them: on the
         1 M-triangle open deck of ``bench/cad.py`` 217 of 4678 (step, cell) pairs
-        are then more than 1e-4 from the exact area (3 with it), in a quarter of
+        are then more than 1e-4 from the exact area (3 with it), in about half
         the time. Recorded in ``info``.
     exact_engine : {"auto", "silhouette", "reference"}
         ``exact`` only: ``"silhouette"`` is the fast engine
