@@ -243,6 +243,25 @@ def _build_kernel(jit) -> Any:
                            min(box[i, 2], box[j, 2]), min(box[i, 3], box[j, 3]))  # fmt: skip
 
     @jit
+    def grid_range(box, i, rect, ig, nx, ny):
+        """Columns and rows ``gx0, gx1, gy0, gy1`` of the pairing grid (cell size
+        ``1 / ig`` over ``rect``) that fan ``i``'s box, clipped to ``rect``, covers."""
+        rx0, ry0, rx1, ry1 = rect[0], rect[1], rect[2], rect[3]
+        gx0 = min(max(int((max(box[i, 0], rx0) - rx0) * ig), 0), nx - 1)
+        gx1 = min(max(int((min(box[i, 2], rx1) - rx0) * ig), 0), nx - 1)
+        gy0 = min(max(int((max(box[i, 1], ry0) - ry0) * ig), 0), ny - 1)
+        gy1 = min(max(int((min(box[i, 3], ry1) - ry0) * ig), 0), ny - 1)
+        return gx0, gx1, gy0, gy1
+
+    @jit
+    def may_pair(body, box, i, j):
+        """Whether fans ``i`` and ``j`` are of one body and their boxes meet."""
+        return (
+            body[i] == body[j] and box[i, 0] <= box[j, 2] and box[j, 0] <= box[i, 2]
+            and box[i, 1] <= box[j, 3] and box[j, 1] <= box[i, 3]
+        )  # fmt: skip
+
+    @jit
     def step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, occ, work, buf, out,
                     cnt):  # fmt: skip
         """All pieces of step ``t`` (see :func:`hole_pieces`); -1 - cnt when ``out`` is full."""
@@ -295,10 +314,7 @@ def _build_kernel(jit) -> Any:
             i = cand[c]
             if not front[i]:
                 continue
-            gx0 = min(max(int((max(box[i, 0], rx0) - rx0) * ig), 0), nx - 1)
-            gx1 = min(max(int((min(box[i, 2], rx1) - rx0) * ig), 0), nx - 1)
-            gy0 = min(max(int((max(box[i, 1], ry0) - ry0) * ig), 0), ny - 1)
-            gy1 = min(max(int((min(box[i, 3], ry1) - ry0) * ig), 0), ny - 1)
+            gx0, gx1, gy0, gy1 = grid_range(box, i, rect, ig, nx, ny)
             n_cells = (gx1 - gx0 + 1) * (gy1 - gy0 + 1)
             if n_cells > _WIDE_CELLS or ne + n_cells > ent.shape[0]:
                 wide[nw] = i
@@ -314,18 +330,12 @@ def _build_kernel(jit) -> Any:
             j = cand[c]
             if front[j]:
                 continue
-            gx0 = min(max(int((max(box[j, 0], rx0) - rx0) * ig), 0), nx - 1)
-            gx1 = min(max(int((min(box[j, 2], rx1) - rx0) * ig), 0), nx - 1)
-            gy0 = min(max(int((max(box[j, 1], ry0) - ry0) * ig), 0), ny - 1)
-            gy1 = min(max(int((min(box[j, 3], ry1) - ry0) * ig), 0), ny - 1)
+            gx0, gx1, gy0, gy1 = grid_range(box, j, rect, ig, nx, ny)
             if (gx1 - gx0 + 1) * (gy1 - gy0 + 1) > _WIDE_CELLS:
                 # a wide back fan: against every front fan of its body
                 for c2 in range(m):
                     i = cand[c2]
-                    if (
-                        not front[i] or body[i] != body[j] or box[i, 0] > box[j, 2]
-                        or box[j, 0] > box[i, 2] or box[i, 1] > box[j, 3] or box[j, 1] > box[i, 3]
-                    ):  # fmt: skip
+                    if not (front[i] and may_pair(body, box, i, j)):
                         continue
                     if pair_on_cells(occ, rect, box, i, j) and not separated(px, py, i, j):
                         cnt = pair_pieces(i, j, t, px, py, quads, qbox, buf, *out, cnt)
@@ -338,11 +348,7 @@ def _build_kernel(jit) -> Any:
                         while e >= 0 and cnt >= 0:
                             i = ent[e]
                             e = nxt[e]
-                            if (
-                                body[i] != body[j] or box[i, 0] > box[j, 2]
-                                or box[j, 0] > box[i, 2] or box[i, 1] > box[j, 3]
-                                or box[j, 1] > box[i, 3]
-                            ):  # fmt: skip
+                            if not may_pair(body, box, i, j):
                                 continue
                             # each pair once: in the grid cell of its boxes' common corner
                             cx = max(box[i, 0], box[j, 0], rx0)
@@ -357,10 +363,7 @@ def _build_kernel(jit) -> Any:
                     if cnt < 0:
                         break
                     i = wide[w_]
-                    if (
-                        body[i] != body[j] or box[i, 0] > box[j, 2] or box[j, 0] > box[i, 2]
-                        or box[i, 1] > box[j, 3] or box[j, 1] > box[i, 3]
-                    ):  # fmt: skip
+                    if not may_pair(body, box, i, j):
                         continue
                     if pair_on_cells(occ, rect, box, i, j) and not separated(px, py, i, j):
                         cnt = pair_pieces(i, j, t, px, py, quads, qbox, buf, *out, cnt)
@@ -455,12 +458,17 @@ def pieces_backend() -> str:
     return "numpy" if _kernel() is None else "numba"
 
 
+def _ccw(poly: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Convex polygons (k, m, 2), each counter-clockwise (reversed where not)."""
+    poly = np.asarray(poly, dtype=float)
+    e1, e2 = poly[:, 1] - poly[:, 0], poly[:, 2] - poly[:, 0]
+    cw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
+    return np.where(cw[:, None, None], poly[:, ::-1], poly)
+
+
 def _ccw_quads(plane: _Plane) -> NDArray[np.float64]:
     """The plane's cell corners (k, 4, 2), counter-clockwise."""
-    q = np.asarray(plane.corners_2d, dtype=float)
-    e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
-    cw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
-    return np.where(cw[:, None, None], q[:, ::-1], q)
+    return _ccw(plane.corners_2d)
 
 
 def _occupancy(rect: NDArray[np.float64], qbox: NDArray[np.float64]) -> NDArray[np.int64]:
@@ -618,7 +626,7 @@ def _numpy_pieces(fans, plane, s, k1, k2, quads, qbox) -> HolePieces:
         f = np.where(fp.front[fp.a], fp.a, fp.b)
         b = np.where(fp.front[fp.a], fp.b, fp.a)
         f, b = np.unique(np.stack([f, b]), axis=1)  # a pair met in several grid cells
-        qf, qb = _ccw_tris(fp.q[f]), _ccw_tris(fp.q[b])
+        qf, qb = _ccw(fp.q[f]), _ccw(fp.q[b])
         spot, ns = qf, np.full(len(f), 3)
         for k in range(3):
             spot, ns = _clip_polygons(spot, ns, qb[:, k], qb[:, (k + 1) % 3])
@@ -664,9 +672,3 @@ def _numpy_pieces(fans, plane, s, k1, k2, quads, qbox) -> HolePieces:
 def _no_pieces() -> HolePieces:
     z = np.zeros(0, dtype=np.intp)
     return HolePieces(z, z, np.zeros(0), np.zeros((0, 2)), np.zeros((0, 1, 2)), z, z, z)
-
-
-def _ccw_tris(tri: NDArray[np.float64]) -> NDArray[np.float64]:
-    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    cw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
-    return np.where(cw[:, None, None], tri[:, [0, 2, 1]], tri)
