@@ -732,24 +732,20 @@ def _through_holes(tr: _Tracer, plane, fans, order: _FanOrder, s_chunk: NDArray[
     # the polygon first: its centroid and just inside its corners
     t, cell = on[pc.step[big]], plane.cells[pc.cell[big]]
 
-    def t_of(k: NDArray[np.intp]) -> NDArray[np.intp]:
-        return on[pc.step[k]]
-
-    def cell_of(k: NDArray[np.intp]) -> NDArray[np.intp]:
-        return plane.cells[pc.cell[k]]
-
     def points(xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return plane.origin + xy[:, :1] * plane.e1 + xy[:, 1:] * plane.e2
 
-    lit_c = tr.lit_as_is(t, cell, points(pc.centroid[big]))
+    centre = points(pc.centroid[big])
+    lit_c = tr.lit_as_is(t, cell, centre)
     rows, cols = np.nonzero(np.arange(pc.corners.shape[1])[None, :] < pc.n_corners[big, None])
     q = pc.corners[big[rows], cols]
     q = q + _CORNER_INSET * (pc.centroid[big[rows]] - q)
     lit_q = tr.lit_as_is(t[rows], cell[rows], points(q))
     crossed = np.bincount(rows, weights=lit_q != lit_c[rows], minlength=len(big)) > 0
-    whole = big[~crossed & lit_c]
-    whole = whole[order.credited(tr, t_of(whole), cell_of(whole), points(pc.centroid[whole]),
-                                 pc.front[whole], pc.back[whole])]  # fmt: skip
+    keep = ~crossed & lit_c
+    whole = big[keep]
+    whole = whole[order.credited(tr, t[keep], cell[keep], centre[keep], pc.front[whole],
+                                 pc.back[whole])]  # fmt: skip
     light += np.bincount(flat[whole], weights=pc.area[whole], minlength=light.size).reshape(
         light.shape
     )
