@@ -130,20 +130,25 @@ def test_compute_shading_passes_through_holes_and_says_so():
     assert on.lit_fraction[0, 0] > off.lit_fraction[0, 0]
 
 
-def test_fans_of_a_part_crossing_the_plane_are_those_in_front_of_it():
-    # a 40 mm cube standing half below the deck beside the cell, two opposite
-    # faces' triangles dropped where a low sun lines them up
+def _holed_cube(near_z: tuple[float, float]) -> trimesh.Trimesh:
+    """A 40 mm cube standing half below the deck beside the cell (x 45-85 mm), the
+    triangles of its near face (x = 45 mm) with centroids at heights in ``near_z``
+    [m] and of its far face between 4 and 12 mm dropped, |y| < 6 mm: holes a low
+    sun from +x lines up."""
     box = manifold3d.Manifold.cube((0.04, 0.04, 0.04)).translate((0.045, -0.02, -0.02))
     g = box.refine(20).to_mesh()
     v = np.asarray(g.vert_properties[:, :3], float)
     f = np.asarray(g.tri_verts, np.int64)
     c = v[f].mean(axis=1)
-    drop = np.flatnonzero(
-        ((np.abs(c[:, 0] - 0.045) < 1e-6) | (np.abs(c[:, 0] - 0.085) < 1e-6))
-        & (c[:, 2] > 0.004) & (c[:, 2] < 0.012) & (np.abs(c[:, 1]) < 0.006)
-    )  # fmt: skip
+    near = (np.abs(c[:, 0] - 0.045) < 1e-6) & (c[:, 2] > near_z[0]) & (c[:, 2] < near_z[1])
+    far = (np.abs(c[:, 0] - 0.085) < 1e-6) & (c[:, 2] > 0.004) & (c[:, 2] < 0.012)
+    drop = np.flatnonzero((near | far) & (np.abs(c[:, 1]) < 0.006))
     assert len(drop) >= 4
-    part = trimesh.Trimesh(v, np.delete(f, drop, axis=0), process=False)
+    return trimesh.Trimesh(v, np.delete(f, drop, axis=0), process=False)
+
+
+def test_fans_of_a_part_crossing_the_plane_are_those_in_front_of_it():
+    part = _holed_cube((0.004, 0.012))  # both holes above the deck
     scene = ShadowScene([part], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
     assert scene.plane_hole_fans(0) is None  # the exact method shades it triangle by triangle
     fans = scene.plane_hole_fans(0, crossing=True)
@@ -174,19 +179,7 @@ def test_light_through_holes_of_two_parts_in_line_is_counted_once():
 
 
 def test_a_hole_straddling_the_plane_gives_its_light():
-    # the cube of the test above with the near face's hole from 6 mm below the deck
-    box = manifold3d.Manifold.cube((0.04, 0.04, 0.04)).translate((0.045, -0.02, -0.02))
-    g = box.refine(20).to_mesh()
-    v = np.asarray(g.vert_properties[:, :3], float)
-    f = np.asarray(g.tri_verts, np.int64)
-    c = v[f].mean(axis=1)
-    near = (np.abs(c[:, 0] - 0.045) < 1e-6) & (c[:, 2] > -0.006) & (c[:, 2] < 0.008)
-    far = (np.abs(c[:, 0] - 0.085) < 1e-6) & (c[:, 2] > 0.004) & (c[:, 2] < 0.012)
-    part = trimesh.Trimesh(
-        v,
-        np.delete(f, np.flatnonzero((near | far) & (np.abs(c[:, 1]) < 0.006)), axis=0),
-        process=False,
-    )
+    part = _holed_cube((-0.006, 0.008))  # the near face's hole from 6 mm below the deck
     scene = ShadowScene([part], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
     s = frames.vector_from_az_el(np.array([90.0, 92.0, 88.0]), np.array([10.0, 14.0, 12.0]))
     exact = compute_shading(scene, s, method="exact").lit_fraction
