@@ -28,16 +28,23 @@ another's rays; the results do not depend on it):
    (a shadow corner, two edges, a saddle) the square is split in four and
    each child treated the same way, down to ``max_depth`` halvings; a leaf
    still unresolved there keeps its marching-squares area.
+4. Lit gaps narrower than the squares (the narrow end of a gap between two
+   parts' shadows, which no corner sees) are followed from where the grid saw
+   them (:func:`_follow_gaps`): a square taken as wholly shadowed that has a
+   lit traced point inside one of its sides is split after all, and so on,
+   square by square along the gap, until no such square is left.
 
 Error bound (returned per cell and step as ``lit_error_bound``): the shadowed
 area is in error by at most ``2 * edge_tol * d`` per accepted edge square
 (``d`` its diagonal [m]: the crossings are within ``edge_tol / 2`` and the
 edge within ``edge_tol`` of the chord) plus the full area of every
 unresolved leaf (``(grid / 2**max_depth)**2`` each, at shadow corners),
-divided by the cell area. It assumes that every shadow and every lit gap is
-at least ``grid_mm`` wide where it crosses the grid and that an edge crosses
-a square side at most once (a narrower sliver between four lit corners is
-missed, costing at most its own area). With the defaults (2 mm grid,
+divided by the cell area. It assumes that every shadow is at least
+``grid_mm`` wide where it crosses the grid, that every lit gap is that wide
+somewhere (or meets a traced point; it is then followed down to the finest
+squares, ``grid / 2**max_depth``, so only its part narrower than those is
+lost), and that an edge crosses a square side at most once (a narrower sliver
+between four lit corners is missed, costing at most its own area). With the defaults (2 mm grid,
 1e-3 mm tolerance, 4 levels: 0.125 mm leaves) a straight shadow edge costs
 at most 5.7e-9 m2 per 2 mm of its length and a shadow corner at most
 1.6e-8 m2: on a 60 cm2 cell crossed by a monopole's shadow (two 80 mm
@@ -52,16 +59,18 @@ open part closed by triangles inside its holes
 holes is added as polygons (:mod:`lusee_geom.hole_light`: pairs of those
 triangles of one body, one facing the sun and one away from it, clipped to
 each other and to the cells), each lit as rays from its centroid and corners
-find (:func:`_through_holes`); polygons those rays disagree on are refined,
-and their unresolved area, and half the area of polygons under
-:data:`_TINY_PIECE_M2`, go into the bound. On the 1 M-triangle open deck of
-``bench/cad.py`` (every 32nd step of a lunar day against the exact method)
-that brings the (step, cell) pairs more than 1e-4 off from 217 to 3 of 4678
-(99.9th percentile of the error 1.4e-5), at about twice the time (16 s against
-7 s per day, warm; the first call in a process also compiles the pairing loop).
-What is left is the grid's own limit: lit gaps between
-two parts' shadows narrower than the grid at low sun (up to 5.9e-3 of a cell
-there, outside the bound).
+find (:func:`_through_holes`); a polygon those rays disagree on is cut by
+one straight shadow edge located as the grid's are (:func:`_edge_polygons`),
+or else refined, and the unresolved area, and half the area of polygons
+under :data:`_TINY_PIECE_M2`, go into the bound. On the 1 M-triangle open
+deck of ``bench/cad.py`` (every 32nd step of a lunar day against the exact
+method), with the gap following of step 4, no (step, cell) pair is more than
+1e-4 off (217 of 4678 with rays alone; largest error 1.9e-5, every pair
+within its bound); the first call in a process also compiles the pairing
+loop. Known limit: where one open part's holes partly cover another's along
+the sun, a polygon whose rays all meet the upper part's faces misses the
+light of the upper holes that cross it (about 1e-5 of a cell in
+``tests/test_hole_light.py``, outside the bound).
 """
 
 from __future__ import annotations
@@ -215,15 +224,18 @@ class _Tracer:
         self.fn = fn
         self.s = s
         self.s32 = s.astype(np.float32)
-        self.cos_cell = cos_cell
+        self.n_cells = cos_cell.shape[1]
+        # the origins' offset from their cell points along the sun, per (step, cell)
+        shift = np.minimum(CLIP_HEIGHT_M / cos_cell, MAX_ORIGIN_SHIFT_M)
+        self.offset = (shift[:, :, None] * s[:, None, :]).reshape(-1, 3)
         self.closers = closers
         self.rays = 0
 
     def _rays(self, t, cell, pts):
-        shift = np.minimum(CLIP_HEIGHT_M / self.cos_cell[t, cell], MAX_ORIGIN_SHIFT_M)
-        o = (pts + shift[:, None] * self.s[t]).astype(np.float32)
+        o = self.offset[t * self.n_cells + cell]
+        o += pts
         self.rays += len(pts)
-        return o, self.s32[t]
+        return o.astype(np.float32), self.s32[t]
 
     def lit(self, t, cell, pts) -> NDArray[np.bool_]:
         """Lit (True) for points ``pts`` (n, 3) [m] of cells at chunk steps ``t``,
@@ -253,20 +265,25 @@ def _trace_lattice(g: _Grid, tr: _Tracer, t, cell, J, K) -> NDArray[np.bool_]:
     return lit[inv]
 
 
-def _bisect(g, tr, t, cell, a, b, lit_a, rounds) -> NDArray[np.float64]:
-    """Crossings (n, 2) lattice coords on segments a -> b (n, 2) whose ends differ."""
+def _bisect(lit_at, a, b, lit_a, rounds) -> NDArray[np.float64]:
+    """Crossings (n, 2) on segments ``a -> b`` (n, 2) whose ends differ (``lit_a``
+    (n,): the state at ``a``), by ``rounds`` halvings; ``lit_at`` maps points
+    (n, 2) of the segments' coordinates to their lit states (n,)."""
     lo = np.zeros(len(a))
     hi = np.ones(len(a))
     ab = b - a
-    f = g.frame[cell]  # gathered once for every round
     for _ in range(rounds):
         m = 0.5 * (lo + hi)
-        p = a + m[:, None] * ab
-        same = tr.lit(t, cell, _positions(g, cell, p[:, 0], p[:, 1], f)) == lit_a
+        same = lit_at(a + m[:, None] * ab) == lit_a
         np.copyto(lo, m, where=same)
         np.copyto(hi, m, where=~same)
     m = 0.5 * (lo + hi)
     return a + m[:, None] * ab
+
+
+def _rounds(length_m: float, edge_tol_m: float) -> int:
+    """Halvings that locate a crossing on a segment of ``length_m`` to ``edge_tol_m``."""
+    return max(1, math.ceil(math.log2(max(length_m, edge_tol_m) / edge_tol_m)))
 
 
 #: Corner offsets (J, K) of a square in counter-clockwise order, in units of its size.
@@ -317,9 +334,12 @@ def _process(
     bound: NDArray[np.float64],
     unresolved: list[int],
     bits: NDArray[np.bool_] | None = None,
+    log: _GapLog | None = None,
 ) -> None:
     """Shadowed area [m2] of squares of side ``size`` lattice units into ``dark``
-    (n_steps * n_cells,) and their error bound into ``bound``; recursive."""
+    (n_steps * n_cells,) and their error bound into ``bound``; recursive. With
+    ``log``, the squares taken wholly shadowed and the lit lattice points traced
+    are recorded there (:class:`_GapLog`)."""
     n = len(t)
     if n == 0:
         return
@@ -331,11 +351,15 @@ def _process(
         bits = _trace_lattice(
             g, tr, np.repeat(t, 4), np.repeat(cell, 4), cj.ravel(), ck.ravel()
         ).reshape(n, 4)
+        if log is not None:
+            log.lit(np.repeat(t, 4), np.repeat(cell, 4), cj.ravel(), ck.ravel(), bits.ravel())
     code = _codes(bits)
     full = np.flatnonzero(code == 0)
     if full.size:
         w = g.du[cell[full]] * g.dv[cell[full]] * (size * size)
         dark += np.bincount(t[full] * nc + cell[full], weights=w, minlength=nb)
+        if log is not None:
+            log.dark(t[full], cell[full], J0[full], K0[full], size)
     sel = np.flatnonzero((code != 0) & (code != 15))
     if sel.size == 0:
         return
@@ -373,9 +397,14 @@ def _process(
                + lo_f[:, 0].astype(np.int64)) * 2 + (hi_f[:, 1] > lo_f[:, 1])  # fmt: skip
         _, first, inv = np.unique(key, return_index=True, return_inverse=True)
         side_m = size * max(float(g.du.max()), float(g.dv.max()))
-        rounds = max(1, math.ceil(math.log2(side_m / edge_tol_m)))
+        tb, cb = ts[first], cs[first]
+        fb = g.frame[cb]  # gathered once for every round
+
+        def lit_at(p):
+            return tr.lit(tb, cb, _positions(g, cb, p[:, 0], p[:, 1], fb))
+
         cross = _bisect(
-            g, tr, ts[first], cs[first], lo_f[first], hi_f[first], lit_f[first], rounds
+            lit_at, lo_f[first], hi_f[first], lit_f[first], _rounds(side_m, edge_tol_m)
         )[inv].reshape(-1, 2, 2)
         # straightness: a ray edge_tol to each side of the chord's midpoint
         scale = np.stack([g.du[cell[si]], g.dv[cell[si]]], axis=1)  # [m] per unit
@@ -419,28 +448,189 @@ def _process(
         dark += np.bincount(flat[rest], weights=est, minlength=nb)
         bound += np.bincount(flat[rest], weights=area_unit[rest], minlength=nb)
         return
-    h = size // 2
     tt, cc, j0, k0 = t[rest], cell[rest], J0[rest], K0[rest]
-    # the 3 x 3 lattice of the four children: known corners, five new points
+    _split(g, tr, tt, cc, j0, k0, size, bits[rest], edge_tol_m, dark, bound, unresolved, log)
+
+
+def _split(g, tr, t, cell, j0, k0, size, bits, edge_tol_m, dark, bound, unresolved, log) -> None:
+    """The squares of side ``size`` at ``j0``, ``k0`` (corner bits ``bits`` (r, 4))
+    processed as their four children: the five new points of the 3 x 3 lattice
+    traced, then :func:`_process` at half the size."""
+    h = size // 2
     gj = j0[:, None] + h * np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])[None, :]
     gk = k0[:, None] + h * np.array([0, 0, 0, 1, 1, 1, 2, 2, 2])[None, :]
-    known = {0: 0, 2: 1, 8: 2, 6: 3}
-    grid_bits = np.zeros((rest.size, 9), dtype=bool)
-    for slot, c in known.items():
-        grid_bits[:, slot] = bits[rest, c]
+    r = len(t)
+    grid_bits = np.zeros((r, 9), dtype=bool)
+    for slot, c in ((0, 0), (2, 1), (8, 2), (6, 3)):  # the known corners
+        grid_bits[:, slot] = bits[:, c]
     new = np.array([1, 3, 4, 5, 7])
-    r = rest.size
-    grid_bits[:, new] = _trace_lattice(
-        g, tr, np.repeat(tt, 5), np.repeat(cc, 5), gj[:, new].ravel(), gk[:, new].ravel()
-    ).reshape(r, 5)
+    nt, ncell, nj, nk = np.repeat(t, 5), np.repeat(cell, 5), gj[:, new].ravel(), gk[:, new].ravel()
+    lit_new = _trace_lattice(g, tr, nt, ncell, nj, nk)
+    grid_bits[:, new] = lit_new.reshape(r, 5)
+    if log is not None:
+        log.lit(nt, ncell, nj, nk, lit_new)
     child_slots = np.array([[0, 1, 4, 3], [1, 2, 5, 4], [3, 4, 7, 6], [4, 5, 8, 7]])
     cb = grid_bits[:, child_slots].reshape(-1, 4)  # (4r, 4)
     cj0 = gj[:, child_slots[:, 0]].ravel()
     ck0 = gk[:, child_slots[:, 0]].ravel()
     _process(
-        g, tr, np.repeat(tt, 4), np.repeat(cc, 4), cj0, ck0, h, edge_tol_m, dark, bound,
-        unresolved, cb,
+        g, tr, np.repeat(t, 4), np.repeat(cell, 4), cj0, ck0, h, edge_tol_m, dark, bound,
+        unresolved, cb, log,
     )  # fmt: skip
+
+
+class _GapLog:
+    """What one chunk's :func:`_process` found, to follow lit gaps narrower than
+    the squares (:func:`_follow_gaps`): the lit lattice points it traced and
+    the squares it took as wholly shadowed (those of level 0 in a dense array
+    per (step, square), the smaller ones by key ``(((t n_cells + cell) kv + K)
+    ku + J) levels + level``)."""
+
+    def __init__(self, g: _Grid, n_steps: int) -> None:
+        self.g = g
+        self.levels = round(math.log2(g.scale)) + 1
+        self.points: list[tuple[NDArray, ...]] = []
+        self.squares: list[NDArray[np.int64]] = []
+        self.n_sq = int(g.offsets[-1])
+        self.full0 = np.zeros(n_steps * self.n_sq, dtype=bool)
+
+    def key(self, t, cell, J, K, level):
+        g = self.g
+        return (((t * g.layout.n_cells + cell) * g.kv + K) * g.ku + J) * self.levels + level
+
+    def square0(self, t, cell, J0, K0):
+        """Flat (step, square) index of the level-0 squares at ``J0``, ``K0``."""
+        g = self.g
+        j, k = J0 // g.scale, K0 // g.scale
+        return t * self.n_sq + g.offsets[cell] + k * g.shapes[cell, 1] + j
+
+    def lit(self, t, cell, J, K, lit) -> None:
+        i = np.flatnonzero(lit)
+        if i.size:
+            self.points.append((t[i], cell[i], J[i], K[i]))
+
+    def dark(self, t, cell, J0, K0, size: int) -> None:
+        if size == self.g.scale:
+            self.full0[self.square0(t, cell, J0, K0)] = True
+        elif size > 1:  # a finest square has no lattice point on its sides
+            level = round(math.log2(self.g.scale / size))
+            self.squares.append(self.key(t, cell, J0, K0, level))
+
+    def take(self):
+        """The lit points and the dark squares' keys recorded since the last call."""
+        pts = [np.concatenate(c) for c in zip(*self.points, strict=True)] if self.points else None
+        sq = np.concatenate(self.squares) if self.squares else np.zeros(0, dtype=np.int64)
+        self.points, self.squares = [], []
+        return pts, np.unique(sq)
+
+
+def _follow_gaps(g, tr, log: _GapLog, edge_tol_m, dark, bound, unresolved) -> int:
+    """Squares taken wholly shadowed whose side holds a lit lattice point are
+    split after all, repeatedly, so that a lit gap narrower than the squares is
+    followed from where it was seen (the narrow end of a gap between two
+    shadows, which no corner of its squares sees); returns the squares split.
+
+    Each round checks the new lit points against every square still taken
+    shadowed, and the earlier lit points against the squares new in the round
+    before (the children of a split square can hold an earlier point on a side)."""
+    nc = g.layout.n_cells
+    dark_keys = _KeySet()  # the small squares still taken shadowed
+    old_keys = _KeySet()  # the small squares beside earlier lit points
+    split_total = 0
+    while True:
+        pts, new_sq = log.take()
+        top, keys = _side_squares(g, log, pts)
+        top = top[log.full0[top]]  # level-0 squares taken shadowed
+        log.full0[top] = False
+        dark_keys.add(new_sq)
+        hit = np.union1d(keys[dark_keys.has(keys)], new_sq[old_keys.has(new_sq)])
+        old_keys.add(keys)
+        if hit.size == 0 and top.size == 0:
+            return split_total
+        dark_keys.drop(hit)
+        old_keys.drop(hit)
+        split_total += hit.size + top.size
+        level = hit % log.levels
+        rest, J = np.divmod(hit // log.levels, g.ku)
+        rest, K = np.divmod(rest, g.kv)
+        st, sc = np.divmod(rest, nc)
+        t0, sq0 = np.divmod(top, log.n_sq)
+        c0 = g.sq_cell[sq0]
+        st, sc = np.concatenate([st, t0]), np.concatenate([sc, c0])
+        J = np.concatenate([J, g.sq_j[sq0] * g.scale])
+        K = np.concatenate([K, g.sq_k[sq0] * g.scale])
+        ss = np.concatenate([g.scale >> level, np.full(top.size, g.scale)])
+        w = g.du[sc] * g.dv[sc] * (ss * ss)
+        dark -= np.bincount(st * nc + sc, weights=w, minlength=len(dark))
+        for size in np.unique(ss):
+            m = ss == size
+            _split(g, tr, st[m], sc[m], J[m], K[m], int(size), np.zeros((m.sum(), 4), bool),
+                   edge_tol_m, dark, bound, unresolved, log)  # fmt: skip
+
+
+class _KeySet:
+    """A set of int64 keys grown by sorted blocks (one per round of
+    :func:`_follow_gaps`, the first large), with removal by mask."""
+
+    def __init__(self) -> None:
+        self.blocks: list[tuple[NDArray[np.int64], NDArray[np.bool_]]] = []
+
+    def add(self, keys: NDArray[np.int64]) -> None:
+        """Add distinct sorted ``keys`` (the blocks after the first are merged)."""
+        if keys.size == 0:
+            return
+        if len(self.blocks) > 1:
+            k, alive = self.blocks.pop()
+            keys = np.union1d(k[alive], keys)
+        self.blocks.append((keys, np.ones(keys.size, dtype=bool)))
+
+    def _find(self, q: NDArray[np.int64]):
+        for keys, alive in self.blocks:
+            pos = np.minimum(np.searchsorted(keys, q), keys.size - 1)
+            yield alive, pos, (keys[pos] == q) & alive[pos]
+
+    def has(self, q: NDArray[np.int64]) -> NDArray[np.bool_]:
+        out = np.zeros(q.size, dtype=bool)
+        for _, _, found in self._find(q):
+            out |= found
+        return out
+
+    def drop(self, q: NDArray[np.int64]) -> None:
+        for alive, pos, found in self._find(q):
+            alive[pos[found]] = False
+
+
+def _side_squares(g: _Grid, log: _GapLog, pts) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The squares, of every level from 2 lattice units up, that lit points
+    ``pts`` (t, cell, J, K) lie on a side of (inside it, not at a corner): the
+    level-0 ones as flat (step, square) indices, the others as keys
+    (:meth:`_GapLog.key`), each distinct."""
+    if pts is None:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    t, cell, J, K = pts
+    top, out = [], []
+    size, level = g.scale, 0
+    while size > 1:
+        on_row = (K % size == 0) & (J % size != 0)
+        on_col = (J % size == 0) & (K % size != 0)
+        for row, back in ((True, 0), (True, size), (False, 0), (False, size)):
+            # the squares on either side of the point's side
+            i = np.flatnonzero(on_row if row else on_col)
+            if row:
+                j0, k0 = J[i] - J[i] % size, K[i] - back
+            else:
+                j0, k0 = J[i] - back, K[i] - K[i] % size
+            inside = (
+                (j0 >= 0) & (k0 >= 0) & (j0 + size <= g.nu[cell[i]]) & (k0 + size <= g.nv[cell[i]])
+            )
+            i, j0, k0 = i[inside], j0[inside], k0[inside]
+            if level == 0:
+                top.append(log.square0(t[i], cell[i], j0, k0))
+            else:
+                out.append(log.key(t[i], cell[i], j0, k0, level))
+        size //= 2
+        level += 1
+    return np.unique(np.concatenate(top)), np.unique(np.concatenate(out))
 
 
 def sampled_lit_fraction(
@@ -573,16 +763,20 @@ def sampled_lit_fraction(
         dark = np.zeros(len(steps) * nc)
         bound = np.zeros(len(steps) * nc)
         unresolved = [0]
+        log = _GapLog(g, len(steps))
         _process(
             g, tr, tt, cell, j * g.scale, k * g.scale, g.scale, edge_tol_mm * 1e-3, dark,
-            bound, unresolved, bits,
+            bound, unresolved, bits, log,
         )  # fmt: skip
+        _follow_gaps(g, tr, log, edge_tol_mm * 1e-3, dark, bound, unresolved)
         area = lay.area_m2[None, :]
         lit[steps] -= dark.reshape(len(steps), nc) / area
         err[steps] = bound.reshape(len(steps), nc) / area
         n_pieces = 0
         for plane, fans, order in fan_planes:
-            light, light_bound, n = _through_holes(tr, plane, fans, order, s[steps])
+            light, light_bound, n = _through_holes(
+                tr, plane, fans, order, s[steps], edge_tol_mm * 1e-3
+            )
             cells_area = lay.area_m2[plane.cells][None, :]
             lit[np.ix_(steps, plane.cells)] += light / cells_area
             err[np.ix_(steps, plane.cells)] += light_bound / cells_area
@@ -695,7 +889,9 @@ def _fan_mesh(plane, fans) -> trimesh.Trimesh:
     return trimesh.Trimesh(v, np.arange(len(v)).reshape(-1, 3), process=False)
 
 
-def _through_holes(tr: _Tracer, plane, fans, order: _FanOrder, s_chunk: NDArray[np.float64]):
+def _through_holes(
+    tr: _Tracer, plane, fans, order: _FanOrder, s_chunk: NDArray[np.float64], edge_tol_m: float
+):
     """Light through the holes of ``fans``' parts on the cells of ``plane`` at a
     chunk's steps (sun vectors ``s_chunk`` (n, 3)): area lit and its error bound,
     each (n, k) [m2] for the plane's k cells, and the polygons found.
@@ -741,6 +937,8 @@ def _through_holes(tr: _Tracer, plane, fans, order: _FanOrder, s_chunk: NDArray[
     q = pc.corners[big[rows], cols]
     q = q + _CORNER_INSET * (pc.centroid[big[rows]] - q)
     lit_q = tr.lit_as_is(t[rows], cell[rows], points(q))
+    q_all = np.zeros((len(big), pc.corners.shape[1], 2))
+    q_all[rows, cols] = q
     crossed = np.bincount(rows, weights=lit_q != lit_c[rows], minlength=len(big)) > 0
     keep = ~crossed & lit_c
     whole = big[keep]
@@ -749,8 +947,28 @@ def _through_holes(tr: _Tracer, plane, fans, order: _FanOrder, s_chunk: NDArray[
     light += np.bincount(flat[whole], weights=pc.area[whole], minlength=light.size).reshape(
         light.shape
     )
-    # the polygons crossed: the triangles of a fan from the first corner, refined
+    # the polygons crossed by one straight shadow edge, located as the grid's are
     split = big[crossed]
+    m_in = np.flatnonzero(crossed)
+    state = np.zeros((len(big), pc.corners.shape[1]), dtype=bool)
+    state[rows, cols] = lit_q
+    edge = _edge_polygons(
+        tr, t[m_in], cell[m_in], pc.corners[split], pc.n_corners[split],
+        q_all[m_in], state[m_in], pc.centroid[split], lit_c[m_in], edge_tol_m, points,
+    )  # fmt: skip
+    ok, lit_part, lit_centre, edge_bound = edge
+    if ok.any():
+        done = split[ok]
+        got = order.credited(tr, t[m_in[ok]], cell[m_in[ok]], points(lit_centre[ok]),
+                             pc.front[done], pc.back[done]) & (lit_part[ok] > 0.0)  # fmt: skip
+        light += np.bincount(
+            flat[done], weights=np.where(got, lit_part[ok], 0.0), minlength=light.size
+        ).reshape(light.shape)
+        bound += np.bincount(flat[done], weights=edge_bound[ok], minlength=bound.size).reshape(
+            bound.shape
+        )
+    # the others: the triangles of a fan from the first corner, refined
+    split = split[~ok]
     rows, cols = np.nonzero(
         np.arange(1, pc.corners.shape[1] - 1)[None, :] < pc.n_corners[split, None] - 1
     )
@@ -765,6 +983,94 @@ def _through_holes(tr: _Tracer, plane, fans, order: _FanOrder, s_chunk: NDArray[
     light += np.bincount(flat[src], weights=lit_area, minlength=light.size).reshape(light.shape)
     bound += np.bincount(flat[src], weights=open_area, minlength=bound.size).reshape(bound.shape)
     return light, bound, m
+
+
+#: Where along the chord of a hole-light polygon's shadow edge its straightness is
+#: checked (fractions of the chord from its first crossing).
+_CHORD_PROBES = (0.25, 0.5, 0.75)
+
+
+def _edge_polygons(tr: _Tracer, t, cell, poly, n, inset, state, centre, lit_centre, edge_tol_m,
+                   points):  # fmt: skip
+    """Light through holes in convex polygons ``poly`` (m, k, 2) [m] (``n`` (m,)
+    corners, plane coordinates) of cells ``cell`` at chunk steps ``t`` that one
+    straight shadow edge crosses, located as the grid's edge squares are
+    (:func:`_process`).
+
+    ``inset`` (m, k, 2): the points just inside the corners whose lit states
+    are ``state`` (m, k); ``centre`` (m, 2), ``lit_centre`` (m,): the centroid
+    and its state; ``points`` maps plane coordinates (n, 2) to body points.
+    A polygon whose inset corners change state on exactly two sides gets the
+    two crossings bisected to ``edge_tol_m``; it is accepted when every corner
+    and the centroid farther than ``edge_tol_m`` from the chord lie on the side
+    their states say and the rays ``edge_tol_m`` to either side of the chord's
+    midpoint agree. Returns, per polygon: accepted (m,) bool, the area on the
+    chord's lit side (m,) [m2], that part's centroid (m, 2), and the bound
+    ``2 edge_tol d`` (``d`` the polygon's box diagonal) (m,) [m2].
+    """
+    from lusee_geom.hole_light import _area_centroid, _clip_polygons
+
+    m, k = state.shape
+    ok = np.zeros(m, dtype=bool)
+    lit_area = np.zeros(m)
+    lit_cen = np.zeros((m, 2))
+    bnd = np.zeros(m)
+    idx = np.arange(k)
+    valid = idx[None, :] < n[:, None]
+    nxt = np.where(idx[None, :] + 1 < n[:, None], idx[None, :] + 1, 0)
+    change = valid & (state != np.take_along_axis(state, nxt, axis=1))
+    cand = np.flatnonzero(change.sum(axis=1) == 2)
+    if cand.size == 0:
+        return ok, lit_area, lit_cen, bnd
+    sides = np.nonzero(change[cand])[1].reshape(-1, 2)  # the two sides, per polygon
+    rr = cand[:, None]
+    a, b = inset[rr, sides], inset[rr, nxt[rr, sides]]  # (c, 2, 2)
+    lit_a = state[rr, sides]
+    tt, cc = np.repeat(t[cand], 2), np.repeat(cell[cand], 2)
+
+    def lit_at(p):
+        return tr.lit_as_is(tt, cc, points(p))
+
+    longest = float(np.linalg.norm(b - a, axis=-1).max())
+    cross = _bisect(
+        lit_at, a.reshape(-1, 2), b.reshape(-1, 2), lit_a.ravel(), _rounds(longest, edge_tol_m)
+    ).reshape(-1, 2, 2)
+    p1, p2 = cross[:, 0], cross[:, 1]
+    d = p2 - p1
+    length = np.linalg.norm(d, axis=1)
+    nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(length, 1e-300)[:, None]
+    off = np.einsum("cij,cj->ci", inset[cand] - p1[:, None], nrm)
+    st, va = state[cand], valid[cand]
+    far = np.argmax(np.where(st & va, np.abs(off), -1.0), axis=1)
+    side = np.sign(off[np.arange(len(cand)), far])  # the lit side of the chord
+    want = np.where(st, side[:, None], -side[:, None])
+    agree = (~va | (np.abs(off) <= edge_tol_m) | (np.sign(off) == want)).all(axis=1)
+    off_c = np.einsum("cj,cj->c", centre[cand] - p1, nrm)
+    want_c = np.where(lit_centre[cand], side, -side)
+    agree &= (np.abs(off_c) <= edge_tol_m) | (np.sign(off_c) == want_c)
+    # straightness: rays edge_tol_m to either side of the chord at _CHORD_PROBES
+    c = len(cand)
+    lit_side = np.ones(c, dtype=bool)
+    for f in _CHORD_PROBES:
+        at = p1 + f * d
+        probe = np.concatenate([at + (side * edge_tol_m)[:, None] * nrm,
+                                at - (side * edge_tol_m)[:, None] * nrm])  # fmt: skip
+        two = np.concatenate([cand, cand])
+        lit_p = tr.lit_as_is(t[two], cell[two], points(probe))
+        lit_side &= lit_p[:c] & ~lit_p[c:]
+    ok[cand] = agree & lit_side & (length > 0) & (side != 0)
+    # the lit part: the polygon to the left of the chord directed with the lit side left
+    left = (side > 0)[:, None]
+    la, lb = np.where(left, p1, p2), np.where(left, p2, p1)
+    clipped, n_clip = _clip_polygons(poly[cand], n[cand], la, lb)
+    area, cen = _area_centroid(clipped, n_clip)
+    lit_area[cand] = np.maximum(area, 0.0)
+    lit_cen[cand] = cen
+    pv = poly[cand]
+    big_v = np.where(va[..., None], pv, np.nan)
+    ext = np.nanmax(big_v, axis=1) - np.nanmin(big_v, axis=1)
+    bnd[cand] = 2.0 * edge_tol_m * np.hypot(ext[:, 0], ext[:, 1])
+    return ok, lit_area, lit_cen, bnd
 
 
 def _lit_triangles(

@@ -1,0 +1,133 @@
+"""Sub-grid features of the sampled lit fraction: lit gaps between two shadows
+followed past the grid (``sampled._follow_gaps``) and hole-light polygons cut by
+one straight shadow edge (``sampled._edge_polygons``), against the exact polygons
+and analytic areas."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+import lusee_geom.sampled as SM
+from lusee_geom import frames
+from lusee_geom.shading import ShadowScene, compute_shading
+from tests.test_shading import X, Y, box, cells
+
+
+def _wedge_scene(offset_m: float) -> ShadowScene:
+    """Two bars 30 mm above an 80 x 40 mm cell whose shadows leave a lit wedge
+    between them: 0 wide at one end of the cell, 3 mm at the other, so narrower
+    than the 2 mm grid over two thirds of its length. ``offset_m``: where the
+    lower bar's edge lies (grid rows every 2 mm from 0)."""
+    lower = box([-0.06, -0.03, 0.03], [0.06, offset_m, 0.034])
+    upper = box([-0.06, 0.0, 0.03], [0.06, 0.02, 0.034])
+    # the upper bar turned about its corner at x = -40 mm: its edge rises 3 mm over 80 mm
+    angle = np.arctan2(0.003, 0.08)
+    c, s = np.cos(angle), np.sin(angle)
+    v = np.asarray(upper.vertices) - (-0.04, 0.0, 0.0)
+    v = v @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) + (-0.04, offset_m, 0.0)
+    upper = type(upper)(v, upper.faces, process=False)
+    return ShadowScene([lower, upper], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
+
+
+SUN = frames.vector_from_az_el(np.array([0.0, 0.0]), np.array([89.9, 89.5]))
+
+
+@pytest.mark.parametrize("offset_m", [0.0003, 0.0011])
+def test_a_lit_wedge_narrower_than_the_grid_is_followed_to_its_tip(offset_m, monkeypatch):
+    scene = _wedge_scene(offset_m)
+    exact = compute_shading(scene, SUN, method="exact").lit_fraction
+    # the wedge: 0.5 * 80 mm * 3 mm of the 3200 mm2 cell, less the part under the bars' ends
+    assert (exact > 0.03).all() and (exact < 0.045).all()
+    got = SM.sampled_lit_fraction(scene, SUN)
+    err = np.abs(got.lit_fraction - exact)
+    assert (err <= got.error_bound + 1e-12).all()
+    assert err.max() < 1e-4  # of the cell: 0.32 mm2
+    # without following, the wedge's narrow end is lost (most of its area)
+    monkeypatch.setattr(SM, "_follow_gaps", lambda *a, **k: 0)
+    lost = np.abs(SM.sampled_lit_fraction(scene, SUN).lit_fraction - exact)
+    assert lost.min() > 3e-3
+
+
+class _HalfPlane:
+    """A tracer whose points are lit where ``n . x > c`` (plane coordinates)."""
+
+    def __init__(self, n, c) -> None:
+        self.n, self.c = np.asarray(n, float), c
+
+    def lit_as_is(self, t, cell, pts):
+        return pts[:, :2] @ self.n > self.c
+
+
+class _Notch(_HalfPlane):
+    """Lit where ``n . x > c`` except in a small dark square near the chord."""
+
+    def lit_as_is(self, t, cell, pts):
+        x = pts[:, :2]
+        notch = (np.abs(x[:, 0] - 0.55e-3) < 0.1e-3) & (np.abs(x[:, 1] - 0.5e-3) < 0.1e-3)
+        return super().lit_as_is(t, cell, pts) & ~notch
+
+
+def _edge_call(tr, poly):
+    """``_edge_polygons`` on one convex polygon (k, 2) [m] with its sample states."""
+    n = len(poly)
+    centre = poly.mean(axis=0)
+    inset = poly + SM._CORNER_INSET * (centre - poly)
+
+    def points(xy):
+        return np.column_stack([xy, np.zeros(len(xy))])
+
+    state = tr.lit_as_is(None, None, points(inset))
+    lit_c = tr.lit_as_is(None, None, points(centre[None]))
+    return SM._edge_polygons(
+        tr, np.zeros(1, int), np.zeros(1, int), poly[None], np.array([n]), inset[None],
+        state[None], centre[None], lit_c, 1e-6, points,
+    )  # fmt: skip
+
+
+def test_a_hole_polygon_cut_by_a_straight_edge_gets_the_area_on_its_lit_side():
+    # a 1 mm pentagon cut by the line x + 0.3 y = 0.5 mm: the lit side's area analytically
+    poly = np.array([[0.0, 0.0], [1.0, 0.0], [1.2, 0.6], [0.5, 1.1], [-0.1, 0.7]]) * 1e-3
+    n = np.array([1.0, 0.3]) / np.hypot(1.0, 0.3)
+    c = 0.5e-3 / np.hypot(1.0, 0.3)
+    ok, area, centre, bound = _edge_call(_HalfPlane(n, c), poly)
+    lit = shapely.Polygon(poly).intersection(
+        shapely.Polygon([[0.5e-3 + 0.3, -1.0], [2.0, -1.0], [2.0, 1.0], [0.5e-3 - 0.3, 1.0]])
+    )
+    assert ok[0]
+    assert abs(area[0] - lit.area) <= bound[0]
+    assert bound[0] == pytest.approx(2 * 1e-6 * np.hypot(1.3e-3, 1.1e-3))  # 2 tol * box diagonal
+    assert centre[0] @ n > c  # the credited point is on the lit side
+
+
+def test_a_hole_polygon_whose_edge_is_not_straight_is_left_to_refinement():
+    poly = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]) * 1e-3
+    n, c = np.array([1.0, 0.0]), 0.45e-3
+    assert _edge_call(_HalfPlane(n, c), poly)[0][0]
+    # a dark notch beside the chord: its probes disagree, so the polygon is not accepted
+    assert not _edge_call(_Notch(n, c), poly)[0][0]
+    # two edges (a lit band): four state changes around the corners
+    band = _HalfPlane(n, c)
+    band.lit_as_is = lambda t, cell, p: np.abs(p[:, 0] - 0.5e-3) < 0.3e-3
+    assert not _edge_call(band, poly)[0][0]
+
+
+def test_polygons_cut_by_a_slab_edge_take_the_straight_edge_path(monkeypatch):
+    from tests.test_hole_light import (
+        test_polygons_crossed_by_another_shadow_are_refined_to_their_bound as case,
+    )
+
+    calls = {"accepted": 0, "left": 0}
+    real = SM._edge_polygons
+
+    def spy(*a):
+        out = real(*a)
+        calls["accepted"] += int(out[0].sum())
+        calls["left"] += int((~out[0]).sum())
+        return out
+
+    monkeypatch.setattr(SM, "_edge_polygons", spy)
+    case()  # within the bound of the exact method, and within 1e-4
+    assert calls["accepted"] > 0  # most crossed polygons are cut by the slab's straight edge
+    assert calls["accepted"] > calls["left"]
