@@ -15,10 +15,13 @@ this module adds the light through the holes as polygons:
 1. at each step, the projected fan triangles facing the sun and those facing
    away from it, over the cells' rectangle (:func:`hole_pieces`);
 2. the pairs of the same closed body, one of each facing, whose projections
-   meet (a grid over the cells' rectangle, cell size the mean projected fan
-   size, then the triangles themselves);
+   meet (body by body: a grid over that body's fans near the cells, cell size
+   their median projected size, then the triangles themselves);
 3. each pair's common polygon (the front triangle clipped by the back one's
-   edges), clipped again by each cell it meets: exact convex clipping;
+   edges), clipped again by each cell it meets (found through a bucket grid
+   of the cells; a polygon inside a cell is taken as it is): exact convex
+   clipping. Polygons under ``small_m2`` are not listed but summed per step
+   and cell (:attr:`HolePieces.small_area`);
 4. in :mod:`lusee_geom.sampled`, occlusion rays against the assembly as it is
    (holes open) from the piece's centroid and from points just inside its
    corners: the piece is lit when the centroid's ray passes.
@@ -67,6 +70,8 @@ _GRID_MAX = 1 << 18
 _OCC_SIDE = 512
 #: Steps whose fans near the cells are found together (from their swept boxes).
 _WINDOW_STEPS = 16
+#: Buckets per axis of the grid that lists the cells near a piece.
+_BUCKETS = 32
 #: Vertices a piece can have: a triangle clipped by a triangle's three edges
 #: (6), then by a cell's four (10); with room to spare.
 _MAX_VERTS = 12
@@ -94,6 +99,9 @@ class HolePieces:
     front, back : (m,) int
         The pair's triangles: indices into the fans, the one facing the sun and
         the one facing away from it.
+    small_area : (n_t, k) float [m2]
+        Summed area of the polygons smaller than ``small_m2`` (not listed), per
+        step and cell of the plane.
     """
 
     step: NDArray[np.intp]
@@ -104,6 +112,7 @@ class HolePieces:
     n_corners: NDArray[np.intp]
     front: NDArray[np.intp]
     back: NDArray[np.intp]
+    small_area: NDArray[np.float64]
 
 
 def _build_kernel(jit) -> Any:
@@ -171,7 +180,63 @@ def _build_kernel(jit) -> Any:
         return False
 
     @jit
-    def pair_pieces(i, j, t, px, py, quads, qbox, buf, o_t, o_c, o_a, o_x, o_y, o_n, o_p, o_f,
+    def buckets(qgeo, side, lo_x, lo_y, hi_x, hi_y):
+        """Columns and rows ``x0, y0, x1, y1`` of the cells' bucket grid (``side`` per
+        axis over ``qgeo``'s rectangle, ``qgeo``: its low corner and buckets per metre)
+        that a box covers, clamped to the grid."""
+        x0 = min(max(int((lo_x - qgeo[0]) * qgeo[2]), 0), side - 1)
+        x1 = min(max(int((hi_x - qgeo[0]) * qgeo[2]), 0), side - 1)
+        y0 = min(max(int((lo_y - qgeo[1]) * qgeo[3]), 0), side - 1)
+        y1 = min(max(int((hi_y - qgeo[1]) * qgeo[3]), 0), side - 1)
+        return x0, y0, x1, y1
+
+    @jit
+    def cell_piece(q, a, n, t, i, j, quads, buf, small, small_m2, o_t, o_c, o_a, o_x, o_y, o_n,
+                   o_p, o_f, o_b, cnt):  # fmt: skip
+        """The pair's polygon (``buf[a, :n]``) clipped to cell quad ``q`` into the
+        outputs from row ``cnt``, or its area into ``small[q]`` when under
+        ``small_m2``; the new count, or -1 - cnt when full. A polygon inside the
+        quad is the piece as it is (what clipping would give)."""
+        src, m = a, n
+        for k in range(4):
+            kk = k + 1 if k + 1 < 4 else 0
+            ax, ay = quads[q, k, 0], quads[q, k, 1]
+            ex, ey = quads[q, kk, 0] - ax, quads[q, kk, 1] - ay
+            for v in range(n):
+                if ex * (buf[a, v, 1] - ay) - ey * (buf[a, v, 0] - ax) < 0.0:
+                    m = -1  # a vertex outside: clip
+                    break
+            if m < 0:
+                break
+        if m < 0:
+            for k in range(n):
+                buf[2, k, 0], buf[2, k, 1] = buf[a, k, 0], buf[a, k, 1]
+            m = n
+            src = 2
+            for k in range(4):
+                kk = k + 1 if k + 1 < 4 else 0
+                m = clip_left(buf, src, m, quads[q, k, 0], quads[q, k, 1], quads[q, kk, 0],
+                              quads[q, kk, 1], 5 - src)  # fmt: skip
+                src = 5 - src
+                if m < 3:
+                    return cnt
+        pa, cx, cy = area_centroid(buf, src, m)
+        if pa <= 0.0:
+            return cnt
+        if pa < small_m2:
+            small[q] += pa
+            return cnt
+        if cnt == o_t.shape[0]:
+            return -1 - cnt  # full: the caller grows the buffers
+        o_t[cnt], o_c[cnt], o_a[cnt], o_x[cnt], o_y[cnt], o_n[cnt] = t, q, pa, cx, cy, m
+        o_f[cnt], o_b[cnt] = i, j
+        for k in range(m):
+            o_p[cnt, k, 0], o_p[cnt, k, 1] = buf[src, k, 0], buf[src, k, 1]
+        cnt += 1
+        return cnt
+
+    @jit
+    def pair_pieces(i, j, t, px, py, quads, qi, buf, o_t, o_c, o_a, o_x, o_y, o_n, o_p, o_f,
                     o_b, cnt):  # fmt: skip
         """Pieces of fans ``i`` (front) and ``j`` (back) at step ``t`` into the
         outputs ``o_*`` from row ``cnt``; the new count, or -1 - cnt when full."""
@@ -193,35 +258,28 @@ def _build_kernel(jit) -> Any:
         for k in range(1, n):
             lo_x, hi_x = min(lo_x, buf[a, k, 0]), max(hi_x, buf[a, k, 0])
             lo_y, hi_y = min(lo_y, buf[a, k, 1]), max(hi_y, buf[a, k, 1])
-        for q in range(quads.shape[0]):
-            if (
-                lo_x >= qbox[q, 2] or hi_x <= qbox[q, 0] or lo_y >= qbox[q, 3]
-                or hi_y <= qbox[q, 1]
-            ):  # fmt: skip
-                continue
-            for k in range(n):
-                buf[2, k, 0], buf[2, k, 1] = buf[a, k, 0], buf[a, k, 1]
-            m = n
-            src = 2
-            for k in range(4):
-                kk = k + 1 if k + 1 < 4 else 0
-                m = clip_left(buf, src, m, quads[q, k, 0], quads[q, k, 1], quads[q, kk, 0],
-                              quads[q, kk, 1], 5 - src)  # fmt: skip
-                src = 5 - src
-                if m < 3:
-                    break
-            if m < 3:
-                continue
-            pa, cx, cy = area_centroid(buf, src, m)
-            if pa <= 0.0:
-                continue
-            if cnt == o_t.shape[0]:
-                return -1 - cnt  # full: the caller grows the buffers
-            o_t[cnt], o_c[cnt], o_a[cnt], o_x[cnt], o_y[cnt], o_n[cnt] = t, q, pa, cx, cy, m
-            o_f[cnt], o_b[cnt] = i, j
-            for k in range(m):
-                o_p[cnt, k, 0], o_p[cnt, k, 1] = buf[src, k, 0], buf[src, k, 1]
-            cnt += 1
+        qbox, qstart, qlist, qgeo, small, small_m2 = qi
+        side = _BUCKETS
+        bx0, by0, bx1, by1 = buckets(qgeo, side, lo_x, lo_y, hi_x, hi_y)
+        for by in range(by0, by1 + 1):
+            for bx in range(bx0, bx1 + 1):
+                b = by * side + bx
+                for e in range(qstart[b], qstart[b + 1]):
+                    q = qlist[e]
+                    if (
+                        lo_x >= qbox[q, 2] or hi_x <= qbox[q, 0] or lo_y >= qbox[q, 3]
+                        or hi_y <= qbox[q, 1]
+                    ):  # fmt: skip
+                        continue
+                    # each (piece, cell) once: in the bucket of their boxes' common corner
+                    cx, cy = max(lo_x, qbox[q, 0]), max(lo_y, qbox[q, 1])
+                    kx, ky, _, _ = buckets(qgeo, side, cx, cy, cx, cy)
+                    if kx != bx or ky != by:
+                        continue
+                    cnt = cell_piece(q, a, n, t, i, j, quads, buf, small, small_m2, o_t, o_c,
+                                     o_a, o_x, o_y, o_n, o_p, o_f, o_b, cnt)  # fmt: skip
+                    if cnt < 0:
+                        return cnt
         return cnt
 
     @jit
@@ -262,10 +320,10 @@ def _build_kernel(jit) -> Any:
         )  # fmt: skip
 
     @jit
-    def step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, occ, work, buf, out,
+    def step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qi, occ, work, buf, out,
                     cnt):  # fmt: skip
         """All pieces of step ``t`` (see :func:`hole_pieces`); -1 - cnt when ``out`` is full."""
-        px, py, box, front, cand, head, nxt, ent, ebucket, wide, size, near, n_near = work
+        px, py, box, front, cand, head, nxt, ent, ebucket, wide, size, near, n_near, sub = work
         sx, sy, sz = s[t, 0], s[t, 1], s[t, 2]
         rx0, ry0, rx1, ry1 = rect[0], rect[1], rect[2], rect[3]
         m = n_front = n_back = 0
@@ -302,19 +360,48 @@ def _build_kernel(jit) -> Any:
             size[m - 1] = max(min(hi_x, rx1) - max(lo_x, rx0), min(hi_y, ry1) - max(lo_y, ry0))
         if n_front == 0 or n_back == 0:
             return cnt
+        # body by body (the fans are in body order): each body's own grid
+        c0 = 0
+        while c0 < m and cnt >= 0:
+            b = body[cand[c0]]
+            c1 = c0
+            nf = 0
+            lo_x = lo_y = np.inf
+            hi_x = hi_y = -np.inf
+            while c1 < m and body[cand[c1]] == b:
+                i = cand[c1]
+                nf += 1 if front[i] else 0
+                lo_x, lo_y = min(lo_x, box[i, 0]), min(lo_y, box[i, 1])
+                hi_x, hi_y = max(hi_x, box[i, 2]), max(hi_y, box[i, 3])
+                c1 += 1
+            if 0 < nf < c1 - c0:
+                sub[0], sub[1] = max(lo_x, rx0), max(lo_y, ry0)
+                sub[2], sub[3] = min(hi_x, rx1), min(hi_y, ry1)
+                cnt = body_pieces(t, c0, c1, cand, px, py, box, front, body, size, head, nxt,
+                                  ent, ebucket, wide, sub, rect, occ, quads, qi, buf, out,
+                                  cnt)  # fmt: skip
+            c0 = c1
+        return cnt
+
+    @jit
+    def body_pieces(t, c0, c1, cand, px, py, box, front, body, size, head, nxt, ent, ebucket,
+                    wide, sub, rect, occ, quads, qi, buf, out, cnt):  # fmt: skip
+        """The pieces of the fans ``cand[c0:c1]`` of one body, paired through a grid
+        over their rectangle ``sub`` (within the cells' ``rect``); -1 - cnt when full."""
+        rx0, ry0, rx1, ry1 = sub[0], sub[1], sub[2], sub[3]
         w, h = rx1 - rx0, ry1 - ry0
-        g = max(_GRID_PER_SIZE * np.median(size[:m]), 1e-9 * max(w, h), 1e-12)
+        g = max(_GRID_PER_SIZE * np.median(size[c0:c1]), 1e-9 * max(w, h), 1e-12)
         while (int(w / g) + 1) * (int(h / g) + 1) > head.shape[0]:
             g *= 1.25
         nx, ny = int(w / g) + 1, int(h / g) + 1
         ig = 1.0 / g
         # the front fans into the grid (wide ones aside), as linked lists per grid cell
         ne = nw = 0
-        for c in range(m):
+        for c in range(c0, c1):
             i = cand[c]
             if not front[i]:
                 continue
-            gx0, gx1, gy0, gy1 = grid_range(box, i, rect, ig, nx, ny)
+            gx0, gx1, gy0, gy1 = grid_range(box, i, sub, ig, nx, ny)
             n_cells = (gx1 - gx0 + 1) * (gy1 - gy0 + 1)
             if n_cells > _WIDE_CELLS or ne + n_cells > ent.shape[0]:
                 wide[nw] = i
@@ -326,19 +413,19 @@ def _build_kernel(jit) -> Any:
                     ent[ne], nxt[ne], ebucket[ne] = i, head[bk], bk
                     head[bk] = ne
                     ne += 1
-        for c in range(m):
+        for c in range(c0, c1):
             j = cand[c]
             if front[j]:
                 continue
-            gx0, gx1, gy0, gy1 = grid_range(box, j, rect, ig, nx, ny)
+            gx0, gx1, gy0, gy1 = grid_range(box, j, sub, ig, nx, ny)
             if (gx1 - gx0 + 1) * (gy1 - gy0 + 1) > _WIDE_CELLS:
                 # a wide back fan: against every front fan of its body
-                for c2 in range(m):
+                for c2 in range(c0, c1):
                     i = cand[c2]
                     if not (front[i] and may_pair(body, box, i, j)):
                         continue
                     if pair_on_cells(occ, rect, box, i, j) and not separated(px, py, i, j):
-                        cnt = pair_pieces(i, j, t, px, py, quads, qbox, buf, *out, cnt)
+                        cnt = pair_pieces(i, j, t, px, py, quads, qi, buf, *out, cnt)
                     if cnt < 0:
                         break
             else:
@@ -358,7 +445,7 @@ def _build_kernel(jit) -> Any:
                             if min(int((cy - ry0) * ig), ny - 1) != gy:
                                 continue
                             if pair_on_cells(occ, rect, box, i, j) and not separated(px, py, i, j):
-                                cnt = pair_pieces(i, j, t, px, py, quads, qbox, buf, *out, cnt)
+                                cnt = pair_pieces(i, j, t, px, py, quads, qi, buf, *out, cnt)
                 for w_ in range(nw):
                     if cnt < 0:
                         break
@@ -366,7 +453,7 @@ def _build_kernel(jit) -> Any:
                     if not may_pair(body, box, i, j):
                         continue
                     if pair_on_cells(occ, rect, box, i, j) and not separated(px, py, i, j):
-                        cnt = pair_pieces(i, j, t, px, py, quads, qbox, buf, *out, cnt)
+                        cnt = pair_pieces(i, j, t, px, py, quads, qi, buf, *out, cnt)
             if cnt < 0:
                 break
         for e in range(ne):
@@ -403,9 +490,10 @@ def _build_kernel(jit) -> Any:
         return m
 
     @jit
-    def all_pieces(x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, occ, t0, cap):
-        """Pieces of steps ``t0, ...``: (count, next step, output arrays); stops
-        before a step whose pieces do not fit in ``cap``."""
+    def all_pieces(x2d, dh, normal, body, s, k1, k2, rect, quads, qi, occ, small, t0, cap):
+        """Pieces of steps ``t0, ...``: (count, next step, output arrays), the small
+        ones' areas into ``small`` (n_t, n_quads); stops before a step whose pieces
+        do not fit in ``cap``."""
         n = x2d.shape[0]
         px = np.empty((n, 3))
         py = np.empty((n, 3))
@@ -420,7 +508,8 @@ def _build_kernel(jit) -> Any:
         size = np.empty(n)
         near = np.empty(n, dtype=np.int64)
         n_near = np.zeros(1, dtype=np.int64)
-        work = (px, py, box, front, cand, head, nxt, ent, ebucket, wide, size, near, n_near)
+        sub = np.empty(4)  # one body's fans' rectangle
+        work = (px, py, box, front, cand, head, nxt, ent, ebucket, wide, size, near, n_near, sub)
         buf = np.empty((4, _MAX_VERTS, 2))  # polygons being clipped: two pairs of slots
         out = (
             np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap),
@@ -435,12 +524,16 @@ def _build_kernel(jit) -> Any:
             if t >= w_end:
                 w_end = min(t + _WINDOW_STEPS, s.shape[0])
                 n_near[0] = window_fans(x2d, dh, k1, k2, t, w_end, rect, occ, near)
-            got = step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qbox, occ,
+            got = step_pieces(t, x2d, dh, normal, body, s, k1, k2, rect, quads, qi, occ,
                               work, buf, out, cnt)  # fmt: skip
+            step_small = qi[4]  # this step's small pieces, kept once it is complete
             if got < 0:
                 for e in range(head.shape[0]):  # left mid-step: clear the grid
                     head[e] = -1
+                step_small[:] = 0.0
                 break
+            small[t, :] += step_small
+            step_small[:] = 0.0
             cnt = got
             t += 1
         return cnt, t, out
@@ -490,6 +583,26 @@ def _occupancy(rect: NDArray[np.float64], qbox: NDArray[np.float64]) -> NDArray[
     return out
 
 
+def _cell_buckets(qbox: NDArray[np.float64]) -> tuple[NDArray, ...]:
+    """The cells' boxes ``qbox`` (n, 4) and a :data:`_BUCKETS` x :data:`_BUCKETS`
+    grid over their rectangle listing the cells each square meets: (qbox,
+    start (side**2 + 1,), cells (m,), (x0, y0, buckets per metre along x, y))."""
+    side = _BUCKETS
+    lo, hi = qbox[:, :2].min(axis=0), qbox[:, 2:].max(axis=0)
+    f = side / np.maximum(hi - lo, 1e-12)
+    i0 = np.clip(((qbox[:, :2] - lo) * f).astype(np.int64), 0, side - 1)
+    i1 = np.clip(((qbox[:, 2:] - lo) * f).astype(np.int64), 0, side - 1)
+    members: list[list[int]] = [[] for _ in range(side * side)]
+    for q, ((x0, y0), (x1, y1)) in enumerate(zip(i0, i1, strict=True)):
+        for y in range(y0, y1 + 1):
+            for x in range(x0, x1 + 1):
+                members[y * side + x].append(q)
+    start = np.concatenate([[0], np.cumsum([len(m) for m in members])]).astype(np.int64)
+    cells = np.array([q for m in members for q in m], dtype=np.int64)
+    geo = np.array([lo[0], lo[1], f[0], f[1]])
+    return writable(qbox), start, cells, geo
+
+
 def _projection(plane: _Plane, s: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
     c = s @ plane.normal
     safe = np.where(c > COS_MIN, c, 1.0)
@@ -501,6 +614,7 @@ def hole_pieces(
     plane: _Plane,
     s: NDArray[np.float64],
     kernel: Any | None = "auto",
+    small_m2: float = 0.0,
 ) -> HolePieces:
     """Polygons on the cells of ``plane`` where light may pass through holes.
 
@@ -516,6 +630,9 @@ def hole_pieces(
         ``"auto"``: the compiled loop when numba is available, else the
         vectorised fan pairing; ``None``: the vectorised pairing; or a kernel
         from ``_build_kernel`` (tests run it as plain Python).
+    small_m2 : float [m2]
+        Polygons smaller than this are not listed; their areas are summed per
+        step and cell (``small_area``).
 
     Returns
     -------
@@ -526,25 +643,32 @@ def hole_pieces(
     if isinstance(kernel, str):
         kernel = _kernel()
     if len(s) == 0:
-        return _no_pieces()
+        return _no_pieces(0, len(plane.cells))
     k1, k2 = _projection(plane, s)
     quads = _ccw_quads(plane)
     qbox = np.asarray(plane.bbox, dtype=float)
     rect = np.array([qbox[:, 0].min(), qbox[:, 1].min(), qbox[:, 2].max(), qbox[:, 3].max()])
     if kernel is None:
-        return _numpy_pieces(fans, plane, s, k1, k2, quads, qbox)
+        return _without_small(_numpy_pieces(fans, plane, s, k1, k2, quads, qbox), small_m2)
+    # the loop pairs body by body and wants the fans in body order
+    body = np.asarray(fans.body, dtype=np.int64)
+    order = np.argsort(body, kind="stable") if (np.diff(body) < 0).any() else None
+    x2d, dh, normal = fans.x2d, fans.d, fans.normal
+    if order is not None:
+        x2d, dh, normal, body = x2d[order], dh[order], normal[order], body[order]
     args = (
-        writable(fans.x2d), writable(fans.d), writable(fans.normal),
-        np.require(fans.body, dtype=np.int64, requirements=["C", "W"]),
-        writable(s), writable(k1), writable(k2), rect, writable(quads), writable(qbox),
-        _occupancy(rect, qbox),
+        writable(x2d), writable(dh), writable(normal),
+        np.require(body, dtype=np.int64, requirements=["C", "W"]),
+        writable(s), writable(k1), writable(k2), rect, writable(quads),
+        (*_cell_buckets(qbox), np.zeros(len(qbox)), float(small_m2)), _occupancy(rect, qbox),
     )  # fmt: skip
+    small = np.zeros((len(s), len(qbox)))
     # the rectangle, then the occupancy grid's squares per metre along each axis
     args = (*args[:7], np.concatenate([rect, _OCC_SIDE / (rect[2:] - rect[:2])]), *args[8:])
     parts = []
     t0, cap = 0, 4096
     while t0 < len(s):
-        cnt, t1, out = kernel(*args, t0, cap)
+        cnt, t1, out = kernel(*args, small, t0, cap)
         parts.append(tuple(np.array(a[:cnt]) for a in out))
         if t1 < len(s):  # stopped before a step whose pieces did not fit: more room
             cap *= 4
@@ -553,10 +677,12 @@ def hole_pieces(
     width = max(1, int(cat[5].max()) if len(cat[5]) else 1)
     corners = cat[6][:, :width]
     corners[np.arange(width)[None, :] >= cat[5][:, None]] = 0.0  # unused slots
+    front, back = cat[7].astype(np.intp), cat[8].astype(np.intp)
+    if order is not None:
+        front, back = order[front], order[back]
     return HolePieces(
         cat[0].astype(np.intp), cat[1].astype(np.intp), cat[2],
-        np.stack([cat[3], cat[4]], axis=1), corners, cat[5].astype(np.intp),
-        cat[7].astype(np.intp), cat[8].astype(np.intp),
+        np.stack([cat[3], cat[4]], axis=1), corners, cat[5].astype(np.intp), front, back, small,
     )  # fmt: skip
 
 
@@ -652,7 +778,7 @@ def _numpy_pieces(fans, plane, s, k1, k2, quads, qbox) -> HolePieces:
         fs, bs = fp.fi[f[si[ok]]], fp.fi[b[si[ok]]]
         out.append((chunk[ti[si[ok]]], ci[ok], pa[ok], cen[ok], piece[ok], npc[ok], fs, bs))
     if not out:
-        return _no_pieces()
+        return _no_pieces(len(s), len(qbox))
     width = max(p[4].shape[1] for p in out)
     corners = np.concatenate(
         [np.pad(p[4], ((0, 0), (0, width - p[4].shape[1]), (0, 0))) for p in out]
@@ -666,9 +792,26 @@ def _numpy_pieces(fans, plane, s, k1, k2, quads, qbox) -> HolePieces:
         np.concatenate([p[5] for p in out]).astype(np.intp),
         np.concatenate([p[6] for p in out]).astype(np.intp),
         np.concatenate([p[7] for p in out]).astype(np.intp),
+        np.zeros((len(s), len(qbox))),
     )
 
 
-def _no_pieces() -> HolePieces:
+def _without_small(pc: HolePieces, small_m2: float) -> HolePieces:
+    """``pc`` with its polygons under ``small_m2`` [m2] summed into ``small_area``."""
+    small = pc.area < small_m2
+    if not small.any():
+        return pc
+    area = pc.small_area.copy()
+    np.add.at(area, (pc.step[small], pc.cell[small]), pc.area[small])
+    keep = ~small
+    return HolePieces(
+        pc.step[keep], pc.cell[keep], pc.area[keep], pc.centroid[keep], pc.corners[keep],
+        pc.n_corners[keep], pc.front[keep], pc.back[keep], area,
+    )  # fmt: skip
+
+
+def _no_pieces(n_t: int, n_cells: int) -> HolePieces:
     z = np.zeros(0, dtype=np.intp)
-    return HolePieces(z, z, np.zeros(0), np.zeros((0, 2)), np.zeros((0, 1, 2)), z, z, z)
+    return HolePieces(
+        z, z, np.zeros(0), np.zeros((0, 2)), np.zeros((0, 1, 2)), z, z, z, np.zeros((n_t, n_cells))
+    )

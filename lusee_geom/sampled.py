@@ -915,16 +915,14 @@ def _through_holes(
     on = np.flatnonzero(s_chunk @ plane.normal > COS_MIN)
     if on.size == 0:
         return light, bound, 0
-    pc = hole_pieces(fans, plane, s_chunk[on])
+    pc = hole_pieces(fans, plane, s_chunk[on], small_m2=_TINY_PIECE_M2)
+    light[on] += 0.5 * pc.small_area
+    bound[on] += 0.5 * pc.small_area
     m = len(pc.area)
     if m == 0:
         return light, bound, 0
     flat = on[pc.step] * k + pc.cell  # (step, cell of the plane), flat
-    tiny = pc.area < _TINY_PIECE_M2
-    half = np.bincount(flat[tiny], weights=0.5 * pc.area[tiny], minlength=light.size)
-    light += half.reshape(light.shape)
-    bound += half.reshape(bound.shape)
-    big = np.flatnonzero(~tiny)
+    big = np.arange(m)
     # the polygon first: its centroid and just inside its corners
     t, cell = on[pc.step[big]], plane.cells[pc.cell[big]]
 
@@ -967,21 +965,28 @@ def _through_holes(
         bound += np.bincount(flat[done], weights=edge_bound[ok], minlength=bound.size).reshape(
             bound.shape
         )
-    # the others: the triangles of a fan from the first corner, refined
-    split = split[~ok]
+    # the others: the triangles of a fan of the polygon shrunk to its inset corners,
+    # refined (so that no ray grazes the polygon's own edges, the holes' rims); the
+    # rim's band between the two is taken lit as the shrunk polygon is, and bounded
+    split, inner = split[~ok], m_in[~ok]
     rows, cols = np.nonzero(
         np.arange(1, pc.corners.shape[1] - 1)[None, :] < pc.n_corners[split, None] - 1
     )
-    src = split[rows]
-    tri = np.stack(
-        [pc.corners[src, 0], pc.corners[src, cols + 1], pc.corners[src, cols + 2]], axis=1
-    )  # (n, 3, 2)
+    src, qi = split[rows], inner[rows]
+    tri = np.stack([q_all[qi, 0], q_all[qi, cols + 1], q_all[qi, cols + 2]], axis=1)  # (n, 3, 2)
     lit_area, open_area = _lit_triangles(
         tr, plane, on[pc.step[src]], plane.cells[pc.cell[src]], tri, order, pc.front[src],
         pc.back[src],
     )  # fmt: skip
-    light += np.bincount(flat[src], weights=lit_area, minlength=light.size).reshape(light.shape)
-    bound += np.bincount(flat[src], weights=open_area, minlength=bound.size).reshape(bound.shape)
+    grow = 1.0 / (1.0 - _CORNER_INSET) ** 2  # the polygon's area over the shrunk one's
+    band = (1.0 - 1.0 / grow) * pc.area[split]
+    light += np.bincount(flat[src], weights=grow * lit_area, minlength=light.size).reshape(
+        light.shape
+    )
+    bound += (
+        np.bincount(flat[src], weights=grow * open_area, minlength=bound.size)
+        + np.bincount(flat[split], weights=band, minlength=bound.size)
+    ).reshape(bound.shape)
     return light, bound, m
 
 

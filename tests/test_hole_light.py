@@ -44,6 +44,47 @@ def test_compiled_python_and_numpy_pairings_give_the_same_pieces():
     np.testing.assert_allclose(c, compiled.centroid, rtol=0, atol=1e-9)
 
 
+def test_fans_out_of_body_order_give_the_same_pieces():
+    pytest.importorskip("numba")
+    import dataclasses
+
+    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
+    plane = scene.planes[0]
+    fans = scene.plane_hole_fans(0)
+    s = SUN[SUN @ plane.normal > COS_MIN]
+    perm = np.random.default_rng(1).permutation(len(fans.body))
+    assert (np.diff(fans.body[perm]) < 0).any()
+    shuffled = dataclasses.replace(
+        fans, x2d=fans.x2d[perm], d=fans.d[perm], normal=fans.normal[perm], body=fans.body[perm]
+    )
+    a, b = H.hole_pieces(fans, plane, s), H.hole_pieces(shuffled, plane, s)
+    key_a = sorted(zip(a.step, a.cell, a.front, a.back, np.round(a.area, 18), strict=True))
+    key_b = sorted(zip(b.step, b.cell, perm[b.front], perm[b.back], np.round(b.area, 18),
+                       strict=True))  # fmt: skip
+    assert len(key_a) > 10 and key_a == key_b  # the same pairs, named in the caller's order
+
+
+@pytest.mark.parametrize("kernel", ["auto", None])
+def test_small_pieces_are_summed_per_step_and_cell_not_listed(kernel):
+    pytest.importorskip("numba")
+    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
+    plane = scene.planes[0]
+    fans = scene.plane_hole_fans(0)
+    s = SUN[SUN @ plane.normal > COS_MIN]
+    k = len(plane.cells)
+    every = H.hole_pieces(fans, plane, s, kernel=kernel)
+    cut = float(np.median(every.area))  # half of them under it
+    got = H.hole_pieces(fans, plane, s, kernel=kernel, small_m2=cut)
+    assert len(got.area) == (every.area >= cut).sum() and got.area.min() >= cut
+    small = np.zeros((len(s), k))
+    under = every.area < cut
+    np.add.at(small, (every.step[under], every.cell[under]), every.area[under])
+    assert small.sum() > 0
+    np.testing.assert_allclose(got.small_area, small, rtol=1e-12, atol=1e-20)
+    np.testing.assert_allclose(_areas(got, len(s), k) + got.small_area, _areas(every, len(s), k),
+                               rtol=1e-12, atol=1e-20)  # fmt: skip
+
+
 def test_pieces_grow_their_buffers_without_losing_any():
     pytest.importorskip("numba")
     scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
@@ -58,11 +99,14 @@ def test_pieces_grow_their_buffers_without_losing_any():
         caps.append(args[-1])
         return kernel(*args[:-1], min(args[-1], 4 ** len(caps)))  # room for about 1 step
 
-    small = H.hole_pieces(fans, plane, s, kernel=spy)
+    cut = 1e-10
+    small = H.hole_pieces(fans, plane, s, kernel=spy, small_m2=cut)
     assert len(caps) > 1  # it did run out of room
-    np.testing.assert_array_equal(
-        _areas(small, len(s), k), _areas(H.hole_pieces(fans, plane, s), len(s), k)
-    )
+    whole = H.hole_pieces(fans, plane, s, small_m2=cut)
+    np.testing.assert_array_equal(_areas(small, len(s), k), _areas(whole, len(s), k))
+    # a step left mid-way when the room ran out adds its small pieces once
+    np.testing.assert_array_equal(small.small_area, whole.small_area)
+    assert whole.small_area.sum() > 0
 
 
 def _perforated_plate() -> tuple[trimesh.Trimesh, int]:
