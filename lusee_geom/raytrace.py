@@ -145,6 +145,41 @@ class _Tracer:
     def __call__(self, origins: NDArray[np.float32], dirs: NDArray[np.float32]):
         return self.submit(origins, dirs)()
 
+    @property
+    def gathers(self) -> bool:
+        """Whether :meth:`at` is available (the compiled Embree loop)."""
+        return hasattr(self._fn, "at")
+
+    def at(
+        self,
+        points: NDArray[np.float64],
+        row: NDArray[np.intp],
+        offset: NDArray[np.float64],
+        dirs: NDArray[np.float32],
+        drow: NDArray[np.intp],
+    ) -> NDArray[np.bool_]:
+        """As the call with ``origins = float32(points + offset[row])`` and
+        ``directions = dirs[drow]`` (``points`` (n, 3) float64, ``row``, ``drow``
+        (n,) int, ``offset`` (r, 3) float64, ``dirs`` (d, 3) float32), gathered in
+        the compiled loop: no (n, 3) origin and direction arrays are made."""
+        at = self._fn.at
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        row = np.ascontiguousarray(row, dtype=np.intp)
+        drow = np.ascontiguousarray(drow, dtype=np.intp)
+        n = len(points)
+        if self._threads == 1 or n <= CHUNK_RAYS:
+            return at(points, row, offset, dirs, drow)
+        bounds = [*range(0, n, CHUNK_RAYS), n]
+        pool = _pool(self._threads)
+        futures = [
+            (a, b, pool.submit(at, points[a:b], row[a:b], offset, dirs, drow[a:b]))
+            for a, b in itertools.pairwise(bounds)
+        ]
+        out = np.empty(n, dtype=bool)
+        for a, b, f in futures:
+            out[a:b] = f.result()
+        return out
+
 
 #: Meshes of at least this many triangles are traced through the compiled loop
 #: (:func:`_embree_direct`); smaller ones too once it is compiled in the process.
@@ -251,9 +286,10 @@ def _embree_library() -> ctypes.CDLL | None:
 
 
 @functools.cache
-def _direct_kernel() -> tuple[ctypes.CDLL, Callable] | None:
-    """The library and the compiled ray loop ``kernel(scene, origins, dirs, out)``
-    (no GIL), or None without numba or the library."""
+def _direct_kernel() -> tuple[ctypes.CDLL, Callable, Callable] | None:
+    """The library and the compiled ray loops ``kernel(scene, origins, dirs, out)``
+    and ``kernel_at`` (origins and directions gathered; no GIL), or None without
+    numba or the library."""
     try:
         import numba
     except ImportError:
@@ -264,6 +300,33 @@ def _direct_kernel() -> tuple[ctypes.CDLL, Callable] | None:
     occluded8 = lib.rtcOccluded8
     tfar = _RAY_TFAR
     w = _PACKET
+
+    @numba.njit(nogil=True, cache=False)
+    def kernel_at(scene, points, row, offset, dirs, drow, out):
+        # as kernel, ray i from float32(points[i] + offset[row[i]]) along dirs[drow[i]]
+        buf = np.zeros(12 * w + 16, np.float32)
+        k = (-buf.ctypes.data % 64) // 4
+        ray = buf[k : k + 12 * w]
+        bits = ray.view(np.uint32)
+        vbuf = np.zeros(w + 16, np.int32)
+        k = (-vbuf.ctypes.data % 64) // 4
+        valid = vbuf[k : k + w]
+        n = points.shape[0]
+        for a in range(0, n, w):
+            m = min(w, n - a)
+            for q in range(w):
+                valid[q] = -1 if q < m else 0
+                i = a + min(q, m - 1)
+                r, j = row[i], drow[i]
+                ray[q] = np.float32(points[i, 0] + offset[r, 0])
+                ray[w + q] = np.float32(points[i, 1] + offset[r, 1])
+                ray[2 * w + q] = np.float32(points[i, 2] + offset[r, 2])
+                ray[4 * w + q], ray[5 * w + q], ray[6 * w + q] = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+                ray[3 * w + q], ray[7 * w + q], ray[8 * w + q] = 0.0, 0.0, tfar  # tnear, time
+                bits[9 * w + q], bits[10 * w + q], bits[11 * w + q] = 0xFFFFFFFF, 0, 0
+            occluded8(valid.ctypes.data, scene, ray.ctypes.data, 0)
+            for q in range(m):
+                out[a + q] = ray[8 * w + q] < 0.0
 
     @numba.njit(nogil=True, cache=False)
     def kernel(scene, origins, dirs, out):
@@ -291,7 +354,7 @@ def _direct_kernel() -> tuple[ctypes.CDLL, Callable] | None:
             for q in range(m):
                 out[a + q] = ray[8 * w + q] < 0.0  # Embree 4 sets tfar to -inf on a hit
 
-    return lib, kernel
+    return lib, kernel, kernel_at
 
 
 class _DirectScene:
@@ -336,7 +399,7 @@ def _embree_direct(mesh: trimesh.Trimesh):
     got = _direct_kernel()
     if got is None:
         return None
-    lib, kernel = got
+    lib, kernel, kernel_at = got
     built = _DirectScene(lib, mesh)
 
     def occluded(origins, dirs):
@@ -347,7 +410,14 @@ def _embree_direct(mesh: trimesh.Trimesh):
             kernel(built.scene, o, d, out)
         return out
 
+    def occluded_at(points, row, offset, dirs, drow):
+        out = np.empty(len(points), dtype=bool)
+        if len(points):
+            kernel_at(built.scene, points, row, offset, dirs, drow, out)
+        return out
+
     occluded.releases_gil = True  # read by _Tracer.concurrent
+    occluded.at = occluded_at  # read by _Tracer.at
     return occluded
 
 

@@ -237,24 +237,32 @@ class _Tracer:
         self.rays += len(pts)
         return o.astype(np.float32), self.s32[t]
 
+    def _occluded(self, fn, t, cell, pts):
+        """``fn``'s answers for the rays of points ``pts`` (n, 3) of cells ``cell``
+        at chunk steps ``t`` (gathered in the compiled loop where it can)."""
+        if getattr(fn, "gathers", False):
+            self.rays += len(pts)
+            return fn.at(pts, t * self.n_cells + cell, self.offset, self.s32, t)
+        return fn(*self._rays(t, cell, pts))
+
     def lit(self, t, cell, pts) -> NDArray[np.bool_]:
         """Lit (True) for points ``pts`` (n, 3) [m] of cells at chunk steps ``t``,
         open parts closed by their hole fans."""
         if len(pts) == 0:
             return np.zeros(0, dtype=bool)
-        o, d = self._rays(t, cell, pts)
-        out = ~self.fn(o, d)
+        out = ~self._occluded(self.fn, t, cell, pts)
         for mask, fan_fn in self.closers:
             at = np.flatnonzero(out & mask[cell])
             if at.size:
-                out[at] = ~fan_fn(o[at], d[at])
+                self.rays -= at.size  # the same rays, against the closing triangles
+                out[at] = ~self._occluded(fan_fn, t[at], cell[at], pts[at])
         return out
 
     def lit_as_is(self, t, cell, pts) -> NDArray[np.bool_]:
         """As :meth:`lit`, against the assembly as it is (light through holes)."""
         if len(pts) == 0:
             return np.zeros(0, dtype=bool)
-        return ~self.fn(*self._rays(t, cell, pts))
+        return ~self._occluded(self.fn, t, cell, pts)
 
 
 def _trace_lattice(g: _Grid, tr: _Tracer, t, cell, J, K) -> NDArray[np.bool_]:

@@ -60,6 +60,27 @@ def test_compiled_loop_agrees_with_embreex_run_ray_for_ray(deck_scene):
     assert direct(o[:0], d[:0]).shape == (0,)
 
 
+def test_gathered_rays_give_the_answers_of_the_rays_made_in_numpy(deck_scene, compiled):
+    # the compiled loop's gather (origins float32(points + offset[row]), directions
+    # dirs[drow]) against the same rays built by numpy and traced by embreex's loop
+    mesh = deck_scene.ray_mesh
+    o32, d32 = _grazing_rays(mesh, 2 * raytrace.CHUNK_RAYS + 5, seed=3)
+    rng = np.random.default_rng(4)
+    offset = rng.normal(0.0, 1e-3, (7, 3))
+    row = rng.integers(0, 7, len(o32))
+    points = o32.astype(np.float64) - offset[row] + rng.normal(0.0, 1e-9, (len(o32), 3))
+    perm = rng.permutation(len(d32))
+    dirs, drow = d32[perm], np.argsort(perm)  # dirs[drow] == d32: each ray keeps its aim
+    want = raytrace._embreex_run(mesh)((points + offset[row]).astype(np.float32), d32)
+    for threads in (1, 2):
+        tracer = raytrace.make_occlusion_tracer(mesh, threads=threads)
+        assert tracer.gathers
+        got = tracer.at(points, row, offset, dirs, drow)
+        assert 0.2 < got.mean() < 0.95
+        np.testing.assert_array_equal(got, want)
+    assert not raytrace.make_occlusion_tracer(mesh, backend="triangle").gathers
+
+
 def test_threaded_tracer_calls_give_the_answers_of_one_call(deck_scene, compiled, monkeypatch):
     mesh = deck_scene.ray_mesh
     o, d = _grazing_rays(mesh, 3 * raytrace.CHUNK_RAYS + 17, seed=1)
