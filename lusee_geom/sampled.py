@@ -67,9 +67,10 @@ deck of ``bench/cad.py`` (every 32nd step of a lunar day against the exact
 method), with the gap following of step 4, no (step, cell) pair is more than
 1e-4 off (217 of 4678 with rays alone; largest error 1.9e-5, every pair
 within its bound), in 13.4 s a day (``bench/cad.py``, warm: the first call
-in a process also compiles the pairing loop) against 6-7 s with rays alone. Known limit: where one open part's holes partly cover another's along
-the sun, a polygon whose rays all meet the upper part's faces misses the
-light of the upper holes that cross it (about 1e-5 of a cell in
+in a process also compiles the pairing loop) against 6-7 s with rays alone.
+Known limit: where one open part's holes partly cover another's along the
+sun, a polygon whose rays all meet the upper part's faces misses the light of
+the upper holes that cross it (about 1e-5 of a cell in
 ``tests/test_hole_light.py``, outside the bound).
 """
 
