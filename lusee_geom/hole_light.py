@@ -259,7 +259,7 @@ def _build_kernel(jit) -> Any:
             lo_x, hi_x = min(lo_x, buf[a, k, 0]), max(hi_x, buf[a, k, 0])
             lo_y, hi_y = min(lo_y, buf[a, k, 1]), max(hi_y, buf[a, k, 1])
         qbox, qstart, qlist, qgeo, small, small_m2 = qi
-        side = _BUCKETS
+        side = int(qgeo[4])
         bx0, by0, bx1, by1 = buckets(qgeo, side, lo_x, lo_y, hi_x, hi_y)
         for by in range(by0, by1 + 1):
             for bx in range(bx0, bx1 + 1):
@@ -586,7 +586,8 @@ def _occupancy(rect: NDArray[np.float64], qbox: NDArray[np.float64]) -> NDArray[
 def _cell_buckets(qbox: NDArray[np.float64]) -> tuple[NDArray, ...]:
     """The cells' boxes ``qbox`` (n, 4) and a :data:`_BUCKETS` x :data:`_BUCKETS`
     grid over their rectangle listing the cells each square meets: (qbox,
-    start (side**2 + 1,), cells (m,), (x0, y0, buckets per metre along x, y))."""
+    start (side**2 + 1,), cells (m,), (x0, y0, buckets per metre along x, y,
+    side))."""
     side = _BUCKETS
     lo, hi = qbox[:, :2].min(axis=0), qbox[:, 2:].max(axis=0)
     f = side / np.maximum(hi - lo, 1e-12)
@@ -599,7 +600,7 @@ def _cell_buckets(qbox: NDArray[np.float64]) -> tuple[NDArray, ...]:
                 members[y * side + x].append(q)
     start = np.concatenate([[0], np.cumsum([len(m) for m in members])]).astype(np.int64)
     cells = np.array([q for m in members for q in m], dtype=np.int64)
-    geo = np.array([lo[0], lo[1], f[0], f[1]])
+    geo = np.array([lo[0], lo[1], f[0], f[1], side])
     return writable(qbox), start, cells, geo
 
 

@@ -31,8 +31,10 @@ another's rays; the results do not depend on it):
 4. Lit gaps narrower than the squares (the narrow end of a gap between two
    parts' shadows, which no corner sees) are followed from where the grid saw
    them (:func:`_follow_gaps`): a square taken as wholly shadowed that has a
-   lit traced point inside one of its sides is split after all, and so on,
-   square by square along the gap, until no such square is left.
+   lit traced point inside one of its sides is split after all (its children
+   that hold the point on a side are split in turn, down to the finest
+   squares), and so on, square by square along the gap, until no such square
+   is left.
 
 Error bound (returned per cell and step as ``lit_error_bound``): the shadowed
 area is in error by at most ``2 * edge_tol * d`` per accepted edge square
@@ -41,10 +43,14 @@ edge within ``edge_tol`` of the chord) plus the full area of every
 unresolved leaf (``(grid / 2**max_depth)**2`` each, at shadow corners),
 divided by the cell area. It assumes that every shadow is at least
 ``grid_mm`` wide where it crosses the grid, that every lit gap is that wide
-somewhere (or meets a traced point; it is then followed down to the finest
-squares, ``grid / 2**max_depth``, so only its part narrower than those is
-lost), and that an edge crosses a square side at most once (a narrower sliver
-between four lit corners is missed, costing at most its own area). With the defaults (2 mm grid,
+somewhere on the cell (or meets a traced point: it is then followed, and
+only where it is narrower than the finest squares, ``grid / 2**max_depth``,
+is it lost), and that an edge crosses a square side at most once (a narrower
+sliver between four lit corners is missed, costing at most its own area). A
+lit gap narrower than the grid all over a cell (a gap whose wide part lies
+beyond the cell's edge, or a lens between two shadows) is missed, outside the
+bound: in a test scene of six bars, a gap at most 0.5 mm wide that enters a
+16 cm2 cell across its edge cost 6.7e-4 of it. With the defaults (2 mm grid,
 1e-3 mm tolerance, 4 levels: 0.125 mm leaves) a straight shadow edge costs
 at most 5.7e-9 m2 per 2 mm of its length and a shadow corner at most
 1.6e-8 m2: on a 60 cm2 cell crossed by a monopole's shadow (two 80 mm
@@ -233,8 +239,7 @@ class _Tracer:
         self.rays = 0
 
     def _rays(self, t, cell, pts):
-        o = self.offset[t * self.n_cells + cell]
-        o += pts
+        o = self.offset[t * self.n_cells + cell] + pts
         self.rays += len(pts)
         return o.astype(np.float32), self.s32[t]
 
@@ -639,7 +644,11 @@ def _side_squares(g: _Grid, log: _GapLog, pts) -> tuple[NDArray[np.int64], NDArr
                 out.append(log.key(t[i], cell[i], j0, k0, level))
         size //= 2
         level += 1
-    return np.unique(np.concatenate(top)), np.unique(np.concatenate(out))
+
+    def distinct(parts):
+        return np.unique(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+
+    return distinct(top), distinct(out)
 
 
 def sampled_lit_fraction(
@@ -908,11 +917,14 @@ def _through_holes(
     Each polygon of :func:`lusee_geom.hole_light.hole_pieces` is lit as the ray
     from its centroid finds (against the assembly as it is) when the rays from
     just inside its corners agree. Otherwise (another part's shadow edge, or a
-    second pair of holes, crosses it) it is cut into the triangles of a fan from
-    its first corner, each treated the same way and split in four at its edges'
-    midpoints while its rays disagree, down to :data:`_PIECE_DEPTH` halvings,
-    where a triangle still crossed keeps its centroid's answer and puts its area
-    in the bound. Light is credited only to the pair whose triangles are the
+    second pair of holes, crosses it) it is cut by one straight edge where it
+    can be (:func:`_edge_polygons`); else the polygon shrunk to its inset corners
+    is cut into the triangles of a fan from its first corner, each treated the
+    same way and split in four at its edges' midpoints while its rays disagree,
+    down to :data:`_PIECE_DEPTH` halvings, where a triangle still crossed keeps
+    its centroid's answer and puts its area in the bound (with the rim band
+    between the polygon and its shrunk copy, which is taken lit as that is).
+    Light is credited only to the pair whose triangles are the
     first two closing triangles the centroid's ray meets (:class:`_FanOrder`).
     Polygons under :data:`_TINY_PIECE_M2` count half lit, half in the bound.
     """
@@ -1015,11 +1027,13 @@ def _edge_polygons(tr: _Tracer, t, cell, poly, n, inset, state, centre, lit_cent
     are ``state`` (m, k); ``centre`` (m, 2), ``lit_centre`` (m,): the centroid
     and its state; ``points`` maps plane coordinates (n, 2) to body points.
     A polygon whose inset corners change state on exactly two sides gets the
-    two crossings bisected to ``edge_tol_m``; it is accepted when every corner
-    and the centroid farther than ``edge_tol_m`` from the chord lie on the side
-    their states say and the rays ``edge_tol_m`` to either side of the chord's
-    midpoint agree. Returns, per polygon: accepted (m,) bool, the area on the
-    chord's lit side (m,) [m2], that part's centroid (m, 2), and the bound
+    two crossings bisected to ``edge_tol_m`` (as for the grid's squares, a side
+    crossed twice, by a notch in and out of it, is not seen); it is accepted
+    when every corner and the centroid farther than ``edge_tol_m`` from the
+    chord lie on the side their states say and the rays ``edge_tol_m`` to
+    either side of the chord at :data:`_CHORD_PROBES` agree. Returns, per
+    polygon: accepted (m,) bool, the area on the chord's lit side (m,) [m2],
+    that part's centroid (m, 2), and the bound
     ``2 edge_tol d`` (``d`` the polygon's box diagonal) (m,) [m2].
     """
     from lusee_geom.hole_light import _area_centroid, _clip_polygons

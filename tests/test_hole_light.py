@@ -17,6 +17,14 @@ from tests.test_shading import X, Y, cells
 from tests.test_shading_scale import SUN, _open_deck, _ring_layout
 
 
+def _numba_pairing() -> None:
+    """Skip unless the compiled pairing runs (numba installed, not turned off by
+    ``LUSEE_SIM_BACKEND=numpy``)."""
+    pytest.importorskip("numba")
+    if H.pieces_backend() != "numba":
+        pytest.skip("the compiled pairing is turned off (LUSEE_SIM_BACKEND=numpy)")
+
+
 def _areas(p: H.HolePieces, n_t: int, k: int) -> np.ndarray:
     out = np.zeros((n_t, k))
     np.add.at(out, (p.step, p.cell), p.area)
@@ -24,7 +32,7 @@ def _areas(p: H.HolePieces, n_t: int, k: int) -> np.ndarray:
 
 
 def test_compiled_python_and_numpy_pairings_give_the_same_pieces():
-    pytest.importorskip("numba")
+    _numba_pairing()
     scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
     plane = scene.planes[0]
     fans = scene.plane_hole_fans(0)
@@ -45,7 +53,7 @@ def test_compiled_python_and_numpy_pairings_give_the_same_pieces():
 
 
 def test_fans_out_of_body_order_give_the_same_pieces():
-    pytest.importorskip("numba")
+    _numba_pairing()
     import dataclasses
 
     scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
@@ -66,7 +74,7 @@ def test_fans_out_of_body_order_give_the_same_pieces():
 
 @pytest.mark.parametrize("kernel", ["auto", None])
 def test_small_pieces_are_summed_per_step_and_cell_not_listed(kernel):
-    pytest.importorskip("numba")
+    _numba_pairing()
     scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
     plane = scene.planes[0]
     fans = scene.plane_hole_fans(0)
@@ -86,7 +94,7 @@ def test_small_pieces_are_summed_per_step_and_cell_not_listed(kernel):
 
 
 def test_pieces_grow_their_buffers_without_losing_any():
-    pytest.importorskip("numba")
+    _numba_pairing()
     scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
     plane = scene.planes[0]
     fans = scene.plane_hole_fans(0)

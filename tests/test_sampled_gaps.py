@@ -44,10 +44,31 @@ def test_a_lit_wedge_narrower_than_the_grid_is_followed_to_its_tip(offset_m, mon
     err = np.abs(got.lit_fraction - exact)
     assert (err <= got.error_bound + 1e-12).all()
     assert err.max() < 1e-4  # of the cell: 0.32 mm2
+    # with 1 mm finest squares (one halving) it is followed to where it is 1 mm
+    # wide: at most the part narrower, 0.5 * 26.7 mm * 1 mm, 4.2e-3 of the cell, is lost
+    coarse = SM.sampled_lit_fraction(scene, SUN, max_depth=1)
+    assert np.abs(coarse.lit_fraction - exact).max() < 4.5e-3
     # without following, the wedge's narrow end is lost (most of its area)
     monkeypatch.setattr(SM, "_follow_gaps", lambda *a, **k: 0)
     lost = np.abs(SM.sampled_lit_fraction(scene, SUN).lit_fraction - exact)
     assert lost.min() > 3e-3
+
+
+def test_a_lit_strip_half_a_millimetre_wide_is_followed_from_where_it_opens(monkeypatch):
+    # a lit strip 0.4 mm wide between two bars over 70 mm, opening at its left end
+    # into a wide lit area, 0.3 mm above a grid row: no corner of its squares sees it
+    y0 = 0.0003
+    lower = box([-0.06, -0.03, 0.03], [0.06, y0, 0.034])
+    upper = box([-0.03, y0 + 0.0004, 0.03], [0.06, 0.03, 0.034])
+    scene = ShadowScene([lower, upper], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
+    sun = frames.vector_from_az_el(np.array([0.0]), np.array([89.95]))
+    exact = compute_shading(scene, sun, method="exact").lit_fraction
+    got = SM.sampled_lit_fraction(scene, sun)
+    err = np.abs(got.lit_fraction - exact)
+    assert (err <= got.error_bound + 1e-12).all() and err.max() < 1e-4
+    monkeypatch.setattr(SM, "_follow_gaps", lambda *a, **k: 0)
+    lost = np.abs(SM.sampled_lit_fraction(scene, sun).lit_fraction - exact)
+    assert lost.max() > 5e-3  # most of the strip's 28 mm2 (8.8e-3 of the cell)
 
 
 class _HalfPlane:
