@@ -943,71 +943,61 @@ def _through_holes(
     if m == 0:
         return light, bound, 0
     flat = on[pc.step] * k + pc.cell  # (step, cell of the plane), flat
-    big = np.arange(m)
+
+    def add(into, i, w) -> None:
+        """Areas ``w`` of polygons ``i`` into ``into`` (n, k), by step and cell."""
+        into += np.bincount(flat[i], weights=w, minlength=into.size).reshape(into.shape)
+
     # the polygon first: its centroid and just inside its corners
-    t, cell = on[pc.step[big]], plane.cells[pc.cell[big]]
+    t, cell = on[pc.step], plane.cells[pc.cell]
 
     def points(xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return plane.origin + xy[:, :1] * plane.e1 + xy[:, 1:] * plane.e2
 
-    centre = points(pc.centroid[big])
+    centre = points(pc.centroid)
     lit_c = tr.lit_as_is(t, cell, centre)
-    rows, cols = np.nonzero(np.arange(pc.corners.shape[1])[None, :] < pc.n_corners[big, None])
-    q = pc.corners[big[rows], cols]
-    q = q + _CORNER_INSET * (pc.centroid[big[rows]] - q)
+    rows, cols = np.nonzero(np.arange(pc.corners.shape[1])[None, :] < pc.n_corners[:, None])
+    q = pc.corners[rows, cols]
+    q = q + _CORNER_INSET * (pc.centroid[rows] - q)
     lit_q = tr.lit_as_is(t[rows], cell[rows], points(q))
-    q_all = np.zeros((len(big), pc.corners.shape[1], 2))
+    q_all = np.zeros(pc.corners.shape)
     q_all[rows, cols] = q
-    crossed = np.bincount(rows, weights=lit_q != lit_c[rows], minlength=len(big)) > 0
-    keep = ~crossed & lit_c
-    whole = big[keep]
-    whole = whole[order.credited(tr, t[keep], cell[keep], centre[keep], pc.front[whole],
+    crossed = np.bincount(rows, weights=lit_q != lit_c[rows], minlength=m) > 0
+    whole = np.flatnonzero(~crossed & lit_c)
+    whole = whole[order.credited(tr, t[whole], cell[whole], centre[whole], pc.front[whole],
                                  pc.back[whole])]  # fmt: skip
-    light += np.bincount(flat[whole], weights=pc.area[whole], minlength=light.size).reshape(
-        light.shape
-    )
+    add(light, whole, pc.area[whole])
     # the polygons crossed by one straight shadow edge, located as the grid's are
-    split = big[crossed]
-    m_in = np.flatnonzero(crossed)
-    state = np.zeros((len(big), pc.corners.shape[1]), dtype=bool)
+    split = np.flatnonzero(crossed)
+    state = np.zeros(pc.corners.shape[:2], dtype=bool)
     state[rows, cols] = lit_q
     edge = _edge_polygons(
-        tr, t[m_in], cell[m_in], pc.corners[split], pc.n_corners[split],
-        q_all[m_in], state[m_in], pc.centroid[split], lit_c[m_in], edge_tol_m, points,
+        tr, t[split], cell[split], pc.corners[split], pc.n_corners[split], q_all[split],
+        state[split], pc.centroid[split], lit_c[split], edge_tol_m, points,
     )  # fmt: skip
     ok, lit_part, lit_centre, edge_bound = edge
     if ok.any():
         done = split[ok]
-        got = order.credited(tr, t[m_in[ok]], cell[m_in[ok]], points(lit_centre[ok]),
-                             pc.front[done], pc.back[done]) & (lit_part[ok] > 0.0)  # fmt: skip
-        light += np.bincount(
-            flat[done], weights=np.where(got, lit_part[ok], 0.0), minlength=light.size
-        ).reshape(light.shape)
-        bound += np.bincount(flat[done], weights=edge_bound[ok], minlength=bound.size).reshape(
-            bound.shape
-        )
+        got = order.credited(tr, t[done], cell[done], points(lit_centre[ok]), pc.front[done],
+                             pc.back[done]) & (lit_part[ok] > 0.0)  # fmt: skip
+        add(light, done, np.where(got, lit_part[ok], 0.0))
+        add(bound, done, edge_bound[ok])
     # the others: the triangles of a fan of the polygon shrunk to its inset corners,
     # refined (so that no ray grazes the polygon's own edges, the holes' rims); the
     # rim's band between the two is taken lit as the shrunk polygon is, and bounded
-    split, inner = split[~ok], m_in[~ok]
+    split = split[~ok]
     rows, cols = np.nonzero(
         np.arange(1, pc.corners.shape[1] - 1)[None, :] < pc.n_corners[split, None] - 1
     )
-    src, qi = split[rows], inner[rows]
-    tri = np.stack([q_all[qi, 0], q_all[qi, cols + 1], q_all[qi, cols + 2]], axis=1)  # (n, 3, 2)
+    src = split[rows]
+    tri = np.stack([q_all[src, 0], q_all[src, cols + 1], q_all[src, cols + 2]], axis=1)
     lit_area, open_area = _lit_triangles(
-        tr, plane, on[pc.step[src]], plane.cells[pc.cell[src]], tri, order, pc.front[src],
-        pc.back[src],
-    )  # fmt: skip
-    grow = 1.0 / (1.0 - _CORNER_INSET) ** 2  # the polygon's area over the shrunk one's
-    band = (1.0 - 1.0 / grow) * pc.area[split]
-    light += np.bincount(flat[src], weights=grow * lit_area, minlength=light.size).reshape(
-        light.shape
+        tr, plane, t[src], cell[src], tri, order, pc.front[src], pc.back[src]
     )
-    bound += (
-        np.bincount(flat[src], weights=grow * open_area, minlength=bound.size)
-        + np.bincount(flat[split], weights=band, minlength=bound.size)
-    ).reshape(bound.shape)
+    grow = 1.0 / (1.0 - _CORNER_INSET) ** 2  # the polygon's area over the shrunk one's
+    add(light, src, grow * lit_area)
+    add(bound, src, grow * open_area)
+    add(bound, split, (1.0 - 1.0 / grow) * pc.area[split])
     return light, bound, m
 
 
