@@ -95,18 +95,20 @@ def _pool(threads: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lusee-rays")
 
 
-def _submit(fn, origins, dirs, threads: int) -> Callable[[], NDArray[np.bool_]]:
-    """Start ``fn`` on ``CHUNK_RAYS``-ray chunks in the shared pool; the returned
-    function waits for them and gives the ``(n,) bool`` answers. One thread (or
-    one chunk) runs at once, in the caller."""
-    n = len(origins)
+def _submit(fn, per_ray: tuple, threads: int, *shared) -> Callable[[], NDArray[np.bool_]]:
+    """Start ``fn(*chunk of each per_ray array, *shared)`` on ``CHUNK_RAYS``-ray
+    chunks in the shared pool; the returned function waits for them and gives
+    the ``(n,) bool`` answers. One thread (or one chunk) runs at once, in the
+    caller."""
+    n = len(per_ray[0])
     if threads == 1 or n <= CHUNK_RAYS:
-        out = fn(origins, dirs)
+        out = fn(*per_ray, *shared)
         return lambda: out
     bounds = [*range(0, n, CHUNK_RAYS), n]
     pool = _pool(threads)
     futures = [
-        (a, b, pool.submit(fn, origins[a:b], dirs[a:b])) for a, b in itertools.pairwise(bounds)
+        (a, b, pool.submit(fn, *(x[a:b] for x in per_ray), *shared))
+        for a, b in itertools.pairwise(bounds)
     ]
 
     def result() -> NDArray[np.bool_]:
@@ -140,7 +142,7 @@ class _Tracer:
     def submit(
         self, origins: NDArray[np.float32], dirs: NDArray[np.float32]
     ) -> Callable[[], NDArray[np.bool_]]:
-        return _submit(self._fn, origins, dirs, self._threads)
+        return _submit(self._fn, (origins, dirs), self._threads)
 
     def __call__(self, origins: NDArray[np.float32], dirs: NDArray[np.float32]):
         return self.submit(origins, dirs)()
@@ -162,23 +164,12 @@ class _Tracer:
         ``directions = dirs[drow]`` (``points`` (n, 3) float64, ``row``, ``drow``
         (n,) int, ``offset`` (r, 3) float64, ``dirs`` (d, 3) float32), gathered in
         the compiled loop: no (n, 3) origin and direction arrays are made."""
-        at = self._fn.at
-        points = np.ascontiguousarray(points, dtype=np.float64)
-        row = np.ascontiguousarray(row, dtype=np.intp)
-        drow = np.ascontiguousarray(drow, dtype=np.intp)
-        n = len(points)
-        if self._threads == 1 or n <= CHUNK_RAYS:
-            return at(points, row, offset, dirs, drow)
-        bounds = [*range(0, n, CHUNK_RAYS), n]
-        pool = _pool(self._threads)
-        futures = [
-            (a, b, pool.submit(at, points[a:b], row[a:b], offset, dirs, drow[a:b]))
-            for a, b in itertools.pairwise(bounds)
-        ]
-        out = np.empty(n, dtype=bool)
-        for a, b, f in futures:
-            out[a:b] = f.result()
-        return out
+        per_ray = (
+            np.ascontiguousarray(points, dtype=np.float64),
+            np.ascontiguousarray(row, dtype=np.intp),
+            np.ascontiguousarray(drow, dtype=np.intp),
+        )
+        return _submit(self._fn.at, per_ray, self._threads, offset, dirs)()
 
 
 #: Meshes of at least this many triangles are traced through the compiled loop
@@ -302,57 +293,57 @@ def _direct_kernel() -> tuple[ctypes.CDLL, Callable, Callable] | None:
     w = _PACKET
 
     @numba.njit(nogil=True, cache=False)
-    def kernel_at(scene, points, row, offset, dirs, drow, out):
-        # as kernel, ray i from float32(points[i] + offset[row[i]]) along dirs[drow[i]]
+    def packet():
+        """One RTCRay8 (12 fields of 8, 64-byte aligned), its uint32 view and its
+        valid mask."""
         buf = np.zeros(12 * w + 16, np.float32)
         k = (-buf.ctypes.data % 64) // 4
         ray = buf[k : k + 12 * w]
-        bits = ray.view(np.uint32)
         vbuf = np.zeros(w + 16, np.int32)
         k = (-vbuf.ctypes.data % 64) // 4
-        valid = vbuf[k : k + w]
+        return ray, ray.view(np.uint32), vbuf[k : k + w]
+
+    @numba.njit(nogil=True, cache=False)
+    def trace(scene, ray, bits, valid, m, out, a):
+        """The packet's other fields as embreex sets them, its first ``m`` rays
+        valid; traced, their answers into ``out[a:a + m]``."""
+        for q in range(w):
+            valid[q] = -1 if q < m else 0
+            ray[3 * w + q], ray[7 * w + q], ray[8 * w + q] = 0.0, 0.0, tfar  # tnear, time
+            bits[9 * w + q], bits[10 * w + q], bits[11 * w + q] = 0xFFFFFFFF, 0, 0
+        occluded8(valid.ctypes.data, scene, ray.ctypes.data, 0)
+        for q in range(m):
+            out[a + q] = ray[8 * w + q] < 0.0  # Embree 4 sets tfar to -inf on a hit
+
+    @numba.njit(nogil=True, cache=False)
+    def kernel(scene, origins, dirs, out):
+        ray, bits, valid = packet()
+        step = 0 if dirs.shape[0] == 1 else 1
+        n = origins.shape[0]
+        for a in range(0, n, w):
+            m = min(w, n - a)
+            for q in range(w):
+                i = a + min(q, m - 1)
+                j = i * step
+                ray[q], ray[w + q], ray[2 * w + q] = origins[i, 0], origins[i, 1], origins[i, 2]
+                ray[4 * w + q], ray[5 * w + q], ray[6 * w + q] = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+            trace(scene, ray, bits, valid, m, out, a)
+
+    @numba.njit(nogil=True, cache=False)
+    def kernel_at(scene, points, row, drow, offset, dirs, out):
+        # as kernel, ray i from float32(points[i] + offset[row[i]]) along dirs[drow[i]]
+        ray, bits, valid = packet()
         n = points.shape[0]
         for a in range(0, n, w):
             m = min(w, n - a)
             for q in range(w):
-                valid[q] = -1 if q < m else 0
                 i = a + min(q, m - 1)
                 r, j = row[i], drow[i]
                 ray[q] = np.float32(points[i, 0] + offset[r, 0])
                 ray[w + q] = np.float32(points[i, 1] + offset[r, 1])
                 ray[2 * w + q] = np.float32(points[i, 2] + offset[r, 2])
                 ray[4 * w + q], ray[5 * w + q], ray[6 * w + q] = dirs[j, 0], dirs[j, 1], dirs[j, 2]
-                ray[3 * w + q], ray[7 * w + q], ray[8 * w + q] = 0.0, 0.0, tfar  # tnear, time
-                bits[9 * w + q], bits[10 * w + q], bits[11 * w + q] = 0xFFFFFFFF, 0, 0
-            occluded8(valid.ctypes.data, scene, ray.ctypes.data, 0)
-            for q in range(m):
-                out[a + q] = ray[8 * w + q] < 0.0
-
-    @numba.njit(nogil=True, cache=False)
-    def kernel(scene, origins, dirs, out):
-        # one RTCRay8 (12 fields of 8, 64-byte aligned) and its valid mask
-        buf = np.zeros(12 * w + 16, np.float32)
-        k = (-buf.ctypes.data % 64) // 4
-        ray = buf[k : k + 12 * w]
-        bits = ray.view(np.uint32)
-        vbuf = np.zeros(w + 16, np.int32)
-        k = (-vbuf.ctypes.data % 64) // 4
-        valid = vbuf[k : k + w]
-        step = 0 if dirs.shape[0] == 1 else 1
-        n = origins.shape[0]
-        for a in range(0, n, w):
-            m = min(w, n - a)
-            for q in range(w):
-                valid[q] = -1 if q < m else 0
-                i = a + min(q, m - 1)
-                j = i * step
-                ray[q], ray[w + q], ray[2 * w + q] = origins[i, 0], origins[i, 1], origins[i, 2]
-                ray[4 * w + q], ray[5 * w + q], ray[6 * w + q] = dirs[j, 0], dirs[j, 1], dirs[j, 2]
-                ray[3 * w + q], ray[7 * w + q], ray[8 * w + q] = 0.0, 0.0, tfar  # tnear, time
-                bits[9 * w + q], bits[10 * w + q], bits[11 * w + q] = 0xFFFFFFFF, 0, 0
-            occluded8(valid.ctypes.data, scene, ray.ctypes.data, 0)
-            for q in range(m):
-                out[a + q] = ray[8 * w + q] < 0.0  # Embree 4 sets tfar to -inf on a hit
+            trace(scene, ray, bits, valid, m, out, a)
 
     return lib, kernel, kernel_at
 
@@ -410,10 +401,10 @@ def _embree_direct(mesh: trimesh.Trimesh):
             kernel(built.scene, o, d, out)
         return out
 
-    def occluded_at(points, row, offset, dirs, drow):
+    def occluded_at(points, row, drow, offset, dirs):
         out = np.empty(len(points), dtype=bool)
         if len(points):
-            kernel_at(built.scene, points, row, offset, dirs, drow, out)
+            kernel_at(built.scene, points, row, drow, offset, dirs, out)
         return out
 
     occluded.releases_gil = True  # read by _Tracer.concurrent
