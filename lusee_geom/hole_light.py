@@ -143,6 +143,22 @@ def _build_kernel(jit) -> Any:
         return m
 
     @jit
+    def clip_by(buf, src, n, xs, ys, other):
+        """Polygon ``buf[src, :n]`` clipped by the edges of the counter-clockwise
+        convex polygon ``xs``, ``ys``, slots ``src`` and ``other`` used in turn:
+        (the slot holding the result, its vertex count; under 3 when nothing is
+        left)."""
+        k_n = xs.shape[0]
+        s0, s1 = src, other
+        for k in range(k_n):
+            kk = k + 1 if k + 1 < k_n else 0
+            n = clip_left(buf, src, n, xs[k], ys[k], xs[kk], ys[kk], s0 + s1 - src)
+            src = s0 + s1 - src
+            if n < 3:
+                break
+        return src, n
+
+    @jit
     def area_centroid(buf, src, n):
         """Signed area (counter-clockwise positive) and centroid of ``buf[src, :n]``."""
         if n < 3:
@@ -211,15 +227,9 @@ def _build_kernel(jit) -> Any:
         if m < 0:
             for k in range(n):
                 buf[2, k, 0], buf[2, k, 1] = buf[a, k, 0], buf[a, k, 1]
-            m = n
-            src = 2
-            for k in range(4):
-                kk = k + 1 if k + 1 < 4 else 0
-                m = clip_left(buf, src, m, quads[q, k, 0], quads[q, k, 1], quads[q, kk, 0],
-                              quads[q, kk, 1], 5 - src)  # fmt: skip
-                src = 5 - src
-                if m < 3:
-                    return cnt
+            src, m = clip_by(buf, 2, n, quads[q, :, 0], quads[q, :, 1], 3)
+            if m < 3:
+                return cnt
         pa, cx, cy = area_centroid(buf, src, m)
         if pa <= 0.0:
             return cnt
@@ -242,14 +252,9 @@ def _build_kernel(jit) -> Any:
         outputs ``o_*`` from row ``cnt``; the new count, or -1 - cnt when full."""
         for k in range(3):
             buf[0, k, 0], buf[0, k, 1] = px[i, k], py[i, k]
-        n = 3
-        a = 0
-        for k in range(3):
-            kk = k + 1 if k + 1 < 3 else 0
-            n = clip_left(buf, a, n, px[j, k], py[j, k], px[j, kk], py[j, kk], 1 - a)
-            a = 1 - a
-            if n < 3:
-                return cnt
+        a, n = clip_by(buf, 0, 3, px[j], py[j], 1)
+        if n < 3:
+            return cnt
         area, _, _ = area_centroid(buf, a, n)
         if area <= 0.0:
             return cnt
