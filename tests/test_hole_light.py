@@ -25,6 +25,13 @@ def _numba_pairing() -> None:
         pytest.skip("the compiled pairing is turned off (LUSEE_SIM_BACKEND=numpy)")
 
 
+def _deck_top():
+    """The open test deck's top plane, its hole fans and the sun vectors it faces."""
+    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
+    plane = scene.planes[0]
+    return plane, scene.plane_hole_fans(0), SUN[SUN @ plane.normal > COS_MIN]
+
+
 def _areas(p: H.HolePieces, n_t: int, k: int) -> np.ndarray:
     out = np.zeros((n_t, k))
     np.add.at(out, (p.step, p.cell), p.area)
@@ -33,11 +40,8 @@ def _areas(p: H.HolePieces, n_t: int, k: int) -> np.ndarray:
 
 def test_compiled_python_and_numpy_pairings_give_the_same_pieces():
     _numba_pairing()
-    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
-    plane = scene.planes[0]
-    fans = scene.plane_hole_fans(0)
+    plane, fans, s = _deck_top()
     assert fans is not None and len(fans.body) > 50
-    s = SUN[SUN @ plane.normal > COS_MIN]
     k = len(plane.cells)
     ref = _areas(H.hole_pieces(fans, plane, s, kernel=None), len(s), k)  # vectorised pairing
     assert ref.sum() > 1e-6  # light through holes to find [m2]
@@ -56,10 +60,7 @@ def test_fans_out_of_body_order_give_the_same_pieces():
     _numba_pairing()
     import dataclasses
 
-    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
-    plane = scene.planes[0]
-    fans = scene.plane_hole_fans(0)
-    s = SUN[SUN @ plane.normal > COS_MIN]
+    plane, fans, s = _deck_top()
     perm = np.random.default_rng(1).permutation(len(fans.body))
     assert (np.diff(fans.body[perm]) < 0).any()
     shuffled = dataclasses.replace(
@@ -75,10 +76,7 @@ def test_fans_out_of_body_order_give_the_same_pieces():
 @pytest.mark.parametrize("kernel", ["auto", None])
 def test_small_pieces_are_summed_per_step_and_cell_not_listed(kernel):
     _numba_pairing()
-    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
-    plane = scene.planes[0]
-    fans = scene.plane_hole_fans(0)
-    s = SUN[SUN @ plane.normal > COS_MIN]
+    plane, fans, s = _deck_top()
     k = len(plane.cells)
     every = H.hole_pieces(fans, plane, s, kernel=kernel)
     cut = float(np.median(every.area))  # half of them under it
@@ -95,10 +93,7 @@ def test_small_pieces_are_summed_per_step_and_cell_not_listed(kernel):
 
 def test_pieces_grow_their_buffers_without_losing_any():
     _numba_pairing()
-    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
-    plane = scene.planes[0]
-    fans = scene.plane_hole_fans(0)
-    s = SUN[SUN @ plane.normal > COS_MIN]
+    plane, fans, s = _deck_top()
     k = len(plane.cells)
     kernel = H._kernel()
     caps = []
