@@ -243,10 +243,8 @@ def test_a_hole_straddling_the_plane_gives_its_light():
 def test_wide_and_overflowing_fans_pair_once(monkeypatch, wide, per_fan, grid):
     # the pairing's other paths: wide fans tested directly, too many grid entries,
     # a coarse grid (the plain-Python kernel reads these constants as it runs)
-    scene = ShadowScene(_open_deck(seg=32, drop=0.1), _ring_layout())
-    plane = scene.planes[0]
-    fans = scene.plane_hole_fans(0)
-    s = SUN[SUN @ plane.normal > COS_MIN][:2]
+    plane, fans, s = _deck_top()
+    s = s[:2]
     k = len(plane.cells)
     ref = _areas(H.hole_pieces(fans, plane, s, kernel=None), len(s), k)
     monkeypatch.setattr(H, "_WIDE_CELLS", wide)
