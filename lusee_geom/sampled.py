@@ -512,6 +512,15 @@ class _GapLog:
         g = self.g
         return (((t * g.layout.n_cells + cell) * g.kv + K) * g.ku + J) * self.levels + level
 
+    def square(self, key):
+        """Steps, cells, lattice corners ``J``, ``K`` and sizes of squares by key."""
+        g = self.g
+        rest, level = np.divmod(key, self.levels)
+        rest, J = np.divmod(rest, g.ku)
+        rest, K = np.divmod(rest, g.kv)
+        t, cell = np.divmod(rest, g.layout.n_cells)
+        return t, cell, J, K, g.scale >> level
+
     def square0(self, t, cell, J0, K0):
         """Flat (step, square) index of the level-0 squares at ``J0``, ``K0``."""
         g = self.g
@@ -538,11 +547,11 @@ class _GapLog:
         return pts, np.unique(sq)
 
 
-def _follow_gaps(g, tr, log: _GapLog, edge_tol_m, dark, bound, unresolved) -> int:
+def _follow_gaps(g, tr, log: _GapLog, edge_tol_m, dark, bound, unresolved) -> None:
     """Squares taken wholly shadowed whose side holds a lit lattice point are
     split after all, repeatedly, so that a lit gap narrower than the squares is
     followed from where it was seen (the narrow end of a gap between two
-    shadows, which no corner of its squares sees); returns the squares split.
+    shadows, which no corner of its squares sees).
 
     Each round checks the new lit points against every square still taken
     shadowed, and the earlier lit points against the squares new in the round
@@ -550,7 +559,6 @@ def _follow_gaps(g, tr, log: _GapLog, edge_tol_m, dark, bound, unresolved) -> in
     nc = g.layout.n_cells
     dark_keys = _KeySet()  # the small squares still taken shadowed
     old_keys = _KeySet()  # the small squares beside earlier lit points
-    split_total = 0
     while True:
         pts, new_sq = log.take()
         top, keys = _side_squares(g, log, pts)
@@ -560,20 +568,16 @@ def _follow_gaps(g, tr, log: _GapLog, edge_tol_m, dark, bound, unresolved) -> in
         hit = np.union1d(keys[dark_keys.has(keys)], new_sq[old_keys.has(new_sq)])
         old_keys.add(keys)
         if hit.size == 0 and top.size == 0:
-            return split_total
+            return
         dark_keys.drop(hit)
         old_keys.drop(hit)
-        split_total += hit.size + top.size
-        level = hit % log.levels
-        rest, J = np.divmod(hit // log.levels, g.ku)
-        rest, K = np.divmod(rest, g.kv)
-        st, sc = np.divmod(rest, nc)
+        st, sc, J, K, size = log.square(hit)
         t0, sq0 = np.divmod(top, log.n_sq)
         c0 = g.sq_cell[sq0]
         st, sc = np.concatenate([st, t0]), np.concatenate([sc, c0])
         J = np.concatenate([J, g.sq_j[sq0] * g.scale])
         K = np.concatenate([K, g.sq_k[sq0] * g.scale])
-        ss = np.concatenate([g.scale >> level, np.full(top.size, g.scale)])
+        ss = np.concatenate([size, np.full(top.size, g.scale)])
         w = g.du[sc] * g.dv[sc] * (ss * ss)
         dark -= np.bincount(st * nc + sc, weights=w, minlength=len(dark))
         for size in np.unique(ss):
