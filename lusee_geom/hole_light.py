@@ -662,15 +662,15 @@ def hole_pieces(
     x2d, dh, normal = fans.x2d, fans.d, fans.normal
     if order is not None:
         x2d, dh, normal, body = x2d[order], dh[order], normal[order], body[order]
+    # the rectangle, then the occupancy grid's squares per metre along each axis
+    rect_occ = np.concatenate([rect, _OCC_SIDE / (rect[2:] - rect[:2])])
     args = (
         writable(x2d), writable(dh), writable(normal),
         np.require(body, dtype=np.int64, requirements=["C", "W"]),
-        writable(s), writable(k1), writable(k2), rect, writable(quads),
+        writable(s), writable(k1), writable(k2), rect_occ, writable(quads),
         (*_cell_buckets(qbox), np.zeros(len(qbox)), float(small_m2)), _occupancy(rect, qbox),
     )  # fmt: skip
     small = np.zeros((len(s), len(qbox)))
-    # the rectangle, then the occupancy grid's squares per metre along each axis
-    args = (*args[:7], np.concatenate([rect, _OCC_SIDE / (rect[2:] - rect[:2])]), *args[8:])
     parts = []
     t0, cap = 0, 4096
     while t0 < len(s):
