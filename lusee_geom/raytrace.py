@@ -29,6 +29,7 @@ import os
 import weakref
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -36,12 +37,22 @@ from numpy.typing import NDArray
 
 from lusee_geom.errors import InputError
 
-__all__ = ["BACKENDS", "default_backend", "make_occlusion_tracer"]
+__all__ = [
+    "ALL_LAYERS",
+    "BACKENDS",
+    "default_backend",
+    "make_layered_tracer",
+    "make_occlusion_tracer",
+]
 
 BACKENDS = ("embreex", "open3d", "triangle")
 
 #: Rays per chunk handed to one thread.
 CHUNK_RAYS = 1 << 15
+
+#: The ray mask of :meth:`_Tracer.at` by default: every layer
+#: (:func:`make_layered_tracer`).
+ALL_LAYERS = np.array([0xFFFFFFFF], dtype=np.uint32)
 
 OcclusionTracer = Callable[[NDArray[np.float32], NDArray[np.float32]], NDArray[np.bool_]]
 
@@ -66,7 +77,7 @@ def default_backend() -> str:
 
 #: Acceleration structures kept between calls, most recent last: (mesh, backend, fn).
 #: A few, since one BVH of a million triangles takes about 1 s and 100 MB.
-_BUILT: list[tuple[trimesh.Trimesh, str, Callable]] = []
+_BUILT: list[tuple[Any, str, Callable]] = []  # mesh, or (mesh, *layers) for "layered"
 _BUILT_MAX = 2
 
 
@@ -95,11 +106,11 @@ def _pool(threads: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=threads, thread_name_prefix="lusee-rays")
 
 
-def _submit(fn, per_ray: tuple, threads: int, *shared) -> Callable[[], NDArray[np.bool_]]:
+def _submit(fn, per_ray: tuple, threads: int, *shared) -> Callable[[], NDArray]:
     """Start ``fn(*chunk of each per_ray array, *shared)`` on ``CHUNK_RAYS``-ray
     chunks in the shared pool; the returned function waits for them and gives
-    the ``(n,) bool`` answers. One thread (or one chunk) runs at once, in the
-    caller."""
+    the ``(n,)`` answers (bool, or the dtype ``fn`` returns). One thread (or
+    one chunk) runs at once, in the caller."""
     n = len(per_ray[0])
     if threads == 1 or n <= CHUNK_RAYS:
         out = fn(*per_ray, *shared)
@@ -111,10 +122,11 @@ def _submit(fn, per_ray: tuple, threads: int, *shared) -> Callable[[], NDArray[n
         for a, b in itertools.pairwise(bounds)
     ]
 
-    def result() -> NDArray[np.bool_]:
-        out = np.empty(n, dtype=bool)
-        for a, b, f in futures:
-            out[a:b] = f.result()
+    def result() -> NDArray:
+        parts = [f.result() for _, _, f in futures]
+        out = np.empty(n, dtype=parts[0].dtype)
+        for (a, b, _), part in zip(futures, parts, strict=True):
+            out[a:b] = part
         return out
 
     return result
@@ -159,17 +171,53 @@ class _Tracer:
         offset: NDArray[np.float64],
         dirs: NDArray[np.float32],
         drow: NDArray[np.intp],
+        masks: NDArray[np.uint32] = ALL_LAYERS,
     ) -> NDArray[np.bool_]:
         """As the call with ``origins = float32(points + offset[row])`` and
         ``directions = dirs[drow]`` (``points`` (n, 3) float64, ``row``, ``drow``
         (n,) int, ``offset`` (r, 3) float64, ``dirs`` (d, 3) float32), gathered in
-        the compiled loop: no (n, 3) origin and direction arrays are made."""
+        the compiled loop: no (n, 3) origin and direction arrays are made. Ray
+        ``i`` has the mask ``masks[row[i] % len(masks)]`` (m,) uint32
+        (:func:`make_layered_tracer`)."""
         per_ray = (
             np.ascontiguousarray(points, dtype=np.float64),
             np.ascontiguousarray(row, dtype=np.intp),
             np.ascontiguousarray(drow, dtype=np.intp),
         )
-        return _submit(self._fn.at, per_ray, self._threads, offset, dirs)()
+        return _submit(self._fn.at, per_ray, self._threads, offset, dirs, masks)()
+
+    def crossings(
+        self,
+        a: NDArray[np.float64],
+        b: NDArray[np.float64],
+        row: NDArray[np.intp],
+        offset: NDArray[np.float64],
+        dirs: NDArray[np.float32],
+        drow: NDArray[np.intp],
+        lit_a: NDArray[np.bool_],
+        rounds: int,
+        masks: NDArray[np.uint32] = ALL_LAYERS,
+    ) -> NDArray[np.float64]:
+        """Where the lit state changes on the segments ``a -> b`` (n, 3) float64
+        [m] whose state at ``a`` is ``lit_a`` (n,) (not hit: lit), as fractions
+        (n,) of the way: ``rounds`` halvings, each a ray of :meth:`at` from the
+        middle of the bracket (the answer: the last bracket's middle), all in the
+        compiled loop (only where :attr:`bisects`)."""
+        per_ray = (
+            np.ascontiguousarray(a, dtype=np.float64),
+            np.ascontiguousarray(b, dtype=np.float64),
+            np.ascontiguousarray(row, dtype=np.intp),
+            np.ascontiguousarray(drow, dtype=np.intp),
+            np.ascontiguousarray(lit_a, dtype=np.bool_),
+        )
+        return _submit(
+            self._fn.crossings, per_ray, self._threads, offset, dirs, masks, int(rounds)
+        )()
+
+    @property
+    def bisects(self) -> bool:
+        """Whether :meth:`crossings` is available (the compiled Embree loop)."""
+        return hasattr(self._fn, "crossings")
 
 
 #: Meshes of at least this many triangles are traced through the compiled loop
@@ -179,8 +227,13 @@ class _Tracer:
 COMPILED_MIN_TRIANGLES = 5_000
 
 
+def _compiled_for(mesh: trimesh.Trimesh) -> bool:
+    """Whether ``mesh`` is traced through the compiled loop (when it is available)."""
+    return len(mesh.faces) >= COMPILED_MIN_TRIANGLES or bool(_direct_kernel.cache_info().currsize)
+
+
 def _embreex(mesh: trimesh.Trimesh):
-    if len(mesh.faces) >= COMPILED_MIN_TRIANGLES or _direct_kernel.cache_info().currsize:
+    if _compiled_for(mesh):
         direct = _embree_direct(mesh)
         if direct is not None:
             return direct
@@ -268,6 +321,7 @@ def _embree_library() -> ctypes.CDLL | None:
         ("rtcCommitGeometry", [vp], None),
         ("rtcAttachGeometry", [vp, vp], ctypes.c_uint),
         ("rtcReleaseGeometry", [vp], None),
+        ("rtcSetGeometryMask", [vp, ctypes.c_uint], None),
         # pointers as 64-bit integers: the compiled loop passes addresses
         ("rtcOccluded8", [u64, u64, u64, u64], None),
     ):
@@ -277,10 +331,11 @@ def _embree_library() -> ctypes.CDLL | None:
 
 
 @functools.cache
-def _direct_kernel() -> tuple[ctypes.CDLL, Callable, Callable] | None:
-    """The library and the compiled ray loops ``kernel(scene, origins, dirs, out)``
-    and ``kernel_at`` (origins and directions gathered; no GIL), or None without
-    numba or the library."""
+def _direct_kernel() -> tuple[ctypes.CDLL, Callable, Callable, Callable] | None:
+    """The library and the compiled ray loops ``kernel(scene, origins, dirs, out)``,
+    ``kernel_at`` (origins and directions gathered) and ``kernel_bisect``
+    (crossings located on segments; no GIL), or None without numba or the
+    library."""
     try:
         import numba
     except ImportError:
@@ -305,12 +360,13 @@ def _direct_kernel() -> tuple[ctypes.CDLL, Callable, Callable] | None:
 
     @numba.njit(nogil=True, cache=False)
     def trace(scene, ray, bits, valid, m, out, a):
-        """The packet's other fields as embreex sets them, its first ``m`` rays
-        valid; traced, their answers into ``out[a:a + m]``."""
+        """The packet's other fields as embreex sets them (the masks, set by the
+        caller, aside), its first ``m`` rays valid; traced, their answers into
+        ``out[a:a + m]``."""
         for q in range(w):
             valid[q] = -1 if q < m else 0
             ray[3 * w + q], ray[7 * w + q], ray[8 * w + q] = 0.0, 0.0, tfar  # tnear, time
-            bits[9 * w + q], bits[10 * w + q], bits[11 * w + q] = 0xFFFFFFFF, 0, 0
+            bits[10 * w + q], bits[11 * w + q] = 0, 0
         occluded8(valid.ctypes.data, scene, ray.ctypes.data, 0)
         for q in range(m):
             out[a + q] = ray[8 * w + q] < 0.0  # Embree 4 sets tfar to -inf on a hit
@@ -327,13 +383,16 @@ def _direct_kernel() -> tuple[ctypes.CDLL, Callable, Callable] | None:
                 j = i * step
                 ray[q], ray[w + q], ray[2 * w + q] = origins[i, 0], origins[i, 1], origins[i, 2]
                 ray[4 * w + q], ray[5 * w + q], ray[6 * w + q] = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+                bits[9 * w + q] = 0xFFFFFFFF
             trace(scene, ray, bits, valid, m, out, a)
 
     @numba.njit(nogil=True, cache=False)
-    def kernel_at(scene, points, row, drow, offset, dirs, out):
-        # as kernel, ray i from float32(points[i] + offset[row[i]]) along dirs[drow[i]]
+    def kernel_at(scene, points, row, drow, offset, dirs, masks, out):
+        # as kernel, ray i from float32(points[i] + offset[row[i]]) along dirs[drow[i]],
+        # with mask masks[row[i] % len(masks)]
         ray, bits, valid = packet()
         n = points.shape[0]
+        k = masks.shape[0]
         for a in range(0, n, w):
             m = min(w, n - a)
             for q in range(w):
@@ -343,21 +402,66 @@ def _direct_kernel() -> tuple[ctypes.CDLL, Callable, Callable] | None:
                 ray[w + q] = np.float32(points[i, 1] + offset[r, 1])
                 ray[2 * w + q] = np.float32(points[i, 2] + offset[r, 2])
                 ray[4 * w + q], ray[5 * w + q], ray[6 * w + q] = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+                bits[9 * w + q] = masks[r % k]
             trace(scene, ray, bits, valid, m, out, a)
 
-    return lib, kernel, kernel_at
+    @numba.njit(nogil=True, cache=False)
+    def kernel_bisect(scene, a, b, row, drow, lit_a, offset, dirs, masks, rounds, out):
+        # crossings on segments a -> b as fractions f: rounds halvings, each tracing
+        # float32(a + f (b - a) + offset[row]) along dirs[drow] with kernel_at's masks
+        ray, bits, valid = packet()
+        lo, hi = np.empty(w), np.empty(w)
+        occ = np.empty(w, np.bool_)
+        n = a.shape[0]
+        k = masks.shape[0]
+        for s0 in range(0, n, w):
+            m = min(w, n - s0)
+            for q in range(w):
+                i = s0 + min(q, m - 1)
+                j = drow[i]
+                lo[q], hi[q] = 0.0, 1.0
+                ray[4 * w + q], ray[5 * w + q], ray[6 * w + q] = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+                bits[9 * w + q] = masks[row[i] % k]
+            for _ in range(rounds):
+                for q in range(w):
+                    i = s0 + min(q, m - 1)
+                    r = row[i]
+                    f = 0.5 * (lo[q] + hi[q])
+                    ray[q] = np.float32(a[i, 0] + f * (b[i, 0] - a[i, 0]) + offset[r, 0])
+                    ray[w + q] = np.float32(a[i, 1] + f * (b[i, 1] - a[i, 1]) + offset[r, 1])
+                    ray[2 * w + q] = np.float32(a[i, 2] + f * (b[i, 2] - a[i, 2]) + offset[r, 2])
+                trace(scene, ray, bits, valid, m, occ, 0)
+                for q in range(m):
+                    f = 0.5 * (lo[q] + hi[q])
+                    if (not occ[q]) == lit_a[s0 + q]:
+                        lo[q] = f
+                    else:
+                        hi[q] = f
+            for q in range(m):
+                out[s0 + q] = 0.5 * (lo[q] + hi[q])
+
+    return lib, kernel, kernel_at, kernel_bisect
 
 
 class _DirectScene:
-    """An Embree device and committed scene of one mesh, released with this object."""
+    """An Embree device and committed scene of one mesh, released with this object;
+    ``layers``: further meshes, layer ``k`` with geometry mask ``2 << k`` (the mesh:
+    1), traced by the rays whose masks have that bit."""
 
-    def __init__(self, lib: ctypes.CDLL, mesh: trimesh.Trimesh) -> None:
+    def __init__(
+        self, lib: ctypes.CDLL, mesh: trimesh.Trimesh, layers: tuple[trimesh.Trimesh, ...] = ()
+    ) -> None:
         self.device = lib.rtcNewDevice(None)
         if not self.device:
             raise OSError("rtcNewDevice failed")
         self.scene = lib.rtcNewScene(self.device)
         weakref.finalize(self, _release, lib, self.device, self.scene)
         lib.rtcSetSceneFlags(self.scene, _RTC_SCENE_FLAG_ROBUST)
+        for k, m in enumerate((mesh, *layers)):
+            self._attach(lib, m, 1 << k)
+        lib.rtcCommitScene(self.scene)
+
+    def _attach(self, lib: ctypes.CDLL, mesh: trimesh.Trimesh, mask: int) -> None:
         geom = lib.rtcNewGeometry(self.device, _RTC_GEOMETRY_TYPE_TRIANGLE)
         v = np.asarray(mesh.vertices, dtype=np.float32)
         f = np.asarray(mesh.faces, dtype=np.uint32)
@@ -373,10 +477,10 @@ class _DirectScene:
         vbuf = np.ctypeslib.as_array((ctypes.c_float * (4 * len(v))).from_address(vb))
         vbuf.reshape(-1, 4)[:, :3] = v
         np.ctypeslib.as_array((ctypes.c_uint32 * (3 * len(f))).from_address(ib))[:] = f.ravel()
+        lib.rtcSetGeometryMask(geom, mask)
         lib.rtcCommitGeometry(geom)
         lib.rtcAttachGeometry(self.scene, geom)
         lib.rtcReleaseGeometry(geom)
-        lib.rtcCommitScene(self.scene)
 
 
 def _release(lib: ctypes.CDLL, device: int, scene: int) -> None:
@@ -384,14 +488,15 @@ def _release(lib: ctypes.CDLL, device: int, scene: int) -> None:
     lib.rtcReleaseDevice(device)
 
 
-def _embree_direct(mesh: trimesh.Trimesh):
+def _embree_direct(mesh: trimesh.Trimesh, layers: tuple[trimesh.Trimesh, ...] = ()):
     """``occluded(origins, dirs)`` through the compiled loop (see the module
-    docstring), or None when numba or the library is missing."""
+    docstring), or None when numba or the library is missing; with ``layers``
+    (:class:`_DirectScene`) or None when Embree ignores ray masks."""
     got = _direct_kernel()
-    if got is None:
+    if got is None or (layers and not _masks_work()):
         return None
-    lib, kernel, kernel_at = got
-    built = _DirectScene(lib, mesh)
+    lib, kernel, kernel_at, kernel_bisect = got
+    built = _DirectScene(lib, mesh, layers)
 
     def occluded(origins, dirs):
         o = np.ascontiguousarray(origins, dtype=np.float32)
@@ -401,15 +506,39 @@ def _embree_direct(mesh: trimesh.Trimesh):
             kernel(built.scene, o, d, out)
         return out
 
-    def occluded_at(points, row, drow, offset, dirs):
+    def occluded_at(points, row, drow, offset, dirs, masks=ALL_LAYERS):
         out = np.empty(len(points), dtype=bool)
         if len(points):
-            kernel_at(built.scene, points, row, drow, offset, dirs, out)
+            kernel_at(built.scene, points, row, drow, offset, dirs, masks, out)
+        return out
+
+    def crossings(a, b, row, drow, lit_a, offset, dirs, masks, rounds):
+        out = np.empty(len(a))
+        if len(a):
+            kernel_bisect(built.scene, a, b, row, drow, lit_a, offset, dirs, masks, rounds, out)
         return out
 
     occluded.releases_gil = True  # read by _Tracer.concurrent
     occluded.at = occluded_at  # read by _Tracer.at
+    occluded.crossings = crossings  # read by _Tracer.crossings
     return occluded
+
+
+@functools.cache
+def _masks_work() -> bool:
+    """Whether the Embree library honours ray masks (a build option): a triangle
+    of layer 1 must stop a ray of mask 2 and not one of mask 1."""
+    lib, _, kernel_at, _ = _direct_kernel()
+    tri = trimesh.Trimesh([[-1, -1, 1], [1, -1, 1], [0, 1, 1]], [[0, 1, 2]], process=False)
+    empty = trimesh.Trimesh(np.zeros((3, 3)), [[0, 1, 2]], process=False)  # degenerate
+    built = _DirectScene(lib, empty, (tri,))
+    out = np.empty(2, dtype=bool)
+    kernel_at(
+        built.scene, np.zeros((2, 3)), np.array([0, 1]), np.zeros(2, dtype=np.intp),
+        np.zeros((2, 3)), np.array([[0, 0, 1]], dtype=np.float32),
+        np.array([1, 2], dtype=np.uint32), out,
+    )  # fmt: skip
+    return bool(not out[0] and out[1])
 
 
 def _open3d(mesh: trimesh.Trimesh):
@@ -483,3 +612,46 @@ def make_occlusion_tracer(
     # open3d threads itself; trimesh's rtree index is not thread-safe (segfaults)
     n_threads = _threads(threads) if name == "embreex" else 1
     return _Tracer(fn, n_threads)
+
+
+def make_layered_tracer(
+    mesh: trimesh.Trimesh,
+    layers: tuple[trimesh.Trimesh, ...],
+    backend: str = "auto",
+    threads: int | None = None,
+) -> _Tracer | None:
+    """One tracer over ``mesh`` and further meshes ``layers`` that each ray sees
+    or not by its mask (Embree ray masks, through the compiled loop), or None
+    where that is not available (another backend, no numba, a library built
+    without ray masks).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The occluders every ray sees: mask bit 0.
+    layers : tuple of trimesh.Trimesh
+        Layer ``k`` is seen by the rays whose mask has bit ``k + 1``.
+    backend, threads
+        As :func:`make_occlusion_tracer`.
+
+    Returns
+    -------
+    _Tracer or None
+        Its :meth:`_Tracer.at` takes ``masks`` (m,) uint32: ray ``i`` has mask
+        ``masks[row[i] % m]``; the plain call sees every layer.
+    """
+    name = default_backend() if backend == "auto" else backend
+    if name != "embreex" or not layers or not _compiled_for(mesh):
+        return None
+    key = (mesh, *layers)
+    for i, (m, n, fn) in enumerate(_BUILT):
+        same = n == "layered" and len(m) == len(key)
+        if same and all(a is b for a, b in zip(m, key, strict=True)):
+            _BUILT.append(_BUILT.pop(i))
+            return _Tracer(fn, _threads(threads))
+    fn = _embree_direct(mesh, tuple(layers))
+    if fn is None:
+        return None
+    _BUILT.append((key, "layered", fn))
+    del _BUILT[:-_BUILT_MAX]
+    return _Tracer(fn, _threads(threads))

@@ -105,6 +105,7 @@ from lusee_geom.shadow_geometry import (
 )
 
 if TYPE_CHECKING:
+    from lusee_geom.exact import HoleFans
     from lusee_geom.shading import ShadowScene
 
 __all__ = [
@@ -219,6 +220,10 @@ def _positions(g: _Grid, cell, J, K, f: NDArray[np.float64] | None = None) -> ND
     return out
 
 
+#: The ray mask of the assembly as it is (no hole fans) in a layered tracer.
+_AS_IS = np.array([1], dtype=np.uint32)
+
+
 class _Tracer:
     """One chunk's rays: the occlusion function ``fn``, the chunk's sun vectors
     ``s`` (n, 3), clamped cosines ``cos_cell`` (n, n_cells) and its own ray count
@@ -227,7 +232,7 @@ class _Tracer:
     (:mod:`lusee_geom.hole_light`): :meth:`lit` sees those parts closed,
     :meth:`lit_as_is` sees the assembly as it is."""
 
-    def __init__(self, fn, s, cos_cell, closers=()) -> None:
+    def __init__(self, fn, s, cos_cell, closers=(), masks=None) -> None:
         self.fn = fn
         self.s = s
         self.s32 = s.astype(np.float32)
@@ -236,6 +241,9 @@ class _Tracer:
         shift = np.minimum(CLIP_HEIGHT_M / cos_cell, MAX_ORIGIN_SHIFT_M)
         self.offset = (shift[:, :, None] * s[:, None, :]).reshape(-1, 3)
         self.closers = closers
+        # with masks (n_cells,) uint32, fn is layered (raytrace.make_layered_tracer):
+        # the rays of lit() see the hole fans of their cells' planes in the same call
+        self.masks = masks
         self.rays = 0
 
     def _rays(self, t, cell, pts):
@@ -243,12 +251,13 @@ class _Tracer:
         self.rays += len(pts)
         return o.astype(np.float32), self.s32[t]
 
-    def _occluded(self, fn, t, cell, pts):
+    def _occluded(self, fn, t, cell, pts, masks=_AS_IS):
         """``fn``'s answers for the rays of points ``pts`` (n, 3) of cells ``cell``
-        at chunk steps ``t`` (gathered in the compiled loop where it can)."""
+        at chunk steps ``t`` (gathered in the compiled loop where it can; ``masks``
+        by cell, or one for all, where ``fn`` is layered)."""
         if getattr(fn, "gathers", False):
             self.rays += len(pts)
-            return fn.at(pts, t * self.n_cells + cell, self.offset, self.s32, t)
+            return fn.at(pts, t * self.n_cells + cell, self.offset, self.s32, t, masks)
         return fn(*self._rays(t, cell, pts))
 
     def lit(self, t, cell, pts) -> NDArray[np.bool_]:
@@ -256,6 +265,8 @@ class _Tracer:
         open parts closed by their hole fans."""
         if len(pts) == 0:
             return np.zeros(0, dtype=bool)
+        if self.masks is not None:
+            return ~self._occluded(self.fn, t, cell, pts, self.masks)
         out = ~self._occluded(self.fn, t, cell, pts)
         for mask, fan_fn in self.closers:
             at = np.flatnonzero(out & mask[cell])
@@ -263,6 +274,22 @@ class _Tracer:
                 self.rays -= at.size  # the same rays, against the closing triangles
                 out[at] = ~self._occluded(fan_fn, t[at], cell[at], pts[at])
         return out
+
+    def crossings(self, t, cell, a, b, lit_a, rounds, as_is=False) -> NDArray[np.float64]:
+        """Where the lit state (:meth:`lit`, or :meth:`lit_as_is`) changes on the
+        segments ``a -> b`` (n, 3) [m] of cells ``cell`` at chunk steps ``t``
+        whose state at ``a`` is ``lit_a``, as fractions (n,) of the way, by
+        ``rounds`` halvings (:func:`_bisect`; in one compiled call where the
+        tracer has one and no separate closers)."""
+        fn = self.fn
+        if getattr(fn, "bisects", False) and (as_is or self.masks is not None or not self.closers):
+            masks = _AS_IS if as_is or self.masks is None else self.masks
+            self.rays += len(a) * int(rounds)
+            row = t * self.n_cells + cell
+            return fn.crossings(a, b, row, self.offset, self.s32, t, lit_a, rounds, masks)
+        lit = self.lit_as_is if as_is else self.lit
+        ab = b - a
+        return _bisect(lambda m: lit(t, cell, a + m[:, None] * ab), lit_a, rounds)
 
     def lit_as_is(self, t, cell, pts) -> NDArray[np.bool_]:
         """As :meth:`lit`, against the assembly as it is (light through holes)."""
@@ -279,20 +306,18 @@ def _trace_lattice(g: _Grid, tr: _Tracer, t, cell, J, K) -> NDArray[np.bool_]:
     return lit[inv]
 
 
-def _bisect(lit_at, a, b, lit_a, rounds) -> NDArray[np.float64]:
-    """Crossings (n, 2) on segments ``a -> b`` (n, 2) whose ends differ (``lit_a``
-    (n,): the state at ``a``), by ``rounds`` halvings; ``lit_at`` maps points
-    (n, 2) of the segments' coordinates to their lit states (n,)."""
-    lo = np.zeros(len(a))
-    hi = np.ones(len(a))
-    ab = b - a
+def _bisect(lit_at, lit_a, rounds) -> NDArray[np.float64]:
+    """Crossings on segments whose ends differ (``lit_a`` (n,): the state at
+    their start), as fractions (n,) of the way, by ``rounds`` halvings;
+    ``lit_at`` maps fractions (n,) to the lit states (n,) there."""
+    lo = np.zeros(len(lit_a))
+    hi = np.ones(len(lit_a))
     for _ in range(rounds):
         m = 0.5 * (lo + hi)
-        same = lit_at(a + m[:, None] * ab) == lit_a
+        same = lit_at(m) == lit_a
         np.copyto(lo, m, where=same)
         np.copyto(hi, m, where=~same)
-    m = 0.5 * (lo + hi)
-    return a + m[:, None] * ab
+    return 0.5 * (lo + hi)
 
 
 def _rounds(length_m: float, edge_tol_m: float) -> int:
@@ -412,14 +437,13 @@ def _process(
         _, first, inv = np.unique(key, return_index=True, return_inverse=True)
         side_m = size * max(float(g.du.max()), float(g.dv.max()))
         tb, cb = ts[first], cs[first]
-        fb = g.frame[cb]  # gathered once for every round
-
-        def lit_at(p):
-            return tr.lit(tb, cb, _positions(g, cb, p[:, 0], p[:, 1], fb))
-
-        cross = _bisect(
-            lit_at, lo_f[first], hi_f[first], lit_f[first], _rounds(side_m, edge_tol_m)
-        )[inv].reshape(-1, 2, 2)
+        fb = g.frame[cb]
+        a2, b2 = lo_f[first], hi_f[first]
+        frac = tr.crossings(
+            tb, cb, _positions(g, cb, a2[:, 0], a2[:, 1], fb),
+            _positions(g, cb, b2[:, 0], b2[:, 1], fb), lit_f[first], _rounds(side_m, edge_tol_m),
+        )  # fmt: skip
+        cross = (a2 + frac[:, None] * (b2 - a2))[inv].reshape(-1, 2, 2)
         # straightness: a ray edge_tol to each side of the chord's midpoint
         scale = np.stack([g.du[cell[si]], g.dv[cell[si]]], axis=1)  # [m] per unit
         pa, pb = cross[:, 0] * scale, cross[:, 1] * scale
@@ -725,7 +749,7 @@ def sampled_lit_fraction(
         for p, plane in enumerate(scene.planes):
             fans = scene.plane_hole_fans(p, crossing=True)
             if fans is not None:
-                fan_planes.append((plane, fans, _FanOrder(_fan_mesh(plane, fans))))
+                fan_planes.append((plane, fans, scene.plane_fan_order(p)))
     lock = threading.Lock()
 
     def chunk(first: int) -> tuple[int, int, int]:
@@ -758,19 +782,8 @@ def sampled_lit_fraction(
             return len(steps), 0, 0, 0
         with lock:
             if not tracer:
-                from lusee_geom.raytrace import make_occlusion_tracer
-
-                tracer.append(
-                    make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
-                )
-                closers = []
-                for plane, _, order in fan_planes:
-                    mask = np.zeros(nc, dtype=bool)
-                    mask[plane.cells] = True
-                    fn = make_occlusion_tracer(order.mesh, backend=backend, threads=threads)
-                    closers.append((mask, fn))
-                tracer.append(closers)
-        tr = _Tracer(tracer[0], s[steps], np.maximum(cos_cell[steps], COS_MIN), tracer[1])
+                tracer.extend(_tracers(scene, fan_planes, backend, threads))
+        tr = _Tracer(tracer[0], s[steps], np.maximum(cos_cell[steps], COS_MIN), *tracer[1:])
         tt, fl = np.divmod(np.flatnonzero(keep), n_sq)
         cell, j, k = g.sq_cell[fl], g.sq_j[fl], g.sq_k[fl]
         # level-0 corners: each distinct one traced once (dense per-chunk lattice)
@@ -859,6 +872,17 @@ class _FanOrder:
         self.normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         self.lock = threading.Lock()  # trimesh's ray queries, one at a time
 
+    @classmethod
+    def of(cls, plane, fans: HoleFans) -> _FanOrder:
+        """The hole fans of a plane (:class:`lusee_geom.exact.HoleFans`) as a mesh [m]."""
+        v = (
+            plane.origin
+            + fans.x2d[..., :1] * plane.e1
+            + fans.x2d[..., 1:] * plane.e2
+            + fans.d[..., None] * plane.normal
+        ).reshape(-1, 3)
+        return cls(trimesh.Trimesh(v, np.arange(len(v)).reshape(-1, 3), process=False))
+
     def first_two(
         self, o: NDArray[np.float64], d: NDArray[np.float64]
     ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
@@ -900,15 +924,30 @@ class _FanOrder:
 _PAST_HIT_M = (1e-7, 1e-5, 1e-3)
 
 
-def _fan_mesh(plane, fans) -> trimesh.Trimesh:
-    """The hole fans of a plane (:class:`lusee_geom.exact.HoleFans`) as a mesh [m]."""
-    v = (
-        plane.origin
-        + fans.x2d[..., :1] * plane.e1
-        + fans.x2d[..., 1:] * plane.e2
-        + fans.d[..., None] * plane.normal
-    ).reshape(-1, 3)
-    return trimesh.Trimesh(v, np.arange(len(v)).reshape(-1, 3), process=False)
+def _tracers(scene: ShadowScene, fan_planes, backend: str, threads: int | None) -> tuple:
+    """The occlusion function of the assembly, then (as :class:`_Tracer` takes
+    them) the closers and cell masks of the planes ``fan_planes`` (plane, fans,
+    :class:`_FanOrder`): one scene with each plane's hole fans as a layer where
+    Embree's ray masks serve (one ray where there were two: about 20 % of the
+    rays of lit points on the 1M-triangle open deck), else a tracer per plane."""
+    from lusee_geom.raytrace import make_layered_tracer, make_occlusion_tracer
+
+    nc = scene.layout.n_cells
+    if fan_planes:
+        layered = make_layered_tracer(
+            scene.ray_mesh, tuple(order.mesh for _, _, order in fan_planes), backend, threads
+        )
+        if layered is not None:
+            masks = np.ones(nc, dtype=np.uint32)  # bit 0: the assembly; bit k + 1: layer k
+            for k, (plane, _, _) in enumerate(fan_planes):
+                masks[plane.cells] |= np.uint32(2 << k)
+            return layered, (), masks
+    closers = []
+    for plane, _, order in fan_planes:
+        mask = np.zeros(nc, dtype=bool)
+        mask[plane.cells] = True
+        closers.append((mask, make_occlusion_tracer(order.mesh, backend=backend, threads=threads)))
+    return make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads), closers, None
 
 
 def _through_holes(
@@ -1050,13 +1089,12 @@ def _edge_polygons(tr: _Tracer, t, cell, poly, n, inset, state, centre, lit_cent
     lit_a = state[rr, sides]
     tt, cc = np.repeat(t[cand], 2), np.repeat(cell[cand], 2)
 
-    def lit_at(p):
-        return tr.lit_as_is(tt, cc, points(p))
-
     longest = float(np.linalg.norm(b - a, axis=-1).max())
-    cross = _bisect(
-        lit_at, a.reshape(-1, 2), b.reshape(-1, 2), lit_a.ravel(), _rounds(longest, edge_tol_m)
-    ).reshape(-1, 2, 2)
+    a, b = a.reshape(-1, 2), b.reshape(-1, 2)
+    frac = tr.crossings(
+        tt, cc, points(a), points(b), lit_a.ravel(), _rounds(longest, edge_tol_m), as_is=True
+    )
+    cross = (a + frac[:, None] * (b - a)).reshape(-1, 2, 2)
     p1, p2 = cross[:, 0], cross[:, 1]
     d = p2 - p1
     length = np.linalg.norm(d, axis=1)

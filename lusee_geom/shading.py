@@ -366,6 +366,21 @@ class ShadowScene:
     def _plane_fans(self) -> dict[int, Any]:
         return {}
 
+    def plane_fan_order(self, p: int):
+        """:meth:`plane_hole_fans` of plane ``p`` (``crossing``) as one mesh [m],
+        ordered along the rays by :class:`lusee_geom.sampled._FanOrder`; built
+        once (so are tracers built on it); None when there are none."""
+        if p not in self._fan_orders:
+            from lusee_geom.sampled import _FanOrder
+
+            fans = self.plane_hole_fans(p, crossing=True)
+            self._fan_orders[p] = None if fans is None else _FanOrder.of(self.planes[p], fans)
+        return self._fan_orders[p]
+
+    @functools.cached_property
+    def _fan_orders(self) -> dict[int, Any]:
+        return {}
+
     @functools.cached_property
     def reference_kinds(self) -> list[str]:
         """How the reference exact engine handles each part: ``"convex"``

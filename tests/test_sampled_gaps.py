@@ -80,6 +80,10 @@ class _HalfPlane:
     def lit_as_is(self, t, cell, pts):
         return pts[:, :2] @ self.n > self.c
 
+    def crossings(self, t, cell, a, b, lit_a, rounds, as_is=False):
+        ab = b - a
+        return SM._bisect(lambda m: self.lit_as_is(t, cell, a + m[:, None] * ab), lit_a, rounds)
+
 
 class _Notch(_HalfPlane):
     """Lit where ``n . x > c`` except in a small dark square near the chord."""

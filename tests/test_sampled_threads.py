@@ -197,3 +197,88 @@ def test_shoelace_matches_the_area_of_the_valid_points():
         x, y = p[:, 0], p[:, 1]
         want = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)))
         assert abs(got[i] - want) <= 1e-20  # [m2], areas ~1e-6
+
+
+def test_layered_tracer_sees_each_layer_by_the_ray_masks(deck_scene, compiled):
+    # the assembly (bit 0) and a plate over part of it (bit 1) in one scene: each
+    # ray sees what its mask says, as the two meshes traced apart would
+    mesh = deck_scene.ray_mesh
+    plate = trimesh.creation.box((0.3, 0.3, 0.002))
+    plate.apply_translation(mesh.bounds.mean(axis=0) + np.array([0.05, 0.0, 0.3]))
+    rng = np.random.default_rng(7)
+    n = 2 * raytrace.CHUNK_RAYS + 3
+    lo, hi = mesh.bounds
+    points = lo + rng.random((n, 3)) * (hi - lo)  # in the assembly's box, looking up
+    d = rng.normal(size=(n, 3)) + np.array([0.0, 0.0, 2.0])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    offset = np.zeros((2, 3))
+    row = rng.integers(0, 2, n)
+    dirs, drow = d.astype(np.float32), np.arange(n)
+    o32 = points.astype(np.float32)
+    hits_mesh = raytrace._embreex_run(mesh)(o32, dirs)
+    hits_plate = raytrace._embreex_run(plate)(o32, dirs)
+    assert 0.05 < (hits_plate & ~hits_mesh).mean() and (hits_mesh & ~hits_plate).mean() > 0.05
+    assert raytrace._masks_work()
+    for threads in (1, 2):
+        tr = raytrace.make_layered_tracer(mesh, (plate,), threads=threads)
+        assert tr is not None and tr.gathers and tr.bisects
+
+        def at(m, tr=tr):
+            return tr.at(points, row, offset, dirs, drow, np.array(m, dtype=np.uint32))
+
+        np.testing.assert_array_equal(at([1]), hits_mesh)
+        np.testing.assert_array_equal(at([2]), hits_plate)
+        np.testing.assert_array_equal(at([3]), hits_mesh | hits_plate)
+        # by row: even rows see the assembly alone, odd ones the plate too
+        np.testing.assert_array_equal(at([1, 3]), hits_mesh | (hits_plate & (row == 1)))
+        np.testing.assert_array_equal(tr(o32, dirs), hits_mesh | hits_plate)  # plain call: all
+    # built once per (mesh, layers) and kept; other backends have no layers
+    assert raytrace.make_layered_tracer(mesh, (plate,))._fn is tr._fn
+    assert raytrace.make_layered_tracer(mesh, (plate,), backend="triangle") is None
+    assert raytrace.make_layered_tracer(mesh, ()) is None
+
+
+def test_compiled_crossings_match_the_bisection_in_numpy(deck_scene, compiled):
+    # every halving in the compiled loop against sampled._bisect over the tracer's
+    # gathered rays: the same fractions, bit for bit, on one thread and on two
+    mesh = deck_scene.ray_mesh
+    o32, d32 = _grazing_rays(mesh, 2 * raytrace.CHUNK_RAYS + 9, seed=11)
+    rng = np.random.default_rng(12)
+    offset = rng.normal(0.0, 1e-3, (5, 3))
+    row = rng.integers(0, 5, len(o32))
+    a = o32.astype(np.float64) - offset[row]
+    b = a + 0.8 * d32.astype(np.float64) + rng.normal(0.0, 0.02, a.shape)
+    drow = np.arange(len(a))
+    one = raytrace.make_occlusion_tracer(mesh, threads=1)
+    lit_a = ~one.at(a, row, offset, d32, drow)
+    lit_b = ~one.at(b, row, offset, d32, drow)
+    cross = np.flatnonzero(lit_a != lit_b)
+    assert cross.size > 1000
+    a, b, row, drow, lit_a = a[cross], b[cross], row[cross], drow[cross], lit_a[cross]
+
+    def lit_at(m):
+        return ~one.at(a + m[:, None] * (b - a), row, offset, d32, drow)
+
+    want = sm._bisect(lit_at, lit_a, 9)
+    for threads in (1, 2):
+        tr = raytrace.make_occlusion_tracer(mesh, threads=threads)
+        got = tr.crossings(a, b, row, offset, d32, drow, lit_a, 9)
+        np.testing.assert_array_equal(got, want)
+    assert ((want > 0.0) & (want < 1.0)).all()
+    assert not raytrace.make_occlusion_tracer(mesh, backend="triangle").bisects
+
+
+def test_hole_fans_as_layers_give_the_lit_fractions_of_separate_closers(compiled, monkeypatch):
+    from tests.test_hole_light import _perforated_plate
+
+    plate, _ = _perforated_plate()
+    scene = ShadowScene([plate, *_open_deck(drop=0.1)], _ring_layout())
+    s = np.concatenate([_day_sun(6), SUN])
+    layered = sm.sampled_lit_fraction(scene, s, threads=1)
+    assert any(k[1] == "layered" for k in raytrace._BUILT)
+    monkeypatch.setattr(raytrace, "make_layered_tracer", lambda *a, **k: None)
+    separate = sm.sampled_lit_fraction(scene, s, threads=1)
+    np.testing.assert_allclose(layered.lit_fraction, separate.lit_fraction, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(layered.error_bound, separate.error_bound, rtol=0, atol=1e-12)
+    assert layered.rays_traced == separate.rays_traced
+    assert layered.hole_pieces == separate.hole_pieces > 0
