@@ -360,6 +360,95 @@ def _shoelace(pts: NDArray[np.float64], valid: NDArray[np.bool_]) -> NDArray[np.
     return 0.5 * np.abs(np.sum(x * yn - xn * y, axis=1))
 
 
+#: Halvings left after a predicted crossing's check (:func:`_side_crossings`): the
+#: check brackets ``2**k`` last brackets, so that a prediction a little off (the
+#: edge's two located crossings each off by up to half a bracket, more along a
+#: side the edge crosses at a slant) still passes.
+_PREDICTION_HALVINGS = 1
+
+
+def _side_crossings(g: _Grid, tr: _Tracer, t, cell, a, b, lit_a, pairs, size, rounds):
+    """Where the lit state changes on the squares' sides ``a -> b`` (n, 2) lattice
+    coordinates, of cells ``cell`` at chunk steps ``t``, with the state
+    ``lit_a`` (n,) at ``a``, located to ``rounds`` halvings: fractions (n,).
+
+    ``pairs`` (m, 2) lists the two crossed sides of each square (indices into
+    the n). A side shared by two squares whose other crossed sides are located
+    first gets its crossing predicted on the line through those two (a shadow
+    edge straight across both squares) and checked by two rays half a last
+    bracket to either side: they must differ as ``lit_a`` says, which locates
+    it as the halvings would (the last bracket's middle), with two rays instead
+    of ``rounds``. Sides are taken first or predicted by the parity of their
+    place along the lattice (``size`` lattice units per square), so that along
+    an edge about every other one is predicted; a failed check is bisected.
+    Only the level-0 squares' sides are predicted: smaller squares are there
+    because an edge was not straight across their parent."""
+    n = len(a)
+    if size < g.scale:  # squares split for not being straight: predictions would fail
+        frac = np.empty(n)
+        _bisect_sides(g, tr, t, cell, a, b, lit_a, np.arange(n), rounds, frac)
+        return frac
+    along = np.where(b[:, 1] > a[:, 1], a[:, 0], a[:, 1])  # the side's lattice line
+    odd = (along // size) % 2 == 1
+    slot_u = pairs.ravel()
+    partner = pairs[:, ::-1].ravel()
+    order = np.argsort(slot_u, kind="stable")
+    count = np.bincount(slot_u, minlength=n)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    two = np.flatnonzero(odd & (count == 2))
+    p1, p2 = partner[order[start[two]]], partner[order[start[two] + 1]]
+    two = two[~odd[p1] & ~odd[p2]]
+    p1, p2 = partner[order[start[two]]], partner[order[start[two] + 1]]
+    later = np.zeros(n, dtype=bool)
+    later[two] = True
+    frac = np.empty(n)
+    now = np.flatnonzero(~later)
+    _bisect_sides(g, tr, t, cell, a, b, lit_a, now, rounds, frac)
+    if two.size == 0:
+        return frac
+    q1 = a[p1] + frac[p1, None] * (b[p1] - a[p1])
+    q2 = a[p2] + frac[p2, None] * (b[p2] - a[p2])
+    e, d = q2 - q1, b[two] - a[two]
+    den = d[:, 0] * e[:, 1] - d[:, 1] * e[:, 0]
+    w = q1 - a[two]
+    f = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / np.where(den != 0.0, den, 1.0)
+    extra = min(_PREDICTION_HALVINGS, rounds)
+    half = 0.5 ** (rounds + 1 - extra)  # the bracket checked, half of it
+    ok = (den != 0.0) & (f > half) & (f < 1.0 - half)
+    f = np.where(ok, f, 0.5)
+    ends = np.concatenate([f - half, f + half])
+    u2 = np.concatenate([two, two])
+    pts = a[u2] + ends[:, None] * (b[u2] - a[u2])
+    lit = tr.lit(t[u2], cell[u2], _positions(g, cell[u2], pts[:, 0], pts[:, 1]))
+    m = len(two)
+    ok &= (lit[:m] == lit_a[two]) & (lit[m:] != lit_a[two])
+    good = two[ok]
+    if extra and good.size:  # the checked bracket halved down to the last one's size
+        lo, hi = pts[:m][ok], pts[m:][ok]
+        sub = np.empty(n)
+        _bisect_sides(g, tr, t, cell, lo, hi, lit_a, good, extra, sub, rows=np.arange(good.size))
+        frac[good] = (f[ok] - half) + sub[good] * (2.0 * half)
+    else:
+        frac[good] = f[ok]
+    _bisect_sides(g, tr, t, cell, a, b, lit_a, two[~ok], rounds, frac)
+    return frac
+
+
+def _bisect_sides(
+    g: _Grid, tr: _Tracer, t, cell, a, b, lit_a, idx, rounds, frac, rows=None
+) -> None:
+    """:meth:`_Tracer.crossings` of the sides ``idx`` of :func:`_side_crossings`
+    into ``frac[idx]`` (segments ``a[rows], b[rows]``, by default ``a[idx]``...)."""
+    if idx.size == 0:
+        return
+    r = idx if rows is None else rows
+    ci, fb = cell[idx], g.frame[cell[idx]]
+    frac[idx] = tr.crossings(
+        t[idx], ci, _positions(g, ci, a[r, 0], a[r, 1], fb),
+        _positions(g, ci, b[r, 0], b[r, 1], fb), lit_a[idx], rounds,
+    )  # fmt: skip
+
+
 def _process(
     g: _Grid,
     tr: _Tracer,
@@ -436,12 +525,10 @@ def _process(
                + lo_f[:, 0].astype(np.int64)) * 2 + (hi_f[:, 1] > lo_f[:, 1])  # fmt: skip
         _, first, inv = np.unique(key, return_index=True, return_inverse=True)
         side_m = size * max(float(g.du.max()), float(g.dv.max()))
-        tb, cb = ts[first], cs[first]
-        fb = g.frame[cb]
         a2, b2 = lo_f[first], hi_f[first]
-        frac = tr.crossings(
-            tb, cb, _positions(g, cb, a2[:, 0], a2[:, 1], fb),
-            _positions(g, cb, b2[:, 0], b2[:, 1], fb), lit_f[first], _rounds(side_m, edge_tol_m),
+        frac = _side_crossings(
+            g, tr, ts[first], cs[first], a2, b2, lit_f[first], inv.reshape(-1, 2), size,
+            _rounds(side_m, edge_tol_m),
         )  # fmt: skip
         cross = (a2 + frac[:, None] * (b2 - a2))[inv].reshape(-1, 2, 2)
         # straightness: a ray edge_tol to each side of the chord's midpoint

@@ -156,3 +156,49 @@ def test_polygons_cut_by_a_slab_edge_take_the_straight_edge_path(monkeypatch):
     case()  # within the bound of the exact method, and within 1e-4
     assert calls["accepted"] > 0  # most crossed polygons are cut by the slab's straight edge
     assert calls["accepted"] > calls["left"]
+
+
+def _every_side_bisected(g, tr, t, cell, a, b, lit_a, pairs, size, rounds):
+    frac = np.empty(len(a))
+    SM._bisect_sides(g, tr, t, cell, a, b, lit_a, np.arange(len(a)), rounds, frac)
+    return frac
+
+
+@pytest.mark.parametrize("turn_deg", [7.0, 33.0, 58.0])
+def test_crossings_predicted_along_straight_edges_are_those_of_the_halvings(turn_deg, monkeypatch):
+    # a plate turned in plane casts straight edges across the grid at an angle (and
+    # a disc a curved one, where predictions fail and the halvings take over):
+    # predicted crossings (two rays each) must land where the halvings put them,
+    # within their last bracket, and save rays
+    import trimesh
+
+    plate = box([-0.025, -0.012, 0.03], [0.025, 0.012, 0.032])
+    c, s = np.cos(np.radians(turn_deg)), np.sin(np.radians(turn_deg))
+    v = np.asarray(plate.vertices) @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    plate = type(plate)(v + np.array([-0.01, 0.003, 0.0]), plate.faces, process=False)
+    disc = trimesh.creation.cylinder(radius=0.009, height=0.002, sections=256)
+    disc.apply_translation((0.028, -0.006, 0.025))
+    lay = cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)])
+    sun = frames.vector_from_az_el(np.array([40.0, 200.0]), np.array([75.0, 82.0]))
+    for parts in ([plate], [plate, disc]):
+        scene = ShadowScene(parts, lay)
+        exact = compute_shading(scene, sun, method="exact").lit_fraction
+        with monkeypatch.context() as m:
+            m.setattr(SM, "_side_crossings", _every_side_bisected)
+            every = SM.sampled_lit_fraction(scene, sun)
+        got = SM.sampled_lit_fraction(scene, sun)
+        err = np.abs(got.lit_fraction - exact)
+        assert (err <= got.error_bound + 1e-12).all() and err.max() < 1e-4
+        # the same areas to the halvings' tolerance: 1 um of edge position over at
+        # most 0.4 m of edges, 4e-7 m2 (1.3e-4 of the cell) as a bound, far less in fact
+        assert np.abs(got.lit_fraction - every.lit_fraction).max() < 1e-5
+        assert got.rays_traced < every.rays_traced
+    # the plate alone: long straight edges, where most of the saving is (the parity
+    # rule predicts every other side along an edge that runs near a grid axis, fewer
+    # along one 33 or 58 degrees off, whose crossings alternate irregularly between axes)
+    scene = ShadowScene([plate], lay)
+    with monkeypatch.context() as m:
+        m.setattr(SM, "_side_crossings", _every_side_bisected)
+        every = SM.sampled_lit_fraction(scene, sun)
+    saved = 1.0 - SM.sampled_lit_fraction(scene, sun).rays_traced / every.rays_traced
+    assert saved > (0.1 if turn_deg == 7.0 else 0.02)
