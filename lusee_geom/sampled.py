@@ -21,7 +21,12 @@ another's rays; the results do not depend on it):
    corners agree is taken as wholly lit or wholly shadowed.
 3. A square whose corners disagree along exactly two sides (one straight
    shadow edge through it) gets the two edge crossings located by bisection
-   to ``edge_tol_mm``; the edge is then checked for straightness by two rays
+   to ``edge_tol_mm`` (all halvings of a call in one compiled loop where the
+   tracer has one; at level 0, about every other side along an edge gets its
+   crossing predicted on the line through its neighbours' instead, checked
+   by two rays and one halving: :func:`_side_crossings`, 7 % fewer rays on
+   the 1M-triangle open deck, the same crossings to the tolerance); the edge
+   is then checked for straightness by two rays
    ``edge_tol_mm`` to either side of the chord's midpoint. If both agree, the
    square's shadowed area is the marching-squares polygon of its shadowed
    corners and the two crossings (exact for a straight edge). Otherwise
@@ -61,7 +66,9 @@ Open parts (``through_holes``, the default): the light through the holes of a
 non-watertight part is as small as its triangles, far below the grid, and
 rays alone miss most of it. With ``through_holes`` the grid's rays see each
 open part closed by triangles inside its holes
-(:func:`lusee_geom.silhouette.hole_triangles`) and the light through the
+(:func:`lusee_geom.silhouette.hole_triangles`; with the compiled embreex loop
+those triangles are layers of the assembly's own Embree scene, seen by a
+ray's mask, so one ray answers for both: :func:`_tracers`) and the light through the
 holes is added as polygons (:mod:`lusee_geom.hole_light`: pairs of those
 triangles of one body, one facing the sun and one away from it, clipped to
 each other and to the cells), each lit as rays from its centroid and corners
@@ -71,9 +78,10 @@ or else refined, and the unresolved area, and half the area of polygons
 under :data:`_TINY_PIECE_M2`, go into the bound. On the 1 M-triangle open
 deck of ``bench/cad.py`` (every 32nd step of a lunar day against the exact
 method), with the gap following of step 4, no (step, cell) pair is more than
-1e-4 off (217 of 4678 with rays alone; largest error 1.9e-5, every pair
-within its bound), in 13.4 s a day (``bench/cad.py``, warm: the first call
-in a process also compiles the pairing loop) against 6-7 s with rays alone.
+1e-4 off (217 of 4678 with rays alone; largest error 9.9e-6, every pair
+within its bound), in 13.7-15 s a day on a machine where the code of
+13.4 s took 14.3-18.8 s (``bench/README.md``; warm: the first call in a
+process also compiles the pairing loop).
 Known limit: where one open part's holes partly cover another's along the
 sun, a polygon whose rays all meet the upper part's faces misses the light of
 the upper holes that cross it (about 1e-5 of a cell in
