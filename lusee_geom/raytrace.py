@@ -53,6 +53,9 @@ CHUNK_RAYS = 1 << 15
 #: The ray mask of :meth:`_Tracer.at` by default: every layer
 #: (:func:`make_layered_tracer`).
 ALL_LAYERS = np.array([0xFFFFFFFF], dtype=np.uint32)
+#: Layers a layered tracer can hold besides its mesh (Embree's masks are 32 bits,
+#: bit 0 the mesh's).
+MAX_LAYERS = 31
 
 OcclusionTracer = Callable[[NDArray[np.float32], NDArray[np.float32]], NDArray[np.bool_]]
 
@@ -638,10 +641,11 @@ def make_layered_tracer(
     -------
     _Tracer or None
         Its :meth:`_Tracer.at` takes ``masks`` (m,) uint32: ray ``i`` has mask
-        ``masks[row[i] % m]``; the plain call sees every layer.
+        ``masks[row[i] % m]``; the plain call sees every layer. None also for
+        no layers or more than :data:`MAX_LAYERS`.
     """
     name = default_backend() if backend == "auto" else backend
-    if name != "embreex" or not layers or not _compiled_for(mesh):
+    if name != "embreex" or not 0 < len(layers) <= MAX_LAYERS or not _compiled_for(mesh):
         return None
     key = (mesh, *layers)
     for i, (m, n, fn) in enumerate(_BUILT):

@@ -915,7 +915,11 @@ def sampled_lit_fraction(
 
     starts = range(0, n_t, int(chunk_steps))
     up = any(bool((s @ plane.normal > COS_MIN).any()) for plane in scene.planes)
-    workers = _chunk_workers(scene, backend, threads, len(starts), up)
+    if up and len(starts) > 1:  # made here, to ask them how many chunks run at once
+        tracer.extend(_tracers(scene, fan_planes, backend, threads))
+    workers = _chunk_workers(
+        scene, backend, threads, len(starts), up, tracer[0] if tracer else None
+    )
     rays = squares_unresolved = pieces = 0
     with contextlib.ExitStack() as stack:
         if workers > 1:  # chunks in flight at once: one's bookkeeping, another's rays
@@ -1271,16 +1275,23 @@ def _lit_triangles(
 
 
 def _chunk_workers(
-    scene: ShadowScene, backend: str, threads: int | None, n_chunks: int, sun_up: bool = True
+    scene: ShadowScene,
+    backend: str,
+    threads: int | None,
+    n_chunks: int,
+    sun_up: bool = True,
+    fn=None,
 ) -> int:
     """Chunks shaded at once: the tracer's threads when its calls release the GIL
-    (:func:`lusee_geom.raytrace.make_occlusion_tracer`, ``concurrent``), else 1
-    (also for one chunk, or with the sun never up: no tracer is built then)."""
+    (:func:`lusee_geom.raytrace.make_occlusion_tracer`, ``concurrent``; ``fn``:
+    the tracer the chunks will use, when already made), else 1 (also for one
+    chunk, or with the sun never up: no tracer is built then)."""
     if n_chunks < 2 or not sun_up:
         return 1
-    from lusee_geom.raytrace import make_occlusion_tracer
+    if fn is None:
+        from lusee_geom.raytrace import make_occlusion_tracer
 
-    fn = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
+        fn = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
     return fn.threads if fn.concurrent else 1
 
 

@@ -282,3 +282,28 @@ def test_hole_fans_as_layers_give_the_lit_fractions_of_separate_closers(compiled
     np.testing.assert_allclose(layered.error_bound, separate.error_bound, rtol=0, atol=1e-12)
     assert layered.rays_traced == separate.rays_traced
     assert layered.hole_pieces == separate.hole_pieces > 0
+
+
+def test_more_planes_with_hole_fans_than_mask_bits_fall_back_to_separate_closers(
+    compiled, monkeypatch
+):
+    # 32 cells at slightly different heights: 32 planes, each with the plate's fans;
+    # Embree's 32-bit masks hold 31 layers beside the assembly
+    from tests.test_hole_light import _perforated_plate
+    from tests.test_shading import X, Y, cells
+
+    plate, _ = _perforated_plate()
+    rows = [
+        ((-0.04 + 0.01 * (k % 8), -0.02 + 0.01 * (k // 8), 1e-5 * k), X, Y, 0.01, 0.01)
+        for k in range(32)
+    ]
+    scene = ShadowScene([plate], cells(rows))
+    sun = frames.vector_from_az_el(np.array([0.0, 40.0]), np.array([80.0, 84.0]))
+    layers = tuple(trimesh.creation.box((0.01, 0.01, 0.01)) for _ in range(32))
+    assert raytrace.make_layered_tracer(scene.ray_mesh, layers) is None
+    assert raytrace.make_layered_tracer(scene.ray_mesh, layers[:31]) is not None
+    got = sm.sampled_lit_fraction(scene, sun, threads=1)
+    monkeypatch.setattr(raytrace, "make_layered_tracer", lambda *a, **k: None)
+    want = sm.sampled_lit_fraction(scene, sun, threads=1)
+    np.testing.assert_array_equal(got.lit_fraction, want.lit_fraction)
+    assert got.lit_fraction.max() > 0.0 and got.hole_pieces > 0
