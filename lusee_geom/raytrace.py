@@ -84,17 +84,25 @@ _BUILT: list[tuple[Any, str, Callable]] = []  # mesh, or (mesh, *layers) for "la
 _BUILT_MAX = 2
 
 
-def _built(mesh: trimesh.Trimesh, name: str) -> Callable:
+def _built(mesh: Any, name: str, make: Callable[[], Callable | None] | None = None):
     """The backend's occlusion function on ``mesh``, built once per mesh object
     (the shading paths call the tracer factory on every call with the same
-    scene mesh; meshes are not modified after a scene is made)."""
+    scene mesh; meshes are not modified after a scene is made). ``mesh`` may be
+    a tuple of meshes, the same objects in order, built by ``make`` (None, when
+    it gives None, is not kept)."""
+    key = mesh if isinstance(mesh, tuple) else (mesh,)
     for i, (m, n, fn) in enumerate(_BUILT):
-        if m is mesh and n == name:
+        mk = m if isinstance(m, tuple) else (m,)
+        if n == name and len(mk) == len(key) and all(a is b for a, b in zip(mk, key, strict=True)):
             _BUILT.append(_BUILT.pop(i))
             return fn
-    fn = {"embreex": _embreex, "open3d": _open3d, "triangle": _triangle}[name](mesh)
-    _BUILT.append((mesh, name, fn))
-    del _BUILT[:-_BUILT_MAX]
+    if make is None:
+        fn = {"embreex": _embreex, "open3d": _open3d, "triangle": _triangle}[name](mesh)
+    else:
+        fn = make()
+    if fn is not None:
+        _BUILT.append((mesh, name, fn))
+        del _BUILT[:-_BUILT_MAX]
     return fn
 
 
@@ -647,15 +655,5 @@ def make_layered_tracer(
     name = default_backend() if backend == "auto" else backend
     if name != "embreex" or not 0 < len(layers) <= MAX_LAYERS or not _compiled_for(mesh):
         return None
-    key = (mesh, *layers)
-    for i, (m, n, fn) in enumerate(_BUILT):
-        same = n == "layered" and len(m) == len(key)
-        if same and all(a is b for a, b in zip(m, key, strict=True)):
-            _BUILT.append(_BUILT.pop(i))
-            return _Tracer(fn, _threads(threads))
-    fn = _embree_direct(mesh, tuple(layers))
-    if fn is None:
-        return None
-    _BUILT.append((key, "layered", fn))
-    del _BUILT[:-_BUILT_MAX]
-    return _Tracer(fn, _threads(threads))
+    fn = _built((mesh, *layers), "layered", lambda: _embree_direct(mesh, tuple(layers)))
+    return None if fn is None else _Tracer(fn, _threads(threads))

@@ -405,8 +405,8 @@ def _side_crossings(g: _Grid, tr: _Tracer, t, cell, a, b, lit_a, pairs, size, ro
     start = np.concatenate([[0], np.cumsum(count)[:-1]])
     two = np.flatnonzero(odd & (count == 2))
     p1, p2 = partner[order[start[two]]], partner[order[start[two] + 1]]
-    two = two[~odd[p1] & ~odd[p2]]
-    p1, p2 = partner[order[start[two]]], partner[order[start[two] + 1]]
+    first = ~odd[p1] & ~odd[p2]  # both neighbours located before it
+    two, p1, p2 = two[first], p1[first], p2[first]
     later = np.zeros(n, dtype=bool)
     later[two] = True
     frac = np.empty(n)
