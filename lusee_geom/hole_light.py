@@ -207,6 +207,26 @@ def _build_kernel(jit) -> Any:
         return x0, y0, x1, y1
 
     @jit
+    def cell_around(qbox, qstart, qlist, qgeo, side, quads, lo_x, lo_y, hi_x, hi_y):
+        """A cell whose quad is its box (axis-aligned) and holds the box ``lo_x ..
+        hi_y`` whole (where :func:`cell_piece` would take the polygon as it is,
+        in no other cell), or -1."""
+        cx, cy = 0.5 * (lo_x + hi_x), 0.5 * (lo_y + hi_y)
+        kx, ky, _, _ = buckets(qgeo, side, cx, cy, cx, cy)
+        b = ky * side + kx
+        for e in range(qstart[b], qstart[b + 1]):
+            q = qlist[e]
+            x0, y0, x1, y1 = qbox[q, 0], qbox[q, 1], qbox[q, 2], qbox[q, 3]
+            if lo_x < x0 or hi_x > x1 or lo_y < y0 or hi_y > y1:
+                continue
+            for k in range(4):
+                x, y = quads[q, k, 0], quads[q, k, 1]
+                if (x != x0 and x != x1) or (y != y0 and y != y1):
+                    return -1
+            return q
+        return -1
+
+    @jit
     def cell_piece(q, a, n, t, i, j, quads, buf, small, small_m2, o_t, o_c, o_a, o_x, o_y, o_n,
                    o_p, o_f, o_b, cnt):  # fmt: skip
         """The pair's polygon (``buf[a, :n]``) clipped to cell quad ``q`` into the
@@ -265,6 +285,11 @@ def _build_kernel(jit) -> Any:
             lo_y, hi_y = min(lo_y, buf[a, k, 1]), max(hi_y, buf[a, k, 1])
         qbox, qstart, qlist, qgeo, small, small_m2 = qi
         side = int(qgeo[4])
+        if area < small_m2:  # most pairs: a small polygon inside one cell, summed as it is
+            q = cell_around(qbox, qstart, qlist, qgeo, side, quads, lo_x, lo_y, hi_x, hi_y)
+            if q >= 0:
+                small[q] += area
+                return cnt
         bx0, by0, bx1, by1 = buckets(qgeo, side, lo_x, lo_y, hi_x, hi_y)
         for by in range(by0, by1 + 1):
             for bx in range(bx0, bx1 + 1):

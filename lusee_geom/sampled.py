@@ -95,7 +95,7 @@ import math
 import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -942,12 +942,22 @@ def sampled_lit_fraction(
 
 
 #: Corner rays of a hole-light polygon or triangle start this fraction of the way
-#: from each corner to its centroid (inside it, off its edges).
-_CORNER_INSET = 0.01
+#: from each corner to its centroid (inside it, off its edges, the holes' rims).
+#: The rays are float32 (about 6e-8 m at the deck's coordinates): at 1 % the
+#: corners of the median polygon on the 1M-triangle open deck (3e-10 m2, a sliver
+#: some 10 um across) were within that of a rim, and twice as many polygons came
+#: out crossed (31.9 k against 15.7 k over the day; the triangles refined for them
+#: 3.6e-4 against 0.6e-4 m2), for the same largest error.
+_CORNER_INSET = 0.05
 #: Hole-light polygons smaller than this [m2] are counted half lit without a ray,
 #: the other half in the error bound (on the 1M-triangle open deck: about half of
 #: the polygons, at most 2e-5 of a cell per step in all).
 _TINY_PIECE_M2 = 1e-10
+#: Hole-light polygons smaller than this [m2] (and not tiny) are lit or not as
+#: the ray from their centroid finds, their whole area in the error bound (on the
+#: 1M-triangle open deck: 84 % of the polygons, 1.1 % of their area; some 2 % of
+#: polygons are crossed by a shadow edge).
+_SMALL_PIECE_M2 = 1e-9
 #: Halvings of a hole-light polygon's triangles whose rays disagree.
 _PIECE_DEPTH = 4
 
@@ -1068,7 +1078,9 @@ def _through_holes(
     between the polygon and its shrunk copy, which is taken lit as that is).
     Light is credited only to the pair whose triangles are the
     first two closing triangles the centroid's ray meets (:class:`_FanOrder`).
-    Polygons under :data:`_TINY_PIECE_M2` count half lit, half in the bound.
+    Polygons under :data:`_TINY_PIECE_M2` count half lit, half in the bound;
+    those under :data:`_SMALL_PIECE_M2` are lit as their centroid's ray finds
+    (not credited), their whole area in the bound.
     """
     from lusee_geom.hole_light import hole_pieces
 
@@ -1081,23 +1093,31 @@ def _through_holes(
     pc = hole_pieces(fans, plane, s_chunk[on], small_m2=_TINY_PIECE_M2)
     light[on] += 0.5 * pc.small_area
     bound[on] += 0.5 * pc.small_area
-    m = len(pc.area)
-    if m == 0:
+    n_found = len(pc.area)
+    if n_found == 0:
         return light, bound, 0
-    flat = on[pc.step] * k + pc.cell  # (step, cell of the plane), flat
 
     def add(into, i, w) -> None:
         """Areas ``w`` of polygons ``i`` into ``into`` (n, k), by step and cell."""
         into += np.bincount(flat[i], weights=w, minlength=into.size).reshape(into.shape)
 
-    # the polygon first: its centroid and just inside its corners
-    t, cell = on[pc.step], plane.cells[pc.cell]
-
     def points(xy: NDArray[np.float64]) -> NDArray[np.float64]:
         return plane.origin + xy[:, :1] * plane.e1 + xy[:, 1:] * plane.e2
 
+    # the polygon first: its centroid (all a small one gets), then just inside its corners
+    flat = on[pc.step] * k + pc.cell  # (step, cell of the plane), flat
+    t, cell = on[pc.step], plane.cells[pc.cell]
     centre = points(pc.centroid)
     lit_c = tr.lit_as_is(t, cell, centre)
+    small = pc.area < _SMALL_PIECE_M2
+    i = np.flatnonzero(small)
+    add(light, i, np.where(lit_c[i], pc.area[i], 0.0))
+    add(bound, i, pc.area[i])
+    big = np.flatnonzero(~small)
+    keep = {f.name: getattr(pc, f.name)[big] for f in fields(pc) if f.name != "small_area"}
+    pc = replace(pc, **keep)
+    flat, t, cell, centre, lit_c = flat[big], t[big], cell[big], centre[big], lit_c[big]
+    m = len(big)
     rows, cols = np.nonzero(np.arange(pc.corners.shape[1])[None, :] < pc.n_corners[:, None])
     q = pc.corners[rows, cols]
     q = q + _CORNER_INSET * (pc.centroid[rows] - q)
@@ -1140,7 +1160,7 @@ def _through_holes(
     add(light, src, grow * lit_area)
     add(bound, src, grow * open_area)
     add(bound, split, (1.0 - 1.0 / grow) * pc.area[split])
-    return light, bound, m
+    return light, bound, n_found
 
 
 #: Where along the chord of a hole-light polygon's shadow edge its straightness is

@@ -269,6 +269,35 @@ def test_polygons_crossed_by_another_shadow_are_refined_to_their_bound():
     assert err.max() < 1e-4
 
 
+def test_small_polygons_take_their_centroid_ray_and_bound_their_area(monkeypatch):
+    import lusee_geom.sampled as SM
+
+    # the slab's shadow edge sweeping the perforated plate's holes: with every polygon
+    # counted small, each gets one ray (from its centroid), and a polygon the edge
+    # crosses is off by at most its area, which is in the bound
+    plate, _ = _perforated_plate()
+    slab = manifold3d.Manifold.cube((0.12, 0.08, 0.004)).translate((-0.06, 0.0, 0.1))
+    g = slab.to_mesh()
+    slab = trimesh.Trimesh(np.asarray(g.vert_properties[:, :3], float), g.tri_verts)
+    scene = ShadowScene([plate, slab], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
+    s = frames.vector_from_az_el(np.full(24, 0.0), np.linspace(78.0, 86.0, 24))
+    exact = compute_shading(scene, s, method="exact").lit_fraction
+    full = sampled_lit_fraction(scene, s)
+    monkeypatch.setattr(SM, "_SMALL_PIECE_M2", 1.0)
+    small = sampled_lit_fraction(scene, s)
+    assert small.hole_pieces == full.hole_pieces > 0
+    err = np.abs(small.lit_fraction - exact)
+    assert (err <= small.error_bound + 1e-11).all()
+    # the crossed polygons' light is now an estimate: some pairs move, within the bound
+    assert np.abs(small.lit_fraction - full.lit_fraction).max() > 1e-7
+    # one ray per polygon instead of its centroid, its corners and their refinement
+    assert full.rays_traced - small.rays_traced >= 3 * full.hole_pieces
+    # each polygon's area is in the bound, whose sum grows by at least the light
+    area = 0.0032  # the cell [m2]
+    grown = (small.error_bound - full.error_bound).sum() * area
+    assert grown > 0.5 * (exact * area).sum()
+
+
 def test_the_second_closing_triangle_is_found_past_a_grazing_first():
     from lusee_geom.sampled import _FanOrder
 
