@@ -75,13 +75,15 @@ each other and to the cells), each lit as rays from its centroid and corners
 find (:func:`_through_holes`); a polygon those rays disagree on is cut by
 one straight shadow edge located as the grid's are (:func:`_edge_polygons`),
 or else refined, and the unresolved area, and half the area of polygons
-under :data:`_TINY_PIECE_M2`, go into the bound. On the 1 M-triangle open
+under :data:`_TINY_PIECE_M2`, go into the bound; polygons under
+:data:`_SMALL_PIECE_M2` take their centroid's ray alone, their area in the
+bound. On the 1 M-triangle open
 deck of ``bench/cad.py`` (every 32nd step of a lunar day against the exact
 method), with the gap following of step 4, no (step, cell) pair is more than
 1e-4 off (217 of 4678 with rays alone; largest error 9.9e-6, every pair
-within its bound), in 13.7-15 s a day on a machine where the code of
-13.4 s took 14.3-18.8 s (``bench/README.md``; warm: the first call in a
-process also compiles the pairing loop).
+within its bound), in 8.8 s a day (min of 3 on 2 threads;
+``bench/README.md``; warm: the first call in a process also compiles the
+pairing loop).
 Known limit: where one open part's holes partly cover another's along the
 sun, a polygon whose rays all meet the upper part's faces misses the light of
 the upper holes that cross it (about 1e-5 of a cell in
