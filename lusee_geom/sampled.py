@@ -957,8 +957,8 @@ _CORNER_INSET = 0.05
 _TINY_PIECE_M2 = 1e-10
 #: Hole-light polygons smaller than this [m2] (and not tiny) are lit or not as
 #: the ray from their centroid finds, their whole area in the error bound (on the
-#: 1M-triangle open deck: 84 % of the polygons, 1.1 % of their area; some 2 % of
-#: polygons are crossed by a shadow edge).
+#: 1M-triangle open deck: 84 % of the polygons, 1.1 % of their area; their
+#: corner rays found 0.9 % of all polygons crossed by a shadow edge).
 _SMALL_PIECE_M2 = 1e-9
 #: Halvings of a hole-light polygon's triangles whose rays disagree.
 _PIECE_DEPTH = 4
