@@ -919,9 +919,7 @@ def sampled_lit_fraction(
     up = any(bool((s @ plane.normal > COS_MIN).any()) for plane in scene.planes)
     if up and len(starts) > 1:  # made here, to ask them how many chunks run at once
         tracer.extend(_tracers(scene, fan_planes, backend, threads))
-    workers = _chunk_workers(
-        scene, backend, threads, len(starts), up, tracer[0] if tracer else None
-    )
+    workers = _chunk_workers(tracer[0] if tracer else None)
     rays = squares_unresolved = pieces = 0
     with contextlib.ExitStack() as stack:
         if workers > 1:  # chunks in flight at once: one's bookkeeping, another's rays
@@ -1296,25 +1294,12 @@ def _lit_triangles(
     return lit_area, open_area
 
 
-def _chunk_workers(
-    scene: ShadowScene,
-    backend: str,
-    threads: int | None,
-    n_chunks: int,
-    sun_up: bool = True,
-    fn=None,
-) -> int:
-    """Chunks shaded at once: the tracer's threads when its calls release the GIL
-    (:func:`lusee_geom.raytrace.make_occlusion_tracer`, ``concurrent``; ``fn``:
-    the tracer the chunks will use, when already made), else 1 (also for one
-    chunk, or with the sun never up: no tracer is built then)."""
-    if n_chunks < 2 or not sun_up:
-        return 1
-    if fn is None:
-        from lusee_geom.raytrace import make_occlusion_tracer
-
-        fn = make_occlusion_tracer(scene.ray_mesh, backend=backend, threads=threads)
-    return fn.threads if fn.concurrent else 1
+def _chunk_workers(fn) -> int:
+    """Chunks shaded at once with the tracer ``fn`` the chunks will use: its
+    threads when its calls release the GIL
+    (:func:`lusee_geom.raytrace.make_occlusion_tracer`, ``concurrent``), else 1
+    (also for None: no tracer made ahead, for one chunk or with the sun never up)."""
+    return fn.threads if fn is not None and fn.concurrent else 1
 
 
 def _cell_frames(scene: ShadowScene) -> tuple[NDArray[np.float64], ...]:

@@ -254,14 +254,20 @@ def test_wide_and_overflowing_fans_pair_once(monkeypatch, wide, per_fan, grid):
     np.testing.assert_allclose(_areas(got, len(s), k), ref, rtol=0, atol=1e-15)
 
 
-def test_polygons_crossed_by_another_shadow_are_refined_to_their_bound():
-    # a closed slab 50 mm above the perforated plate: its shadow edge sweeps the holes
+def _slab_over_plate():
+    """The perforated plate under a closed slab 50 mm above it, and 24 sun vectors
+    along which the slab's shadow edge sweeps the plate's holes."""
     plate, _ = _perforated_plate()
     slab = manifold3d.Manifold.cube((0.12, 0.08, 0.004)).translate((-0.06, 0.0, 0.1))
     g = slab.to_mesh()
     slab = trimesh.Trimesh(np.asarray(g.vert_properties[:, :3], float), g.tri_verts)
     scene = ShadowScene([plate, slab], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
-    s = frames.vector_from_az_el(np.full(24, 0.0), np.linspace(78.0, 86.0, 24))
+    return scene, frames.vector_from_az_el(np.full(24, 0.0), np.linspace(78.0, 86.0, 24))
+
+
+def test_polygons_crossed_by_another_shadow_are_refined_to_their_bound():
+    # a closed slab 50 mm above the perforated plate: its shadow edge sweeps the holes
+    scene, s = _slab_over_plate()
     exact = compute_shading(scene, s, method="exact").lit_fraction
     holes = sampled_lit_fraction(scene, s)
     err = np.abs(holes.lit_fraction - exact)
@@ -275,12 +281,7 @@ def test_small_polygons_take_their_centroid_ray_and_bound_their_area(monkeypatch
     # the slab's shadow edge sweeping the perforated plate's holes: with every polygon
     # counted small, each gets one ray (from its centroid), and a polygon the edge
     # crosses is off by at most its area, which is in the bound
-    plate, _ = _perforated_plate()
-    slab = manifold3d.Manifold.cube((0.12, 0.08, 0.004)).translate((-0.06, 0.0, 0.1))
-    g = slab.to_mesh()
-    slab = trimesh.Trimesh(np.asarray(g.vert_properties[:, :3], float), g.tri_verts)
-    scene = ShadowScene([plate, slab], cells([((0.0, 0.0, 0.0), X, Y, 0.08, 0.04)]))
-    s = frames.vector_from_az_el(np.full(24, 0.0), np.linspace(78.0, 86.0, 24))
+    scene, s = _slab_over_plate()
     exact = compute_shading(scene, s, method="exact").lit_fraction
     full = sampled_lit_fraction(scene, s)
     monkeypatch.setattr(SM, "_SMALL_PIECE_M2", 1.0)

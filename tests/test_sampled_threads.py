@@ -109,7 +109,8 @@ def _day_sun(n: int) -> np.ndarray:
 
 def test_chunks_in_threads_match_one_chunk_at_a_time(deck_scene, compiled, monkeypatch):
     s = np.concatenate([_day_sun(10), SUN])
-    assert sm._chunk_workers(deck_scene, "auto", 2, 9) == 2  # the threaded path runs
+    fn = sm._tracers(deck_scene, [], "auto", 2)[0]
+    assert sm._chunk_workers(fn) == 2  # the threaded path runs
     calls: list[int] = []
     threaded = sm.sampled_lit_fraction(
         deck_scene, s, chunk_steps=2, threads=2, progress=calls.append
